@@ -1,0 +1,1 @@
+"""BIM models (IFC) and the checklist items taken from them."""

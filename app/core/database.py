@@ -1,0 +1,85 @@
+"""The async database: engine, sessions, and the check that the schema is migrated.
+
+SQLite (the embedded default) runs in WAL mode with foreign keys on, so API, workers and readers share one
+file; PostgreSQL (the distributed mode) is reached through asyncpg. Alembic owns the schema: the app refuses
+to start on a database that is not at the newest migration.
+"""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from pathlib import Path
+from typing import Annotated
+
+from alembic.config import Config
+from alembic.runtime.migration import MigrationContext
+from alembic.script import ScriptDirectory
+from fastapi import Depends, Request
+from sqlalchemy import event
+from sqlalchemy.engine import Connection
+from sqlalchemy.ext.asyncio import AsyncEngine, AsyncSession, async_sessionmaker, create_async_engine
+
+from app.core.settings import Settings
+
+MIGRATIONS_DIR = Path(__file__).resolve().parents[2] / "migrations"
+
+
+class SchemaNotMigratedError(RuntimeError):
+    """The database is behind the code's migrations."""
+
+
+def create_engine(settings: Settings) -> AsyncEngine:
+    """An engine for the configured URL; SQLite gets WAL, foreign keys and a busy timeout."""
+    url = settings.resolved_database_url
+    if settings.is_sqlite:
+        settings.data_dir.mkdir(parents=True, exist_ok=True)
+        engine = create_async_engine(url, connect_args={"timeout": 30})
+
+        @event.listens_for(engine.sync_engine, "connect")
+        def _sqlite_pragmas(dbapi_connection, _record) -> None:  # type: ignore[no-untyped-def]
+            cursor = dbapi_connection.cursor()
+            cursor.execute("PRAGMA journal_mode=WAL")
+            cursor.execute("PRAGMA foreign_keys=ON")
+            cursor.execute("PRAGMA busy_timeout=30000")
+            cursor.close()
+
+        return engine
+    return create_async_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=10, pool_timeout=5)
+
+
+def alembic_config(database_url: str) -> Config:
+    """Alembic configured for this repository's migrations and the given database."""
+    cfg = Config()
+    cfg.set_main_option("script_location", str(MIGRATIONS_DIR))
+    cfg.set_main_option("sqlalchemy.url", database_url)
+    return cfg
+
+
+def _current_heads(connection: Connection) -> set[str]:
+    return set(MigrationContext.configure(connection).get_current_heads())
+
+
+async def ensure_migrated(engine: AsyncEngine) -> None:
+    """Raise :class:`SchemaNotMigratedError` unless the database is at the newest migration."""
+    script = ScriptDirectory.from_config(alembic_config(str(engine.url)))
+    expected = set(script.get_heads())
+    async with engine.connect() as conn:
+        current = await conn.run_sync(_current_heads)
+    if current != expected:
+        raise SchemaNotMigratedError(
+            f"database {engine.url.render_as_string(hide_password=True)} is at revision "
+            f"{sorted(current) or 'none'}, the code needs {sorted(expected)}: run `insitu db upgrade`"
+        )
+
+
+def create_sessionmaker(engine: AsyncEngine) -> async_sessionmaker[AsyncSession]:
+    return async_sessionmaker(engine, expire_on_commit=False)
+
+
+async def get_session(request: Request) -> AsyncIterator[AsyncSession]:
+    """One session per request; the view commits what it means to keep."""
+    async with request.app.state.sessionmaker() as session:
+        yield session
+
+
+SessionDep = Annotated[AsyncSession, Depends(get_session)]

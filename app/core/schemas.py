@@ -1,0 +1,44 @@
+"""Pydantic types shared by every domain's API schemas: finite numbers, rigid 4x4 poses, pages."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import numpy as np
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+
+from app.geometry.transforms import is_rigid
+
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+
+
+def _check_rigid(rows: list[list[float]]) -> list[list[float]]:
+    if len(rows) != 4 or any(len(r) != 4 for r in rows):
+        raise ValueError("a pose is a 4x4 matrix")
+    if not is_rigid(np.asarray(rows, dtype=float), tol=1e-4):
+        raise ValueError("not a rigid transform: the rotation must be orthonormal with det +1, last row 0 0 0 1")
+    return rows
+
+
+Pose4x4 = Annotated[
+    list[Annotated[list[FiniteFloat], Field(min_length=4, max_length=4)]],
+    Field(min_length=4, max_length=4, description="4x4 homogeneous rigid transform, metres"),
+    AfterValidator(_check_rigid),
+]
+
+
+class ApiModel(BaseModel):
+    """Base of request bodies: unknown fields are an error, not silently dropped."""
+
+    model_config = ConfigDict(extra="forbid")
+
+
+class OrmModel(BaseModel):
+    """Base of responses read from table rows."""
+
+    model_config = ConfigDict(from_attributes=True)
+
+
+class PageParams(BaseModel):
+    limit: int = Field(100, ge=1, le=1000)
+    offset: int = Field(0, ge=0)

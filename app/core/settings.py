@@ -1,0 +1,52 @@
+"""Service settings, read from the environment with the ``INSITU_`` prefix (pydantic-settings).
+
+``INSITU_DATABASE_URL`` and ``INSITU_BROKER_URL`` alone switch between the embedded default (SQLite with WAL
+under ``var/``, the in-process broker) and the distributed mode (PostgreSQL via asyncpg, Redis).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+DEFAULT_DATA_DIR = Path("var")
+
+
+class Settings(BaseSettings):
+    """Everything a deployment may change, with the embedded defaults."""
+
+    model_config = SettingsConfigDict(env_prefix="INSITU_", extra="ignore")
+
+    data_dir: Path = Field(
+        DEFAULT_DATA_DIR, description="Uploaded files, the SQLite database, frames kept as evidence."
+    )
+    database_url: str = Field("", description="SQLAlchemy async URL; empty means SQLite (WAL) in data_dir.")
+    broker_url: str = Field("memory://", description="memory:// (in-process) or redis://host:port/db.")
+    log_level: str = "INFO"
+
+    max_json_bytes: int = Field(1 << 20, description="Largest JSON request body, bytes.")
+    max_ifc_bytes: int = Field(256 << 20, description="Largest IFC upload, bytes.")
+    max_image_bytes: int = Field(16 << 20, description="Largest uploaded image (calibration), bytes.")
+    max_frame_bytes: int = Field(8 << 20, description="Largest robot frame (header + JPEG/PNG), bytes.")
+
+    db_retry_after_s: int = Field(5, description="Retry-After sent with 503 while the database is unreachable.")
+
+    @property
+    def resolved_database_url(self) -> str:
+        """The database URL in use: the configured one, or the embedded SQLite file."""
+        if self.database_url:
+            return self.database_url
+        return f"sqlite+aiosqlite:///{(self.data_dir / 'insitu.sqlite3').as_posix()}"
+
+    @property
+    def is_sqlite(self) -> bool:
+        return self.resolved_database_url.startswith("sqlite")
+
+
+@lru_cache
+def get_settings() -> Settings:
+    """The process's settings (cached; tests clear the cache to change them)."""
+    return Settings()

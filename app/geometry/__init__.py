@@ -1,0 +1,1 @@
+"""Pure NumPy geometry: rigid transforms, Euler ZYX angles, registration, boxes."""

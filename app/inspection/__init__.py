@@ -1,0 +1,1 @@
+"""BIM-driven inspection missions, detections, item statuses and reports."""

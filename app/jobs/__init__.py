@@ -1,0 +1,1 @@
+"""Background jobs: IFC import, calibration, plan generation, reports."""

@@ -1,0 +1,102 @@
+"""The API application: ``create_app()`` mounts every domain's router behind the shared plumbing.
+
+In the embedded default the same process also runs every worker (``in_process_workers=True``); in the
+distributed mode each worker is its own ``insitu worker NAME`` process.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import importlib
+import logging
+from collections.abc import AsyncIterator
+from typing import Any
+
+from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
+
+from app.core.context import ServiceContext
+from app.core.database import ensure_migrated
+from app.core.errors import PROBLEM_MEDIA_TYPE, PROBLEM_SCHEMA, install_error_handlers
+from app.core.limits import BodyLimitMiddleware
+from app.core.metrics import MetricsMiddleware
+from app.core.settings import Settings, get_settings
+
+log = logging.getLogger(__name__)
+
+ROUTER_MODULES = [
+    "app.core.health",
+    "app.core.dashboard",
+    "app.auth.views",
+    "app.sites.views",
+    "app.robots.views",
+    "app.jobs.views",
+]
+
+
+def _problem_openapi(app: FastAPI) -> dict[str, Any]:
+    """OpenAPI with every error documented as the problem+json it is."""
+    if app.openapi_schema:
+        return app.openapi_schema
+    schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
+    schema.setdefault("components", {}).setdefault("schemas", {})["Problem"] = PROBLEM_SCHEMA
+    problem = {"content": {PROBLEM_MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/Problem"}}}}
+    for path_item in schema.get("paths", {}).values():
+        for operation in path_item.values():
+            responses = operation.setdefault("responses", {})
+            secured = bool(operation.get("security"))
+            for status, text in (("401", "No or unknown token"), ("403", "Role may not call this")):
+                if secured:
+                    responses[status] = {"description": text, **problem}
+            if "422" in responses or operation.get("requestBody") or operation.get("parameters"):
+                responses["422"] = {"description": "Invalid input (field path in errors)", **problem}
+            for status, entry in responses.items():
+                if status[0] in "45" and "content" not in entry:
+                    entry.update(problem)
+            if operation.get("requestBody"):
+                responses.setdefault("413", {"description": "Request body too large", **problem})
+    app.openapi_schema = schema
+    return schema
+
+
+def create_app(
+    settings: Settings | None = None, *, in_process_workers: bool = False, check_schema: bool = True
+) -> FastAPI:
+    settings = settings or get_settings()
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        ctx = ServiceContext.open(settings)
+        if check_schema:
+            await ensure_migrated(ctx.engine)
+        app.state.ctx = ctx
+        app.state.engine, app.state.sessionmaker, app.state.broker = ctx.engine, ctx.sessionmaker, ctx.broker
+        tasks: list[asyncio.Task[None]] = []
+        if in_process_workers:
+            from workers import WORKERS, load_worker
+
+            tasks = [asyncio.create_task(load_worker(name)(ctx), name=name) for name in WORKERS]
+        try:
+            yield
+        finally:
+            for task in tasks:
+                task.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+            await ctx.close()
+
+    app = FastAPI(
+        title="insitu",
+        version="0.1.0",
+        description="Robots that build and inspect on construction sites: REST and WebSocket API.",
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    install_error_handlers(app, settings.db_retry_after_s)
+
+    app.add_middleware(BodyLimitMiddleware, settings=settings)
+    app.add_middleware(MetricsMiddleware)
+    for module in ROUTER_MODULES:
+        app.include_router(importlib.import_module(module).router)
+    app.openapi = lambda: _problem_openapi(app)  # type: ignore[method-assign]
+    return app

@@ -1,0 +1,1 @@
+"""Sites and the markers surveyed in each site's building frame."""

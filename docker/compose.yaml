@@ -1,0 +1,42 @@
+# The distributed deployment: every process of insitu on PostgreSQL and Redis.
+# Build from the repository root: docker compose -f docker/compose.yaml up --build
+x-insitu: &insitu
+  build: {context: .., dockerfile: docker/Dockerfile}
+  image: insitu:latest
+  environment:
+    INSITU_DATABASE_URL: postgresql+asyncpg://insitu@postgres:5432/insitu
+    INSITU_BROKER_URL: redis://redis:6379/0
+    INSITU_DATA_DIR: /var/lib/insitu
+    INSITU_LOG_LEVEL: INFO
+  volumes: [insitu-data:/var/lib/insitu]
+  depends_on:
+    migrate: {condition: service_completed_successfully}
+
+services:
+  postgres:
+    image: postgres:15
+    environment: {POSTGRES_USER: insitu, POSTGRES_DB: insitu, POSTGRES_HOST_AUTH_METHOD: trust}
+    volumes: [postgres-data:/var/lib/postgresql/data]
+    healthcheck: {test: ["CMD", "pg_isready", "-U", "insitu"], interval: 2s, retries: 30}
+  redis:
+    image: redis:7
+    command: ["redis-server", "--save", "", "--appendonly", "no"]
+    healthcheck: {test: ["CMD", "redis-cli", "ping"], interval: 2s, retries: 30}
+  migrate:
+    <<: *insitu
+    command: ["insitu", "db", "upgrade"]
+    depends_on:
+      postgres: {condition: service_healthy}
+    restart: "no"
+  api:
+    <<: *insitu
+    command: ["insitu", "serve", "--host", "0.0.0.0", "--port", "8000"]
+    ports: ["8000:8000"]
+    deploy: {replicas: 2}
+  worker-jobs:
+    <<: *insitu
+    command: ["insitu", "worker", "jobs"]
+
+volumes:
+  insitu-data:
+  postgres-data:

@@ -1,0 +1,95 @@
+"""Shared fixtures: a migrated SQLite per test, the app on httpx's ASGI transport, a token per role.
+
+``INSITU_REQUIRE_SERVICES=1`` (set by .ci/run) turns a missing PostgreSQL or Redis into a failure instead of a
+skip for tests marked ``services``.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from collections.abc import AsyncIterator
+from pathlib import Path
+
+import httpx
+import pytest
+from alembic import command
+
+from app.auth.service import create_token
+from app.core.database import alembic_config
+from app.core.settings import Settings
+from app.main import create_app
+from app.robots.models import Robot
+from app.sites.models import Site
+
+os.environ.setdefault("YOLO_OFFLINE", "1")
+
+POSTGRES_URL = os.environ.get("INSITU_TEST_POSTGRES_URL", "postgresql+asyncpg://postgres@127.0.0.1:5432/test")
+REDIS_URL = os.environ.get("INSITU_TEST_REDIS_URL", "redis://127.0.0.1:6379/15")
+
+
+def require_service(name: str, reachable: bool) -> None:
+    """Skip (or, under INSITU_REQUIRE_SERVICES=1, fail) a test whose service is absent."""
+    if reachable:
+        return
+    message = f"{name} is not reachable"
+    if os.environ.get("INSITU_REQUIRE_SERVICES") == "1":
+        pytest.fail(message + " and INSITU_REQUIRE_SERVICES=1")
+    pytest.skip(message)
+
+
+@pytest.fixture(scope="session")
+def migrated_template(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One SQLite file migrated to head; each test gets a copy."""
+    path = tmp_path_factory.mktemp("template") / "insitu.sqlite3"
+    command.upgrade(alembic_config(f"sqlite+aiosqlite:///{path}"), "head")
+    return path
+
+
+@pytest.fixture
+def settings(tmp_path: Path, migrated_template: Path) -> Settings:
+    shutil.copy(migrated_template, tmp_path / "insitu.sqlite3")
+    return Settings(data_dir=tmp_path, database_url="", broker_url="memory://")
+
+
+class Tokens(dict[str, str]):
+    """Role -> bearer secret; the robot token belongs to ``robot_id``, and ``other_robot_id`` is not its own."""
+
+    robot_id: int
+    other_robot_id: int
+    site_id: int
+
+    def header(self, role: str) -> dict[str, str]:
+        return {"Authorization": f"Bearer {self[role]}"}
+
+
+@pytest.fixture
+async def app(settings: Settings) -> AsyncIterator:
+    application = create_app(settings)
+    async with application.router.lifespan_context(application):
+        yield application
+
+
+@pytest.fixture
+async def client(app) -> AsyncIterator[httpx.AsyncClient]:
+    transport = httpx.ASGITransport(app=app, raise_app_exceptions=False)
+    async with httpx.AsyncClient(transport=transport, base_url="http://insitu.test") as http:
+        yield http
+
+
+@pytest.fixture
+async def tokens(app) -> Tokens:
+    out = Tokens()
+    async with app.state.sessionmaker() as session:
+        site = Site(name="test site")
+        session.add(site)
+        await session.flush()
+        robots = [Robot(site_id=site.id, name=f"robot-{i}", kind="scout") for i in (1, 2)]
+        session.add_all(robots)
+        await session.flush()
+        for role in ("admin", "supervisor", "viewer"):
+            out[role], _ = await create_token(session, role, name=role)
+        out["robot"], _ = await create_token(session, "robot", robot_id=robots[0].id, name="robot")
+        await session.commit()
+        out.robot_id, out.other_robot_id, out.site_id = robots[0].id, robots[1].id, site.id
+    return out

@@ -1,0 +1,93 @@
+"""The whole role x endpoint matrix: every forbidden call gets 403, every anonymous call 401.
+
+POLICY lists every route of the app with the roles allowed to call it; a route missing from POLICY (or a
+POLICY row with no route) fails the test, so a new route cannot ship without its row. ``OWN`` marks robot
+access limited to the robot's own ``robot_id``.
+"""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+from fastapi.routing import APIRoute, APIWebSocketRoute
+
+PUBLIC = "public"
+ADMIN = {"admin"}
+WRITE = {"admin", "supervisor"}
+READ = {"admin", "supervisor", "viewer"}
+OWN = "robot:own"  # a robot token for its own robot_id only
+ROLES = ("admin", "supervisor", "viewer", "robot")
+
+POLICY: dict[tuple[str, str], str | set[str]] = {
+    ("GET", "/healthz"): PUBLIC,
+    ("GET", "/readyz"): PUBLIC,
+    ("GET", "/metrics"): PUBLIC,
+    ("GET", "/"): PUBLIC,
+    ("POST", "/api/v1/tokens"): ADMIN,
+    ("GET", "/api/v1/tokens"): ADMIN,
+    ("DELETE", "/api/v1/tokens/{token_id}"): ADMIN,
+    ("POST", "/api/v1/sites"): WRITE,
+    ("GET", "/api/v1/sites"): READ,
+    ("GET", "/api/v1/sites/{site_id}"): READ,
+    ("POST", "/api/v1/sites/{site_id}/markers"): WRITE,
+    ("GET", "/api/v1/sites/{site_id}/markers"): READ,
+    ("POST", "/api/v1/robots"): WRITE,
+    ("GET", "/api/v1/robots"): READ,
+    ("GET", "/api/v1/robots/{robot_id}"): READ | {OWN},
+    ("GET", "/api/v1/jobs"): READ,
+    ("GET", "/api/v1/jobs/{job_id}"): READ,
+}
+
+DOCS = {"/openapi.json", "/docs", "/docs/oauth2-redirect", "/redoc"}
+
+
+def app_routes(app) -> set[tuple[str, str]]:
+    routes = set()
+    for route in app.routes:
+        if isinstance(route, APIRoute) and route.path not in DOCS:
+            routes |= {(m, route.path) for m in route.methods - {"HEAD"}}
+        elif isinstance(route, APIWebSocketRoute):
+            routes.add(("WS", route.path))
+    return routes
+
+
+def test_policy_covers_every_route(app) -> None:
+    routes = app_routes(app)
+    assert routes - POLICY.keys() == set(), "routes without a POLICY row"
+    assert POLICY.keys() - routes == set(), "POLICY rows without a route"
+
+
+def fill(path: str, tokens, robot_id: int) -> str:
+    ids = {"site_id": tokens.site_id, "robot_id": robot_id}
+    return re.sub(r"\{(\w+)\}", lambda m: str(ids.get(m.group(1), 1)), path)
+
+
+HTTP_POLICY = [(m, p, allowed) for (m, p), allowed in POLICY.items() if m != "WS" and allowed != PUBLIC]
+
+
+@pytest.mark.parametrize(("method", "path", "allowed"), HTTP_POLICY, ids=[f"{m} {p}" for m, p, _ in HTTP_POLICY])
+async def test_role_matrix(client, tokens, method: str, path: str, allowed: set[str]) -> None:
+    url = fill(path, tokens, tokens.robot_id)
+    anonymous = await client.request(method, url)
+    assert anonymous.status_code == 401, anonymous.text
+    assert anonymous.headers["content-type"] == "application/problem+json"
+    assert anonymous.headers["www-authenticate"] == "Bearer"
+    bogus = await client.request(method, url, headers={"Authorization": "Bearer ins_not-a-token"})
+    assert bogus.status_code == 401
+    for role in ROLES:
+        admitted = role in allowed or (role == "robot" and OWN in allowed)
+        response = await client.request(method, url, headers=tokens.header(role))
+        if admitted:
+            assert response.status_code not in (401, 403), f"{role}: {response.text}"
+        else:
+            assert response.status_code == 403, f"{role} got {response.status_code}"
+            assert response.json()["status"] == 403
+    if OWN in allowed and "{robot_id}" in path:
+        other = await client.request(method, fill(path, tokens, tokens.other_robot_id), headers=tokens.header("robot"))
+        assert other.status_code == 403, "a robot token reached another robot"
+
+
+@pytest.mark.parametrize("path", [p for (m, p), allowed in POLICY.items() if allowed == PUBLIC])
+async def test_public_routes_need_no_token(client, path: str) -> None:
+    assert (await client.get(path)).status_code in (200, 503)
