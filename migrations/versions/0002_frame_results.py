@@ -23,10 +23,10 @@ def upgrade() -> None:
     sa.Column('robot_id', sa.Integer(), nullable=False),
     sa.Column('frame_seq', sa.Integer(), nullable=False),
     sa.Column('kind', sa.String(length=20), nullable=False),
-    sa.Column('captured_at', app.core.models.UTCDateTime(timezone=True), nullable=False),
+    sa.Column('captured_at', sa.DateTime(timezone=True), nullable=False),
     sa.Column('body', sa.JSON(), nullable=False),
     sa.Column('frame_path', sa.String(length=1000), nullable=True),
-    sa.Column('created_at', app.core.models.UTCDateTime(timezone=True), nullable=False),
+    sa.Column('created_at', sa.DateTime(timezone=True), nullable=False),
     sa.ForeignKeyConstraint(['robot_id'], ['robots.id'], name=op.f('fk_frame_results_robot_id_robots'), ondelete='CASCADE'),
     sa.PrimaryKeyConstraint('id', name=op.f('pk_frame_results')),
     sa.UniqueConstraint('robot_id', 'frame_seq', 'kind', name=op.f('uq_frame_results_robot_id'))
