@@ -1,0 +1,295 @@
+"""Simulate a building plan before running it: reach and collisions, step by step.
+
+The robot base stands at ``T_building_base``; staged blocks at ``T_building_marker`` per frame name
+(``block<id>``: the marker frame on the block's top face, z up). Walking the plan's instructions:
+
+* every ``Goto``/``Shift`` pose of the tcp must have an inverse-kinematics solution within the joint
+  limits (seeded with the previous step's, so the arm moves continuously);
+* at that pose neither the upper arm's nor the forearm's capsule may reach into a block already placed by
+  more than ``tolerance_m``; and on the straight tcp move to it (checked every ``SWEEP_STEP_M`` and
+  ``SWEEP_STEP_DEG``) neither may the capsules rigid with the tcp (gripper, and the wrist from its centre
+  to the flange) nor the block being carried;
+* ``Gripper 1`` must close on a staged block (its centre within ``GRASP_TOLERANCE_M`` of the tcp);
+  ``Gripper 0`` with a block in hand leaves it where it is, as placed.
+
+Each failing step is reported with its index, line, instruction text and why; later steps are still
+checked, taking an unreachable pose as the tcp's pose from then on (so a later ``Shift`` is judged on its
+own) and the last reached axis values as the next IK seed. Between steps the upper arm and forearm are
+not checked, and reach is checked at each step's pose only.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from app.assembly.design import PAPER_BLOCK_SIZE, BlockSize
+from app.assembly.plan_format import Goto, Gripper, Instruction, Plan, emit_instruction
+from app.geometry.capsules import capsule_box_clearance_m, segment_point_distance_m
+from app.geometry.obb import OrientedBoxes, overlap_depth_m
+from app.geometry.transforms import T_from_xyzabc, apply, euler_zyx_deg_to_R, inv, make_T, rotation_angle_rad
+from app.robots.kinematics import KR_ARM, KR_GRIPPER, ArmModel, GripperModel
+
+TOLERANCE_M = 1e-4
+GRASP_TOLERANCE_M = 0.02
+SWEEP_STEP_M = 0.01  # tcp travel between the poses checked along a move
+SWEEP_STEP_DEG = 2.0
+_ARM_PARTS = ("upper arm", "forearm")  # need the axis values: checked at each step's pose
+_SWEPT_PARTS = ("gripper body", "gripper crossbar", "finger", "finger", "wrist")  # rigid with the tcp
+
+
+@dataclass(frozen=True)
+class StepFailure:
+    """One failing step: ``reason`` is ``unreachable``, ``collision``, ``unknown_frame``, ``no_pose`` or
+    ``nothing_to_grasp``; ``detail`` says it in words."""
+
+    index: int
+    line: int
+    instruction: str
+    reason: str
+    detail: str
+
+
+@dataclass(frozen=True)
+class PlanCheckReport:
+    steps_checked: int
+    failures: list[StepFailure]
+    placed: int  # blocks released in place by the end of the plan
+
+    @property
+    def ok(self) -> bool:
+        return not self.failures
+
+
+@dataclass
+class _State:
+    T_building_tcp: np.ndarray | None = None
+    frame: str | None = None  # frame of the last Goto: Shift moves along its axes
+    q: np.ndarray | None = None
+    carried: tuple[str, np.ndarray] | None = None  # (block frame, T_tcp_block)
+    placed_names: list[str] = field(default_factory=list)
+    placed_T: list[np.ndarray] = field(default_factory=list)  # T_building_block (block centre)
+
+
+def _shifted(
+    T_building_frame: np.ndarray, T_building_tcp: np.ndarray, xyz_m: np.ndarray, abc_deg: tuple[float, float, float]
+) -> np.ndarray:
+    """The tcp moved by ``xyz_m`` along the frame's axes and turned by ``abc_deg`` (frame axes, about
+    the tcp)."""
+    T_frame_tcp = inv(T_building_frame) @ T_building_tcp
+    R = euler_zyx_deg_to_R(*abc_deg) @ T_frame_tcp[:3, :3]
+    return T_building_frame @ make_T(R, T_frame_tcp[:3, 3] + np.asarray(xyz_m))
+
+
+def _boxes(T_list: list[np.ndarray], block: BlockSize) -> OrientedBoxes:
+    T = np.asarray(T_list).reshape(-1, 4, 4)
+    half = np.array([block.length_m, block.depth_m, block.height_m]) / 2
+    return OrientedBoxes(T[:, :3, 3], T[:, :3, :3], np.tile(half, (len(T), 1)))
+
+
+def check_plan(
+    plan: Plan,
+    T_building_base: np.ndarray,
+    T_building_marker: dict[str, np.ndarray],
+    *,
+    building_frame: str = "building",
+    block: BlockSize = PAPER_BLOCK_SIZE,
+    arm: ArmModel = KR_ARM,
+    gripper: GripperModel = KR_GRIPPER,
+    tolerance_m: float = TOLERANCE_M,
+) -> PlanCheckReport:
+    """Walk the plan and report every step that cannot be executed (see the module doc)."""
+    frames = {building_frame: np.eye(4), **T_building_marker}
+    T_marker_centre = make_T(None, [0.0, 0.0, -block.height_m / 2])
+    waiting = {name: T @ T_marker_centre for name, T in T_building_marker.items()}
+    T_base_building = inv(T_building_base)
+    T_tcp_flange = inv(gripper.T_flange_tcp)
+    state = _State(q=arm.home_rad.copy())
+    failures: list[StepFailure] = []
+    steps = plan.steps
+
+    def fail(i: int, step: Instruction, reason: str, detail: str) -> None:
+        failures.append(StepFailure(i, step.line, emit_instruction(step), reason, detail))
+
+    for i, step in enumerate(steps):
+        if isinstance(step, Gripper):
+            _grip(step, state, waiting, lambda r, d, i=i, step=step: fail(i, step, r, d))
+            continue
+        xyz_m, abc = np.asarray(step.xyz_mm) / 1000.0, step.abc_deg
+        if isinstance(step, Goto):
+            if step.frame not in frames:
+                fail(i, step, "unknown_frame", f"no pose is known for frame '{step.frame}'")
+                state.T_building_tcp, state.frame = None, None
+                continue
+            target = frames[step.frame] @ T_from_xyzabc(xyz_m, abc)
+            state.frame = step.frame
+        else:
+            if state.T_building_tcp is None or state.frame is None:
+                fail(i, step, "no_pose", "Shift needs a known pose from an earlier Goto")
+                continue
+            target = _shifted(frames[state.frame], state.T_building_tcp, xyz_m, abc)
+        moves = _move_poses(state.T_building_tcp, target)
+        state.T_building_tcp = target
+        T_base_flange = T_base_building @ target @ T_tcp_flange
+        q = arm.ik(T_base_flange, state.q)
+        if q is None:
+            fail(i, step, "unreachable", _unreachable_detail(arm, T_base_flange))
+            continue
+        state.q = q
+        detail = _collision_detail(arm, gripper, q, moves, state, block, T_building_base, tolerance_m)
+        if detail:
+            fail(i, step, "collision", detail)
+    return PlanCheckReport(len(steps), failures, len(state.placed_T))
+
+
+def _grip(step: Gripper, state: _State, waiting: dict[str, np.ndarray], fail: Callable[[str, str], None]) -> None:
+    """Close on the staged block at the tcp, or release the carried block where it is."""
+    if not step.closed:
+        if state.carried is not None and state.T_building_tcp is not None:
+            name, T_tcp_block = state.carried
+            state.placed_names.append(name)
+            state.placed_T.append(state.T_building_tcp @ T_tcp_block)
+        state.carried = None
+        return
+    if state.carried is not None:
+        return
+    if state.T_building_tcp is None or not waiting:
+        fail("nothing_to_grasp", "the gripper closes with no staged block between its fingers")
+        return
+    tcp = state.T_building_tcp[:3, 3]
+    name = min(waiting, key=lambda n: float(np.linalg.norm(waiting[n][:3, 3] - tcp)))
+    distance = float(np.linalg.norm(waiting[name][:3, 3] - tcp))
+    if distance > GRASP_TOLERANCE_M:
+        fail("nothing_to_grasp", f"the nearest staged block centre ({name}) is {distance * 1000:.1f} mm from the tcp")
+        return
+    state.carried = (name, inv(state.T_building_tcp) @ waiting.pop(name))
+
+
+def _unreachable_detail(arm: ArmModel, T_base_flange: np.ndarray) -> str:
+    wrist = T_base_flange[:3, 3] - arm.dh[5, 2] * T_base_flange[:3, 2]
+    shoulder = arm.fk_frames(arm.home_rad)[1][:3, 3]
+    reach = arm.dh[1, 0] + float(np.hypot(arm.dh[2, 0], arm.dh[3, 2]))
+    horizontal = float(np.hypot(wrist[0], wrist[1])) - arm.dh[0, 0]
+    distance = float(np.hypot(horizontal, wrist[2] - shoulder[2]))
+    if distance > reach:
+        return f"out of reach: the wrist would be {distance:.3f} m from the shoulder, the arm reaches {reach:.3f} m"
+    return "no inverse-kinematics solution within the joint limits"
+
+
+def _move_poses(T_from: np.ndarray | None, T_to: np.ndarray) -> np.ndarray:
+    """(S, 4, 4) tcp poses along a straight move (position linear, rotation slerp), the end pose last."""
+    if T_from is None:
+        return T_to[None]
+    angle = rotation_angle_rad(T_from[:3, :3], T_to[:3, :3])
+    distance = float(np.linalg.norm(T_to[:3, 3] - T_from[:3, 3]))
+    n = max(1, math.ceil(distance / SWEEP_STEP_M), math.ceil(math.degrees(angle) / SWEEP_STEP_DEG))
+    fraction = np.arange(1, n + 1) / n
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    poses[:, :3, :3] = Slerp([0.0, 1.0], Rotation.from_matrix([T_from[:3, :3], T_to[:3, :3]]))(fraction).as_matrix()
+    poses[:, :3, 3] = T_from[:3, 3] + fraction[:, None] * (T_to[:3, 3] - T_from[:3, 3])
+    return poses
+
+
+def _swept_capsules(arm: ArmModel, gripper: GripperModel) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """Capsules rigid with the tcp, in its frame: the gripper's and the wrist's (wrist centre to flange)."""
+    T_tcp_flange = inv(gripper.T_flange_tcp)
+    flange = T_tcp_flange[:3, 3]
+    wrist_centre = apply(T_tcp_flange, np.array([0.0, 0.0, -arm.dh[5, 2]]))
+    return [*gripper.capsules_tcp(), (wrist_centre, flange, arm.link_radii_m[2])]
+
+
+def _into(part: str, other: str, clearance_m: float) -> str:
+    return f"{part} reaches into placed {other} (clearance {clearance_m * 1000:.1f} mm)"
+
+
+def _arm_hits(
+    arm: ArmModel, q: np.ndarray, placed: OrientedBoxes, names: list[str], T_building_base: np.ndarray, tol: float
+) -> list[str]:
+    """Upper arm and forearm (they need the axis values) against the placed blocks, at the step's pose."""
+    links = arm.forearm_capsules(q)[:2]
+    n_b = len(placed)
+    p0 = np.repeat(apply(T_building_base, np.array([c[0] for c in links])), n_b, axis=0)
+    p1 = np.repeat(apply(T_building_base, np.array([c[1] for c in links])), n_b, axis=0)
+    box = np.tile(np.arange(n_b), len(links))
+    clearance = capsule_box_clearance_m(p0, p1, np.repeat([c[2] for c in links], n_b), placed.take(box))
+    return [_into(_ARM_PARTS[k // n_b], names[box[k]], clearance[k]) for k in np.flatnonzero(clearance < -tol)]
+
+
+def _sweep_hits(
+    moves: np.ndarray,
+    swept: list[tuple[np.ndarray, np.ndarray, float]],
+    carried: tuple[str, np.ndarray] | None,
+    placed: OrientedBoxes,
+    names: list[str],
+    block: BlockSize,
+    tol: float,
+) -> tuple[int, list[str]]:
+    """The first pose along the move (index into ``moves``, ``len(moves)`` if none) where a capsule rigid
+    with the tcp or the carried block reaches into a placed block, and what does."""
+    half_diagonal = float(np.linalg.norm(placed.half_extents_m[0]))
+    reach = max(max(float(np.linalg.norm(end)) + c[2] for c in swept for end in c[:2]), half_diagonal)
+    margin = reach + half_diagonal  # a block farther than this from the tcp cannot be touched
+    path = moves[:, :3, 3]
+    inside = (placed.centres_m > path.min(axis=0) - margin) & (placed.centres_m < path.max(axis=0) + margin)
+    around = np.flatnonzero(np.all(inside, axis=1))
+    sample, k = np.nonzero(np.linalg.norm(path[:, None, :] - placed.centres_m[around][None], axis=2) < margin)
+    near = around[k]
+    if not len(sample):
+        return len(moves), []
+    n_c = len(swept)
+    R, t = moves[:, :3, :3], moves[:, :3, 3]
+    ends = [np.einsum("sij,cj->sci", R, np.array([c[e] for c in swept])) + t[:, None] for e in (0, 1)]
+    radius = np.array([c[2] for c in swept])
+    pair, cap = np.divmod(np.arange(len(sample) * n_c), n_c)
+    p0, p1 = ends[0][sample[pair], cap], ends[1][sample[pair], cap]
+    # Only capsule-block pairs whose bounding spheres meet are searched.
+    bound = segment_point_distance_m(p0, p1, placed.centres_m[near[pair]]) - half_diagonal - radius[cap]
+    close = np.flatnonzero(bound <= 0)
+    clearance = np.full(len(pair), np.inf)
+    clearance[close] = capsule_box_clearance_m(p0[close], p1[close], radius[cap[close]], placed.take(near[pair[close]]))
+    clearance = clearance.reshape(-1, n_c)
+    touching = clearance < -tol
+    depth = np.full(len(sample), -np.inf)
+    if carried is not None:
+        carried_T = moves[sample] @ carried[1]
+        meet = np.flatnonzero(np.linalg.norm(carried_T[:, :3, 3] - placed.centres_m[near], axis=1) < 2 * half_diagonal)
+        depth[meet] = overlap_depth_m(_boxes(list(carried_T[meet]), block), placed.take(near[meet]))
+    bad = touching.any(axis=1) | (depth > tol)
+    if not bad.any():
+        return len(moves), []
+    first = int(sample[bad].min())
+    hits = []
+    for j in np.flatnonzero(bad & (sample == first)):
+        other = names[near[j]]
+        hits += [_into(_SWEPT_PARTS[c], other, clearance[j, c]) for c in np.flatnonzero(touching[j])]
+        if carried is not None and depth[j] > tol:
+            hits.append(f"carried {carried[0]} overlaps placed {other} by {depth[j] * 1000:.1f} mm")
+    return first, hits
+
+
+def _collision_detail(
+    arm: ArmModel,
+    gripper: GripperModel,
+    q: np.ndarray,
+    moves: np.ndarray,
+    state: _State,
+    block: BlockSize,
+    T_building_base: np.ndarray,
+    tol: float,
+) -> str:
+    """What reaches into a placed block ("" when nothing): the upper arm and forearm at the step's pose,
+    the capsules rigid with the tcp and the carried block anywhere along the move (``moves``: tcp poses,
+    the step's pose last)."""
+    if not state.placed_T:
+        return ""
+    placed = _boxes(state.placed_T, block)
+    hits = _arm_hits(arm, q, placed, state.placed_names, T_building_base, tol)
+    swept = _swept_capsules(arm, gripper)
+    first, sweep_hits = _sweep_hits(moves, swept, state.carried, placed, state.placed_names, block, tol)
+    if first < len(moves) - 1:
+        sweep_hits = [f"{hit} on the way, {100 * (first + 1) / len(moves):.0f} % into the move" for hit in sweep_hits]
+    return "; ".join(hits + sweep_hits)

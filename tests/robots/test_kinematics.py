@@ -1,0 +1,106 @@
+"""The KR 120 arm model: DH forward kinematics against the ROS-Industrial URDF chain, IK round trips."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from app.geometry.transforms import T_from_xyzabc, make_T
+from app.robots.kinematics import KR_ARM, KR_GRIPPER
+
+
+def urdf_fk(q: np.ndarray) -> np.ndarray:
+    """The kr120r2500pro URDF joint chain (origins and axes as published), ending in ROS ``tool0``."""
+    joints = [  # (origin xyz, axis)
+        ([0, 0, 0.675], [0, 0, -1]),
+        ([0.35, 0, 0], [0, 1, 0]),
+        ([1.15, 0, 0], [0, 1, 0]),
+        ([1.0, 0, -0.041], [-1, 0, 0]),
+        ([0, 0, 0], [0, 1, 0]),
+        ([0, 0, 0], [-1, 0, 0]),
+    ]
+    T = np.eye(4)
+    for (xyz, axis), qi in zip(joints, q, strict=True):
+        T = T @ make_T(None, xyz) @ make_T(Rotation.from_rotvec(np.array(axis, float) * qi).as_matrix())
+    T = T @ make_T(None, [0.215, 0, 0])  # link_6 -> flange
+    return T @ make_T(Rotation.from_euler("y", 90, degrees=True).as_matrix())  # flange -> tool0
+
+
+def random_q(rng: np.random.Generator) -> np.ndarray:
+    lo, hi = KR_ARM.joint_limits_rad[:, 0], KR_ARM.joint_limits_rad[:, 1]
+    return rng.uniform(lo, hi)
+
+
+def test_fk_matches_urdf_chain_at_random_axis_values():
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        q = random_q(rng)
+        np.testing.assert_allclose(KR_ARM.fk(q), urdf_fk(q), atol=1e-12)
+
+
+def test_home_pose_puts_flange_forward_of_the_wrist():
+    # A2 = -90, A3 = 90: upper arm up, forearm horizontal forward 41 mm below the elbow; flange
+    # 0.35 + 1.0 + 0.215 m ahead.
+    T = KR_ARM.fk(KR_ARM.home_rad)
+    np.testing.assert_allclose(T[:3, 3], [0.35 + 1.0 + 0.215, 0, 0.675 + 1.15 - 0.041], atol=1e-12)
+    np.testing.assert_allclose(T[:3, 2], [1, 0, 0], atol=1e-12)
+
+
+def test_ik_round_trips_random_reachable_poses_within_limits():
+    rng = np.random.default_rng(7)
+    solved = 0
+    for _ in range(200):
+        q = random_q(rng)
+        T = KR_ARM.fk(q)
+        q_ik = KR_ARM.ik(T, q_seed_rad=q)
+        assert q_ik is not None
+        assert KR_ARM.within_limits(q_ik)
+        T_ik = KR_ARM.fk(q_ik)
+        assert np.linalg.norm(T_ik[:3, 3] - T[:3, 3]) < 1e-6
+        assert np.allclose(T_ik[:3, :3], T[:3, :3], atol=1e-9)
+        solved += 1
+    assert solved == 200
+
+
+def test_ik_returns_the_seed_configuration_when_seeded_with_it():
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        q = random_q(rng)
+        if abs(math.sin(q[4])) < 0.05:  # near the wrist singularity A4 and A6 are not unique
+            continue
+        np.testing.assert_allclose(KR_ARM.ik(KR_ARM.fk(q), q_seed_rad=q), q, atol=1e-7)
+
+
+def test_ik_of_unreachable_pose_is_none():
+    assert KR_ARM.ik(T_from_xyzabc([4.0, 0.0, 0.5], [0, 0, 0])) is None  # beyond the 2.5 m reach
+
+
+def test_gripper_points_down_for_a_level_tcp_and_capsules_follow_the_flange():
+    # tcp z up (A = B = C = 0) means flange z down.
+    T_base_tcp = T_from_xyzabc([1.8, 0.2, 0.01], [30, 0, 0])
+    T_base_flange = T_base_tcp @ np.linalg.inv(KR_GRIPPER.T_flange_tcp)
+    np.testing.assert_allclose(T_base_flange[:3, 2], [0, 0, -1], atol=1e-12)
+    np.testing.assert_allclose(T_base_flange[2, 3], 0.01 + KR_GRIPPER.tool_length_m, atol=1e-12)
+    q = KR_ARM.ik(T_base_flange)
+    assert q is not None
+    body = KR_GRIPPER.capsules(KR_ARM.fk(q))[0]
+    np.testing.assert_allclose(body[1], KR_ARM.fk(q)[:3, 3], atol=1e-9)  # body ends at the flange
+    arm = KR_ARM.forearm_capsules(q)
+    np.testing.assert_allclose(arm[-1][1], KR_ARM.fk(q)[:3, 3], atol=1e-12)
+
+
+def test_poses_reached_only_beyond_the_joint_limits_are_refused():
+    rng = np.random.default_rng(2)
+    refused = 0
+    for _ in range(100):
+        q = random_q(rng)
+        q[1] = np.radians(rng.uniform(40, 120))  # A2 past its +35 deg limit: the upper arm leans back
+        q_ik = KR_ARM.ik(KR_ARM.fk(q))
+        if q_ik is None:
+            refused += 1
+        else:  # another configuration within the limits reaches the same pose
+            assert KR_ARM.within_limits(q_ik)
+            np.testing.assert_allclose(KR_ARM.fk(q_ik), KR_ARM.fk(q), atol=1e-9)
+    assert refused > 10
