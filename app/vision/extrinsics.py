@@ -1,0 +1,179 @@
+"""Extrinsic calibration and its validation, as the first paper does them (sections 3.2.2 and 3.2.3).
+
+Extrinsics (eq. 1): the robot pinpoints >= 4 non-collinear points of the marker, so rigid registration of
+``X_base`` to ``X_marker`` gives ``T_marker_base``; the marker's homography with ``K`` gives
+``T_camera_marker``, refined on the reprojection error of its corners; ``T_base_camera =
+inv(T_camera_marker @ T_marker_base)``. Validation (eq. 2) is the RMS distance between pinpointed points
+and the same points seen by the camera and mapped to the base.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+from app.core.problems import InputError, InputProblem
+from app.geometry.registration import register_points
+from app.geometry.transforms import apply, inv, is_rigid, make_T
+from app.vision.bundles import TagBundle
+from app.vision.camera import Camera
+from app.vision.poses import refine_pose
+from app.vision.tags import TagDetector
+
+
+@dataclass(frozen=True)
+class MarkerView:
+    """The marker's pose in one image from its visible corners, and the reprojection RMS (pixels)."""
+
+    T_camera_marker: np.ndarray
+    reprojection_rms_px: float
+    corner_count: int
+
+
+def homography_pose(object_points: np.ndarray, ideal_points: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """``T_camera_marker`` of a planar marker (object points at z = 0) from its homography with ``K``:
+    ``H ~ K [r1 r2 t]``, the rotation made orthonormal by polar decomposition (SVD)."""
+    H, _ = cv2.findHomography(object_points[:, :2], ideal_points, 0)
+    if H is None:
+        raise InputError.at("Cannot calibrate", "the marker's homography is degenerate")
+    B = np.linalg.solve(K, H)
+    scale = 2.0 / (np.linalg.norm(B[:, 0]) + np.linalg.norm(B[:, 1]))
+    if B[2, 2] < 0:  # the marker is in front of the camera
+        scale = -scale
+    r1, r2, t = scale * B[:, 0], scale * B[:, 1], scale * B[:, 2]
+    U, _, Vt = np.linalg.svd(np.column_stack((r1, r2, np.cross(r1, r2))))
+    R = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    return make_T(R, t)
+
+
+def observe_marker(gray: np.ndarray, camera: Camera, marker: TagBundle, detector: TagDetector) -> MarkerView:
+    """The marker's pose: homography with ``K``, then refined on the reprojection error of all its
+    visible corners (the paper's eq. 1).
+
+    Calibration is offline and wants every tenth of a millimetre, so the whole image is undistorted
+    before detection: the detector fits straight lines to tag edges, and a distorted lens bends them
+    (on a 276 mm tag at 2 m with k1 = -0.2 that moves the marker by ~1 mm in depth).
+    """
+    if not marker.is_planar:
+        raise InputError.at("Cannot calibrate", f"marker {marker.name!r} is not planar", "marker")
+    ideal_image = cv2.undistort(gray, camera.K, camera.dist) if camera.has_distortion else gray
+    found = [d for d in detector.detect(ideal_image) if d.id in marker.by_id]
+    if not found:
+        raise InputError.at("Cannot calibrate", f"marker {marker.name!r} is not seen in the image", "image")
+    object_points = np.concatenate([marker.by_id[d.id].corners_bundle() for d in found])
+    ideal_points = np.concatenate([d.corners_px for d in found])
+    # Express the marker's points in its own plane (z = 0) for the homography, whatever its frame.
+    T_marker_plane = _plane_frame(object_points)
+    in_plane = apply(inv(T_marker_plane), object_points)
+    T_camera_plane = homography_pose(in_plane, ideal_points, camera.K)
+    T_camera_plane = refine_pose(in_plane, ideal_points, camera.K, T_camera_plane)
+    T_camera_marker = T_camera_plane @ inv(T_marker_plane)
+    residual = camera.ideal().project(apply(T_camera_marker, object_points)) - ideal_points
+    rms = float(np.sqrt(np.mean(np.sum(residual**2, axis=1))))
+    return MarkerView(T_camera_marker, rms, len(object_points))
+
+
+def _plane_frame(points: np.ndarray) -> np.ndarray:
+    """A frame whose x-y plane is the plane of ``points`` (which must be coplanar), origin at their centroid."""
+    centre = points.mean(axis=0)
+    U = np.linalg.svd((points - centre).T)[0]
+    R = U if np.linalg.det(U) > 0 else U @ np.diag([1.0, 1.0, -1.0])
+    return make_T(R, centre)
+
+
+@dataclass(frozen=True)
+class ExtrinsicCalibration:
+    """``T_base_camera`` and how well it fits: the marker's corners' reprojection RMS (pixels) and the
+    registration RMS of the pinpointed points (millimetres)."""
+
+    T_base_camera: np.ndarray
+    T_camera_marker: np.ndarray
+    T_marker_base: np.ndarray
+    reprojection_rms_px: float
+    registration_rms_mm: float
+
+    def to_json(self) -> dict:
+        return {
+            "T_base_camera": self.T_base_camera.tolist(),
+            "reprojection_rms_px": self.reprojection_rms_px,
+            "registration_rms_mm": self.registration_rms_mm,
+        }
+
+
+def calibrate_extrinsics(
+    gray: np.ndarray,
+    camera: Camera,
+    marker: TagBundle,
+    X_base: np.ndarray,
+    X_marker: np.ndarray,
+    detector: TagDetector | None = None,
+) -> ExtrinsicCalibration:
+    """``T_base_camera`` from pinpointed points (``X_base`` <-> ``X_marker``, N x 3 metres) and one image
+    of the marker."""
+    registration = register_points(X_base, X_marker)
+    view = observe_marker(gray, camera, marker, detector or TagDetector())
+    T_marker_base = registration.T_to_from
+    return ExtrinsicCalibration(
+        inv(view.T_camera_marker @ T_marker_base),
+        view.T_camera_marker,
+        T_marker_base,
+        view.reprojection_rms_px,
+        registration.rms_m * 1e3,
+    )
+
+
+def validation_residual_mm(
+    gray: np.ndarray,
+    camera: Camera,
+    T_base_camera: np.ndarray,
+    marker: TagBundle,
+    X_base: np.ndarray,
+    X_marker: np.ndarray,
+    detector: TagDetector | None = None,
+) -> float:
+    """The paper's eq. 2 at a new marker pose: RMS (mm) of ``X_base - T_base_camera @ X_camera``, where
+    ``X_camera`` are the marker points ``X_marker`` as the camera sees them."""
+    X_base = np.asarray(X_base, dtype=float)
+    X_marker = np.asarray(X_marker, dtype=float)
+    if X_base.ndim != 2 or X_base.shape[1:] != (3,) or X_base.shape != X_marker.shape or not len(X_base):
+        raise InputError.at("Invalid point pairs", "expected N x 3 X_base_m and X_marker_m pairs", "points")
+    view = observe_marker(gray, camera, marker, detector or TagDetector())
+    X_camera = apply(view.T_camera_marker, X_marker)
+    residual = X_base - apply(T_base_camera, X_camera)
+    return float(np.sqrt(np.mean(np.sum(residual**2, axis=1))) * 1e3)
+
+
+def parse_point_pairs(source: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``(X_base, X_marker)`` (N x 3, metres) from ``{"points": [{"X_base_m", "X_marker_m"}]}``."""
+    points = source.get("points") if isinstance(source, dict) else None
+    if not isinstance(points, list):
+        raise InputError.at("Invalid points", 'expected {"points": [{"X_base_m", "X_marker_m"}]}', "points")
+    problems: list[InputProblem] = []
+    pairs: dict[str, list[np.ndarray]] = {"X_base_m": [], "X_marker_m": []}
+    for i, point in enumerate(points):
+        for name, column in pairs.items():
+            try:
+                value = np.asarray(point.get(name) if isinstance(point, dict) else None, dtype=float)
+            except (TypeError, ValueError):
+                value = np.zeros(0)
+            if value.shape != (3,) or not np.all(np.isfinite(value)):
+                problems.append(InputProblem("must be [x, y, z] in metres", ("points", i, name)))
+            else:
+                column.append(value)
+    if problems:
+        raise InputError("Invalid points", problems)
+    return np.array(pairs["X_base_m"]).reshape(-1, 3), np.array(pairs["X_marker_m"]).reshape(-1, 3)
+
+
+def parse_extrinsics(source: Any) -> np.ndarray:
+    """``T_base_camera`` from ``{"T_base_camera": 4x4}``."""
+    try:
+        T = np.asarray(source.get("T_base_camera") if isinstance(source, dict) else None, dtype=float)
+    except (TypeError, ValueError):
+        T = np.zeros(0)
+    if not is_rigid(T, tol=1e-5):
+        raise InputError.at("Invalid extrinsics", "must be a 4x4 rigid transform", "T_base_camera")
+    return T

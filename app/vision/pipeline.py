@@ -1,0 +1,128 @@
+"""The per-frame pose estimator: image in, every tag's and every known bundle's pose out.
+
+This is what the pose worker calls on each frame; it is the detector plus a little arithmetic (corner
+undistortion, IPPE, LM), so it costs only a few percent more than detection alone.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+
+from app.core.problems import InputError
+from app.vision.bundles import TagBundle
+from app.vision.camera import Camera
+from app.vision.poses import BundlePose, TagPose, estimate_bundle_pose, estimate_tag_poses, ideal_corners
+from app.vision.tags import Backend, TagDetection, TagDetector
+
+
+@dataclass(frozen=True)
+class FramePoses:
+    """What one frame shows: detections, per-tag poses, bundle poses, and the time it took (ms)."""
+
+    detections: list[TagDetection]
+    tags: list[TagPose]
+    bundles: list[BundlePose]
+    elapsed_ms: float = 0.0
+    image_size: tuple[int, int] = field(default=(0, 0))  # (width, height) in pixels
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON form of ``insitu tags detect`` (transforms 4x4 in metres)."""
+        return {
+            "tags": [
+                {
+                    "id": t.id,
+                    "T_camera_tag": t.T_camera_tag.tolist(),
+                    "reprojection_rms_px": t.reprojection_rms_px,
+                    "ambiguous": t.ambiguous,
+                }
+                for t in self.tags
+            ],
+            "bundles": [
+                {
+                    "name": b.name,
+                    "T_camera_bundle": b.T_camera_bundle.tolist(),
+                    "reprojection_rms_px": b.reprojection_rms_px,
+                    "tag_ids": list(b.tag_ids),
+                    "ambiguous": b.ambiguous,
+                }
+                for b in self.bundles
+            ],
+            "elapsed_ms": self.elapsed_ms,
+        }
+
+
+def decode_gray(image: bytes | np.ndarray) -> np.ndarray:
+    """An 8-bit grayscale array from JPEG/PNG bytes, a gray array or a BGR array."""
+    if isinstance(image, bytes | bytearray | memoryview):
+        gray = cv2.imdecode(np.frombuffer(image, np.uint8), cv2.IMREAD_GRAYSCALE)
+        if gray is None:
+            raise InputError.at("Invalid image", "not a JPEG or PNG image", "image")
+        return gray
+    image = np.asarray(image)
+    if image.dtype != np.uint8 or image.ndim not in (2, 3):
+        raise InputError.at("Invalid image", "expected an 8-bit gray or BGR image", "image")
+    return image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+
+
+class FramePoseEstimator:
+    """Tag and bundle poses per frame for one camera. A tag's size (black-square edge, metres) is its
+    bundle's, else its entry in ``tag_sizes_m``, else ``tag_size_m``. By default the corner points are
+    undistorted; ``undistort_image`` undistorts the whole frame first (more accurate, slower; detections'
+    corners are then in ideal pixels). One instance per thread."""
+
+    def __init__(
+        self,
+        camera: Camera,
+        tag_size_m: float,
+        bundles: Sequence[TagBundle] = (),
+        backend: Backend = "apriltag",
+        decimate: float = 2.0,
+        threads: int = 1,
+        tag_sizes_m: Mapping[int, float] | None = None,
+        undistort_image: bool = False,
+    ) -> None:
+        if not tag_size_m > 0:
+            raise InputError.at("Invalid tag size", "must be a positive length in metres", "tag_size_m")
+        self.camera = camera
+        self.tag_size_m = float(tag_size_m)
+        self.bundles = list(bundles)
+        self.detector = TagDetector(backend, decimate=decimate, threads=threads)
+        self._sizes_m = {**(tag_sizes_m or {}), **{t.id: t.size_m for b in self.bundles for t in b.tags}}
+        # Optionally detect in the undistorted image: a distorted lens bends tag edges, which the detector
+        # fits as straight lines (biasing corners by ~0.1-0.3 px towards the image corners); one remap
+        # with a precomputed map costs a few milliseconds per frame.
+        self._undistort_map = None
+        if undistort_image and camera.has_distortion:
+            size = (camera.width, camera.height)
+            self._undistort_map = cv2.initUndistortRectifyMap(camera.K, camera.dist, None, camera.K, size, cv2.CV_16SC2)
+        self._pose_camera = camera.ideal() if self._undistort_map is not None else camera
+
+    def process(self, image: bytes | np.ndarray) -> FramePoses:
+        """Detect, then estimate every tag's pose and every bundle seen in ``image``."""
+        start = time.perf_counter()
+        gray = decode_gray(image)
+        if gray.shape != (self.camera.height, self.camera.width):
+            raise InputError.at(
+                "Invalid image",
+                f"image is {gray.shape[1]}x{gray.shape[0]}, camera is {self.camera.width}x{self.camera.height}",
+                "image",
+            )
+        if self._undistort_map is not None:
+            gray = cv2.remap(gray, *self._undistort_map, cv2.INTER_LINEAR)
+        camera = self._pose_camera
+        detections = self.detector.detect(gray)
+        corners = ideal_corners(detections, camera)
+        tags = estimate_tag_poses(detections, camera, self.tag_size_m, self._sizes_m, corners)
+        bundles = [
+            pose
+            for bundle in self.bundles
+            if (pose := estimate_bundle_pose(detections, camera, bundle, tags, corners)) is not None
+        ]
+        elapsed_ms = (time.perf_counter() - start) * 1e3
+        return FramePoses(detections, tags, bundles, elapsed_ms, (gray.shape[1], gray.shape[0]))

@@ -1,0 +1,135 @@
+"""Routes for cameras: create, list and read them with their intrinsics and extrinsics; calibrate them.
+
+Intrinsic calibration takes the rig images as a multipart upload and runs as a job (progress at
+``/api/v1/jobs/{id}``); its result replaces the camera's K and distortion. Extrinsic calibration (one
+image of the marker and the pinpointed points) is quick and answers at once with the updated camera.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import json
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, File, Form, Path, UploadFile
+from sqlalchemy import select
+
+from app.core.auth import READ, WRITE
+from app.core.database import SessionDep
+from app.core.errors import Problem
+from app.core.problems import InputError
+from app.jobs.schemas import JobOut
+from app.jobs.service import enqueue
+from app.robots.models import Robot
+from app.vision.bundles import BUNDLE_DIR, TagBundle
+from app.vision.calibration import MIN_IMAGES
+from app.vision.camera import Camera
+from app.vision.extrinsics import calibrate_extrinsics, parse_point_pairs
+from app.vision.jobs import CALIBRATE_INTRINSICS
+from app.vision.models import CameraRecord
+from app.vision.pipeline import decode_gray
+from app.vision.schemas import ROW_ID_MAX, CameraCreate, CameraOut
+
+router = APIRouter(prefix="/api/v1/cameras", tags=["cameras"])
+UPLOAD = {"x-body-limit": "image"}
+CameraId = Annotated[int, Path(ge=1, le=ROW_ID_MAX)]
+
+
+async def get_camera(session: SessionDep, camera_id: int) -> CameraRecord:
+    camera = await session.get(CameraRecord, camera_id)
+    if camera is None:
+        raise Problem(404, "Not Found", f"no camera {camera_id}")
+    return camera
+
+
+def _json_field(text: str, name: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError.at("Invalid form field", f"not JSON: {exc.msg}", name) from exc
+
+
+@router.post("", status_code=201, response_model=CameraOut, dependencies=[Depends(WRITE)])
+async def create_camera(body: CameraCreate, session: SessionDep) -> CameraRecord:
+    if await session.scalar(select(CameraRecord.id).where(CameraRecord.name == body.name)) is not None:
+        raise Problem(409, "Conflict", f"a camera named {body.name!r} exists")
+    if body.robot_id is not None and await session.get(Robot, body.robot_id) is None:
+        raise InputError.at("Invalid camera", f"no robot {body.robot_id}", "robot_id")
+    camera = CameraRecord(**body.model_dump(), intrinsics_report={}, extrinsics_report={})
+    session.add(camera)
+    await session.commit()
+    return camera
+
+
+@router.get("", response_model=list[CameraOut], dependencies=[Depends(READ)])
+async def list_cameras(session: SessionDep) -> list[CameraRecord]:
+    return list(await session.scalars(select(CameraRecord).order_by(CameraRecord.id)))
+
+
+@router.get("/{camera_id}", response_model=CameraOut, dependencies=[Depends(READ)])
+async def read_camera(camera_id: CameraId, session: SessionDep) -> CameraRecord:
+    return await get_camera(session, camera_id)
+
+
+@router.post(
+    "/{camera_id}/calibrations/intrinsics",
+    status_code=202,
+    response_model=JobOut,
+    dependencies=[Depends(WRITE)],
+    openapi_extra=UPLOAD,
+)
+async def start_intrinsic_calibration(
+    camera_id: CameraId,
+    session: SessionDep,
+    images: Annotated[list[UploadFile], File(description=f"at least {MIN_IMAGES} JPEG/PNG images of the rig")],
+    method: Annotated[str, Form(pattern="^(rig|planar)$")] = "rig",
+    rig: Annotated[str | None, Form(description="rig (or board) bundle JSON; default: the paper's rig")] = None,
+) -> Any:
+    """Queue the calibration of ``camera_id`` from the uploaded images; follow it with the jobs API."""
+    await get_camera(session, camera_id)
+    bundle = TagBundle.from_json(_json_field(rig, "rig") if rig else (BUNDLE_DIR / "calibration-rig.json").read_text())
+    if len(images) < MIN_IMAGES:
+        raise InputError.at("Cannot calibrate", f"at least {MIN_IMAGES} images are needed", "images")
+    uploaded = [{"name": f.filename or f"image{i}", "data": await f.read()} for i, f in enumerate(images)]
+    for image in uploaded:
+        decode_gray(image["data"])  # a bad upload fails here, not in the job
+    params = {
+        "camera_id": camera_id,
+        "method": method,
+        "rig": bundle.to_json(),
+        "images": [{"name": u["name"], "data_base64": base64.b64encode(u["data"]).decode()} for u in uploaded],
+    }
+    job = await enqueue(session, CALIBRATE_INTRINSICS, params)
+    await session.commit()
+    return job
+
+
+@router.post(
+    "/{camera_id}/calibrations/extrinsics",
+    response_model=CameraOut,
+    dependencies=[Depends(WRITE)],
+    openapi_extra=UPLOAD,
+)
+async def calibrate_camera_extrinsics(
+    camera_id: CameraId,
+    session: SessionDep,
+    image: Annotated[UploadFile, File(description="JPEG/PNG image of the marker")],
+    marker: Annotated[str, Form(description="marker bundle JSON")],
+    points: Annotated[str, Form(description='{"points": [{"X_base_m", "X_marker_m"}]}')],
+) -> CameraRecord:
+    """``T_base_camera`` from the marker image and the points the robot pinpointed (paper 3.2.2)."""
+    record = await get_camera(session, camera_id)
+    bundle = TagBundle.from_json(_json_field(marker, "marker"))
+    X_base, X_marker = parse_point_pairs(_json_field(points, "points"))
+    gray = decode_gray(await image.read())
+    camera = Camera(record.K, record.dist, record.width, record.height)
+    result = await asyncio.to_thread(calibrate_extrinsics, gray, camera, bundle, X_base, X_marker)
+    record.T_base_camera = result.T_base_camera.tolist()
+    record.extrinsics_report = {
+        "reprojection_rms_px": result.reprojection_rms_px,
+        "registration_rms_mm": result.registration_rms_mm,
+        "marker": bundle.name,
+    }
+    await session.commit()
+    return record

@@ -1,0 +1,161 @@
+"""Calibration as the first paper does it, on synthetic correspondences and on rendered images with a
+known camera: DLT, bundle adjustment on a 3D rig, planar cv2 for comparison, extrinsics, validation, and
+the degenerate inputs that must be refused (``app.vision.calibration``, ``app.vision.extrinsics``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from app.core.problems import InputError
+from app.geometry.transforms import T_from_xyzabc, apply, inv, make_T
+from app.vision.bundles import calibration_rig, tag_grid
+from app.vision.calibration import Correspondences, calibrate_planar, calibrate_rig, dlt, find_correspondences
+from app.vision.camera import Camera
+from app.vision.extrinsics import calibrate_extrinsics, validation_residual_mm
+from app.vision.tags import TagDetector
+from sim.fiducials import bundle_quads
+from sim.render import Renderer, Scene
+from tests.vision.conftest import IMAGING, FloorMarker
+
+RIG = calibration_rig()
+RIG_CORNERS = np.vstack([t.corners_bundle() for t in RIG.tags])
+# Views of the rig (T_camera_rig as xyz metres, abc degrees): all of it in view, from several sides.
+RIG_VIEWS = [
+    ((0.0, 0.0, 0.75), (0, 0, 0)),
+    ((0.1, 0.05, 0.8), (10, 15, 5)),
+    ((-0.1, -0.05, 0.8), (-10, -15, -5)),
+    ((0.05, -0.08, 0.7), (20, 5, -10)),
+    ((-0.05, 0.08, 0.9), (-15, 20, 8)),
+    ((0.0, 0.1, 0.65), (5, -20, 12)),
+    ((0.12, 0.0, 0.85), (-5, 25, -3)),
+    ((-0.12, 0.0, 0.8), (8, -25, 3)),
+]
+
+
+def _assert_recovers(found: Camera, truth: Camera) -> None:
+    """The issue's tolerance: focal lengths within 0.5 %, principal point within 2 px."""
+    assert abs(found.fx / truth.fx - 1) < 0.005 and abs(found.fy / truth.fy - 1) < 0.005
+    assert np.hypot(found.cx - truth.cx, found.cy - truth.cy) < 2.0
+
+
+def test_dlt_recovers_K_and_pose_exactly(camera: Camera) -> None:
+    T_camera_rig = T_from_xyzabc((0.02, 0.01, 0.9), (5, 10, 3))
+    K, T = dlt(RIG_CORNERS, camera.ideal().project(apply(T_camera_rig, RIG_CORNERS)))
+    np.testing.assert_allclose(K, camera.K, atol=1e-6)
+    np.testing.assert_allclose(T, T_camera_rig, atol=1e-9)
+
+
+def test_bundle_adjustment_at_0_2_px_corner_noise(camera: Camera) -> None:
+    rng = np.random.default_rng(0)
+    views = [
+        Correspondences(
+            RIG_CORNERS,
+            camera.project(apply(T_from_xyzabc(xyz, abc), RIG_CORNERS)) + rng.normal(0, 0.2, (len(RIG_CORNERS), 2)),
+            tuple(t.id for t in RIG.tags),
+            f"view{i}",
+        )
+        for i, (xyz, abc) in enumerate(RIG_VIEWS)
+    ]
+    result = calibrate_rig(views, camera.width, camera.height)
+    _assert_recovers(result.camera, camera)
+    assert result.rms_px < 0.3
+    assert result.images_used == [f"view{i}" for i in range(8)]
+    assert 0 < result.std["fx"] < 2.0 and 0 < result.std["k1"] < 0.01
+    np.testing.assert_allclose(result.T_camera_bundle[3][:3, 3], RIG_VIEWS[3][0], atol=2e-3)
+
+
+@pytest.fixture(scope="module")
+def rig_images(renderer: Renderer) -> list[np.ndarray]:
+    scene = Scene(bundle_quads(RIG, np.eye(4)), 90)
+    return [renderer.render(scene, T_from_xyzabc(xyz, abc), IMAGING, seed=i) for i, (xyz, abc) in enumerate(RIG_VIEWS)]
+
+
+def test_rig_calibration_from_rendered_images(camera: Camera, rig_images: list[np.ndarray]) -> None:
+    detector = TagDetector()
+    views = [find_correspondences(image, RIG, detector, f"rig{i}.png") for i, image in enumerate(rig_images)]
+    progress: list[float] = []
+    result = calibrate_rig(views, camera.width, camera.height, progress.append)
+    _assert_recovers(result.camera, camera)
+    assert result.rms_px < 0.3
+    assert progress == sorted(progress) and progress[-1] == pytest.approx(0.9)
+    np.testing.assert_allclose(result.camera.dist[:2], camera.dist[:2], atol=0.01)
+
+
+def test_planar_calibration_with_opencv_for_comparison(camera: Camera, renderer: Renderer) -> None:
+    board = tag_grid("board", 5, 7, 0.05, 0.07, first_id=300)
+    scene = Scene(bundle_quads(board, np.eye(4), board_margin_m=0.01), 90)
+    poses = [
+        ((0, 0, 0.7), (0, 0, 0)),
+        ((0.05, 0, 0.75), (0, 30, 0)),
+        ((-0.05, 0, 0.75), (0, -30, 0)),
+        ((0, 0.04, 0.75), (0, 0, 30)),
+        ((0, -0.04, 0.75), (0, 0, -30)),
+        ((0.03, 0.03, 0.8), (20, 20, 20)),
+    ]
+    detector = TagDetector()
+    views = [
+        find_correspondences(renderer.render(scene, T_from_xyzabc(xyz, abc), IMAGING, seed=i), board, detector)
+        for i, (xyz, abc) in enumerate(poses)
+    ]
+    result = calibrate_planar(views, camera.width, camera.height)
+    _assert_recovers(result.camera, camera)
+    assert result.rms_px < 0.3 and result.std["fx"] > 0
+
+
+def test_too_few_images_and_coplanar_rigs_are_refused(camera: Camera, rig_images: list[np.ndarray]) -> None:
+    detector = TagDetector()
+    views = [find_correspondences(image, RIG, detector) for image in rig_images[:2]]
+    with pytest.raises(InputError, match="at least 3"):
+        calibrate_rig(views, camera.width, camera.height)
+    blank = np.full((camera.height, camera.width), 90, np.uint8)
+    assert find_correspondences(blank, RIG, detector) is None
+    with pytest.raises(InputError, match="at least 3"):
+        calibrate_rig([*views, None], camera.width, camera.height)
+    flat = RIG_CORNERS[:36]  # the left plane only
+    uv = camera.ideal().project(apply(T_from_xyzabc((0, 0, 0.8), (0, 0, 0)), flat))
+    with pytest.raises(InputError, match="coplanar"):
+        dlt(flat, uv)
+    with pytest.raises(InputError, match="3D rig"):
+        calibrate_rig([Correspondences(flat, uv, ())] * 3, camera.width, camera.height)
+
+
+def test_extrinsics_and_validation_under_a_millimetre(camera: Camera, floor_marker: FloorMarker) -> None:
+    marker, corners, T_base_camera = floor_marker.marker, floor_marker.corners, floor_marker.T_base_camera
+    T_base_marker = floor_marker.on_floor(1.5, -0.2)
+    T_base_marker_new = floor_marker.on_floor(1.4, 0.0, 0.05) @ T_from_xyzabc((0, 0, 0), (25, 8, -5))
+    X_base = floor_marker.pinpointed(T_base_marker, 2e-4, seed=1)
+    result = calibrate_extrinsics(floor_marker.image(T_base_marker), camera, marker, X_base, corners)
+    assert result.reprojection_rms_px < 0.2
+    assert 0.1 < result.registration_rms_mm < 0.6  # the pinpoint noise, 0.2 mm per axis
+    # The calibrated T_base_camera maps what the camera sees in its workspace to within 1 mm.
+    seen = apply(inv(T_base_camera) @ T_base_marker_new, corners)
+    error_mm = np.linalg.norm(apply(result.T_base_camera, seen) - apply(T_base_camera, seen), axis=1) * 1e3
+    assert np.sqrt(np.mean(error_mm**2)) < 1.0
+    assert np.linalg.norm(result.T_base_camera[:3, 3] - T_base_camera[:3, 3]) < 5e-3
+    # Validation at a new marker pose (paper eq. 2).
+    new_image = floor_marker.image(T_base_marker_new, seed=2)
+    X_base_new = floor_marker.pinpointed(T_base_marker_new, 2e-4, seed=3)
+    assert validation_residual_mm(new_image, camera, result.T_base_camera, marker, X_base_new, corners) < 1.0
+    # A wrong extrinsic calibration shows: 5 mm off gives a residual of about 5 mm.
+    shifted = make_T(t=(0.005, 0, 0)) @ result.T_base_camera
+    assert 4.0 < validation_residual_mm(new_image, camera, shifted, marker, X_base_new, corners) < 6.0
+
+
+def test_extrinsics_refuses_degenerate_input(camera: Camera, floor_marker: FloorMarker) -> None:
+    marker, corners = floor_marker.marker, floor_marker.corners
+    T_base_marker = floor_marker.on_floor(1.5, -0.2)
+    image = floor_marker.image(T_base_marker)
+    X_base = floor_marker.pinpointed(T_base_marker, 2e-4, seed=1)
+    with pytest.raises(InputError, match="at least 4"):
+        calibrate_extrinsics(image, camera, marker, X_base[:3], corners[:3])
+    line = np.outer(np.linspace(0, 0.5, 5), [1.0, 0.0, 0.0])
+    with pytest.raises(InputError, match="collinear"):
+        calibrate_extrinsics(image, camera, marker, apply(T_base_marker, line), line)
+    blank = np.full((camera.height, camera.width), 90, np.uint8)
+    with pytest.raises(InputError, match="not seen"):
+        calibrate_extrinsics(blank, camera, marker, X_base, corners)
+    with pytest.raises(InputError, match="not planar"):
+        calibrate_extrinsics(image, camera, RIG, X_base, corners)
+    with pytest.raises(InputError, match="not seen"):
+        validation_residual_mm(blank, camera, floor_marker.T_base_camera, marker, X_base, corners)
