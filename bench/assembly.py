@@ -1,0 +1,104 @@
+"""Benchmark: the first paper's curved wall built end to end in simulation, and how much is vision.
+
+Runs ``sim.assembly`` on ``examples/curved-wall.json`` (24 blocks, 216 plan steps): simulated KUKA over
+RSI on loopback, base camera rendered and estimated in its own process, gateway PID, plan achiever.
+
+    python -m bench.assembly [--time-scale 8] [--seed 0] [--fresh-frame-per-step] [--stream] [--blocks N]
+
+``--stream``: the base camera streams its frames over the robot WebSocket to an embedded insitu started
+for the run (temporary SQLite, every worker inside), and the achiever's poses come from its pose worker.
+
+Prints one JSON line: the run's result (blocks, placement errors), its wall-clock time, the simulated
+time, how long the achiever waited for fresh poses (simulated seconds, the share of the run, and that
+share of the wall clock), the camera frames taken and their rate, and the RSI replies that came late.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import tempfile
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
+from pathlib import Path
+
+from alembic import command
+
+from app.assembly.design import parse_design
+from app.core.context import ServiceContext
+from app.core.database import alembic_config
+from app.core.server_thread import ServerThread
+from app.core.settings import Settings
+from app.main import create_app
+from sim.assembly import AssemblySimulation, SimulationConfig
+from sim.base_camera import StreamTarget, register_kuka
+from sim.scene import site_for_design
+
+DESIGN_PATH = Path(__file__).parents[1] / "examples" / "curved-wall.json"
+
+
+@contextmanager
+def streaming_service(data_dir: Path, design: dict) -> Iterator[StreamTarget]:
+    """A migrated embedded insitu (SQLite, every worker inside) on a loopback port, with the KUKA and the
+    building marker registered; where the base camera streams to."""
+    settings = Settings(data_dir=data_dir, database_url="", broker_url="memory://")
+    command.upgrade(alembic_config(settings.resolved_database_url), "head")
+
+    async def register() -> tuple[int, str]:
+        ctx = ServiceContext.open(settings)
+        try:
+            return await register_kuka(ctx.sessionmaker, site_for_design(parse_design(design)))
+        finally:
+            await ctx.close()
+
+    robot_id, token = asyncio.run(register())
+    with ServerThread(create_app(settings, in_process_workers=True)) as server:
+        yield StreamTarget(server.url, robot_id, token)
+
+
+def run(time_scale: float, seed: int, fresh_frame_per_step: bool, stream: bool, blocks: int | None) -> dict:
+    design = json.loads(DESIGN_PATH.read_text())
+    with tempfile.TemporaryDirectory() as tmp, ExitStack() as stack:
+        target = stack.enter_context(streaming_service(Path(tmp), design)) if stream else None
+        config = SimulationConfig(
+            time_scale=time_scale,
+            seed=seed,
+            pose_after_step_start=fresh_frame_per_step,
+            block_limit=blocks,
+            stream=target,
+            max_pose_age_s=8.0 if stream else SimulationConfig.max_pose_age_s,
+        )
+        simulation = AssemblySimulation(design, config, Path(tmp) / "run.json")
+        result = simulation.run()
+    wait_share = simulation.pose_wait_s / max(result.simulated_s, 1e-9)
+    return {
+        **result.summary(),
+        "time_scale": time_scale,
+        "fresh_frame_per_step": fresh_frame_per_step,
+        "streamed": stream,
+        "plan_steps": len(simulation.steps),
+        "pose_wait_sim_s": round(simulation.pose_wait_s, 2),
+        "pose_wait_share": round(wait_share, 3),
+        "camera_fps_wall": round(result.camera_frames / result.wall_clock_s, 2),
+        "rsi_cycles": simulation.controller.cycles,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--time-scale", type=float, default=8.0)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--fresh-frame-per-step", action="store_true", help="every Goto waits for a frame taken after it began"
+    )
+    parser.add_argument(
+        "--stream", action="store_true", help="stream the camera to an embedded insitu; poses from its pose worker"
+    )
+    parser.add_argument("--blocks", type=int, help="only the first N blocks")
+    args = parser.parse_args()
+    print(json.dumps(run(args.time_scale, args.seed, args.fresh_frame_per_step, args.stream, args.blocks)))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,158 @@
+"""The assembly site as the robot's base camera sees it: building marker, staged and placed blocks, floor.
+
+:class:`AssemblySite` ties the true world (:class:`sim.world.AssemblyWorld`) to what can be seen of it:
+the building reference marker (the first paper's four 276 mm tags, lying on the floor), every block's
+marker (two 56 mm tags on its top face), and the camera rigidly fixed on the robot's base, on a boom that
+looks down on the work area. :meth:`AssemblySite.render` draws one frame through the camera's ``K`` and
+distortion with lighting variation, blur and noise, deterministic for a seed (``sim.render``).
+
+Block ``block<m>`` (``m`` its marker id) carries tags ``block_tag_ids(m)``. Its marker bundle's frame is
+the block's centre with z down into the top face (``app.vision.bundles.block_marker``), so
+``T_block_bundle`` is a half turn about x. The plan's frame ``block<m>`` is the marker frame on the top
+face with z up (``app.assembly.sequence``): :meth:`AssemblySite.T_frame_bundle` says where each bundle
+lies in the frame the plan names, which is what the pose worker needs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from app.assembly.design import WallDesign
+from app.assembly.layout import lay_out
+from app.assembly.sequence import staged_blocks
+from app.geometry.transforms import T_from_xyzabc, apply, euler_zyx_deg_to_R, inv, make_T
+from app.vision.bundles import TagBundle, block_marker, building_marker
+from app.vision.camera import Camera
+from sim.fiducials import bundle_quads, plain_quad, tag_quad
+from sim.render import Imaging, Renderer, Scene
+from sim.world import AssemblyWorld
+
+T_BLOCK_BUNDLE = make_T(np.diag([1.0, -1.0, -1.0]))
+"""A block marker's bundle frame (block centre, z down) in the block frame (block centre, z up)."""
+
+BUILDING_MARKER_TAG_IDS = range(0, 4)
+FIRST_BLOCK_TAG_ID = 4
+
+
+def block_tag_ids(marker_id: int) -> tuple[int, int]:
+    """The two tag ids on the block with marker id ``marker_id`` (after the building marker's 0..3)."""
+    first = FIRST_BLOCK_TAG_ID + 2 * marker_id
+    return first, first + 1
+
+
+def block_bundle(name: str, marker_id: int) -> TagBundle:
+    """The marker bundle of block ``name`` (its plan frame name)."""
+    return block_marker(name, block_tag_ids(marker_id))
+
+
+# The base camera: a 1280 x 960 camera with a mildly distorting wide lens.
+BASE_CAMERA = Camera.from_intrinsics(1150.0, 1150.0, 639.5, 479.5, 1280, 960, dist=(-0.06, 0.02, 0.0, 0.0, 0.0))
+BASE_CAMERA_IMAGING = Imaging(exposure=1.0, vignetting=0.15, defocus_sigma_px=0.6, noise_sigma=2.0)
+
+
+@dataclass
+class AssemblySite:
+    """The site: true world, building marker at ``T_building_marker``, block markers, base camera."""
+
+    world: AssemblyWorld
+    T_building_marker: np.ndarray
+    T_base_camera: np.ndarray
+    block_bundles: dict[str, TagBundle]
+    camera: Camera = BASE_CAMERA
+    imaging: Imaging = BASE_CAMERA_IMAGING
+    marker: TagBundle = field(default_factory=building_marker)
+    floor_half_size_m: float = 4.0
+    _renderer: Renderer | None = None
+
+    @property
+    def bundles(self) -> list[TagBundle]:
+        """Every bundle the pose worker should look for."""
+        return [self.marker, *self.block_bundles.values()]
+
+    def frames(self) -> dict[str, tuple[str, np.ndarray]]:
+        """Bundle name -> (plan frame it measures, ``T_frame_bundle``): ``building`` from the building
+        marker, ``block<m>`` (top face, z up) from each block marker."""
+        out = {self.marker.name: ("building", self.T_building_marker.copy())}
+        for name, bundle in self.block_bundles.items():
+            height = self.world.blocks[name].size_m[2]
+            out[bundle.name] = (name, make_T(t=(0.0, 0.0, -height / 2)) @ T_BLOCK_BUNDLE)
+        return out
+
+    def scene(self) -> Scene:
+        """The quads of the site now: floor, building marker, every block's top face and its tags."""
+        e = self.floor_half_size_m
+        floor = plain_quad(np.array([[-e, e, 0.0], [e, e, 0.0], [e, -e, 0.0], [-e, -e, 0.0]]), 90, name="floor")
+        quads = [floor, *bundle_quads(self.marker, self.T_building_marker, board_grey=215, board_margin_m=0.03)]
+        for name, (T_building_block, _) in self.world.block_poses().items():
+            length, width, height = self.world.blocks[name].size_m
+            top = np.array(
+                [
+                    [-length / 2, width / 2, height / 2],
+                    [length / 2, width / 2, height / 2],
+                    [length / 2, -width / 2, height / 2],
+                    [-length / 2, -width / 2, height / 2],
+                ]
+            )
+            quads.append(plain_quad(apply(T_building_block, top), 175, name=f"{name}:top"))
+            T_building_bundle = T_building_block @ T_BLOCK_BUNDLE
+            for tag in self.block_bundles[name].tags:
+                # 0.2 mm above the face so the z-test keeps the tag in front of the block it is printed on
+                lift = make_T(t=(0.0, 0.0, -0.0002))
+                quads.append(tag_quad(tag.id, tag.size_m, T_building_bundle @ tag.T_bundle_tag @ lift))
+        return Scene(quads, background=60.0)
+
+    def render(self, seed: int) -> np.ndarray:
+        """One grey frame of the base camera now (1280 x 960), deterministic for ``seed``."""
+        if self._renderer is None:
+            self._renderer = Renderer(self.camera)
+        T_camera_building = inv(self.world.T_building_base @ self.T_base_camera)
+        return self._renderer.render(self.scene(), T_camera_building, self.imaging, seed=seed)
+
+
+def look_at(position_m: np.ndarray, target_m: np.ndarray, image_up_m: np.ndarray) -> np.ndarray:
+    """``T_frame_camera`` of an optical camera at ``position_m`` looking at ``target_m``, with the image's
+    up direction as close to ``image_up_m`` as the view allows (all in one frame)."""
+    z = np.asarray(target_m, float) - np.asarray(position_m, float)
+    z /= np.linalg.norm(z)
+    x = np.cross(-np.asarray(image_up_m, float), z)  # image y points down: x = y cross z with y = -up
+    x /= np.linalg.norm(x)
+    return make_T(np.column_stack((x, np.cross(z, x), z)), position_m)
+
+
+# Where things stand on the simulated site (building frame, metres): the robot a little off the building
+# origin the design assumes; the building marker on the floor beside the robot, away from the paths of
+# carried blocks (a block carried over it would hide part of a tag); the base camera's boom looking
+# straight down on the whole work area from 2.4 m.
+SITE_T_BUILDING_BASE = T_from_xyzabc([0.02, -0.015, 0.0], [1.5, 0.0, 0.0])
+SITE_T_BUILDING_MARKER = make_T(np.diag([1.0, -1.0, -1.0]), [0.74, 0.45, 0.0005])
+SITE_CAMERA_POSITION_M = np.array([1.2, -0.4, 2.4])
+SITE_CAMERA_TARGET_M = np.array([1.21, -0.4, 0.0])
+
+
+def staging_grid(count: int, block_size_m: tuple[float, float, float]) -> list[np.ndarray]:
+    """Default staged block poses (building frame, block centres) for designs that give none: rows of
+    six along -y from (0.6, -1.0), 0.25 m between rows."""
+    return [make_T(t=(0.6 + 0.25 * (i // 6), -1.0 - 0.12 * (i % 6), block_size_m[2] / 2)) for i in range(count)]
+
+
+def site_for_design(design: WallDesign) -> AssemblySite:
+    """The simulated site for a checked wall design: its staged blocks where the design says (marker
+    frame on the top face) or on :func:`staging_grid`; a design without a staging area gets one block per
+    wall block, marker ids 0, 1, 2, ... (as the plan assumes, ``app.assembly.sequence``)."""
+    size = (design.block.length_m, design.block.depth_m, design.block.height_m)
+    world = AssemblyWorld(SITE_T_BUILDING_BASE.copy())
+    staging = design.staging or staged_blocks(design, len(lay_out(design)))
+    grid = staging_grid(len(staging), size)
+    bundles = {}
+    for i, staged in enumerate(staging):
+        if staged.position_m is None:
+            T = grid[i]
+        else:
+            top = np.asarray(staged.position_m, float)
+            T = make_T(euler_zyx_deg_to_R(staged.yaw_deg or 0.0, 0.0, 0.0), top - [0.0, 0.0, size[2] / 2])
+        world.add_block(staged.frame, T, size)
+        bundles[staged.frame] = block_bundle(staged.frame, staged.marker_id)
+    T_building_camera = look_at(SITE_CAMERA_POSITION_M, SITE_CAMERA_TARGET_M, np.array([1.0, 0.0, 0.0]))
+    return AssemblySite(world, SITE_T_BUILDING_MARKER.copy(), inv(world.T_building_base) @ T_building_camera, bundles)

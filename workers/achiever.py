@@ -1,0 +1,217 @@
+"""The plan-achiever worker: drives one stored assembly run with the pure achiever, step by step.
+
+:class:`RunDriver` loads the run, its plan steps and its completed step records from the database and
+ticks :class:`app.assembly.achiever.PlanAchiever` with the robot's pose source and gateway. Every completed
+step is stored (record and ``last_completed_step``, one transaction) before the next one is sent, so a
+crash of this process, or of any other, resumes at the first step not completed. Pause, resume and abort
+arrive through the API as a changed ``status`` of the run; the driver reads it every ``poll_s``.
+
+:func:`run` is the worker of the embedded default: it drives each run (one left ``running`` by a worker
+that died first, then the oldest ``pending``) on the simulated KUKA site of the plan's wall design
+(``sim.assembly``: controller over RSI, gateway, base camera), one run at a time. It owns its robot: run
+one achiever worker per robot. The simulated site starts afresh for each run; blocks a previous process
+placed are not in its world.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import select, update
+from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
+
+from app.assembly.achiever import AchieverConfig, Gateway, PlanAchiever, PoseSource, RunStatus, StepRecord
+from app.assembly.models import AssemblyRun, AssemblyStepRecord, Plan, PlanStep, WallDesign
+from app.assembly.runs import instruction, record_row, run_state
+from app.core.problems import NotFoundError
+
+log = logging.getLogger(__name__)
+
+
+class RunDriver:
+    """Achieves run ``run_id`` with ``poses`` and ``gateway``; ``now_s`` is the robot's clock."""
+
+    def __init__(
+        self,
+        sessionmaker: async_sessionmaker[AsyncSession],
+        run_id: int,
+        poses: PoseSource,
+        gateway: Gateway,
+        now_s: Callable[[], float],
+        config: AchieverConfig | None = None,
+    ) -> None:
+        self.sessionmaker = sessionmaker
+        self.run_id = run_id
+        self.poses = poses
+        self.gateway = gateway
+        self.now_s = now_s
+        self.config = config or AchieverConfig()
+        self._completed: list[StepRecord] = []
+
+    async def load(self) -> PlanAchiever:
+        """The achiever for the run as stored now."""
+        async with self.sessionmaker() as session:
+            run = await session.get(AssemblyRun, self.run_id)
+            if run is None:
+                raise NotFoundError(f"no run {self.run_id}")
+            steps = await session.scalars(
+                select(PlanStep).where(PlanStep.plan_id == run.plan_id).order_by(PlanStep.index)
+            )
+            records = await session.scalars(
+                select(AssemblyStepRecord)
+                .where(AssemblyStepRecord.run_id == self.run_id)
+                .order_by(AssemblyStepRecord.step_index)
+            )
+            state = run_state(
+                run.status,
+                run.last_completed_step,
+                run.error,
+                [(r.step_index, r.command, r.poses_used) for r in records],
+            )
+            plan = [instruction(s.kind, s.frame, s.values) for s in steps]
+        return PlanAchiever(
+            plan, state, self.poses, self.gateway, self.now_s, self.config, lambda _run, r: self._completed.append(r)
+        )
+
+    async def _store_completed(self, session: AsyncSession) -> None:
+        for record in self._completed:
+            session.add(AssemblyStepRecord(run_id=self.run_id, **record_row(record)))
+            await session.execute(
+                update(AssemblyRun).where(AssemblyRun.id == self.run_id).values(last_completed_step=record.step_index)
+            )
+        self._completed.clear()
+
+    async def _store_status(self, session: AsyncSession, achiever: PlanAchiever) -> None:
+        """The achiever's own status changes (started, completed, failed, paused by the gateway); never
+        over an abort."""
+        await session.execute(
+            update(AssemblyRun)
+            .where(AssemblyRun.id == self.run_id, AssemblyRun.status != str(RunStatus.aborted))
+            .values(status=str(achiever.run.status), error=achiever.run.error)
+        )
+
+    async def _requested_status(self) -> RunStatus:
+        async with self.sessionmaker() as session:
+            return RunStatus(await session.scalar(select(AssemblyRun.status).where(AssemblyRun.id == self.run_id)))
+
+    @staticmethod
+    def _follow(achiever: PlanAchiever, requested: RunStatus) -> None:
+        """Apply a status the API set."""
+        status = achiever.run.status
+        if requested == RunStatus.aborted and not achiever.done:
+            achiever.abort()
+        elif requested == RunStatus.paused and status == RunStatus.running:
+            achiever.pause()
+        elif requested == RunStatus.running and status == RunStatus.paused:
+            achiever.start()
+
+    async def drive(self, tick_s: float = 0.005, poll_s: float = 0.25) -> RunStatus:
+        """Run until the run is over (completed, failed, aborted); returns its final status."""
+        achiever = await self.load()
+        if achiever.done:
+            return achiever.run.status
+        if achiever.run.status in (RunStatus.pending, RunStatus.running):
+            achiever.start()
+            async with self.sessionmaker() as session:  # pending -> running, unless the API paused it since
+                await session.execute(
+                    update(AssemblyRun)
+                    .where(AssemblyRun.id == self.run_id, AssemblyRun.status == str(RunStatus.pending))
+                    .values(status=str(RunStatus.running), error=None)
+                )
+                await session.commit()
+        loop = asyncio.get_running_loop()
+        next_poll = loop.time() + poll_s
+        while not achiever.done:
+            before = achiever.run.status
+            achiever.tick()
+            if self._completed or achiever.run.status != before:
+                async with self.sessionmaker() as session:
+                    await self._store_completed(session)
+                    if achiever.run.status != before:
+                        await self._store_status(session, achiever)
+                    await session.commit()
+            if loop.time() >= next_poll:
+                self._follow(achiever, await self._requested_status())
+                next_poll = loop.time() + poll_s
+            await asyncio.sleep(tick_s)
+        log.info("run %s is %s", self.run_id, achiever.run.status)
+        return achiever.run.status
+
+
+CLAIM_POLL_S = 1.0
+
+
+async def claim_run(sessionmaker: async_sessionmaker[AsyncSession]) -> tuple[int, Any | None] | None:
+    """The next run to drive and its plan's wall design JSON (None when the plan has none): a run left
+    ``running`` first, else the oldest ``pending`` one, which becomes ``running``."""
+    async with sessionmaker() as session:
+        for status in (RunStatus.running, RunStatus.pending):
+            query = select(AssemblyRun).where(AssemblyRun.status == str(status)).order_by(AssemblyRun.id).limit(1)
+            run_row = await session.scalar(query)
+            if run_row is not None:
+                break
+        else:
+            return None
+        run_row.status = str(RunStatus.running)
+        plan = await session.get(Plan, run_row.plan_id)
+        design = None
+        if plan is not None and plan.wall_design_id is not None:
+            design_row = await session.get(WallDesign, plan.wall_design_id)
+            design = None if design_row is None else design_row.design
+        await session.commit()
+        return run_row.id, design
+
+
+async def drive_on_simulated_site(
+    sessionmaker: async_sessionmaker[AsyncSession], run_id: int, design_json: Any, config: Any = None
+) -> RunStatus:
+    """Drive run ``run_id`` on a fresh simulated site of ``design_json`` (``sim.assembly``)."""
+    from sim.assembly import AssemblySimulation, SimulationConfig
+
+    config = config or SimulationConfig()
+    with tempfile.TemporaryDirectory() as tmp:
+        simulation = await asyncio.to_thread(AssemblySimulation, design_json, config, Path(tmp) / "run.json")
+        await asyncio.to_thread(simulation.start)
+        try:
+            driver = RunDriver(
+                sessionmaker,
+                run_id,
+                simulation.poses,
+                simulation.gateway,
+                simulation.clock.now_s,
+                AchieverConfig(max_pose_age_s=config.max_pose_age_s),
+            )
+            return await driver.drive()
+        finally:
+            await asyncio.to_thread(simulation.close)
+
+
+async def _fail(sessionmaker: async_sessionmaker[AsyncSession], run_id: int, error: str) -> None:
+    async with sessionmaker() as session:
+        await session.execute(
+            update(AssemblyRun).where(AssemblyRun.id == run_id).values(status=str(RunStatus.failed), error=error)
+        )
+        await session.commit()
+
+
+async def run(ctx: Any) -> None:
+    """The achiever worker of the embedded default (see the module docstring)."""
+    while True:
+        claimed = await claim_run(ctx.sessionmaker)
+        if claimed is None:
+            await asyncio.sleep(CLAIM_POLL_S)
+            continue
+        run_id, design_json = claimed
+        if design_json is None:
+            await _fail(ctx.sessionmaker, run_id, "the plan has no wall design: the simulated site is built from one")
+            continue
+        try:
+            await drive_on_simulated_site(ctx.sessionmaker, run_id, design_json)
+        except Exception as exc:  # one broken run must not end the worker
+            log.exception("run %s failed", run_id)
+            await _fail(ctx.sessionmaker, run_id, f"achiever worker: {exc}")
