@@ -14,6 +14,10 @@ from app.core.problems import InputError
 
 COMMAND_MODULES = [
     "app.core.cli",
+    "app.assembly.cli",
+    "app.vision.cli",
+    "sim.cli",
+    "bench.cli",
 ]
 
 

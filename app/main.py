@@ -22,6 +22,7 @@ from app.core.errors import PROBLEM_MEDIA_TYPE, PROBLEM_SCHEMA, install_error_ha
 from app.core.limits import BodyLimitMiddleware
 from app.core.metrics import MetricsMiddleware
 from app.core.settings import Settings, get_settings
+from app.live.service import LiveFeed
 
 log = logging.getLogger(__name__)
 
@@ -32,6 +33,12 @@ ROUTER_MODULES = [
     "app.sites.views",
     "app.robots.views",
     "app.jobs.views",
+    "app.vision.views",
+    "app.robots.stream_views",
+    "app.live.views",
+    "app.assembly.views",
+    "app.assembly.runs_views",
+    "app.robots.gateway_views",
 ]
 
 
@@ -72,6 +79,7 @@ def create_app(
             await ensure_migrated(ctx.engine)
         app.state.ctx = ctx
         app.state.engine, app.state.sessionmaker, app.state.broker = ctx.engine, ctx.sessionmaker, ctx.broker
+        app.state.live = await LiveFeed.start(ctx)
         tasks: list[asyncio.Task[None]] = []
         if in_process_workers:
             from workers import WORKERS, load_worker
@@ -83,6 +91,7 @@ def create_app(
             for task in tasks:
                 task.cancel()
             await asyncio.gather(*tasks, return_exceptions=True)
+            await app.state.live.stop()
             await ctx.close()
 
     app = FastAPI(

@@ -36,6 +36,22 @@ services:
   worker-jobs:
     <<: *insitu
     command: ["insitu", "worker", "jobs"]
+  gateway:  # the only process that talks to the KUKA: RSI on UDP 49152, commands and e-stop over Redis
+    <<: *insitu
+    command: ["insitu", "worker", "gateway"]
+    environment:
+      INSITU_DATABASE_URL: postgresql+asyncpg://insitu@postgres:5432/insitu
+      INSITU_BROKER_URL: redis://redis:6379/0
+      INSITU_DATA_DIR: /var/lib/insitu
+      INSITU_LOG_LEVEL: INFO
+      INSITU_GATEWAY_ROBOT_ID: "1"
+      INSITU_GATEWAY_RSI_HOST: 127.0.0.1
+      INSITU_GATEWAY_RSI_PORT: "49152"
+  sim-kuka:  # the simulated KR 120 controller; shares the gateway's network so RSI stays on loopback
+    <<: *insitu
+    command: ["insitu", "sim", "kuka", "--rsi-host", "127.0.0.1", "--rsi-port", "49152"]
+    network_mode: "service:gateway"
+    depends_on: [gateway]
 
 volumes:
   insitu-data:

@@ -8,6 +8,11 @@ camera, the pose worker, the plan achiever and the gateway, and prints ``{"block
 --robot-id N --robot-token T`` the base camera streams its frames to that insitu over the robot
 WebSocket and the poses come from its pose worker (the site needs the building marker surveyed). Exit 0
 when every planned block was placed, 1 otherwise; bad input is a message on stderr and exit 2.
+
+``insitu sim kuka --rsi-host H --rsi-port N [--time-scale S] [--cycle-ms 4|12] [--seconds T]`` runs the
+simulated KR 120 controller alone, its RSI session sending to the gateway at ``H:N`` (``insitu worker
+gateway``). Its tool starts where the assembly simulation's does; when the session stops for late replies
+(no gateway yet, or one restarting) it starts it again a second later, as an operator would.
 """
 
 from __future__ import annotations
@@ -54,8 +59,45 @@ def _assemble(args: argparse.Namespace) -> int:
     return 0 if result.blocks_placed == result.blocks_planned else 1
 
 
+def _kuka(args: argparse.Namespace) -> int:
+    import time
+
+    from app.geometry.transforms import inv
+    from app.robots.kinematics import KR_ARM, KR_GRIPPER
+    from sim.assembly import START_T_BASE_TCP
+    from sim.kuka import ControllerConfig, SimulatedKukaController
+    from sim.world import SimClock
+
+    if not args.time_scale > 0:
+        raise InputError.at("Invalid simulation", "must be positive", "time_scale")
+    if args.cycle_ms not in (4, 12):
+        raise InputError.at("Invalid simulation", "RSI cycles are 4 or 12 ms", "cycle_ms")
+    q0 = KR_ARM.ik(START_T_BASE_TCP @ inv(KR_GRIPPER.T_flange_tcp))
+    controller = SimulatedKukaController(
+        KR_ARM,
+        KR_GRIPPER.T_flange_tcp,
+        q0,
+        (args.rsi_host, args.rsi_port),
+        SimClock(args.time_scale),
+        ControllerConfig(cycle_s=args.cycle_ms / 1000.0),
+    ).start()
+    print(f"insitu: simulated KUKA sending RSI to {args.rsi_host}:{args.rsi_port}", flush=True)
+    deadline = None if args.seconds is None else time.monotonic() + args.seconds
+    try:
+        while deadline is None or time.monotonic() < deadline:
+            time.sleep(1.0)
+            if controller.fault is not None:
+                print(f"insitu: {controller.fault}; restarting the RSI session", flush=True)
+                controller.start()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        controller.close()
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add ``insitu sim assemble``."""
+    """Add ``insitu sim assemble`` and ``insitu sim kuka``."""
     sim = sub.add_parser("sim", help="simulations of the robots at work")
     sim_sub = sim.add_subparsers(dest="sim_command", required=True, metavar="SIMULATION")
     assemble = sim_sub.add_parser("assemble", help="build a wall design with the simulated KUKA and camera")
@@ -73,3 +115,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     assemble.add_argument("--robot-token", help="with --stream-to: that robot's token")
     assemble.add_argument("--json", action="store_true", help="print the result as JSON")
     assemble.set_defaults(handler=_assemble)
+    kuka = sim_sub.add_parser("kuka", help="run the simulated KUKA controller alone, sending RSI to a gateway")
+    kuka.add_argument("--rsi-host", default="127.0.0.1", help="the gateway's RSI address")
+    kuka.add_argument("--rsi-port", type=int, required=True, help="the gateway's RSI UDP port")
+    kuka.add_argument("--time-scale", type=float, default=1.0, help="simulated seconds per wall second")
+    kuka.add_argument("--cycle-ms", type=int, default=12, help="the RSI cycle, 4 or 12 ms")
+    kuka.add_argument("--seconds", type=float, help="stop after this many wall seconds (default: run until killed)")
+    kuka.set_defaults(handler=_kuka)

@@ -77,3 +77,13 @@ def test_migrations_round_trip_on_postgresql() -> None:
     require_service("PostgreSQL at 127.0.0.1:5432", postgres_reachable())
     with scratch_database() as url:
         _round_trip(url)
+
+
+async def test_app_refuses_to_start_on_an_unmigrated_database(tmp_path) -> None:
+    from app.core.settings import Settings
+    from app.main import create_app
+
+    app = create_app(Settings(data_dir=tmp_path))
+    with pytest.raises(SchemaNotMigratedError, match="run `insitu db upgrade`"):
+        async with app.router.lifespan_context(app):
+            pass

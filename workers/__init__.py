@@ -14,6 +14,9 @@ WorkerFn = Callable[[ServiceContext], Awaitable[None]]
 # name -> "module:function"
 WORKERS: dict[str, str] = {
     "jobs": "workers.jobs:run",
+    "pose": "workers.pose:run",
+    "achiever": "workers.achiever:run",
+    "gateway": "workers.gateway.worker:run",
 }
 
 

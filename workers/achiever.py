@@ -10,7 +10,8 @@ arrive through the API as a changed ``status`` of the run; the driver reads it e
 that died first, then the oldest ``pending``) on the simulated KUKA site of the plan's wall design
 (``sim.assembly``: controller over RSI, gateway, base camera), one run at a time. It owns its robot: run
 one achiever worker per robot. The simulated site starts afresh for each run; blocks a previous process
-placed are not in its world.
+placed are not in its world. The site's gateway lives in this process and obeys the run's robot's
+emergency stop from the broker, as the gateway worker (``workers.gateway.worker``) does for a real one.
 """
 
 from __future__ import annotations
@@ -28,7 +29,10 @@ from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 from app.assembly.achiever import AchieverConfig, Gateway, PlanAchiever, PoseSource, RunStatus, StepRecord
 from app.assembly.models import AssemblyRun, AssemblyStepRecord, Plan, PlanStep, WallDesign
 from app.assembly.runs import instruction, record_row, run_state
+from app.core.context import ServiceContext
 from app.core.problems import NotFoundError
+from workers.gateway.bus import follow_control
+from workers.gateway.kuka import KukaRsiGateway
 
 log = logging.getLogger(__name__)
 
@@ -167,19 +171,52 @@ async def claim_run(sessionmaker: async_sessionmaker[AsyncSession]) -> tuple[int
         return run_row.id, design
 
 
+async def obey_emergency_stop(ctx: ServiceContext, robot_id: int, gateway: KukaRsiGateway) -> asyncio.Task[None]:
+    """Follow robot ``robot_id``'s control topic (listening once this returns). Fail-safe: should the
+    listener die, the gateway is stopped, as no emergency stop could reach it any more."""
+    subscribed = asyncio.Event()
+    task = asyncio.create_task(follow_control(ctx.broker, ctx.settings.key_prefix, robot_id, gateway, subscribed))
+
+    def stop_when_gone(done: asyncio.Task[None]) -> None:
+        if not done.cancelled():
+            log.error("robot %s: the emergency stop channel is gone (%s); stopping", robot_id, done.exception())
+            gateway.emergency_stop()
+
+    task.add_done_callback(stop_when_gone)
+    listening = asyncio.ensure_future(subscribed.wait())
+    await asyncio.wait([listening, task], timeout=10.0, return_when=asyncio.FIRST_COMPLETED)
+    listening.cancel()
+    return task
+
+
 async def drive_on_simulated_site(
-    sessionmaker: async_sessionmaker[AsyncSession], run_id: int, design_json: Any, config: Any = None
+    ctx: ServiceContext,
+    run_id: int,
+    design_json: Any,
+    config: Any = None,
+    on_start: Callable[[Any], None] | None = None,
 ) -> RunStatus:
-    """Drive run ``run_id`` on a fresh simulated site of ``design_json`` (``sim.assembly``)."""
+    """Drive run ``run_id`` on a fresh simulated site of ``design_json`` (``sim.assembly``). The site's
+    gateway obeys the emergency stop of the run's robot (``gateway.<robot_id>.control``) as the gateway
+    worker would; ``on_start`` (a test hook) gets the simulation once it runs."""
     from sim.assembly import AssemblySimulation, SimulationConfig
 
     config = config or SimulationConfig()
+    async with ctx.sessionmaker() as session:
+        robot_id = await session.scalar(select(AssemblyRun.robot_id).where(AssemblyRun.id == run_id))
     with tempfile.TemporaryDirectory() as tmp:
         simulation = await asyncio.to_thread(AssemblySimulation, design_json, config, Path(tmp) / "run.json")
         await asyncio.to_thread(simulation.start)
+        control = None
         try:
+            if robot_id is not None:
+                control = await obey_emergency_stop(ctx, robot_id, simulation.gateway)
+            else:
+                log.warning("run %s names no robot: no emergency stop reaches its simulated gateway", run_id)
+            if on_start is not None:
+                on_start(simulation)
             driver = RunDriver(
-                sessionmaker,
+                ctx.sessionmaker,
                 run_id,
                 simulation.poses,
                 simulation.gateway,
@@ -188,6 +225,9 @@ async def drive_on_simulated_site(
             )
             return await driver.drive()
         finally:
+            if control is not None:
+                control.cancel()
+                await asyncio.gather(control, return_exceptions=True)
             await asyncio.to_thread(simulation.close)
 
 
@@ -199,7 +239,7 @@ async def _fail(sessionmaker: async_sessionmaker[AsyncSession], run_id: int, err
         await session.commit()
 
 
-async def run(ctx: Any) -> None:
+async def run(ctx: ServiceContext) -> None:
     """The achiever worker of the embedded default (see the module docstring)."""
     while True:
         claimed = await claim_run(ctx.sessionmaker)
@@ -211,7 +251,7 @@ async def run(ctx: Any) -> None:
             await _fail(ctx.sessionmaker, run_id, "the plan has no wall design: the simulated site is built from one")
             continue
         try:
-            await drive_on_simulated_site(ctx.sessionmaker, run_id, design_json)
+            await drive_on_simulated_site(ctx, run_id, design_json)
         except Exception as exc:  # one broken run must not end the worker
             log.exception("run %s failed", run_id)
             await _fail(ctx.sessionmaker, run_id, f"achiever worker: {exc}")

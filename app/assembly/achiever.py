@@ -4,7 +4,8 @@ The loop, exactly as the paper states it: (1) read one plan step; (2) wait until
 convert it is known and fresh; (3) convert it into a command in the robot base frame from the latest
 poses (``Goto block3 ...`` with the latest ``T_base_block3``, ``Goto building ...`` with ``T_base_building``);
 (4) send it to the robot gateway; (5) wait for the gateway to complete it; (6) repeat until the plan is
-achieved.
+achieved. A command the gateway stops (emergency stop) or refuses for its state pauses the run: a human
+resumes it, and the step is sent again.
 
 :class:`PlanAchiever` never blocks and does no I/O of its own: each :meth:`PlanAchiever.tick` looks at the
 pose source, the gateway and the clock it was given and moves the run on as far as it can. The process
@@ -217,6 +218,9 @@ class PlanAchiever:
             self._send(index, step, poses_used)
         except InputError as exc:
             self._fail(f"step {index + 1}: {exc}")
+        except ConflictError as exc:  # the gateway cannot take it now (emergency stop): wait for a human
+            self.run.status = RunStatus.paused
+            self.run.error = f"step {index + 1}: the gateway refused the command ({exc})"
         return self.run.status
 
     def _poses_for(self, step: Instruction, now: float) -> dict[str, StampedPose] | None:

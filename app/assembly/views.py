@@ -26,7 +26,7 @@ from app.assembly.schemas import (
     PlanOut,
     PlanUpload,
 )
-from app.assembly.wall import CollisionsFound, base_pose, build_wall, layout_report, plan_text, simulate
+from app.assembly.wall import CollisionsFound, Wall, base_pose, build_wall, layout_report, plan_text, simulate
 from app.core.auth import READ, WRITE
 from app.core.database import SessionDep
 from app.core.errors import Problem
@@ -88,7 +88,15 @@ async def _step_count(session: SessionDep, plan_id: int) -> int:
     return int(await session.scalar(select(func.count()).select_from(PlanStep).where(PlanStep.plan_id == plan_id)) or 0)
 
 
-async def _store_plan(session: SessionDep, name: str, source: str, text: str, design_id: int | None) -> PlanOut:
+def design_row(wall: Wall, design: dict[str, Any], site_id: int | None) -> WallDesign:
+    """The stored design: the JSON as posted, with its layout report and course count."""
+    report = layout_report(wall)
+    return WallDesign(
+        site_id=site_id, name=wall.design.name, design=design, courses=report.pop("courses"), layout=report
+    )
+
+
+async def store_plan(session: SessionDep, name: str, source: str, text: str, design_id: int | None) -> PlanOut:
     """Store a plan and one row per instruction; the text must parse (422 with line and column otherwise)."""
     try:
         parsed = plan_format.parse(text)
@@ -124,10 +132,7 @@ async def create_design(
         wall = await asyncio.to_thread(build_wall, design)
     except InputError as exc:
         raise _at(("body",), exc) from exc
-    report = layout_report(wall)
-    row = WallDesign(
-        site_id=site_id, name=wall.design.name, design=design, courses=report.pop("courses"), layout=report
-    )
+    row = design_row(wall, design, site_id)
     session.add(row)
     await session.commit()
     return _design_out(row)
@@ -152,7 +157,7 @@ async def generate_design_plan(design_id: IdPath, body: PlanGenerate, session: S
         text = plan_text(wall, allow_collisions=body.allow_collisions, approach_m=body.approach_m)
     except CollisionsFound as exc:
         raise Problem(409, "Conflict", str(exc), kind="layout-collisions", collisions=exc.collisions) from exc
-    return await _store_plan(session, body.name or row.name, "generated", text, design_id)
+    return await store_plan(session, body.name or row.name, "generated", text, design_id)
 
 
 @plans.post("", status_code=201, response_model=PlanOut, dependencies=[Depends(WRITE)])
@@ -160,7 +165,7 @@ async def upload_plan(body: PlanUpload, session: SessionDep) -> PlanOut:
     """Store a hand-written plan after checking its syntax (errors with line and column)."""
     if body.wall_design_id is not None:
         await _get_design(session, body.wall_design_id)
-    return await _store_plan(session, body.name, "uploaded", body.text, body.wall_design_id)
+    return await store_plan(session, body.name, "uploaded", body.text, body.wall_design_id)
 
 
 @plans.get("", response_model=list[PlanOut], dependencies=[Depends(READ)])
@@ -192,10 +197,10 @@ async def read_plan_text(plan_id: IdPath, session: SessionDep) -> PlainTextRespo
 async def check_stored_plan(plan_id: IdPath, body: PlanCheckRequest, session: SessionDep) -> dict[str, Any]:
     """Simulate the plan from a base pose: reach and collisions of every step, failing steps named."""
     p = await _get_plan(session, plan_id)
-    design_row = await session.get(WallDesign, p.wall_design_id) if p.wall_design_id is not None else None
+    stored_design = await session.get(WallDesign, p.wall_design_id) if p.wall_design_id is not None else None
     try:
         T_building_base = base_pose(list(body.base_pose))
-        wall = await asyncio.to_thread(build_wall, design_row.design) if design_row is not None else None
+        wall = await asyncio.to_thread(build_wall, stored_design.design) if stored_design is not None else None
         return await asyncio.to_thread(simulate, plan_format.parse(p.text), T_building_base, wall, body.staging)
     except InputError as exc:
         raise _at(("body",), exc) from exc

@@ -8,7 +8,7 @@ from sqlalchemy import select
 from app.auth.models import ApiToken
 from app.auth.schemas import TokenCreate, TokenCreated, TokenOut
 from app.auth.service import Role, create_token
-from app.core.auth import ADMIN
+from app.core.auth import ADMIN, forget_token
 from app.core.database import SessionDep
 from app.core.errors import Problem, invalid_field
 from app.core.models import utcnow
@@ -40,3 +40,4 @@ async def revoke_token(token_id: int, session: SessionDep) -> None:
         raise Problem(404, "Not Found", f"no token {token_id}")
     row.revoked_at = row.revoked_at or utcnow()
     await session.commit()
+    forget_token(token_id)

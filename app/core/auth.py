@@ -6,14 +6,44 @@ route gets 403; a robot token may touch only routes of its own robot (a ``robot_
 
 from __future__ import annotations
 
+import time
 from collections.abc import Awaitable, Callable
 
-from fastapi import Depends, Request
+from fastapi import Depends, Request, WebSocket
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from sqlalchemy.ext.asyncio import AsyncSession
 
-from app.auth.service import Principal, Role, authenticate
+from app.auth.service import Principal, Role, authenticate, hash_token
 from app.core.database import SessionDep
 from app.core.errors import Problem
+
+# Tokens recently found valid, by hash, so that a dashboard polling every second costs no query. A revoked
+# token is forgotten at once by the process that revoked it, and by every other process within this time.
+RECENT_TOKEN_S = 2.0
+_recent: dict[str, tuple[float, Principal]] = {}
+
+
+async def known_principal(session: AsyncSession, secret: str) -> Principal | None:
+    """:func:`authenticate`, answered from the recent tokens when it was asked less than RECENT_TOKEN_S ago."""
+    key, now = hash_token(secret), time.monotonic()
+    recent = _recent.get(key)
+    if recent is not None and now - recent[0] < RECENT_TOKEN_S:
+        return recent[1]
+    principal = await authenticate(session, secret)
+    if len(_recent) > 10_000:
+        _recent.clear()
+    if principal is None:
+        _recent.pop(key, None)
+    else:
+        _recent[key] = (now, principal)
+    return principal
+
+
+def forget_token(token_id: int) -> None:
+    """Drop a revoked token from the recent tokens of this process."""
+    for key in [k for k, (_, p) in _recent.items() if p.token_id == token_id]:
+        _recent.pop(key, None)
+
 
 _bearer = HTTPBearer(auto_error=False, description="An insitu API token: `insitu token create --role ROLE`.")
 
@@ -33,7 +63,7 @@ def require(*roles: Role) -> Callable[..., Awaitable[Principal]]:
     ) -> Principal:
         if credentials is None or credentials.scheme.lower() != "bearer":
             raise unauthorized("a bearer token is required")
-        principal = await authenticate(session, credentials.credentials)
+        principal = await known_principal(session, credentials.credentials)
         if principal is None:
             raise unauthorized("unknown or revoked token")
         if principal.role not in allowed:
@@ -44,6 +74,18 @@ def require(*roles: Role) -> Callable[..., Awaitable[Principal]]:
         return principal
 
     return dependency
+
+
+async def websocket_principal(websocket: WebSocket) -> Principal | None:
+    """Who opened a WebSocket: its bearer token from the ``Authorization`` header, or from the ``token``
+    query parameter (browsers cannot set headers on a WebSocket); None when absent, unknown or revoked."""
+    scheme, _, secret = websocket.headers.get("authorization", "").partition(" ")
+    if scheme.lower() != "bearer" or not secret:
+        secret = websocket.query_params.get("token", "")
+    if not secret:
+        return None
+    async with websocket.app.state.sessionmaker() as session:
+        return await known_principal(session, secret.strip())
 
 
 READ = require(Role.admin, Role.supervisor, Role.viewer)

@@ -79,6 +79,9 @@ def _serve(args: argparse.Namespace) -> int:
         print(f"insitu: dashboard  http://{host}:{args.port}/", flush=True)
         print(f"insitu: API docs   http://{host}:{args.port}/docs", flush=True)
         print(f"insitu: admin token {admin}", flush=True)
+        from app.assembly.demo import announce_demo  # the demo wall (issue 6): seeded, and how to start it
+
+        print(asyncio.run(announce_demo(settings, f"http://{host}:{args.port}", admin)), flush=True)
     app = create_app(settings, in_process_workers=args.embedded)
     uvicorn.run(app, host=args.host, port=args.port, log_level=settings.log_level.lower())
     return 0

@@ -10,6 +10,7 @@ import app.core.tables  # noqa: F401  (every table mapped before the first sessi
 from app.core.broker import MemoryBroker, RedisBroker, create_broker
 from app.core.database import create_engine, create_sessionmaker
 from app.core.settings import Settings
+from app.robots.frame_bus import MemoryFrameBus, RedisFrameBus, create_frame_bus
 
 
 @dataclass
@@ -18,12 +19,16 @@ class ServiceContext:
     engine: AsyncEngine
     sessionmaker: async_sessionmaker[AsyncSession]
     broker: MemoryBroker | RedisBroker
+    frame_bus: MemoryFrameBus | RedisFrameBus
 
     @classmethod
     def open(cls, settings: Settings) -> ServiceContext:
         engine = create_engine(settings)
-        return cls(settings, engine, create_sessionmaker(engine), create_broker(settings.broker_url))
+        broker = create_broker(settings.broker_url)
+        frame_bus = create_frame_bus(broker, settings.key_prefix, settings.frame_queue_per_robot)
+        return cls(settings, engine, create_sessionmaker(engine), broker, frame_bus)
 
     async def close(self) -> None:
+        await self.frame_bus.close()
         await self.broker.close()
         await self.engine.dispose()

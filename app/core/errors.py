@@ -146,6 +146,12 @@ def install_error_handlers(app: FastAPI, retry_after_s: int) -> None:
     async def _conflict(request: Request, exc: ConflictError) -> JSONResponse:
         return problem_response(409, "Conflict", str(exc), instance=request.url.path)
 
+    # The database's failures get their own handlers besides the catch-all: Starlette answers a handler of
+    # ``Exception`` and then re-raises, which drops the client's keep-alive connection mid-outage.
+    @app.exception_handler(OperationalError)
+    @app.exception_handler(DBAPIError)
+    @app.exception_handler(PoolTimeoutError)
+    @app.exception_handler(OSError)
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
         if _is_db_unavailable(exc) or isinstance(exc, ConnectionError | OSError):

@@ -34,6 +34,16 @@ class Settings(BaseSettings):
 
     db_retry_after_s: int = Field(5, description="Retry-After sent with 503 while the database is unreachable.")
 
+    key_prefix: str = Field("insitu:", description="Prefix of every Redis key and broker topic of this deployment.")
+    frame_queue_per_robot: int = Field(1, description="Frames waiting per robot and stream; the newest wins.")
+    frame_redeliver_after_s: float = Field(
+        10.0, description="A frame a worker took and did not acknowledge within this is given to another worker."
+    )
+    pose_processes: int = Field(
+        1, description="Estimator processes of a pose worker (0: a thread of the worker's own process)."
+    )
+    default_tag_size_m: float = Field(0.16, description="Black-square edge of a tag outside every known bundle.")
+
     @property
     def resolved_database_url(self) -> str:
         """The database URL in use: the configured one, or the embedded SQLite file."""

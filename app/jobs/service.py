@@ -23,7 +23,7 @@ from app.jobs.models import Job
 
 log = logging.getLogger(__name__)
 
-JOB_KIND_MODULES: list[str] = []
+JOB_KIND_MODULES: list[str] = ["app.vision.jobs"]
 HEARTBEAT_S = 2.0
 STALE_AFTER_S = 15.0
 MAX_ATTEMPTS = 3

@@ -6,7 +6,6 @@ from __future__ import annotations
 import asyncio
 import json
 from pathlib import Path
-from types import SimpleNamespace
 
 import pytest
 
@@ -43,7 +42,7 @@ async def test_claim_takes_interrupted_runs_first_then_the_oldest_pending(app, c
 
 async def with_worker_until_over(app, client, headers, run_id: int, wall_s: float) -> dict:
     """Run the achiever worker until run ``run_id`` is over (or ``wall_s`` passed); the run as read then."""
-    worker = asyncio.create_task(run(SimpleNamespace(sessionmaker=app.state.sessionmaker)))
+    worker = asyncio.create_task(run(app.state.ctx))
     try:
         for _ in range(int(wall_s / 0.05)):
             state = (await client.get(f"/api/v1/runs/{run_id}", headers=headers)).json()

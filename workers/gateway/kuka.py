@@ -152,6 +152,12 @@ class KukaRsiGateway:
                 self._active = None
             self._pid.reset()
 
+    @property
+    def estopped(self) -> bool:
+        """True from an emergency stop until it is reset."""
+        with self._lock:
+            return self._estopped
+
     def reset_emergency_stop(self) -> None:
         """Accept commands again after an emergency stop."""
         with self._lock:

@@ -1,0 +1,299 @@
+"""The robot stream (WebSocket, ``docs/robot-protocol.md``) and the route that sends a robot a command.
+
+One connection per robot: hello -> welcome (with the last acknowledged sequence, to resume after), then
+binary frames (queued for the pose worker, and for the detect stream while an inspection mission of the
+robot runs; each acknowledged once queued), telemetry and pings up; acks, results, commands and errors
+down. A bad message gets an error and is dropped; the connection goes on.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from fastapi import APIRouter, Depends, Request, WebSocket, WebSocketDisconnect
+from sqlalchemy import select
+from sqlalchemy.ext.asyncio import AsyncSession
+
+from app.auth.service import Principal, Role
+from app.core.auth import WRITE, websocket_principal
+from app.core.context import ServiceContext
+from app.core.database import SessionDep
+from app.core.errors import Problem
+from app.core.models import utcnow
+from app.core.problems import InputError
+from app.inspection.models import InspectionMission
+from app.live.topics import publish_live, robot_topic
+from app.robots import protocol
+from app.robots.frame_bus import QueuedFrame
+from app.robots.models import Robot
+from app.vision.camera import Camera
+from app.vision.models import CameraRecord
+
+log = logging.getLogger(__name__)
+router = APIRouter(tags=["robots"])
+
+HEARTBEAT_S = 5.0
+HELLO_TIMEOUT_S = 10.0
+PERSIST_EVERY_S = 1.0  # robot row (telemetry, last acknowledged sequence) written at most this often
+MISSION_CHECK_S = 5.0
+CLOSE_POLICY = 1008
+CLOSE_TRY_AGAIN = 1013
+
+
+class StreamClosed(Exception):
+    """The session ends: ``message`` (an error) is sent first, then the socket closes with ``code``."""
+
+    def __init__(self, message: dict[str, Any], code: int = CLOSE_POLICY) -> None:
+        super().__init__(message.get("detail", ""))
+        self.message, self.code = message, code
+
+
+@dataclass
+class RobotSession:
+    """One robot's connection: what the hello settled and what has been acknowledged."""
+
+    ctx: ServiceContext
+    websocket: WebSocket
+    robot: Robot
+    camera: dict[str, Any]
+    tag_size_m: float
+    last_acked_seq: int
+    send_lock: asyncio.Lock = field(default_factory=asyncio.Lock)
+    mission_id: int | None = None
+    mission_checked_at: float = 0.0
+    persisted_at: float = 0.0
+    telemetry: dict[str, Any] = field(default_factory=dict)
+
+    async def send(self, message: dict[str, Any]) -> None:
+        async with self.send_lock:
+            await self.websocket.send_json(message)
+
+
+async def _resolve_camera(session: AsyncSession, robot_id: int, hello: protocol.Hello) -> dict[str, Any]:
+    """The camera JSON (plus ``T_base_camera``) for this robot's frames: given in the hello, named there, or
+    the one registered for the robot."""
+    if isinstance(hello.camera, protocol.CameraModel):
+        given = hello.camera.model_dump()
+        try:
+            camera = Camera.from_json(given).to_json()
+        except InputError as exc:
+            raise StreamClosed(protocol.ProtocolError("invalid-camera", str(exc)).to_message()) from None
+        return {**camera, "T_base_camera": given.get("T_base_camera")}
+    query = select(CameraRecord).order_by(CameraRecord.id.desc()).limit(1)
+    if isinstance(hello.camera, protocol.CameraRef):
+        query = query.where(CameraRecord.name == hello.camera.name)
+    else:
+        query = query.where(CameraRecord.robot_id == robot_id)
+    record = await session.scalar(query)
+    if record is None or record.robot_id not in (None, robot_id):
+        raise StreamClosed(protocol.ProtocolError("no-camera", "no such camera for this robot").to_message())
+    camera = {"K": record.K, "dist": record.dist, "width": record.width, "height": record.height}
+    return {**camera, "T_base_camera": record.T_base_camera}
+
+
+async def _open_session(ctx: ServiceContext, websocket: WebSocket, robot_id: int) -> RobotSession:
+    """Wait for the hello and answer it with the welcome."""
+    try:
+        text = await asyncio.wait_for(websocket.receive_text(), HELLO_TIMEOUT_S)
+    except TimeoutError:
+        raise StreamClosed({"type": "error", "code": "hello-timeout", "detail": "no hello"}) from None
+    except KeyError:  # a binary message first
+        raise StreamClosed({"type": "error", "code": "hello-first", "detail": "send hello first"}) from None
+    try:
+        hello = protocol.parse_robot_message(text)
+    except protocol.ProtocolError as exc:
+        raise StreamClosed(exc.to_message()) from None
+    if not isinstance(hello, protocol.Hello):
+        raise StreamClosed({"type": "error", "code": "hello-first", "detail": "send hello first"})
+    if hello.v != protocol.PROTOCOL_VERSION:
+        detail = f"robot speaks v{hello.v}, server v{protocol.PROTOCOL_VERSION}"
+        raise StreamClosed({"type": "error", "code": "unsupported-version", "detail": detail})
+    if hello.robot_id != robot_id:
+        raise StreamClosed({"type": "error", "code": "wrong-robot", "detail": "hello names another robot"})
+    async with ctx.sessionmaker() as session:
+        robot = await session.get(Robot, robot_id)
+        if robot is None:
+            raise StreamClosed({"type": "error", "code": "unknown-robot", "detail": f"no robot {robot_id}"})
+        camera = await _resolve_camera(session, robot_id, hello)
+    last_acked = max(await ctx.frame_bus.last_acked(robot_id), int(robot.state.get("last_acked_seq", -1)))
+    tag_size_m = hello.tag_size_m or ctx.settings.default_tag_size_m
+    stream = RobotSession(ctx, websocket, robot, camera, tag_size_m, last_acked)
+    stream.telemetry = {"capabilities": hello.capabilities}
+    await stream.send(protocol.welcome(robot_id, last_acked, HEARTBEAT_S, ctx.settings.max_frame_bytes))
+    return stream
+
+
+async def _running_mission(stream: RobotSession) -> int | None:
+    """The robot's running inspection mission (checked every few seconds), whose frames go to detection too."""
+    now = time.monotonic()
+    if now - stream.mission_checked_at > MISSION_CHECK_S:
+        stream.mission_checked_at = now
+        async with stream.ctx.sessionmaker() as session:
+            stream.mission_id = await session.scalar(
+                select(InspectionMission.id)
+                .where(InspectionMission.robot_id == stream.robot.id, InspectionMission.status == "running")
+                .limit(1)
+            )
+    return stream.mission_id
+
+
+async def _persist(stream: RobotSession, force: bool = False) -> None:
+    """Write the robot's last telemetry and acknowledged sequence to its row, at most once a second."""
+    now = time.monotonic()
+    if not force and now - stream.persisted_at < PERSIST_EVERY_S:
+        return
+    stream.persisted_at = now
+    async with stream.ctx.sessionmaker() as session:
+        robot = await session.get(Robot, stream.robot.id)
+        if robot is not None:
+            last_acked = max(int(robot.state.get("last_acked_seq", -1)), stream.last_acked_seq)  # never back
+            robot.state = {**robot.state, **stream.telemetry, "last_acked_seq": last_acked}
+            robot.last_seen_at = utcnow()
+            await session.commit()
+
+
+async def _on_frame(stream: RobotSession, message: bytes) -> None:
+    settings = stream.ctx.settings
+    frame = protocol.decode_frame(message, settings.max_frame_bytes)
+    robot_id = stream.robot.id
+    if frame.header.robot_id not in (None, robot_id):
+        raise protocol.ProtocolError("wrong-robot", f"frame of robot {frame.header.robot_id}", frame.seq)
+    if frame.seq <= stream.last_acked_seq:
+        await stream.send(protocol.ack(frame.seq, duplicate=True))
+        return
+    mission_id = await _running_mission(stream)
+    meta = {
+        "seq": frame.seq,
+        "captured_at_s": frame.captured_at_s,
+        "received_at_s": time.time(),
+        "image_format": frame.image_format,
+        "header": frame.header.model_dump(exclude_none=True),
+        "camera": stream.camera,
+        "tag_size_m": stream.tag_size_m,
+        "site_id": stream.robot.site_id,
+        "mission_id": mission_id,
+    }
+    try:
+        await stream.ctx.frame_bus.put(QueuedFrame("pose", robot_id, meta, frame.image))
+        if mission_id is not None:  # no detector consumes this stream yet (a later issue); it stays bounded
+            await stream.ctx.frame_bus.put(QueuedFrame("detect", robot_id, meta, frame.image))
+        await stream.ctx.frame_bus.set_last_acked(robot_id, frame.seq)
+    except Exception:
+        log.warning("frame %s of robot %s not queued", frame.seq, robot_id, exc_info=True)
+        raise protocol.ProtocolError("unavailable", "the frame queue is unreachable; resend later", frame.seq) from None
+    stream.last_acked_seq = frame.seq
+    await stream.send(protocol.ack(frame.seq))
+    await _persist(stream)
+
+
+async def _on_text(stream: RobotSession, text: str) -> None:
+    message = protocol.parse_robot_message(text)
+    if isinstance(message, protocol.Ping):
+        await stream.send({"type": "pong", "t": message.t})
+    elif isinstance(message, protocol.Telemetry):
+        pose = message.odometry.model_dump() if message.odometry else None
+        stream.telemetry.update({"pose": pose, "battery_pct": message.battery_pct, **message.state})
+        event = {"type": "robot_pose", "robot_id": stream.robot.id, **(pose or {}), "battery_pct": message.battery_pct}
+        await publish_live(stream.ctx.broker, stream.ctx.settings.key_prefix, event)
+        await _persist(stream)
+    else:
+        raise protocol.ProtocolError("unexpected-hello", "hello was already received")
+
+
+async def _receive(stream: RobotSession) -> None:
+    while True:
+        try:
+            message = await asyncio.wait_for(stream.websocket.receive(), 3 * HEARTBEAT_S)
+        except TimeoutError:
+            detail = "no message for too long"
+            raise StreamClosed({"type": "error", "code": "heartbeat-timeout", "detail": detail}) from None
+        if message["type"] == "websocket.disconnect":
+            return
+        try:
+            if message.get("bytes") is not None:
+                await _on_frame(stream, message["bytes"])
+            else:
+                await _on_text(stream, message.get("text") or "")
+        except protocol.ProtocolError as exc:
+            await stream.send(exc.to_message())
+
+
+async def _forward(stream: RobotSession) -> None:
+    """Results, commands and worker errors published for this robot go down its stream."""
+    ctx = stream.ctx
+    while True:
+        try:
+            async with ctx.broker.subscribe(robot_topic(ctx.settings.key_prefix, stream.robot.id)) as messages:
+                async for message in messages:
+                    await stream.send(message)
+        except (asyncio.CancelledError, WebSocketDisconnect, RuntimeError):
+            raise
+        except Exception:  # broker away: try again
+            log.warning("robot %s lost its broker subscription", stream.robot.id, exc_info=True)
+            await asyncio.sleep(1.0)
+
+
+def _authorised(principal: Principal | None, robot_id: int) -> StreamClosed | None:
+    if principal is None:
+        return StreamClosed({"type": "error", "code": "unauthorized", "detail": "a robot token is required"}, 4401)
+    if principal.role is not Role.robot or principal.robot_id != robot_id:
+        return StreamClosed({"type": "error", "code": "forbidden", "detail": "only this robot's token"}, 4403)
+    return None
+
+
+@router.websocket("/api/v1/robots/{robot_id}/stream")
+async def robot_stream(websocket: WebSocket, robot_id: int) -> None:
+    ctx: ServiceContext = websocket.app.state.ctx
+    await websocket.accept()
+    stream: RobotSession | None = None
+    try:
+        refused = _authorised(await websocket_principal(websocket), robot_id)
+        if refused is not None:
+            raise refused
+        stream = await _open_session(ctx, websocket, robot_id)
+        tasks = [asyncio.create_task(_receive(stream)), asyncio.create_task(_forward(stream))]
+        try:
+            done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            for task in tasks:
+                task.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+        for task in done:
+            if (error := task.exception()) is not None:
+                raise error
+    except StreamClosed as closed:
+        with contextlib.suppress(Exception):
+            await websocket.send_json(closed.message)
+            await websocket.close(closed.code)
+    except WebSocketDisconnect:
+        pass
+    except Exception:  # the database or the broker is away: the robot is told to come back later
+        log.warning("robot %s stream ended by an unavailable service", robot_id, exc_info=True)
+        with contextlib.suppress(Exception):
+            await websocket.send_json({"type": "error", "code": "unavailable", "detail": "try again later"})
+            await websocket.close(CLOSE_TRY_AGAIN)
+    finally:
+        if stream is not None:
+            with contextlib.suppress(Exception):
+                await _persist(stream, force=True)
+
+
+@router.post(
+    "/api/v1/robots/{robot_id}/commands",
+    status_code=202,
+    dependencies=[Depends(WRITE)],
+    summary="Send a robot a command (goal, velocity, arm, stop) down its stream",
+)
+async def send_command(robot_id: int, body: protocol.Command, request: Request, session: SessionDep) -> dict[str, Any]:
+    """Published on the robot's topic: whichever API process holds the robot's stream sends it down."""
+    if await session.get(Robot, robot_id) is None:
+        raise Problem(404, "Not Found", f"no robot {robot_id}")
+    command = body.model_dump()
+    ctx: ServiceContext = request.app.state.ctx
+    await ctx.broker.publish(robot_topic(ctx.settings.key_prefix, robot_id), command)
+    return command

@@ -1,0 +1,294 @@
+"""Load benchmark: simulated robots streaming 1280 x 960 JPEG frames with tags in view, dashboards polling.
+
+    insitu bench load --robots 3 --fps 10 --seconds 300 --dashboards 50 --json
+
+Without ``--url`` it starts ``insitu serve --embedded`` (API and pose worker in one process, its tag
+estimator in a child process, SQLite) on a loopback port in a scratch data directory, and measures that
+process's resident memory and the CPU time of it and its children; with ``--url``
+(and ``--admin-token``) it loads a running deployment. Robots send at ``fps`` each through the real
+protocol (``sim.robot_client``); each dashboard polls the live board (``GET /api/v1/live``) once a second.
+Before the load, the raw tag detector runs alone on the same frames on one thread, so the pipeline's
+frames per second can be compared with what the detector alone achieves.
+
+Prints ``{"frames_sent", "frames_processed", "frames_dropped", "latency_ms": {"p50", "p95", "p99"},
+"dashboard_p99_ms", "rss_mb_start", "rss_mb_end"}`` plus ``pipeline_fps``, ``detector_fps``, CPU
+milliseconds per processed frame (API, estimator) and of the detector alone, ``dashboard_server_p99_ms``
+(the upper edge of the API's own latency histogram bucket holding the p99, from ``/metrics``) and
+``rss_mb_samples`` (one every ten seconds). Dashboards poll from a process of their own.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import multiprocessing
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Any
+
+import httpx
+import numpy as np
+import psutil
+import uvloop
+
+from app.core.server_thread import free_port
+from app.vision.camera import Camera
+from app.vision.tags import TagDetector
+from sim.robot_client import WALL_TAG_SIZE_M, RobotClient, tag_wall_frames
+
+CAMERA = Camera.from_intrinsics(1000.0, 1000.0, 640.0, 480.0, 1280, 960)
+FRAMES_PER_ROBOT = 12
+DASHBOARD_PERIOD_S = 1.0
+RSS_PERIOD_S = 10.0
+
+
+@dataclass
+class Target:
+    url: str
+    admin_token: str
+    pid: int | None  # the server process whose memory is sampled, when we started it
+
+
+def _percentile_ms(values_s: list[float], q: float) -> float | None:
+    return round(float(np.percentile(values_s, q)) * 1e3, 2) if values_s else None
+
+
+@contextlib.contextmanager
+def embedded_server() -> Iterator[Target]:
+    """``insitu serve --embedded`` on a free loopback port in a scratch data directory."""
+    with tempfile.TemporaryDirectory(prefix="insitu-bench-") as data_dir:
+        env = {**os.environ, "INSITU_DATA_DIR": data_dir, "INSITU_DATABASE_URL": "", "INSITU_BROKER_URL": "memory://"}
+        env["INSITU_LOG_LEVEL"] = "WARNING"
+        subprocess.run([sys.executable, "-m", "app.cli", "db", "upgrade"], env=env, check=True, capture_output=True)
+        port = free_port()
+        process = subprocess.Popen(
+            [sys.executable, "-m", "app.cli", "serve", "--embedded", "--port", str(port)],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+        )
+        try:
+            admin = None
+            assert process.stdout is not None
+            for line in process.stdout:
+                if match := re.search(r"admin token (\S+)", line):
+                    admin = match.group(1)
+                    break
+            if admin is None:
+                raise RuntimeError("the embedded server did not start")
+            url = f"http://127.0.0.1:{port}"
+            for _ in range(200):
+                with contextlib.suppress(httpx.HTTPError):
+                    if httpx.get(url + "/readyz", timeout=1).status_code == 200:
+                        break
+                time.sleep(0.05)
+            yield Target(url, admin, process.pid)
+        finally:
+            process.terminate()
+            process.wait(10)
+
+
+async def _make_robots(http: httpx.AsyncClient, count: int) -> tuple[list[tuple[int, str]], str]:
+    """A site, ``count`` robots with their tokens, and a viewer token."""
+    stamp = f"{time.time():.0f}-{os.getpid()}"
+    site = (await http.post("/api/v1/sites", json={"name": f"load {stamp}"})).raise_for_status().json()
+    robots = []
+    for i in range(count):
+        body = {"site_id": site["id"], "name": f"load-{stamp}-{i}", "kind": "scout"}
+        robot = (await http.post("/api/v1/robots", json=body)).raise_for_status().json()
+        token = (await http.post("/api/v1/tokens", json={"role": "robot", "robot_id": robot["id"]})).json()["token"]
+        robots.append((robot["id"], token))
+    viewer = (await http.post("/api/v1/tokens", json={"role": "viewer"})).raise_for_status().json()["token"]
+    return robots, viewer
+
+
+async def _dashboard(
+    url: str, token: str, until: float, latencies_s: list[float], errors: list[str], offset_s: float
+) -> None:
+    """Poll the live board once a second; a failed poll counts as an error (and its time as latency). The
+    first poll, which opens the connection, is not counted: dashboards stay connected."""
+    await asyncio.sleep(offset_s)
+    async with httpx.AsyncClient(base_url=url, headers={"Authorization": f"Bearer {token}"}, timeout=10) as http:
+        with contextlib.suppress(httpx.HTTPError):
+            await http.get("/api/v1/live")
+        while time.monotonic() < until:
+            start = time.perf_counter()
+            try:
+                response = await http.get("/api/v1/live")
+                if response.status_code != 200:
+                    errors.append(str(response.status_code))
+            except httpx.HTTPError as exc:
+                errors.append(type(exc).__name__)
+            latencies_s.append(time.perf_counter() - start)
+            await asyncio.sleep(max(0.0, DASHBOARD_PERIOD_S - (time.perf_counter() - start)))
+
+
+def dashboards_process(url: str, token: str, dashboards: int, seconds: float) -> tuple[list[float], list[str]]:
+    """``dashboards`` pollers for ``seconds``, in a process of their own so that the robots' sending does
+    not delay them: their latencies (s) and errors."""
+
+    async def poll() -> tuple[list[float], list[str]]:
+        latencies_s: list[float] = []
+        errors: list[str] = []
+        until = time.monotonic() + seconds
+        offsets = [i * DASHBOARD_PERIOD_S / dashboards for i in range(dashboards)]
+        await asyncio.gather(*(_dashboard(url, token, until, latencies_s, errors, o) for o in offsets))
+        return latencies_s, errors
+
+    return uvloop.run(poll())
+
+
+async def _sample_rss(pid: int | None, until: float, samples_mb: list[float]) -> None:
+    if pid is None:
+        return
+    process = psutil.Process(pid)
+    while True:
+        samples_mb.append(round(process.memory_info().rss / 2**20, 1))
+        if time.monotonic() >= until:
+            return
+        await asyncio.sleep(min(RSS_PERIOD_S, max(0.0, until - time.monotonic())))
+
+
+def _cpu_s(pid: int | None) -> dict[str, float]:
+    """CPU seconds (user + system) so far of the server process and of its children (estimators)."""
+    if pid is None:
+        return {"api": 0.0, "children": 0.0}
+    process = psutil.Process(pid)
+    children = 0.0
+    for child in process.children(recursive=True):
+        with contextlib.suppress(psutil.Error):
+            times = child.cpu_times()
+            children += times.user + times.system
+    times = process.cpu_times()
+    return {"api": times.user + times.system, "children": children}
+
+
+def _live_buckets(metrics_text: str) -> dict[float, float]:
+    """The API's latency histogram of ``GET /api/v1/live``: bucket upper edge (s) -> cumulative count."""
+    pattern = r'^insitu_http_request_duration_seconds_bucket\{le="([^"]+)",method="GET",route="/api/v1/live"\} (\S+)$'
+    buckets = {float(le): float(n) for le, n in re.findall(pattern, metrics_text, re.M)}
+    if not buckets:  # label order as prometheus_client writes it varies with its version
+        pattern = (
+            r'^insitu_http_request_duration_seconds_bucket\{method="GET",route="/api/v1/live",le="([^"]+)"\} (\S+)$'
+        )
+        buckets = {float(le): float(n) for le, n in re.findall(pattern, metrics_text, re.M)}
+    return buckets
+
+
+def _server_p99_ms(before: dict[float, float], after: dict[float, float]) -> float | None:
+    counts = {le: after[le] - before.get(le, 0.0) for le in sorted(after)}
+    total = counts.get(float("inf"), 0.0)
+    if total <= 0:
+        return None
+    return next(le * 1e3 for le, n in counts.items() if n >= 0.99 * total)
+
+
+def _dropped(metrics_text: str) -> int:
+    match = re.search(r'^insitu_frames_dropped_total\{stream="pose"\} (\S+)$', metrics_text, re.M)
+    return int(float(match.group(1))) if match else 0
+
+
+def detector_alone(frames: list[bytes], seconds: float) -> tuple[float, float]:
+    """The raw tag detector alone (decode + detect, one thread) on these frames: frames per second, and
+    CPU milliseconds per frame (which the machine's other load does not change)."""
+    import cv2
+
+    detector = TagDetector("apriltag", decimate=2.0, threads=1)
+    count, start, cpu_start = 0, time.perf_counter(), time.process_time()
+    while time.perf_counter() - start < seconds:
+        gray = cv2.imdecode(np.frombuffer(frames[count % len(frames)], np.uint8), cv2.IMREAD_GRAYSCALE)
+        detector.detect(gray)
+        count += 1
+    return count / (time.perf_counter() - start), (time.process_time() - cpu_start) / count * 1e3
+
+
+async def load(target: Target, robots: int, fps: float, seconds: float, dashboards: int) -> dict[str, Any]:
+    async with httpx.AsyncClient(
+        base_url=target.url, headers={"Authorization": f"Bearer {target.admin_token}"}
+    ) as http:
+        made, viewer = await _make_robots(http, robots)
+        metrics_before = (await http.get("/metrics")).text
+        dropped_before, live_before = _dropped(metrics_before), _live_buckets(metrics_before)
+    frame_sets = [[jpeg for jpeg, _ in tag_wall_frames(CAMERA, FRAMES_PER_ROBOT, seed=i)] for i in range(robots)]
+    clients = [
+        await RobotClient(target.url, robot_id, token, CAMERA.to_json(), WALL_TAG_SIZE_M, max_unacked=64).start()
+        for robot_id, token in made
+    ]
+    rss_mb: list[float] = []
+    until = time.monotonic() + seconds
+    sampling = asyncio.create_task(_sample_rss(target.pid, until, rss_mb))
+    dashboard_s: list[float] = []
+    dashboard_errors: list[str] = []
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        polling = (
+            asyncio.get_running_loop().run_in_executor(
+                pool, dashboards_process, target.url, viewer, dashboards, seconds
+            )
+            if dashboards
+            else None
+        )
+        started, cpu_start = time.monotonic(), _cpu_s(target.pid)
+        await asyncio.gather(*(c.stream(frames, fps, seconds) for c, frames in zip(clients, frame_sets, strict=True)))
+        await sampling
+        if polling is not None:
+            dashboard_s, dashboard_errors = await polling
+    await asyncio.sleep(1.0)  # the last results in flight
+    elapsed_s = time.monotonic() - started
+    cpu = {name: spent - cpu_start[name] for name, spent in _cpu_s(target.pid).items()}
+    for client in clients:
+        await client.close()
+    async with httpx.AsyncClient(base_url=target.url) as http:
+        metrics_after = (await http.get("/metrics")).text
+    dropped = _dropped(metrics_after) - dropped_before
+    latencies_s = [r["latency_s"] for c in clients for r in c.record.results.values() if r["latency_s"] is not None]
+    processed = sum(len(c.record.results) for c in clients)
+    return {
+        "frames_sent": sum(c.frames_sent for c in clients),
+        "frames_processed": processed,
+        "frames_dropped": dropped,
+        "latency_ms": {f"p{q}": _percentile_ms(latencies_s, q) for q in (50, 95, 99)},
+        "dashboard_p99_ms": _percentile_ms(dashboard_s, 99),
+        "dashboard_p50_p95_ms": [_percentile_ms(dashboard_s, 50), _percentile_ms(dashboard_s, 95)],
+        "dashboard_server_p99_ms": _server_p99_ms(live_before, _live_buckets(metrics_after)),
+        "dashboard_requests": len(dashboard_s),
+        "dashboard_errors": len(dashboard_errors),
+        "rss_mb_start": rss_mb[0] if rss_mb else None,
+        "rss_mb_end": rss_mb[-1] if rss_mb else None,
+        "rss_mb_samples": rss_mb,
+        "pipeline_fps": round(processed / elapsed_s, 2),
+        "api_cpu_ms_per_frame": round(cpu["api"] / max(processed, 1) * 1e3, 2) if target.pid else None,
+        "estimator_cpu_ms_per_frame": round(cpu["children"] / max(processed, 1) * 1e3, 2) if target.pid else None,
+        "seconds": round(elapsed_s, 1),
+    }
+
+
+def run(
+    robots: int,
+    fps: float,
+    seconds: float,
+    dashboards: int = 0,
+    url: str | None = None,
+    admin_token: str | None = None,
+    detector_seconds: float = 10.0,
+) -> dict[str, Any]:
+    """The whole benchmark: the raw detector alone first, then the load on the service."""
+    baseline_frames = [jpeg for jpeg, _ in tag_wall_frames(CAMERA, FRAMES_PER_ROBOT, seed=0)]
+    raw_fps, raw_cpu_ms = detector_alone(baseline_frames, detector_seconds) if detector_seconds > 0 else (None, None)
+    if url is not None:
+        if not admin_token:
+            raise ValueError("--url needs --admin-token")
+        result = uvloop.run(load(Target(url, admin_token, None), robots, fps, seconds, dashboards))
+    else:
+        with embedded_server() as target:
+            result = uvloop.run(load(target, robots, fps, seconds, dashboards))
+    result["detector_fps"] = None if raw_fps is None else round(raw_fps, 2)
+    result["detector_cpu_ms_per_frame"] = None if raw_cpu_ms is None else round(raw_cpu_ms, 2)
+    return result

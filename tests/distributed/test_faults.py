@@ -1,0 +1,224 @@
+"""The distributed mode on the real PostgreSQL and Redis: a worker process killed while it holds a frame,
+the database going away and coming back, Redis going away, and two API servers (each with its own engine,
+Redis connections and live board, as two processes would have) sharing robots, commands and dashboards."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+import redis
+from websockets.asyncio.client import connect
+
+from app.core.settings import Settings
+from sim.robot_client import WALL_TAG_SIZE_M, RobotClient
+from tests.distributed.proxy import TcpProxy
+from tests.pg import PG_PORT
+from tests.streaming.stack import CAMERA, mode_settings, seed, serve, stored_seqs
+
+pytestmark = pytest.mark.services
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture
+def distributed(tmp_path: Path, migrated_template: Path):
+    with mode_settings(
+        "distributed",
+        tmp_path,
+        migrated_template,
+        frame_queue_per_robot=64,
+        frame_redeliver_after_s=1.0,
+        pose_processes=0,
+    ) as settings:
+        yield settings
+
+
+@pytest.fixture(scope="module")
+def frames() -> list[bytes]:
+    from sim.robot_client import tag_wall_frames
+
+    return [jpeg for jpeg, _ in tag_wall_frames(CAMERA, 4, seed=3)]
+
+
+def _worker(settings: Settings) -> subprocess.Popen[bytes]:
+    """``insitu worker pose`` as a process of its own, on the deployment's PostgreSQL and Redis."""
+    env = {
+        **os.environ,
+        "INSITU_DATABASE_URL": settings.database_url,
+        "INSITU_BROKER_URL": settings.broker_url,
+        "INSITU_KEY_PREFIX": settings.key_prefix,
+        "INSITU_FRAME_REDELIVER_AFTER_S": str(settings.frame_redeliver_after_s),
+        "INSITU_POSE_PROCESSES": str(settings.pose_processes),
+        "INSITU_DATA_DIR": str(settings.data_dir),
+        "INSITU_LOG_LEVEL": "WARNING",
+    }
+    return subprocess.Popen([sys.executable, "-m", "app.cli", "worker", "pose"], cwd=ROOT, env=env)
+
+
+def _held_by(settings: Settings, robot_id: int, pid: int) -> list[bytes]:
+    """Entry ids of the robot's frames that the worker process ``pid`` has taken and not acknowledged."""
+    client = redis.Redis.from_url(settings.broker_url)
+    try:
+        pending = client.xpending_range(f"{settings.key_prefix}frames:pose:{robot_id}", "workers", "-", "+", 100)
+    except redis.ResponseError:
+        return []
+    finally:
+        client.close()
+    return [p["message_id"] for p in pending if f":{pid}:".encode() in p["consumer"]]
+
+
+async def test_a_worker_killed_holding_a_frame_loses_and_duplicates_nothing(distributed, frames) -> None:
+    seeded = await seed(distributed)
+    robot_id = seeded.robot_ids[0]
+    count = 24
+    first = _worker(distributed)
+    second = None
+    try:
+        with serve(distributed, workers=False) as server:
+            robot = await RobotClient(
+                server.url, robot_id, seeded.robot_tokens[0], CAMERA.to_json(), WALL_TAG_SIZE_M
+            ).start()
+            for i in range(count):
+                await robot.send_frame(frames[i % len(frames)])
+            deadline = time.monotonic() + 60
+            while not (held := _held_by(distributed, robot_id, first.pid)):
+                assert time.monotonic() < deadline, "the first worker never took a frame"
+                await asyncio.sleep(0.003)
+            first.send_signal(signal.SIGKILL)
+            first.wait(10)
+            stored_at_kill = await stored_seqs(distributed, robot_id)
+            second = _worker(distributed)
+            deadline = time.monotonic() + 60
+            while len(await stored_seqs(distributed, robot_id)) < count:
+                assert time.monotonic() < deadline, "frames were lost"
+                await asyncio.sleep(0.2)
+            await asyncio.sleep(1.5)  # a redelivery after this point would show as a duplicate below
+            await robot.close()
+    finally:
+        for process in (first, second):
+            if process is not None and process.poll() is None:
+                process.send_signal(signal.SIGTERM)
+                process.wait(10)
+    assert held, "the kill did not find the worker holding a frame"
+    assert len(stored_at_kill) < count
+    assert await stored_seqs(distributed, robot_id) == list(range(count))  # each frame once, none lost
+    assert _held_by(distributed, robot_id, first.pid) == []  # what the dead worker held was taken over
+
+
+async def test_database_down_answers_503_and_recovers_by_itself(distributed) -> None:
+    seeded = await seed(distributed)
+    with TcpProxy(PG_PORT) as proxy:
+        proxied = distributed.model_copy(
+            update={"database_url": distributed.database_url.replace(f":{PG_PORT}/", f":{proxy.port}/")}
+        )
+        with serve(proxied, workers=False) as server:
+            async with httpx.AsyncClient(
+                base_url=server.url, headers={"Authorization": f"Bearer {seeded.admin}"}
+            ) as http:
+                assert (await http.get("/api/v1/robots")).status_code == 200
+                proxy.down()
+                down = await http.get("/api/v1/robots")
+                again = await http.get(f"/api/v1/robots/{seeded.robot_ids[0]}")
+                ready = await http.get("/readyz")
+                stream_url = server.url.replace("http", "ws", 1) + f"/api/v1/robots/{seeded.robot_ids[0]}/stream"
+                async with connect(
+                    stream_url, additional_headers={"Authorization": f"Bearer {seeded.robot_tokens[0]}"}
+                ) as ws:
+                    stream_error = json.loads(await ws.recv())
+                    await ws.wait_closed()
+                proxy.up()
+                deadline = time.monotonic() + 15
+                while (back := await http.get("/api/v1/robots")).status_code != 200:
+                    assert time.monotonic() < deadline, back.text
+                    await asyncio.sleep(0.2)
+                assert (await http.get("/readyz")).status_code == 200
+    for response in (down, again):
+        assert response.status_code == 503
+        assert response.headers["content-type"] == "application/problem+json"
+        assert response.headers["retry-after"] == str(distributed.db_retry_after_s)
+    assert ready.status_code == 503 and ready.json()["checks"] == {"database": False, "broker": True}
+    assert len(back.json()) == 2
+    assert (stream_error["code"], ws.close_code) == ("unavailable", 1013)
+
+
+async def test_redis_down_shows_in_readyz_refuses_frames_and_spares_the_embedded_mode(
+    distributed, frames, tmp_path: Path, migrated_template: Path
+) -> None:
+    seeded = await seed(distributed)
+    robot_id = seeded.robot_ids[0]
+    (tmp_path / "embedded").mkdir()
+    with TcpProxy(6379) as proxy, mode_settings("embedded", tmp_path / "embedded", migrated_template) as embedded:
+        embedded_seeded = await seed(embedded)
+        proxied = distributed.model_copy(
+            update={"broker_url": distributed.broker_url.replace(":6379/", f":{proxy.port}/")}
+        )
+        with serve(proxied) as server, serve(embedded) as embedded_server:
+            async with httpx.AsyncClient(base_url=server.url) as http:
+                robot = await RobotClient(
+                    server.url, robot_id, seeded.robot_tokens[0], CAMERA.to_json(), WALL_TAG_SIZE_M
+                ).start()
+                proxy.down()
+                ready = await http.get("/readyz")
+                embedded_ready = await http.get(embedded_server.url + "/readyz")
+                embedded_robot = await RobotClient(
+                    embedded_server.url, embedded_seeded.robot_ids[0], embedded_seeded.robot_tokens[0], CAMERA.to_json()
+                ).start()
+                embedded_seq = await embedded_robot.send_frame(frames[0])
+                refused = await robot.send_frame(frames[0])
+                await _wait_for(lambda: any(e.get("seq") == refused for e in robot.record.errors))
+                await _wait_for(lambda: embedded_seq in embedded_robot.record.results)
+                await embedded_robot.close()
+                proxy.up()
+                deadline = time.monotonic() + 15
+                while (await http.get("/readyz")).status_code != 200:
+                    assert time.monotonic() < deadline
+                    await asyncio.sleep(0.2)
+                accepted = await robot.send_frame(frames[1])
+                deadline = time.monotonic() + 20
+                while await stored_seqs(distributed, robot_id) != [accepted]:
+                    assert time.monotonic() < deadline, "streaming did not come back with Redis"
+                    await asyncio.sleep(0.2)
+                await robot.close()
+    assert ready.status_code == 503 and ready.json()["checks"] == {"database": True, "broker": False}
+    assert embedded_ready.status_code == 200
+    assert [e["code"] for e in robot.record.errors if e.get("seq") == refused] == ["unavailable"]
+    assert refused not in robot.record.acked and accepted in robot.record.acked  # refused, never falsely acked
+
+
+async def _wait_for(predicate, timeout_s: float = 20.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        assert time.monotonic() < deadline, "condition not met in time"
+        await asyncio.sleep(0.02)
+
+
+async def test_two_api_servers_share_robots_commands_and_dashboards(distributed, frames) -> None:
+    seeded = await seed(distributed)
+    robot_id = seeded.robot_ids[0]
+    admin = {"Authorization": f"Bearer {seeded.admin}"}
+    with serve(distributed) as first, serve(distributed, workers=False) as second:
+        robot = await RobotClient(
+            first.url, robot_id, seeded.robot_tokens[0], CAMERA.to_json(), WALL_TAG_SIZE_M
+        ).start()
+        async with connect(
+            second.url.replace("http", "ws", 1) + f"/api/v1/live/ws?types=tag_poses&token={seeded.viewer}"
+        ) as dashboard:
+            assert json.loads(await dashboard.recv())["type"] == "snapshot"
+            seq = await robot.send_frame(frames[0])
+            event = json.loads(await asyncio.wait_for(dashboard.recv(), 20))
+        async with httpx.AsyncClient(base_url=second.url, headers=admin) as http:
+            sent = await http.post(f"/api/v1/robots/{robot_id}/commands", json={"command": "stop"})
+            await _wait_for(lambda: robot.record.commands != [])
+            board = (await http.get("/api/v1/live")).json()
+        await robot.close()
+    assert (event["robot_id"], event["seq"]) == (robot_id, seq)
+    assert sent.status_code == 202 and robot.record.commands == [{"type": "command", "command": "stop"}]
+    assert board["robots"][0]["tag_poses"]["seq"] == seq

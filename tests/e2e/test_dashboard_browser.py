@@ -1,0 +1,78 @@
+"""The dashboard in headless chromium: "Build the demo wall" creates a run of the demo plan on the demo
+arm, and the "Assembly runs" table shows it (status, steps done / total)."""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import uvicorn
+
+from app.assembly.demo import Demo, seed_demo
+from app.auth.service import create_token
+from app.core.context import ServiceContext
+from app.core.settings import Settings
+from app.main import create_app
+
+pytestmark = pytest.mark.browser
+CHROMIUM = Path("/usr/bin/chromium")
+
+
+async def seeded(settings: Settings) -> tuple[Demo, str]:
+    ctx = ServiceContext.open(settings)
+    try:
+        demo = await seed_demo(ctx.sessionmaker)
+        async with ctx.sessionmaker() as session:
+            secret, _ = await create_token(session, "supervisor", name="browser test")
+            await session.commit()
+        return demo, secret
+    finally:
+        await ctx.close()
+
+
+@pytest.fixture
+def served(settings: Settings):
+    """The app (no workers: the run stays pending) on a free port, over real HTTP."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    server = uvicorn.Server(uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 20.0
+    while not server.started and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert server.started
+    yield f"http://127.0.0.1:{port}"
+    server.should_exit = True
+    thread.join(10.0)
+
+
+def test_the_demo_button_creates_a_run_that_the_runs_table_shows(settings, served):
+    if not CHROMIUM.exists():
+        pytest.skip("no /usr/bin/chromium")
+    sync_api = pytest.importorskip("playwright.sync_api")
+    demo, token = asyncio.run(seeded(settings))
+    with sync_api.sync_playwright() as playwright:
+        browser = playwright.chromium.launch(
+            executable_path=str(CHROMIUM), args=["--no-sandbox", "--disable-gpu", "--disable-background-networking"]
+        )
+        try:
+            page = browser.new_page()
+            page.goto(served + "/")
+            page.fill("#token", token)
+            page.click("#save")
+            page.wait_for_selector("#robots tbody tr")
+            assert page.locator("#runs tbody tr").count() == 0
+            page.click("#demo")
+            page.wait_for_selector("#runs tbody tr", timeout=10_000)
+            started = page.text_content("#demo-status")
+            cells = page.locator("#runs tbody tr").first.locator("td").all_text_contents()
+        finally:
+            browser.close()
+    assert started == f"run {cells[0]} started"
+    assert cells[1:] == [str(demo.plan_id), str(demo.robot_id), "pending", "0 / 216", ""]

@@ -1,0 +1,131 @@
+"""The emergency stop through the API: it reaches the simulated site's gateway over the broker, holds the
+arm, pauses the run; after the release a resumed run sends the interrupted step again and goes on."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from app.assembly.design import parse_design
+from app.assembly.layout import lay_out
+from app.assembly.plan_format import emit
+from app.assembly.sequence import generate_plan
+from app.core.broker import MemoryBroker
+from app.core.problems import ConflictError
+from sim.assembly import first_blocks_steps
+from workers.achiever import claim_run, drive_on_simulated_site, obey_emergency_stop
+from workers.gateway.kuka import GatewayConfig, KukaRsiGateway
+
+DESIGN = json.loads((Path(__file__).parents[2] / "examples" / "curved-wall.json").read_text())
+
+
+async def wait_for(condition, wall_s: float, what: str) -> None:
+    for _ in range(int(wall_s / 0.01)):
+        if await condition():
+            return
+        await asyncio.sleep(0.01)
+    raise AssertionError(f"not within {wall_s} s: {what}")
+
+
+async def test_estop_holds_the_arm_and_pauses_the_run_and_release_lets_it_go_on(app, client, tokens):
+    supervisor = tokens.header("supervisor")
+    design = parse_design(DESIGN)
+    plan_text = emit(type(plan := generate_plan(design, lay_out(design)))(tuple(first_blocks_steps(plan, 1))))
+    design_id = (await client.post("/api/v1/designs", json=DESIGN, headers=supervisor)).json()["id"]
+    body = {"name": "first block", "text": plan_text, "wall_design_id": design_id}
+    plan_id = (await client.post("/api/v1/plans", json=body, headers=supervisor)).json()["id"]
+    run_id = (
+        await client.post("/api/v1/runs", json={"plan_id": plan_id, "robot_id": tokens.robot_id}, headers=supervisor)
+    ).json()["id"]
+    claimed_id, design_json = await claim_run(app.state.sessionmaker)
+    assert claimed_id == run_id
+    sites = []
+    driver = asyncio.create_task(drive_on_simulated_site(app.state.ctx, run_id, design_json, on_start=sites.append))
+
+    async def run_state() -> dict:
+        return (await client.get(f"/api/v1/runs/{run_id}", headers=supervisor)).json()
+
+    try:
+        await wait_for(lambda: asyncio.sleep(0, bool(sites)), 30.0, "the simulated site is up")
+        controller = sites[0].controller
+
+        async def moving() -> bool:  # step 1, the approach of block100, under way
+            return (await run_state())["last_completed_step"] == 0 and float(np.linalg.norm(controller.qd)) > 0.05
+
+        await wait_for(moving, 30.0, "the first move under way")
+        stop = await client.post(f"/api/v1/robots/{tokens.robot_id}/estop", headers=supervisor)
+        assert stop.status_code == 200, stop.text
+        assert stop.json()["paused_runs"] == [run_id]
+        assert (await run_state())["status"] == "paused"
+
+        async def still() -> bool:
+            return float(np.linalg.norm(controller.qd)) < 1e-9
+
+        await wait_for(still, 2.0, "the arm braked")
+        held = controller.T_base_tcp()[:3, 3].copy()
+        drift = []
+        for _ in range(50):  # one wall second (8 simulated seconds)
+            await asyncio.sleep(0.02)
+            drift.append(float(np.linalg.norm(controller.T_base_tcp()[:3, 3] - held)))
+        assert max(drift) < 0.0005
+        state = await run_state()
+        assert state["status"] == "paused" and state["last_completed_step"] == 0
+
+        # Resumed while the stop holds, the run sends the step again; the gateway refuses it: paused again.
+        assert (await client.post(f"/api/v1/runs/{run_id}/resume", headers=supervisor)).status_code == 200
+
+        async def refused() -> bool:
+            state = await run_state()
+            return state["status"] == "paused" and "emergency stop is active" in (state["error"] or "")
+
+        await wait_for(refused, 5.0, "the step refused while the stop holds")
+        release = await client.post(f"/api/v1/robots/{tokens.robot_id}/estop/release", headers=supervisor)
+        assert release.status_code == 200 and release.json()["action"] == "release"
+        await asyncio.sleep(0.5)
+        assert (await run_state())["status"] == "paused"  # the release restarts nothing by itself
+        resumed = await client.post(f"/api/v1/runs/{run_id}/resume", headers=supervisor)
+        assert resumed.status_code == 200, resumed.text
+
+        async def went_on() -> bool:
+            return (await run_state())["last_completed_step"] >= 2
+
+        await wait_for(went_on, 60.0, "the interrupted step and the next one completed")
+        assert (await run_state())["status"] == "running"
+        steps = (await client.get(f"/api/v1/runs/{run_id}/steps", headers=supervisor)).json()
+        assert [s["step_index"] for s in steps[:3]] == [0, 1, 2]
+    finally:
+        driver.cancel()
+        await asyncio.gather(driver, return_exceptions=True)
+
+
+async def test_estop_of_an_unknown_robot_is_404(client, tokens):
+    response = await client.post("/api/v1/robots/999/estop", headers=tokens.header("admin"))
+    assert response.status_code == 404
+
+
+class BrokerWithoutSubscriptions(MemoryBroker):
+    """A broker that cannot subscribe (Redis gone)."""
+
+    @contextlib.asynccontextmanager
+    async def subscribe(self, topic: str):
+        raise ConnectionError("broker unreachable")
+        yield
+
+
+async def test_without_its_emergency_stop_channel_the_simulated_gateway_stops():
+    gateway = KukaRsiGateway(GatewayConfig())
+    try:
+        ctx = SimpleNamespace(broker=BrokerWithoutSubscriptions(), settings=SimpleNamespace(key_prefix="t:"))
+        task = await obey_emergency_stop(ctx, 1, gateway)
+        await asyncio.gather(task, return_exceptions=True)
+        assert gateway.estopped
+        with pytest.raises(ConflictError):
+            gateway.set_gripper(True)
+    finally:
+        gateway.close()

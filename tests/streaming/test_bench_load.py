@@ -1,0 +1,31 @@
+"""The load benchmark's command line and its reading of the API's own latency histogram."""
+
+from __future__ import annotations
+
+import pytest
+
+from app.cli import main
+from bench.load import _live_buckets, _server_p99_ms
+
+METRICS = """
+insitu_http_request_duration_seconds_bucket{le="0.01",method="GET",route="/api/v1/live"} %d
+insitu_http_request_duration_seconds_bucket{le="0.05",method="GET",route="/api/v1/live"} %d
+insitu_http_request_duration_seconds_bucket{le="+Inf",method="GET",route="/api/v1/live"} %d
+insitu_http_request_duration_seconds_bucket{le="0.01",method="GET",route="/healthz"} 7
+"""
+
+
+def test_the_p99_bucket_of_the_polls_made_during_the_run() -> None:
+    before = _live_buckets(METRICS % (10, 10, 10))
+    assert before == {0.01: 10.0, 0.05: 10.0, float("inf"): 10.0}
+    assert _server_p99_ms(before, _live_buckets(METRICS % (10 + 985, 10 + 995, 10 + 1000))) == 50.0
+    assert _server_p99_ms(before, _live_buckets(METRICS % (10 + 990, 10 + 1000, 10 + 1000))) == 10.0
+    assert _server_p99_ms(before, before) is None
+
+
+@pytest.mark.parametrize(
+    "argv", [["--robots", "0"], ["--fps", "-1"], ["--dashboards", "-2"], ["--url", "http://127.0.0.1:1"]]
+)
+def test_bad_arguments_exit_2(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["bench", "load", "--json", *argv]) == 2
+    assert "Invalid benchmark" in capsys.readouterr().err

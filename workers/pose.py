@@ -1,0 +1,223 @@
+"""The pose worker: takes robot frames from the ``pose`` stream, estimates every tag's and site marker's pose
+(``app.vision.pipeline.FramePoseEstimator``), stores the ``FrameResult`` exactly once, then sends the result
+down the robot's stream and to the dashboards, and only then acknowledges the frame.
+
+If the worker dies between taking and acknowledging a frame, another worker reclaims it after
+``frame_redeliver_after_s``; the unique ``(robot_id, frame_seq, kind)`` turns a second store into nothing.
+Estimation runs off the event loop, in ``pose_processes`` estimator processes (so that, in the embedded
+mode, tag detection does not hold the API process's interpreter), or on one thread when that is 0. A worker
+keeps two frames in flight per estimator, so the estimator is not idle while a result is stored.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import multiprocessing
+import os
+import socket
+import time
+from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from typing import Any
+
+import numpy as np
+from prometheus_client import Counter, Histogram
+from sqlalchemy import select
+from sqlalchemy.dialects import postgresql, sqlite
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.ext.asyncio import AsyncSession
+
+from app.core.context import ServiceContext
+from app.core.problems import InputError
+from app.live.topics import publish_live, robot_topic
+from app.robots import protocol
+from app.robots.frame_bus import QueuedFrame
+from app.robots.models import FrameResult
+from app.robots.pose_results import pose_result_body
+from app.sites.models import SurveyedMarker
+from app.vision.bundles import TagBundle
+from app.vision.camera import Camera
+from app.vision.pipeline import FramePoseEstimator
+
+log = logging.getLogger(__name__)
+
+FRAMES_PROCESSED = Counter("insitu_frames_processed_total", "Frames a worker finished", ["stream", "outcome"])
+FRAME_LATENCY = Histogram(
+    "insitu_frame_result_seconds",
+    "From a frame's arrival at the API to its stored result",
+    ["stream"],
+    buckets=(0.01, 0.025, 0.05, 0.1, 0.15, 0.25, 0.5, 1.0, 2.5, 10.0),
+)
+MARKERS_REFRESH_S = 30.0
+STREAM = "pose"
+
+
+@dataclass(frozen=True)
+class EstimateJob:
+    """Everything the estimator needs for one frame, picklable for an estimator process."""
+
+    camera: dict[str, Any]  # camera JSON
+    tag_size_m: float
+    bundles: tuple[dict[str, Any], ...]  # the site's marker bundles (bundle JSON)
+    T_base_camera: list[Any] | None
+    T_building_markers: dict[str, list[Any]]
+    captured_at_s: float
+    image: bytes
+
+
+_estimators: dict[str, FramePoseEstimator] = {}  # per estimator process (or thread): one per configuration
+
+
+def estimate(job: EstimateJob) -> dict[str, Any]:
+    """The frame's result body, or ``{"error": message}`` for an image that cannot be used."""
+    key = json.dumps([job.camera, job.tag_size_m, job.bundles], sort_keys=True)
+    try:
+        if key not in _estimators:
+            bundles = [TagBundle.from_json(b) for b in job.bundles]
+            _estimators[key] = FramePoseEstimator(Camera.from_json(job.camera), job.tag_size_m, bundles)
+        poses = _estimators[key].process(job.image)
+    except InputError as exc:
+        return {"error": str(exc)}
+    T_base_camera = None if job.T_base_camera is None else np.asarray(job.T_base_camera, dtype=float)
+    markers = {name: np.asarray(T, dtype=float) for name, T in job.T_building_markers.items()}
+    return pose_result_body(poses, T_base_camera, markers, job.captured_at_s)
+
+
+def _estimator_pool(processes: int) -> Executor:
+    if processes <= 0:
+        return ThreadPoolExecutor(1, thread_name_prefix="pose")
+    return ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn"))
+
+
+class PoseWorker:
+    def __init__(self, ctx: ServiceContext, consumer: str) -> None:
+        self.ctx = ctx
+        self.consumer = consumer
+        # Two frames per estimator: one estimating while the other's result is stored and sent.
+        self.in_flight = 2 * max(1, ctx.settings.pose_processes)
+        self.pool = _estimator_pool(ctx.settings.pose_processes)
+        self._markers: dict[int, tuple[float, tuple[dict[str, Any], ...], dict[str, list[Any]]]] = {}
+
+    async def site_markers(self, site_id: int) -> tuple[tuple[dict[str, Any], ...], dict[str, list[Any]]]:
+        """The site's surveyed marker bundles (JSON) and each one's ``T_building_marker`` (cached a while)."""
+        loaded_at, bundles, T_building = self._markers.get(site_id, (0.0, (), {}))
+        if time.monotonic() - loaded_at > MARKERS_REFRESH_S:
+            async with self.ctx.sessionmaker() as session:
+                rows = list(await session.scalars(select(SurveyedMarker).where(SurveyedMarker.site_id == site_id)))
+            valid, T_building = [], {}
+            for row in rows:
+                try:
+                    bundle = TagBundle.from_json(row.bundle)
+                except InputError:
+                    log.warning("surveyed marker %s has an invalid bundle", row.id)
+                    continue
+                valid.append(bundle.to_json())
+                T_building[bundle.name] = row.T_building_marker
+            bundles = tuple(valid)
+            self._markers[site_id] = (time.monotonic(), bundles, T_building)
+        return bundles, T_building
+
+    async def handle(self, frame: QueuedFrame) -> None:
+        """Estimate, store once, publish, acknowledge. A frame that cannot be decoded is answered with an
+        error and acknowledged; a store that fails (database away) leaves it unacknowledged for redelivery."""
+        meta = frame.meta
+        bundles, T_building_markers = await self.site_markers(int(meta["site_id"]))
+        job = EstimateJob(
+            camera={k: meta["camera"][k] for k in ("K", "dist", "width", "height")},
+            tag_size_m=float(meta["tag_size_m"]),
+            bundles=bundles,
+            T_base_camera=meta["header"].get("T_base_camera") or meta["camera"].get("T_base_camera"),
+            T_building_markers=T_building_markers,
+            captured_at_s=float(meta["captured_at_s"]),
+            image=frame.image,
+        )
+        body = await asyncio.get_running_loop().run_in_executor(self.pool, estimate, job)
+        prefix = self.ctx.settings.key_prefix
+        if "error" in body:
+            error = protocol.ProtocolError("corrupt-image", body["error"], frame.seq).to_message()
+            await self.ctx.broker.publish(robot_topic(prefix, frame.robot_id), error)
+            await self.ctx.frame_bus.ack(frame)
+            FRAMES_PROCESSED.labels(STREAM, "rejected").inc()
+            return
+        try:
+            async with self.ctx.sessionmaker() as session:
+                stored = await store_result(session, frame, body, self.frame_path(frame))
+        except IntegrityError:  # the robot was deleted meanwhile: nothing to store it for
+            await self.ctx.frame_bus.ack(frame)
+            FRAMES_PROCESSED.labels(STREAM, "rejected").inc()
+            return
+        if stored:
+            await self.ctx.broker.publish(robot_topic(prefix, frame.robot_id), protocol.result(frame.seq, STREAM, body))
+            event = {"type": "tag_poses", "robot_id": frame.robot_id, "seq": frame.seq, "body": body}
+            await publish_live(self.ctx.broker, prefix, event)
+            FRAME_LATENCY.labels(STREAM).observe(max(0.0, time.time() - float(meta["received_at_s"])))
+        await self.ctx.frame_bus.ack(frame)
+        FRAMES_PROCESSED.labels(STREAM, "stored" if stored else "duplicate").inc()
+
+    def frame_path(self, frame: QueuedFrame) -> str | None:
+        """Keeps the frame as evidence while an inspection mission runs; its path, or None."""
+        if frame.meta.get("mission_id") is None:
+            return None
+        extension = "jpg" if frame.meta["image_format"] == "jpeg" else "png"
+        path = self.ctx.settings.data_dir / "frames" / f"robot-{frame.robot_id}" / f"{frame.seq}.{extension}"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(frame.image)
+        return str(path)
+
+    async def next_frames(self, reclaim_due: float) -> tuple[list[QueuedFrame], float]:
+        """Frames of dead workers first (checked every half redelivery period), then new ones."""
+        idle_s = self.ctx.settings.frame_redeliver_after_s
+        if time.monotonic() >= reclaim_due:
+            reclaimed = await self.ctx.frame_bus.reclaim(STREAM, self.consumer, idle_s)
+            reclaim_due = time.monotonic() + idle_s / 2
+            if reclaimed:
+                log.info("pose worker %s reclaimed %d frames", self.consumer, len(reclaimed))
+                return reclaimed, reclaim_due
+        return await self.ctx.frame_bus.take(STREAM, self.consumer, block_s=1.0), reclaim_due
+
+    async def _work(self) -> None:
+        reclaim_due = 0.0
+        while True:
+            try:
+                frames, reclaim_due = await self.next_frames(reclaim_due)
+                for frame in frames:
+                    await self.handle(frame)
+            except asyncio.CancelledError:
+                raise
+            except Exception:  # database or broker away: the frames stay unacknowledged; try again soon
+                log.warning("pose worker %s: frame not finished", self.consumer, exc_info=True)
+                await asyncio.sleep(1.0)
+
+    async def run(self) -> None:
+        """``in_flight`` take-and-handle loops, until cancelled."""
+        try:
+            await asyncio.gather(*(self._work() for _ in range(self.in_flight)))
+        finally:
+            self.pool.shutdown(wait=False, cancel_futures=True)
+
+
+async def store_result(session: AsyncSession, frame: QueuedFrame, body: dict[str, Any], frame_path: str | None) -> bool:
+    """Insert the frame's result unless it is already there (a redelivered frame); whether it was new."""
+    dialect = postgresql if session.bind.dialect.name == "postgresql" else sqlite
+    statement = (
+        dialect.insert(FrameResult)
+        .values(
+            robot_id=frame.robot_id,
+            frame_seq=frame.seq,
+            kind=frame.stream,
+            captured_at=datetime.fromtimestamp(float(frame.meta["captured_at_s"]), UTC),
+            body=body,
+            frame_path=frame_path,
+        )
+        .on_conflict_do_nothing(index_elements=["robot_id", "frame_seq", "kind"])
+    )
+    result = await session.execute(statement)
+    await session.commit()
+    return result.rowcount == 1
+
+
+async def run(ctx: ServiceContext) -> None:
+    await PoseWorker(ctx, consumer=f"{socket.gethostname()}:{os.getpid()}:pose").run()
