@@ -38,6 +38,7 @@ from app.robots.frame_bus import QueuedFrame
 from app.robots.models import FrameResult
 from app.robots.pose_results import pose_result_body
 from app.sites.models import SurveyedMarker
+from app.vision import building
 from app.vision.bundles import TagBundle
 from app.vision.camera import Camera
 from app.vision.pipeline import FramePoseEstimator
@@ -63,10 +64,13 @@ class EstimateJob:
     tag_size_m: float
     bundles: tuple[dict[str, Any], ...]  # the site's marker bundles (bundle JSON)
     T_base_camera: list[Any] | None
-    T_building_markers: dict[str, list[Any]]
+    surveyed: tuple[tuple[str, list[Any], float], ...]  # (bundle name, T_building_marker, survey sigma m)
     captured_at_s: float
     image: bytes
 
+
+# A site's marker bundles (JSON) and, per bundle, (name, T_building_marker, survey sigma in metres).
+SiteMarkers = tuple[tuple[dict[str, Any], ...], tuple[tuple[str, list[Any], float], ...]]
 
 _estimators: dict[str, FramePoseEstimator] = {}  # per estimator process (or thread): one per configuration
 
@@ -82,8 +86,8 @@ def estimate(job: EstimateJob) -> dict[str, Any]:
     except InputError as exc:
         return {"error": str(exc)}
     T_base_camera = None if job.T_base_camera is None else np.asarray(job.T_base_camera, dtype=float)
-    markers = {name: np.asarray(T, dtype=float) for name, T in job.T_building_markers.items()}
-    return pose_result_body(poses, T_base_camera, markers, job.captured_at_s)
+    surveyed = [building.SurveyedMarker(name, np.asarray(T, dtype=float), sigma_m) for name, T, sigma_m in job.surveyed]
+    return pose_result_body(poses, T_base_camera, surveyed, job.captured_at_s)
 
 
 def _estimator_pool(processes: int) -> Executor:
@@ -99,38 +103,38 @@ class PoseWorker:
         # Two frames per estimator: one estimating while the other's result is stored and sent.
         self.in_flight = 2 * max(1, ctx.settings.pose_processes)
         self.pool = _estimator_pool(ctx.settings.pose_processes)
-        self._markers: dict[int, tuple[float, tuple[dict[str, Any], ...], dict[str, list[Any]]]] = {}
+        self._markers: dict[int, tuple[float, SiteMarkers]] = {}
 
-    async def site_markers(self, site_id: int) -> tuple[tuple[dict[str, Any], ...], dict[str, list[Any]]]:
-        """The site's surveyed marker bundles (JSON) and each one's ``T_building_marker`` (cached a while)."""
-        loaded_at, bundles, T_building = self._markers.get(site_id, (0.0, (), {}))
+    async def site_markers(self, site_id: int) -> SiteMarkers:
+        """The site's surveyed marker bundles (JSON) and each one's survey (cached a while)."""
+        loaded_at, markers = self._markers.get(site_id, (0.0, ((), ())))
         if time.monotonic() - loaded_at > MARKERS_REFRESH_S:
             async with self.ctx.sessionmaker() as session:
                 rows = list(await session.scalars(select(SurveyedMarker).where(SurveyedMarker.site_id == site_id)))
-            valid, T_building = [], {}
+            bundles, surveyed = [], []
             for row in rows:
                 try:
                     bundle = TagBundle.from_json(row.bundle)
                 except InputError:
                     log.warning("surveyed marker %s has an invalid bundle", row.id)
                     continue
-                valid.append(bundle.to_json())
-                T_building[bundle.name] = row.T_building_marker
-            bundles = tuple(valid)
-            self._markers[site_id] = (time.monotonic(), bundles, T_building)
-        return bundles, T_building
+                bundles.append(bundle.to_json())
+                surveyed.append((bundle.name, row.T_building_marker, row.position_sigma_m))
+            markers = (tuple(bundles), tuple(surveyed))
+            self._markers[site_id] = (time.monotonic(), markers)
+        return markers
 
     async def handle(self, frame: QueuedFrame) -> None:
         """Estimate, store once, publish, acknowledge. A frame that cannot be decoded is answered with an
         error and acknowledged; a store that fails (database away) leaves it unacknowledged for redelivery."""
         meta = frame.meta
-        bundles, T_building_markers = await self.site_markers(int(meta["site_id"]))
+        bundles, surveyed = await self.site_markers(int(meta["site_id"]))
         job = EstimateJob(
             camera={k: meta["camera"][k] for k in ("K", "dist", "width", "height")},
             tag_size_m=float(meta["tag_size_m"]),
             bundles=bundles,
             T_base_camera=meta["header"].get("T_base_camera") or meta["camera"].get("T_base_camera"),
-            T_building_markers=T_building_markers,
+            surveyed=surveyed,
             captured_at_s=float(meta["captured_at_s"]),
             image=frame.image,
         )

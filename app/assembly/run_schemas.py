@@ -7,8 +7,7 @@ from typing import Any
 
 from pydantic import Field
 
-from app.assembly.schemas import ROW_ID_MAX
-from app.core.schemas import ApiModel, OrmModel
+from app.core.schemas import ROW_ID_MAX, ApiModel, OrmModel
 
 
 class RunCreate(ApiModel):

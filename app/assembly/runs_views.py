@@ -6,22 +6,18 @@ effect after the step in flight). Supervisors and admins write; viewers read.
 
 from __future__ import annotations
 
-from typing import Annotated
-
-from fastapi import APIRouter, Depends, Path
+from fastapi import APIRouter, Depends
 from sqlalchemy import func, select
 
 from app.assembly.models import AssemblyRun, AssemblyStepRecord, Plan, PlanStep
 from app.assembly.run_schemas import RunCreate, RunOut, StepRecordOut
 from app.assembly.runs import after_action, current_step
-from app.assembly.schemas import ROW_ID_MAX
 from app.core.auth import READ, WRITE
-from app.core.database import SessionDep
-from app.core.errors import Problem
+from app.core.database import SessionDep, get_or_404
+from app.core.schemas import RowId
 from app.robots.models import Robot
 
 router = APIRouter(prefix="/api/v1/runs", tags=["assembly"])
-IdPath = Annotated[int, Path(ge=1, le=ROW_ID_MAX)]
 
 
 async def _step_count(session: SessionDep, plan_id: int) -> int:
@@ -45,20 +41,12 @@ async def _run_out(session: SessionDep, run: AssemblyRun) -> RunOut:
     )
 
 
-async def _get_run(session: SessionDep, run_id: int) -> AssemblyRun:
-    run = await session.get(AssemblyRun, run_id)
-    if run is None:
-        raise Problem(404, "Not Found", f"no run {run_id}")
-    return run
-
-
 @router.post("", status_code=201, response_model=RunOut, dependencies=[Depends(WRITE)])
 async def create_run(body: RunCreate, session: SessionDep) -> RunOut:
     """A new run of a stored plan, ``pending`` until the achiever worker starts it."""
-    if await session.get(Plan, body.plan_id) is None:
-        raise Problem(404, "Not Found", f"no plan {body.plan_id}")
-    if body.robot_id is not None and await session.get(Robot, body.robot_id) is None:
-        raise Problem(404, "Not Found", f"no robot {body.robot_id}")
+    await get_or_404(session, Plan, body.plan_id, "plan")
+    if body.robot_id is not None:
+        await get_or_404(session, Robot, body.robot_id, "robot")
     run = AssemblyRun(plan_id=body.plan_id, robot_id=body.robot_id, status="pending")
     session.add(run)
     await session.commit()
@@ -72,15 +60,15 @@ async def list_runs(session: SessionDep) -> list[RunOut]:
 
 
 @router.get("/{run_id}", response_model=RunOut, dependencies=[Depends(READ)])
-async def read_run(run_id: IdPath, session: SessionDep) -> RunOut:
+async def read_run(run_id: RowId, session: SessionDep) -> RunOut:
     """Status, the current step and the last one completed."""
-    return await _run_out(session, await _get_run(session, run_id))
+    return await _run_out(session, await get_or_404(session, AssemblyRun, run_id, "run"))
 
 
 @router.get("/{run_id}/steps", response_model=list[StepRecordOut], dependencies=[Depends(READ)])
-async def read_run_steps(run_id: IdPath, session: SessionDep) -> list[StepRecordOut]:
+async def read_run_steps(run_id: RowId, session: SessionDep) -> list[StepRecordOut]:
     """Every completed step: the command sent and the poses it used."""
-    await _get_run(session, run_id)
+    await get_or_404(session, AssemblyRun, run_id, "run")
     query = (
         select(AssemblyStepRecord).where(AssemblyStepRecord.run_id == run_id).order_by(AssemblyStepRecord.step_index)
     )
@@ -88,25 +76,25 @@ async def read_run_steps(run_id: IdPath, session: SessionDep) -> list[StepRecord
 
 
 async def _act(session: SessionDep, run_id: int, action: str) -> RunOut:
-    run = await _get_run(session, run_id)
+    run = await get_or_404(session, AssemblyRun, run_id, "run")
     run.status = str(after_action(run.status, action))
     await session.commit()
     return await _run_out(session, run)
 
 
 @router.post("/{run_id}/pause", response_model=RunOut, dependencies=[Depends(WRITE)])
-async def pause_run(run_id: IdPath, session: SessionDep) -> RunOut:
+async def pause_run(run_id: RowId, session: SessionDep) -> RunOut:
     """Stop after the step in flight (409 unless pending or running)."""
     return await _act(session, run_id, "pause")
 
 
 @router.post("/{run_id}/resume", response_model=RunOut, dependencies=[Depends(WRITE)])
-async def resume_run(run_id: IdPath, session: SessionDep) -> RunOut:
+async def resume_run(run_id: RowId, session: SessionDep) -> RunOut:
     """Go on from the first step not completed (409 unless paused)."""
     return await _act(session, run_id, "resume")
 
 
 @router.post("/{run_id}/abort", response_model=RunOut, dependencies=[Depends(WRITE)])
-async def abort_run(run_id: IdPath, session: SessionDep) -> RunOut:
+async def abort_run(run_id: RowId, session: SessionDep) -> RunOut:
     """End the run for good (409 once it is over)."""
     return await _act(session, run_id, "abort")

@@ -8,10 +8,9 @@ from typing import Any
 from pydantic import Field
 
 from app.assembly.sequence import APPROACH_M
-from app.core.schemas import ApiModel, FiniteFloat, OrmModel
+from app.core.schemas import ROW_ID_MAX, ApiModel, FiniteFloat, OrmModel
 
 MAX_PLAN_CHARS = 1_000_000
-ROW_ID_MAX = 2**63 - 1
 
 
 class BlockOut(ApiModel):

@@ -10,14 +10,13 @@ from __future__ import annotations
 import asyncio
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Body, Depends, Path, Query
+from fastapi import APIRouter, Body, Depends, Query
 from fastapi.responses import PlainTextResponse
 from sqlalchemy import func, select
 
 from app.assembly import plan_format
 from app.assembly.models import Plan, PlanStep, WallDesign
 from app.assembly.schemas import (
-    ROW_ID_MAX,
     DesignOut,
     DesignSummary,
     PlanCheckOut,
@@ -28,17 +27,16 @@ from app.assembly.schemas import (
 )
 from app.assembly.wall import CollisionsFound, Wall, base_pose, build_wall, layout_report, plan_text, simulate
 from app.core.auth import READ, WRITE
-from app.core.database import SessionDep
+from app.core.database import SessionDep, get_or_404
 from app.core.errors import Problem
 from app.core.problems import InputError, InputProblem
+from app.core.schemas import ROW_ID_MAX, RowId
 from app.sites.models import Site
 
 designs = APIRouter(prefix="/api/v1/designs", tags=["assembly"])
 plans = APIRouter(prefix="/api/v1/plans", tags=["assembly"])
 router = APIRouter()
 
-# Row ids fit a signed 64-bit integer: larger ones are a 422, never a database overflow.
-IdPath = Annotated[int, Path(ge=1, le=ROW_ID_MAX)]
 _STEP_KIND = {plan_format.Gripper: "gripper", plan_format.Goto: "goto", plan_format.Shift: "shift"}
 
 
@@ -57,20 +55,6 @@ def _design_out(row: WallDesign) -> DesignOut:
         design=row.design,
         **row.layout,
     )
-
-
-async def _get_design(session: SessionDep, design_id: int) -> WallDesign:
-    row = await session.get(WallDesign, design_id)
-    if row is None:
-        raise Problem(404, "Not Found", f"no wall design {design_id}")
-    return row
-
-
-async def _get_plan(session: SessionDep, plan_id: int) -> Plan:
-    row = await session.get(Plan, plan_id)
-    if row is None:
-        raise Problem(404, "Not Found", f"no plan {plan_id}")
-    return row
 
 
 def _plan_out(plan: Plan, step_count: int) -> PlanOut:
@@ -126,8 +110,8 @@ async def create_design(
     site_id: Annotated[int | None, Query(ge=1, le=ROW_ID_MAX)] = None,
 ) -> DesignOut:
     """Lay out a design: its blocks, collisions, support warnings and course count."""
-    if site_id is not None and await session.get(Site, site_id) is None:
-        raise Problem(404, "Not Found", f"no site {site_id}")
+    if site_id is not None:
+        await get_or_404(session, Site, site_id, "site")
     try:
         wall = await asyncio.to_thread(build_wall, design)
     except InputError as exc:
@@ -144,14 +128,14 @@ async def list_designs(session: SessionDep) -> list[WallDesign]:
 
 
 @designs.get("/{design_id}", response_model=DesignOut, dependencies=[Depends(READ)])
-async def read_design(design_id: IdPath, session: SessionDep) -> DesignOut:
-    return _design_out(await _get_design(session, design_id))
+async def read_design(design_id: RowId, session: SessionDep) -> DesignOut:
+    return _design_out(await get_or_404(session, WallDesign, design_id, "wall design"))
 
 
 @designs.post("/{design_id}/plan", status_code=201, response_model=PlanOut, dependencies=[Depends(WRITE)])
-async def generate_design_plan(design_id: IdPath, body: PlanGenerate, session: SessionDep) -> PlanOut:
+async def generate_design_plan(design_id: RowId, body: PlanGenerate, session: SessionDep) -> PlanOut:
     """Generate the building plan; 409 with the colliding pairs unless ``allow_collisions``."""
-    row = await _get_design(session, design_id)
+    row = await get_or_404(session, WallDesign, design_id, "wall design")
     wall = await asyncio.to_thread(build_wall, row.design)
     try:
         text = plan_text(wall, allow_collisions=body.allow_collisions, approach_m=body.approach_m)
@@ -164,7 +148,7 @@ async def generate_design_plan(design_id: IdPath, body: PlanGenerate, session: S
 async def upload_plan(body: PlanUpload, session: SessionDep) -> PlanOut:
     """Store a hand-written plan after checking its syntax (errors with line and column)."""
     if body.wall_design_id is not None:
-        await _get_design(session, body.wall_design_id)
+        await get_or_404(session, WallDesign, body.wall_design_id, "wall design")
     return await store_plan(session, body.name, "uploaded", body.text, body.wall_design_id)
 
 
@@ -178,8 +162,8 @@ async def list_plans(session: SessionDep) -> list[PlanOut]:
 
 
 @plans.get("/{plan_id}", response_model=PlanOut, dependencies=[Depends(READ)])
-async def read_plan(plan_id: IdPath, session: SessionDep) -> PlanOut:
-    p = await _get_plan(session, plan_id)
+async def read_plan(plan_id: RowId, session: SessionDep) -> PlanOut:
+    p = await get_or_404(session, Plan, plan_id, "plan")
     return _plan_out(p, await _step_count(session, plan_id))
 
 
@@ -189,14 +173,14 @@ async def read_plan(plan_id: IdPath, session: SessionDep) -> PlanOut:
     dependencies=[Depends(READ)],
     responses={200: {"content": {"text/plain": {}}, "description": "The plan text"}},
 )
-async def read_plan_text(plan_id: IdPath, session: SessionDep) -> PlainTextResponse:
-    return PlainTextResponse((await _get_plan(session, plan_id)).text)
+async def read_plan_text(plan_id: RowId, session: SessionDep) -> PlainTextResponse:
+    return PlainTextResponse((await get_or_404(session, Plan, plan_id, "plan")).text)
 
 
 @plans.post("/{plan_id}/check", response_model=PlanCheckOut, dependencies=[Depends(READ)])
-async def check_stored_plan(plan_id: IdPath, body: PlanCheckRequest, session: SessionDep) -> dict[str, Any]:
+async def check_stored_plan(plan_id: RowId, body: PlanCheckRequest, session: SessionDep) -> dict[str, Any]:
     """Simulate the plan from a base pose: reach and collisions of every step, failing steps named."""
-    p = await _get_plan(session, plan_id)
+    p = await get_or_404(session, Plan, plan_id, "plan")
     stored_design = await session.get(WallDesign, p.wall_design_id) if p.wall_design_id is not None else None
     try:
         T_building_base = base_pose(list(body.base_pose))

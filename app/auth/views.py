@@ -9,9 +9,10 @@ from app.auth.models import ApiToken
 from app.auth.schemas import TokenCreate, TokenCreated, TokenOut
 from app.auth.service import Role, create_token
 from app.core.auth import ADMIN, forget_token
-from app.core.database import SessionDep
-from app.core.errors import Problem, invalid_field
+from app.core.database import SessionDep, get_or_404
+from app.core.errors import invalid_field
 from app.core.models import utcnow
+from app.core.schemas import RowId
 from app.robots.models import Robot
 
 router = APIRouter(prefix="/api/v1/tokens", tags=["auth"], dependencies=[Depends(ADMIN)])
@@ -34,10 +35,8 @@ async def list_tokens(session: SessionDep) -> list[ApiToken]:
 
 
 @router.delete("/{token_id}", status_code=204)
-async def revoke_token(token_id: int, session: SessionDep) -> None:
-    row = await session.get(ApiToken, token_id)
-    if row is None:
-        raise Problem(404, "Not Found", f"no token {token_id}")
+async def revoke_token(token_id: RowId, session: SessionDep) -> None:
+    row = await get_or_404(session, ApiToken, token_id, "token")
     row.revoked_at = row.revoked_at or utcnow()
     await session.commit()
     forget_token(token_id)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import AsyncIterator
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, TypeVar
 
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
@@ -20,6 +20,7 @@ from sqlalchemy.engine import Connection
 from sqlalchemy.exc import DBAPIError
 from sqlalchemy.ext.asyncio import AsyncEngine, AsyncSession, async_sessionmaker, create_async_engine
 
+from app.core.errors import Problem
 from app.core.settings import Settings
 
 MIGRATIONS_DIR = Path(__file__).resolve().parents[2] / "migrations"
@@ -92,3 +93,14 @@ async def get_session(request: Request) -> AsyncIterator[AsyncSession]:
 
 
 SessionDep = Annotated[AsyncSession, Depends(get_session)]
+
+
+RowT = TypeVar("RowT")
+
+
+async def get_or_404(session: AsyncSession, table: type[RowT], row_id: int, noun: str) -> RowT:
+    """The row of ``table`` with ``row_id``, or a 404 problem that names the ``noun`` ("no robot 7")."""
+    row = await session.get(table, row_id)
+    if row is None:
+        raise Problem(404, "Not Found", f"no {noun} {row_id}")
+    return row

@@ -5,11 +5,17 @@ from __future__ import annotations
 from typing import Annotated
 
 import numpy as np
+from fastapi import Path
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 from app.geometry.transforms import is_rigid
 
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+
+# Row ids fit a signed 64-bit integer (SQLite INTEGER, PostgreSQL BIGINT): a larger one is a 422, never an
+# overflow in the database driver.
+ROW_ID_MAX = 2**63 - 1
+RowId = Annotated[int, Path(ge=1, le=ROW_ID_MAX)]
 
 
 def _check_rigid(rows: list[list[float]]) -> list[list[float]]:

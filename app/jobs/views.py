@@ -8,8 +8,8 @@ from fastapi import APIRouter, Depends, Query
 from sqlalchemy import select
 
 from app.core.auth import READ
-from app.core.database import SessionDep
-from app.core.errors import Problem
+from app.core.database import SessionDep, get_or_404
+from app.core.schemas import RowId
 from app.jobs.models import Job
 from app.jobs.schemas import JobOut
 
@@ -29,8 +29,5 @@ async def list_jobs(
 
 
 @router.get("/{job_id}", response_model=JobOut)
-async def read_job(job_id: int, session: SessionDep) -> Job:
-    job = await session.get(Job, job_id)
-    if job is None:
-        raise Problem(404, "Not Found", f"no job {job_id}")
-    return job
+async def read_job(job_id: RowId, session: SessionDep) -> Job:
+    return await get_or_404(session, Job, job_id, "job")

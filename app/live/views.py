@@ -17,6 +17,7 @@ from fastapi.responses import Response, StreamingResponse
 from app.auth.service import Role
 from app.core.auth import READ, websocket_principal
 from app.core.errors import Problem, invalid_field
+from app.core.schemas import RowId
 from app.live.board import matches
 from app.live.service import LiveFeed
 from app.live.topics import EVENT_TYPES
@@ -51,7 +52,7 @@ async def live_board(request: Request) -> Response:
 
 
 @router.get("/robots/{robot_id}", dependencies=[Depends(READ)], summary="Latest pose, tag poses, detections")
-async def live_robot(robot_id: int, request: Request) -> dict[str, Any]:
+async def live_robot(robot_id: RowId, request: Request) -> dict[str, Any]:
     return _feed(request).board.robot(robot_id)
 
 

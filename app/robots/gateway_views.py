@@ -16,9 +16,8 @@ from sqlalchemy import select
 from app.assembly.achiever import RunStatus
 from app.assembly.models import AssemblyRun
 from app.core.auth import WRITE
-from app.core.database import SessionDep
-from app.core.errors import Problem
-from app.core.schemas import ApiModel
+from app.core.database import SessionDep, get_or_404
+from app.core.schemas import ApiModel, RowId
 from app.robots.gateway_bus import ESTOP, RELEASE, control_message, control_topic
 from app.robots.models import Robot
 
@@ -32,14 +31,13 @@ class EstopOut(ApiModel):
 
 
 async def _publish(request: Request, session: SessionDep, robot_id: int, action: str) -> None:
-    if await session.get(Robot, robot_id) is None:
-        raise Problem(404, "Not Found", f"no robot {robot_id}")
+    await get_or_404(session, Robot, robot_id, "robot")
     ctx = request.app.state.ctx
     await ctx.broker.publish(control_topic(ctx.settings.key_prefix, robot_id), control_message(action))
 
 
 @router.post("/{robot_id}/estop", response_model=EstopOut, dependencies=[Depends(WRITE)])
-async def emergency_stop(robot_id: int, request: Request, session: SessionDep) -> EstopOut:
+async def emergency_stop(robot_id: RowId, request: Request, session: SessionDep) -> EstopOut:
     """Hold the arm where it is and pause its pending and running runs."""
     await _publish(request, session, robot_id, ESTOP)
     active = (str(RunStatus.pending), str(RunStatus.running))
@@ -55,7 +53,7 @@ async def emergency_stop(robot_id: int, request: Request, session: SessionDep) -
 
 
 @router.post("/{robot_id}/estop/release", response_model=EstopOut, dependencies=[Depends(WRITE)])
-async def release_emergency_stop(robot_id: int, request: Request, session: SessionDep) -> EstopOut:
+async def release_emergency_stop(robot_id: RowId, request: Request, session: SessionDep) -> EstopOut:
     """Let the arm's gateway take commands again; paused runs stay paused until resumed."""
     await _publish(request, session, robot_id, RELEASE)
     return EstopOut(robot_id=robot_id, action=RELEASE, paused_runs=[])

@@ -22,10 +22,10 @@ from sqlalchemy.ext.asyncio import AsyncSession
 from app.auth.service import Principal, Role
 from app.core.auth import WRITE, websocket_principal
 from app.core.context import ServiceContext
-from app.core.database import SessionDep
-from app.core.errors import Problem
+from app.core.database import SessionDep, get_or_404
 from app.core.models import utcnow
 from app.core.problems import InputError
+from app.core.schemas import RowId
 from app.inspection.models import InspectionMission
 from app.live.topics import publish_live, robot_topic
 from app.robots import protocol
@@ -289,10 +289,11 @@ async def robot_stream(websocket: WebSocket, robot_id: int) -> None:
     dependencies=[Depends(WRITE)],
     summary="Send a robot a command (goal, velocity, arm, stop) down its stream",
 )
-async def send_command(robot_id: int, body: protocol.Command, request: Request, session: SessionDep) -> dict[str, Any]:
+async def send_command(
+    robot_id: RowId, body: protocol.Command, request: Request, session: SessionDep
+) -> dict[str, Any]:
     """Published on the robot's topic: whichever API process holds the robot's stream sends it down."""
-    if await session.get(Robot, robot_id) is None:
-        raise Problem(404, "Not Found", f"no robot {robot_id}")
+    await get_or_404(session, Robot, robot_id, "robot")
     command = body.model_dump()
     ctx: ServiceContext = request.app.state.ctx
     await ctx.broker.publish(robot_topic(ctx.settings.key_prefix, robot_id), command)

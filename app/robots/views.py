@@ -7,8 +7,9 @@ from sqlalchemy import select
 
 from app.auth.service import Role
 from app.core.auth import READ, WRITE, require
-from app.core.database import SessionDep
+from app.core.database import SessionDep, get_or_404
 from app.core.errors import Problem, invalid_field
+from app.core.schemas import RowId
 from app.robots.models import Robot
 from app.robots.schemas import RobotCreate, RobotOut
 from app.sites.models import Site
@@ -36,8 +37,5 @@ async def list_robots(session: SessionDep) -> list[Robot]:
 
 
 @router.get("/{robot_id}", response_model=RobotOut, dependencies=[Depends(READ_OWN)])
-async def read_robot(robot_id: int, session: SessionDep) -> Robot:
-    robot = await session.get(Robot, robot_id)
-    if robot is None:
-        raise Problem(404, "Not Found", f"no robot {robot_id}")
-    return robot
+async def read_robot(robot_id: RowId, session: SessionDep) -> Robot:
+    return await get_or_404(session, Robot, robot_id, "robot")

@@ -6,19 +6,13 @@ from fastapi import APIRouter, Depends
 from sqlalchemy import select
 
 from app.core.auth import READ, WRITE
-from app.core.database import SessionDep
+from app.core.database import SessionDep, get_or_404
 from app.core.errors import Problem
+from app.core.schemas import RowId
 from app.sites.models import Site, SurveyedMarker
 from app.sites.schemas import MarkerCreate, MarkerOut, SiteCreate, SiteOut
 
 router = APIRouter(prefix="/api/v1/sites", tags=["sites"])
-
-
-async def get_site(session: SessionDep, site_id: int) -> Site:
-    site = await session.get(Site, site_id)
-    if site is None:
-        raise Problem(404, "Not Found", f"no site {site_id}")
-    return site
 
 
 @router.post("", status_code=201, response_model=SiteOut, dependencies=[Depends(WRITE)])
@@ -37,13 +31,13 @@ async def list_sites(session: SessionDep) -> list[Site]:
 
 
 @router.get("/{site_id}", response_model=SiteOut, dependencies=[Depends(READ)])
-async def read_site(site_id: int, session: SessionDep) -> Site:
-    return await get_site(session, site_id)
+async def read_site(site_id: RowId, session: SessionDep) -> Site:
+    return await get_or_404(session, Site, site_id, "site")
 
 
 @router.post("/{site_id}/markers", status_code=201, response_model=MarkerOut, dependencies=[Depends(WRITE)])
-async def create_marker(site_id: int, body: MarkerCreate, session: SessionDep) -> SurveyedMarker:
-    await get_site(session, site_id)
+async def create_marker(site_id: RowId, body: MarkerCreate, session: SessionDep) -> SurveyedMarker:
+    await get_or_404(session, Site, site_id, "site")
     taken = select(SurveyedMarker.id).where(SurveyedMarker.site_id == site_id, SurveyedMarker.name == body.name)
     if await session.scalar(taken) is not None:
         raise Problem(409, "Conflict", f"site {site_id} has a marker named {body.name!r}")
@@ -54,7 +48,7 @@ async def create_marker(site_id: int, body: MarkerCreate, session: SessionDep) -
 
 
 @router.get("/{site_id}/markers", response_model=list[MarkerOut], dependencies=[Depends(READ)])
-async def list_markers(site_id: int, session: SessionDep) -> list[SurveyedMarker]:
-    await get_site(session, site_id)
+async def list_markers(site_id: RowId, session: SessionDep) -> list[SurveyedMarker]:
+    await get_or_404(session, Site, site_id, "site")
     query = select(SurveyedMarker).where(SurveyedMarker.site_id == site_id).order_by(SurveyedMarker.id)
     return list(await session.scalars(query))

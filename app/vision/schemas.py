@@ -7,11 +7,10 @@ from typing import Any
 
 from pydantic import Field, model_validator
 
-from app.core.schemas import ApiModel, FiniteFloat, OrmModel, Pose4x4
+from app.core.schemas import ROW_ID_MAX, ApiModel, FiniteFloat, OrmModel, Pose4x4
 from app.vision.camera import Camera
 
 Row3 = list[FiniteFloat]
-ROW_ID_MAX = 2**63 - 1  # the largest id a table row can have (SQLite and PostgreSQL BIGINT)
 
 
 class CameraCreate(ApiModel):

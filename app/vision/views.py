@@ -12,13 +12,14 @@ import base64
 import json
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, File, Form, Path, UploadFile
+from fastapi import APIRouter, Depends, File, Form, UploadFile
 from sqlalchemy import select
 
 from app.core.auth import READ, WRITE
-from app.core.database import SessionDep
+from app.core.database import SessionDep, get_or_404
 from app.core.errors import Problem
 from app.core.problems import InputError
+from app.core.schemas import RowId
 from app.jobs.schemas import JobOut
 from app.jobs.service import enqueue
 from app.robots.models import Robot
@@ -29,18 +30,10 @@ from app.vision.extrinsics import calibrate_extrinsics, parse_point_pairs
 from app.vision.jobs import CALIBRATE_INTRINSICS
 from app.vision.models import CameraRecord
 from app.vision.pipeline import decode_gray
-from app.vision.schemas import ROW_ID_MAX, CameraCreate, CameraOut
+from app.vision.schemas import CameraCreate, CameraOut
 
 router = APIRouter(prefix="/api/v1/cameras", tags=["cameras"])
 UPLOAD = {"x-body-limit": "image"}
-CameraId = Annotated[int, Path(ge=1, le=ROW_ID_MAX)]
-
-
-async def get_camera(session: SessionDep, camera_id: int) -> CameraRecord:
-    camera = await session.get(CameraRecord, camera_id)
-    if camera is None:
-        raise Problem(404, "Not Found", f"no camera {camera_id}")
-    return camera
 
 
 def _json_field(text: str, name: str) -> Any:
@@ -68,8 +61,8 @@ async def list_cameras(session: SessionDep) -> list[CameraRecord]:
 
 
 @router.get("/{camera_id}", response_model=CameraOut, dependencies=[Depends(READ)])
-async def read_camera(camera_id: CameraId, session: SessionDep) -> CameraRecord:
-    return await get_camera(session, camera_id)
+async def read_camera(camera_id: RowId, session: SessionDep) -> CameraRecord:
+    return await get_or_404(session, CameraRecord, camera_id, "camera")
 
 
 @router.post(
@@ -80,14 +73,14 @@ async def read_camera(camera_id: CameraId, session: SessionDep) -> CameraRecord:
     openapi_extra=UPLOAD,
 )
 async def start_intrinsic_calibration(
-    camera_id: CameraId,
+    camera_id: RowId,
     session: SessionDep,
     images: Annotated[list[UploadFile], File(description=f"at least {MIN_IMAGES} JPEG/PNG images of the rig")],
     method: Annotated[str, Form(pattern="^(rig|planar)$")] = "rig",
     rig: Annotated[str | None, Form(description="rig (or board) bundle JSON; default: the paper's rig")] = None,
 ) -> Any:
     """Queue the calibration of ``camera_id`` from the uploaded images; follow it with the jobs API."""
-    await get_camera(session, camera_id)
+    await get_or_404(session, CameraRecord, camera_id, "camera")
     bundle = TagBundle.from_json(_json_field(rig, "rig") if rig else (BUNDLE_DIR / "calibration-rig.json").read_text())
     if len(images) < MIN_IMAGES:
         raise InputError.at("Cannot calibrate", f"at least {MIN_IMAGES} images are needed", "images")
@@ -112,14 +105,14 @@ async def start_intrinsic_calibration(
     openapi_extra=UPLOAD,
 )
 async def calibrate_camera_extrinsics(
-    camera_id: CameraId,
+    camera_id: RowId,
     session: SessionDep,
     image: Annotated[UploadFile, File(description="JPEG/PNG image of the marker")],
     marker: Annotated[str, Form(description="marker bundle JSON")],
     points: Annotated[str, Form(description='{"points": [{"X_base_m", "X_marker_m"}]}')],
 ) -> CameraRecord:
     """``T_base_camera`` from the marker image and the points the robot pinpointed (paper 3.2.2)."""
-    record = await get_camera(session, camera_id)
+    record = await get_or_404(session, CameraRecord, camera_id, "camera")
     bundle = TagBundle.from_json(_json_field(marker, "marker"))
     X_base, X_marker = parse_point_pairs(_json_field(points, "points"))
     gray = decode_gray(await image.read())
