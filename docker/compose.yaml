@@ -31,7 +31,11 @@ services:
   api:
     <<: *insitu
     command: ["insitu", "serve", "--host", "0.0.0.0", "--port", "8000"]
-    ports: ["8000:8000"]
+    ports: ["8000-8001:8000"]
+    deploy: {replicas: 2}
+  worker-pose:  # tag poses of every streamed frame; scale out with replicas (Redis Streams consumer group)
+    <<: *insitu
+    command: ["insitu", "worker", "pose"]
     deploy: {replicas: 2}
   worker-jobs:
     <<: *insitu
