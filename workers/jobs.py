@@ -1,4 +1,4 @@
-"""The job worker: runs queued jobs (IFC import, calibration, plans, reports) one at a time."""
+"""The job worker: runs queued jobs (today: intrinsic camera calibration) one at a time."""
 
 from __future__ import annotations
 
@@ -10,4 +10,5 @@ from app.jobs.service import work_forever
 
 
 async def run(ctx: ServiceContext) -> None:
-    await work_forever(ctx.sessionmaker, worker=f"{socket.gethostname()}:{os.getpid()}:jobs")
+    worker = f"{socket.gethostname()}:{os.getpid()}:jobs"
+    await work_forever(ctx.sessionmaker, worker, stale_after_s=ctx.settings.job_stale_after_s)

@@ -36,6 +36,9 @@ class Settings(BaseSettings):
 
     key_prefix: str = Field("insitu:", description="Prefix of every Redis key and broker topic of this deployment.")
     frame_queue_per_robot: int = Field(1, description="Frames waiting per robot and stream; the newest wins.")
+    job_stale_after_s: float = Field(
+        15.0, gt=0, description="A running job whose worker has not beaten its heartbeat for this long is taken over."
+    )
     frame_redeliver_after_s: float = Field(
         10.0, description="A frame a worker took and did not acknowledge within this is given to another worker."
     )

@@ -24,8 +24,7 @@ from app.jobs.models import Job
 log = logging.getLogger(__name__)
 
 JOB_KIND_MODULES: list[str] = ["app.vision.jobs"]
-HEARTBEAT_S = 2.0
-STALE_AFTER_S = 15.0
+STALE_AFTER_S = 15.0  # a running job whose heartbeat is older than this is taken over
 MAX_ATTEMPTS = 3
 
 
@@ -45,10 +44,10 @@ async def enqueue(session: AsyncSession, kind: str, params: dict[str, Any]) -> J
     return job
 
 
-async def claim_next(session: AsyncSession, worker: str) -> Job | None:
+async def claim_next(session: AsyncSession, worker: str, stale_after_s: float = STALE_AFTER_S) -> Job | None:
     """Take the oldest queued job, or one whose worker stopped beating; None when there is none."""
     now = utcnow()
-    stale = now - timedelta(seconds=STALE_AFTER_S)
+    stale = now - timedelta(seconds=stale_after_s)
     claimable = or_(
         Job.status == "queued",
         and_(Job.status == "running", Job.heartbeat_at < stale, Job.attempts < MAX_ATTEMPTS),
@@ -67,7 +66,9 @@ async def claim_next(session: AsyncSession, worker: str) -> Job | None:
     return await session.get(Job, candidate, populate_existing=True)
 
 
-async def run_job(sessionmaker: async_sessionmaker[AsyncSession], job_id: int, worker: str) -> None:
+async def run_job(
+    sessionmaker: async_sessionmaker[AsyncSession], job_id: int, worker: str, stale_after_s: float = STALE_AFTER_S
+) -> None:
     """Run a claimed job to its end, recording progress, heartbeat and the result (or the error)."""
     async with sessionmaker() as session:
         job = await session.get(Job, job_id)
@@ -78,7 +79,7 @@ async def run_job(sessionmaker: async_sessionmaker[AsyncSession], job_id: int, w
 
     async def beat() -> None:
         while True:
-            await asyncio.sleep(HEARTBEAT_S)
+            await asyncio.sleep(stale_after_s / 4)  # several beats before anyone may take it over
             async with sessionmaker() as s:
                 await s.execute(
                     update(Job)
@@ -113,13 +114,18 @@ async def run_job(sessionmaker: async_sessionmaker[AsyncSession], job_id: int, w
         await session.commit()
 
 
-async def work_forever(sessionmaker: async_sessionmaker[AsyncSession], worker: str, poll_s: float = 0.5) -> None:
+async def work_forever(
+    sessionmaker: async_sessionmaker[AsyncSession],
+    worker: str,
+    poll_s: float = 0.5,
+    stale_after_s: float = STALE_AFTER_S,
+) -> None:
     """The job worker's loop: claim, run, repeat; sleeps ``poll_s`` when the queue is empty."""
     load_job_kinds()
     while True:
         try:
             async with sessionmaker() as session:
-                job = await claim_next(session, worker)
+                job = await claim_next(session, worker, stale_after_s)
         except Exception:  # database away: wait and try again
             log.warning("job worker %s cannot reach the database", worker, exc_info=True)
             await asyncio.sleep(poll_s * 4)
@@ -127,4 +133,4 @@ async def work_forever(sessionmaker: async_sessionmaker[AsyncSession], worker: s
         if job is None:
             await asyncio.sleep(poll_s)
             continue
-        await run_job(sessionmaker, job.id, worker)
+        await run_job(sessionmaker, job.id, worker, stale_after_s)

@@ -1,10 +1,12 @@
-"""The distributed mode on the real PostgreSQL and Redis: a worker process killed while it holds a frame,
-the database going away and coming back, Redis going away, and two API servers (each with its own engine,
-Redis connections and live board, as two processes would have) sharing robots, commands and dashboards."""
+"""The distributed mode on the real PostgreSQL and Redis: a pose worker process killed while it holds a frame,
+a job worker process killed in the middle of a job, the database going away and coming back, Redis going
+away, and two API servers (each with its own engine, Redis connections and live board, as two processes
+would have) sharing robots, commands and dashboards."""
 
 from __future__ import annotations
 
 import asyncio
+import base64
 import json
 import os
 import signal
@@ -18,11 +20,20 @@ import pytest
 import redis
 from websockets.asyncio.client import connect
 
+from app.core.context import ServiceContext
 from app.core.settings import Settings
+from app.jobs.models import Job
+from app.jobs.service import enqueue
+from app.vision.bundles import calibration_rig
+from app.vision.jobs import CALIBRATE_INTRINSICS
+from app.vision.models import CameraRecord
+from sim.render import Renderer
 from sim.robot_client import WALL_TAG_SIZE_M, RobotClient
 from tests.distributed.proxy import TcpProxy
 from tests.pg import PG_PORT
 from tests.streaming.stack import CAMERA, mode_settings, seed, serve, stored_seqs
+from tests.vision.conftest import FIREFLY as CALIBRATION_CAMERA
+from tests.vision.conftest import render_rig_pngs
 
 pytestmark = pytest.mark.services
 ROOT = Path(__file__).resolve().parents[2]
@@ -48,8 +59,8 @@ def frames() -> list[bytes]:
     return [jpeg for jpeg, _ in tag_wall_frames(CAMERA, 4, seed=3)]
 
 
-def _worker(settings: Settings) -> subprocess.Popen[bytes]:
-    """``insitu worker pose`` as a process of its own, on the deployment's PostgreSQL and Redis."""
+def _worker(settings: Settings, name: str = "pose") -> subprocess.Popen[bytes]:
+    """``insitu worker NAME`` as a process of its own, on the deployment's PostgreSQL and Redis."""
     env = {
         **os.environ,
         "INSITU_DATABASE_URL": settings.database_url,
@@ -57,10 +68,11 @@ def _worker(settings: Settings) -> subprocess.Popen[bytes]:
         "INSITU_KEY_PREFIX": settings.key_prefix,
         "INSITU_FRAME_REDELIVER_AFTER_S": str(settings.frame_redeliver_after_s),
         "INSITU_POSE_PROCESSES": str(settings.pose_processes),
+        "INSITU_JOB_STALE_AFTER_S": str(settings.job_stale_after_s),
         "INSITU_DATA_DIR": str(settings.data_dir),
         "INSITU_LOG_LEVEL": "WARNING",
     }
-    return subprocess.Popen([sys.executable, "-m", "app.cli", "worker", "pose"], cwd=ROOT, env=env)
+    return subprocess.Popen([sys.executable, "-m", "app.cli", "worker", name], cwd=ROOT, env=env)
 
 
 def _held_by(settings: Settings, robot_id: int, pid: int) -> list[bytes]:
@@ -222,3 +234,65 @@ async def test_two_api_servers_share_robots_commands_and_dashboards(distributed,
     assert (event["robot_id"], event["seq"]) == (robot_id, seq)
     assert sent.status_code == 202 and robot.record.commands == [{"type": "command", "command": "stop"}]
     assert board["robots"][0]["tag_poses"]["seq"] == seq
+
+
+async def _job_row(settings: Settings, job_id: int):
+    ctx = ServiceContext.open(settings)
+    try:
+        async with ctx.sessionmaker() as session:
+            job = await session.get(Job, job_id)
+            camera = await session.get(CameraRecord, job.params["camera_id"])
+            return job, camera
+    finally:
+        await ctx.close()
+
+
+@pytest.fixture
+def jobs_deployment(tmp_path: Path, migrated_template: Path):
+    with mode_settings("distributed", tmp_path, migrated_template, job_stale_after_s=2.0) as settings:
+        yield settings
+
+
+async def test_a_job_worker_killed_mid_job_leaves_the_job_to_another_that_completes_it_once(jobs_deployment) -> None:
+    settings = jobs_deployment
+    ctx = ServiceContext.open(settings)
+    try:
+        async with ctx.sessionmaker() as session:
+            camera = CameraRecord(name="boom", **CALIBRATION_CAMERA.to_json())
+            session.add(camera)
+            await session.flush()
+            images = [
+                {"name": f"{i}-{name}", "data_base64": base64.b64encode(png).decode()}
+                for i in range(3)  # the rig's views three times over: long enough to be killed in
+                for name, png in render_rig_pngs(Renderer(CALIBRATION_CAMERA))
+            ]
+            params = {"camera_id": camera.id, "method": "rig", "rig": calibration_rig().to_json(), "images": images}
+            job_id = (await enqueue(session, CALIBRATE_INTRINSICS, params)).id
+            await session.commit()
+    finally:
+        await ctx.close()
+    first, second = _worker(settings, "jobs"), None
+    try:
+        deadline = time.monotonic() + 60
+        while (job := (await _job_row(settings, job_id))[0]).status != "running":
+            assert job.status == "queued" and time.monotonic() < deadline, job.status
+            await asyncio.sleep(0.02)
+        first.send_signal(signal.SIGKILL)
+        first.wait(10)
+        killed_in, _ = await _job_row(settings, job_id)
+        second = _worker(settings, "jobs")
+        deadline = time.monotonic() + 90
+        while (job := (await _job_row(settings, job_id))[0]).status in ("queued", "running"):
+            assert time.monotonic() < deadline, "the job was not taken over"
+            await asyncio.sleep(0.2)
+        job, stored = await _job_row(settings, job_id)
+    finally:
+        for process in (first, second):
+            if process is not None and process.poll() is None:
+                process.send_signal(signal.SIGTERM)
+                process.wait(10)
+    assert killed_in.status == "running" and f":{first.pid}:" in killed_in.worker, "killed before it held the job"
+    assert job.status == "succeeded", job.error
+    assert job.attempts == 2 and f":{second.pid}:" in job.worker  # taken over once, finished by the second
+    assert stored.intrinsics_report["job_id"] == job_id and len(stored.intrinsics_report["images_used"]) == 15
+    assert abs(stored.K[0][0] / CALIBRATION_CAMERA.fx - 1) < 0.005

@@ -15,11 +15,13 @@ from app.vision.camera import Camera
 from sim.fiducials import bundle_quads
 from sim.render import Imaging, Renderer, Scene
 
+# A 1280x960 camera with barrel distortion like the paper's Firefly MV with a short lens.
+FIREFLY = Camera.from_intrinsics(1050.0, 1040.0, 652.0, 471.0, 1280, 960, dist=(-0.21, 0.06, 0.0008, -0.0006, 0.0))
+
 
 @pytest.fixture(scope="session")
 def camera() -> Camera:
-    """A 1280x960 camera with barrel distortion like the paper's Firefly MV with a short lens."""
-    return Camera.from_intrinsics(1050.0, 1040.0, 652.0, 471.0, 1280, 960, dist=(-0.21, 0.06, 0.0008, -0.0006, 0.0))
+    return FIREFLY
 
 
 @pytest.fixture(scope="session")
@@ -38,8 +40,7 @@ RIG_VIEWS = [
 ]
 
 
-@pytest.fixture(scope="session")
-def rig_pngs(renderer: Renderer) -> list[tuple[str, bytes]]:
+def render_rig_pngs(renderer: Renderer) -> list[tuple[str, bytes]]:
     """(file name, PNG bytes) of the rig seen from ``RIG_VIEWS``."""
     scene = Scene(bundle_quads(calibration_rig(), np.eye(4)), 90)
     return [
@@ -49,6 +50,11 @@ def rig_pngs(renderer: Renderer) -> list[tuple[str, bytes]]:
         )
         for i, (xyz, abc) in enumerate(RIG_VIEWS)
     ]
+
+
+@pytest.fixture(scope="session")
+def rig_pngs(renderer: Renderer) -> list[tuple[str, bytes]]:
+    return render_rig_pngs(renderer)
 
 
 @dataclass(frozen=True)
