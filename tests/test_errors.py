@@ -113,3 +113,18 @@ async def test_database_down_is_503_with_retry_after(tmp_path) -> None:
     assert response.status_code == 503
     assert response.headers["retry-after"] == str(settings.db_retry_after_s)
     assert response.headers["content-type"] == PROBLEM
+
+
+async def test_a_lost_race_on_a_unique_name_is_a_409_not_a_500(app, client, tokens) -> None:
+    from sqlalchemy import insert
+
+    from app.sites.models import Site
+
+    @app.get("/race-probe")  # a view that skips the name check, as a concurrent request would find it passed
+    async def race_probe() -> None:
+        async with app.state.sessionmaker() as session:
+            await session.execute(insert(Site).values(name="test site", description=""))
+
+    response = await client.get("/race-probe")
+    assert response.status_code == 409
+    assert response.headers["content-type"] == PROBLEM

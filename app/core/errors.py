@@ -13,7 +13,7 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
-from sqlalchemy.exc import DBAPIError, OperationalError
+from sqlalchemy.exc import DBAPIError, IntegrityError, OperationalError
 from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
@@ -145,6 +145,16 @@ def install_error_handlers(app: FastAPI, retry_after_s: int) -> None:
     @app.exception_handler(ConflictError)
     async def _conflict(request: Request, exc: ConflictError) -> JSONResponse:
         return problem_response(409, "Conflict", str(exc), instance=request.url.path)
+
+    @app.exception_handler(IntegrityError)
+    async def _integrity(request: Request, exc: IntegrityError) -> JSONResponse:
+        # A uniqueness or reference the views check first, lost to a concurrent request: nothing was stored.
+        return problem_response(
+            409,
+            "Conflict",
+            "the request conflicts with what is stored (a concurrent change); nothing was written",
+            instance=request.url.path,
+        )
 
     # The database's failures get their own handlers besides the catch-all: Starlette answers a handler of
     # ``Exception`` and then re-raises, which drops the client's keep-alive connection mid-outage.
