@@ -15,11 +15,11 @@ import shlex
 from dataclasses import dataclass
 from pathlib import Path
 
-from sqlalchemy import func, select
+from sqlalchemy import select
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
-from app.assembly.models import Plan, PlanStep
-from app.assembly.views import design_row, store_plan
+from app.assembly.models import Plan
+from app.assembly.views import design_row, plan_step_count, store_plan
 from app.assembly.wall import build_wall, plan_text
 from app.core.context import ServiceContext
 from app.core.settings import Settings
@@ -59,9 +59,9 @@ async def seed_demo(sessionmaker: async_sessionmaker[AsyncSession]) -> Demo:
             await session.flush()
         plan = await session.scalar(select(Plan).where(Plan.name == DEMO_PLAN).order_by(Plan.id).limit(1))
         if plan is not None and plan.wall_design_id is not None:
-            steps = await session.scalar(select(func.count()).select_from(PlanStep).where(PlanStep.plan_id == plan.id))
+            steps = await plan_step_count(session, plan.id)
             await session.commit()
-            return Demo(site.id, robot.id, plan.wall_design_id, plan.id, int(steps or 0))
+            return Demo(site.id, robot.id, plan.wall_design_id, plan.id, steps)
         raw = json.loads(DEMO_DESIGN_PATH.read_text())
         wall = await asyncio.to_thread(build_wall, raw)
         design = design_row(wall, raw, site.id)

@@ -7,11 +7,12 @@ effect after the step in flight). Supervisors and admins write; viewers read.
 from __future__ import annotations
 
 from fastapi import APIRouter, Depends
-from sqlalchemy import func, select
+from sqlalchemy import select
 
-from app.assembly.models import AssemblyRun, AssemblyStepRecord, Plan, PlanStep
+from app.assembly.models import AssemblyRun, AssemblyStepRecord, Plan
 from app.assembly.run_schemas import RunCreate, RunOut, StepRecordOut
 from app.assembly.runs import after_action, current_step
+from app.assembly.views import plan_step_count
 from app.core.auth import READ, WRITE
 from app.core.database import SessionDep, get_or_404
 from app.core.schemas import RowId
@@ -20,13 +21,8 @@ from app.robots.models import Robot
 router = APIRouter(prefix="/api/v1/runs", tags=["assembly"])
 
 
-async def _step_count(session: SessionDep, plan_id: int) -> int:
-    query = select(func.count()).select_from(PlanStep).where(PlanStep.plan_id == plan_id)
-    return int(await session.scalar(query) or 0)
-
-
 async def _run_out(session: SessionDep, run: AssemblyRun) -> RunOut:
-    steps = await _step_count(session, run.plan_id)
+    steps = await plan_step_count(session, run.plan_id)
     return RunOut(
         id=run.id,
         plan_id=run.plan_id,

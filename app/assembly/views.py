@@ -13,6 +13,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Body, Depends, Query
 from fastapi.responses import PlainTextResponse
 from sqlalchemy import func, select
+from sqlalchemy.ext.asyncio import AsyncSession
 
 from app.assembly import plan_format
 from app.assembly.models import Plan, PlanStep, WallDesign
@@ -68,7 +69,8 @@ def _plan_out(plan: Plan, step_count: int) -> PlanOut:
     )
 
 
-async def _step_count(session: SessionDep, plan_id: int) -> int:
+async def plan_step_count(session: AsyncSession, plan_id: int) -> int:
+    """How many steps the stored plan has (the plan and run views both show it)."""
     return int(await session.scalar(select(func.count()).select_from(PlanStep).where(PlanStep.plan_id == plan_id)) or 0)
 
 
@@ -164,7 +166,7 @@ async def list_plans(session: SessionDep) -> list[PlanOut]:
 @plans.get("/{plan_id}", response_model=PlanOut, dependencies=[Depends(READ)])
 async def read_plan(plan_id: RowId, session: SessionDep) -> PlanOut:
     p = await get_or_404(session, Plan, plan_id, "plan")
-    return _plan_out(p, await _step_count(session, plan_id))
+    return _plan_out(p, await plan_step_count(session, plan_id))
 
 
 @plans.get(
