@@ -102,17 +102,16 @@ class PosePid:
         self._last_error = None
         self._last_twist = np.zeros(6)
 
-    def within_tolerance(self, T_target: np.ndarray, T_actual: np.ndarray) -> bool:
-        """True when the tool is within the completion tolerance of the target."""
-        e_p, e_r = pose_error(T_target, T_actual)
+    def within_tolerance(self, e_p: np.ndarray, e_r: np.ndarray) -> bool:
+        """True when the tool's :func:`pose_error` is within the completion tolerance of the target."""
         return bool(
             np.linalg.norm(e_p) <= self.limits.position_tolerance_m
             and math.degrees(np.linalg.norm(e_r)) <= self.limits.angle_tolerance_deg
         )
 
-    def twist(self, T_target: np.ndarray, T_actual: np.ndarray, dt_s: float) -> np.ndarray:
-        """The bounded twist ``[vx, vy, vz, wx, wy, wz]`` (m/s, rad/s) for this cycle."""
-        e_p, e_r = pose_error(T_target, T_actual)
+    def twist(self, e_p: np.ndarray, e_r: np.ndarray, dt_s: float) -> np.ndarray:
+        """The bounded twist ``[vx, vy, vz, wx, wy, wz]`` (m/s, rad/s) for this cycle, from the tool's
+        :func:`pose_error` to its target."""
         error = np.concatenate([e_p, e_r])
         g, lim = self.gains, self.limits
         near = np.linalg.norm(e_p) < g.integral_zone_m and np.linalg.norm(e_r) < math.radians(g.integral_zone_deg)

@@ -30,7 +30,7 @@ from scipy.spatial.transform import Rotation
 from app.core.problems import ConflictError, InputError
 from app.geometry.transforms import R_to_euler_zyx_deg
 from app.robots.rsi import Correction, RobotState, decode_robot_state, encode_correction
-from workers.gateway.control import MotionLimits, PidGains, PosePid
+from workers.gateway.control import MotionLimits, PidGains, PosePid, pose_error
 
 log = logging.getLogger(__name__)
 
@@ -183,28 +183,29 @@ class KukaRsiGateway:
             if self._gripper_bits is None:  # a (re)started gateway keeps the gripper as the robot has it
                 self._gripper_bits = sum(1 << (n - 1) for n, on in state.digital_outputs.items() if on)
             command = self._active
-            zero = np.zeros(6)
+            hold = Correction(state.ipoc, digital_outputs=self._gripper_bits)  # no motion this cycle
             if command is None or self._estopped:
-                return twist_to_correction(state.ipoc, zero, dt, self._gripper_bits)
+                return hold
             if command.T_base_tcp is None:
                 closed = state.digital_outputs.get(GRIPPER_OUTPUT, False)
                 if closed == bool(command.gripper_closed):
                     command.settle_cycles -= 1
                     if command.settle_cycles <= 0:
                         self._finish(command, CommandStatus.done)
-                return twist_to_correction(state.ipoc, zero, dt, self._gripper_bits)
-            if self._pid.within_tolerance(command.T_base_tcp, state.T_base_tcp):
+                return hold
+            e_p, e_r = pose_error(command.T_base_tcp, state.T_base_tcp)
+            if self._pid.within_tolerance(e_p, e_r):
                 command.settle_cycles += 1  # done once it stays there: the arm may still be moving
                 if command.settle_cycles >= SETTLE_CYCLES:
                     self._finish(command, CommandStatus.done)
-                return twist_to_correction(state.ipoc, zero, dt, self._gripper_bits)
+                return hold
             command.settle_cycles = 0
             command.cycles_left -= 1
             if command.cycles_left <= 0:
                 log.warning("move %s not complete after %s s: stopped", command.id, self.config.move_timeout_s)
                 self._finish(command, CommandStatus.stopped)
-                return twist_to_correction(state.ipoc, zero, dt, self._gripper_bits)
-            twist = self._pid.twist(command.T_base_tcp, state.T_base_tcp, dt)
+                return hold
+            twist = self._pid.twist(e_p, e_r, dt)
             return twist_to_correction(state.ipoc, twist, dt, self._gripper_bits)
 
     def _finish(self, command: _Command, status: CommandStatus) -> None:
