@@ -32,7 +32,7 @@ import numpy as np
 
 from app.assembly.plan_format import Goto, Gripper, Instruction, Shift
 from app.core.problems import ConflictError, InputError
-from app.geometry.transforms import euler_zyx_deg_to_R, make_T
+from app.geometry.transforms import T_from_xyzabc
 
 BUILDING_FRAME = "building"
 
@@ -103,7 +103,7 @@ class AchieverConfig:
 
 def _T_plan(step: Goto | Shift) -> np.ndarray:
     """The pose of a plan line's ``x y z a b c`` (mm, degrees)."""
-    return make_T(euler_zyx_deg_to_R(*step.abc_deg), np.asarray(step.xyz_mm, dtype=float) / 1000.0)
+    return T_from_xyzabc(np.asarray(step.xyz_mm, dtype=float) / 1000.0, step.abc_deg)
 
 
 def _as_list(T: np.ndarray) -> list[list[float]]:

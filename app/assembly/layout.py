@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -47,7 +48,7 @@ class Layout:
     def __len__(self) -> int:
         return len(self.course)
 
-    @property
+    @cached_property
     def names(self) -> list[str]:
         """``c<course>b<index in course>``, e.g. ``c1b4``."""
         starts = np.searchsorted(self.course, np.arange(self.courses))
@@ -65,7 +66,8 @@ class Layout:
 
     def T_building_block(self, i: int) -> np.ndarray:
         """Pose of block ``i``'s centre frame (x along its length, z up) in the building frame."""
-        return make_T(self.rotations()[i], self.centres_m[i])
+        c, s = np.cos(self.yaw_rad[i]), np.sin(self.yaw_rad[i])  # as rotations() does, for one block
+        return make_T(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), self.centres_m[i])
 
 
 def course_arc_positions(length_m: float, course: int, block_length_m: float, gap_m: float) -> np.ndarray:
