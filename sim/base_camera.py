@@ -30,14 +30,13 @@ import numpy as np
 from app.assembly.achiever import StampedPose
 from app.assembly.design import parse_design
 from app.geometry.transforms import inv, make_T
-from app.vision.bundles import TagBundle
+from app.vision.bundles import BLOCK_TAG_SIZE_M, TagBundle
 from app.vision.pipeline import FramePoseEstimator
 from sim.scene import AssemblySite, site_for_design
 from sim.world import SimClock
 
 MAX_REPROJECTION_RMS_PX = 1.0
 """Poses that explain their corners worse than this are dropped (a tag partly hidden, say)."""
-BLOCK_TAG_SIZE_M = 0.056
 RESULT_TIMEOUT_S = 30.0  # wall seconds to wait for the pose worker's result of one frame
 
 _camera_site: AssemblySite | None = None

@@ -144,8 +144,7 @@ class Renderer:
     def _init_distortion_map(self) -> None:
         cam = self.camera
         u, v = np.meshgrid(np.arange(cam.width, dtype=np.float64), np.arange(cam.height, dtype=np.float64))
-        xy = cam.undistort_normalized(np.column_stack((u.ravel(), v.ravel())))
-        ideal = xy * np.diag(cam.K)[:2] + cam.K[:2, 2]
+        ideal = cam.undistort_pixels(np.column_stack((u.ravel(), v.ravel())))
         # Canvas: the ideal image's bounding box of every output pixel, limited to 3x the image each way.
         lo = np.maximum(np.floor(ideal.min(axis=0)) - 2, [-cam.width, -cam.height])
         hi = np.minimum(np.ceil(ideal.max(axis=0)) + 2, [2 * cam.width, 2 * cam.height])
