@@ -46,11 +46,12 @@ CLOSE_TRY_AGAIN = 1013
 
 
 class StreamClosed(Exception):
-    """The session ends: ``message`` (an error) is sent first, then the socket closes with ``code``."""
+    """The session ends: the protocol error ``error_code`` with ``detail`` is sent first, then the socket
+    closes with ``code``."""
 
-    def __init__(self, message: dict[str, Any], code: int = CLOSE_POLICY) -> None:
-        super().__init__(message.get("detail", ""))
-        self.message, self.code = message, code
+    def __init__(self, error_code: str, detail: str, code: int = CLOSE_POLICY) -> None:
+        super().__init__(detail)
+        self.message, self.code = protocol.ProtocolError(error_code, detail).to_message(), code
 
 
 @dataclass
@@ -82,7 +83,7 @@ async def _resolve_camera(session: AsyncSession, robot_id: int, hello: protocol.
         try:
             camera = Camera.from_json(given).to_json()
         except InputError as exc:
-            raise StreamClosed(protocol.ProtocolError("invalid-camera", str(exc)).to_message()) from None
+            raise StreamClosed("invalid-camera", str(exc)) from None
         return {**camera, "T_base_camera": given.get("T_base_camera")}
     query = select(CameraRecord).order_by(CameraRecord.id.desc()).limit(1)
     if isinstance(hello.camera, protocol.CameraRef):
@@ -91,7 +92,7 @@ async def _resolve_camera(session: AsyncSession, robot_id: int, hello: protocol.
         query = query.where(CameraRecord.robot_id == robot_id)
     record = await session.scalar(query)
     if record is None or record.robot_id not in (None, robot_id):
-        raise StreamClosed(protocol.ProtocolError("no-camera", "no such camera for this robot").to_message())
+        raise StreamClosed("no-camera", "no such camera for this robot")
     camera = {"K": record.K, "dist": record.dist, "width": record.width, "height": record.height}
     return {**camera, "T_base_camera": record.T_base_camera}
 
@@ -101,24 +102,24 @@ async def _open_session(ctx: ServiceContext, websocket: WebSocket, robot_id: int
     try:
         text = await asyncio.wait_for(websocket.receive_text(), HELLO_TIMEOUT_S)
     except TimeoutError:
-        raise StreamClosed({"type": "error", "code": "hello-timeout", "detail": "no hello"}) from None
+        raise StreamClosed("hello-timeout", "no hello") from None
     except KeyError:  # a binary message first
-        raise StreamClosed({"type": "error", "code": "hello-first", "detail": "send hello first"}) from None
+        raise StreamClosed("hello-first", "send hello first") from None
     try:
         hello = protocol.parse_robot_message(text)
     except protocol.ProtocolError as exc:
-        raise StreamClosed(exc.to_message()) from None
+        raise StreamClosed(exc.code, exc.detail) from None
     if not isinstance(hello, protocol.Hello):
-        raise StreamClosed({"type": "error", "code": "hello-first", "detail": "send hello first"})
+        raise StreamClosed("hello-first", "send hello first")
     if hello.v != protocol.PROTOCOL_VERSION:
         detail = f"robot speaks v{hello.v}, server v{protocol.PROTOCOL_VERSION}"
-        raise StreamClosed({"type": "error", "code": "unsupported-version", "detail": detail})
+        raise StreamClosed("unsupported-version", detail)
     if hello.robot_id != robot_id:
-        raise StreamClosed({"type": "error", "code": "wrong-robot", "detail": "hello names another robot"})
+        raise StreamClosed("wrong-robot", "hello names another robot")
     async with ctx.sessionmaker() as session:
         robot = await session.get(Robot, robot_id)
         if robot is None:
-            raise StreamClosed({"type": "error", "code": "unknown-robot", "detail": f"no robot {robot_id}"})
+            raise StreamClosed("unknown-robot", f"no robot {robot_id}")
         camera = await _resolve_camera(session, robot_id, hello)
     last_acked = max(await ctx.frame_bus.last_acked(robot_id), int(robot.state.get("last_acked_seq", -1)))
     tag_size_m = hello.tag_size_m or ctx.settings.default_tag_size_m
@@ -211,7 +212,7 @@ async def _receive(stream: RobotSession) -> None:
             message = await asyncio.wait_for(stream.websocket.receive(), 3 * HEARTBEAT_S)
         except TimeoutError:
             detail = "no message for too long"
-            raise StreamClosed({"type": "error", "code": "heartbeat-timeout", "detail": detail}) from None
+            raise StreamClosed("heartbeat-timeout", detail) from None
         if message["type"] == "websocket.disconnect":
             return
         try:
@@ -240,9 +241,9 @@ async def _forward(stream: RobotSession) -> None:
 
 def _authorised(principal: Principal | None, robot_id: int) -> StreamClosed | None:
     if principal is None:
-        return StreamClosed({"type": "error", "code": "unauthorized", "detail": "a robot token is required"}, 4401)
+        return StreamClosed("unauthorized", "a robot token is required", 4401)
     if principal.role is not Role.robot or principal.robot_id != robot_id:
-        return StreamClosed({"type": "error", "code": "forbidden", "detail": "only this robot's token"}, 4403)
+        return StreamClosed("forbidden", "only this robot's token", 4403)
     return None
 
 
@@ -275,7 +276,7 @@ async def robot_stream(websocket: WebSocket, robot_id: int) -> None:
     except Exception:  # the database or the broker is away: the robot is told to come back later
         log.warning("robot %s stream ended by an unavailable service", robot_id, exc_info=True)
         with contextlib.suppress(Exception):
-            await websocket.send_json({"type": "error", "code": "unavailable", "detail": "try again later"})
+            await websocket.send_json(protocol.ProtocolError("unavailable", "try again later").to_message())
             await websocket.close(CLOSE_TRY_AGAIN)
     finally:
         if stream is not None:
