@@ -8,7 +8,9 @@ carries dashboard events, each a dict with a ``type`` of :data:`EVENT_TYPES` and
 from __future__ import annotations
 
 import time
-from typing import Any, Protocol
+from typing import Any
+
+from app.core.broker import Broker
 
 # type -> the fields that identify what the event is about (its latest value replaces the previous one)
 EVENT_KEYS: dict[str, tuple[str, ...]] = {
@@ -21,10 +23,6 @@ EVENT_KEYS: dict[str, tuple[str, ...]] = {
 EVENT_TYPES = tuple(EVENT_KEYS)
 
 
-class Publisher(Protocol):
-    async def publish(self, topic: str, message: dict[str, Any]) -> None: ...
-
-
 def live_topic(prefix: str) -> str:
     return f"{prefix}live"
 
@@ -33,7 +31,7 @@ def robot_topic(prefix: str, robot_id: int) -> str:
     return f"{prefix}robot:{robot_id}"
 
 
-async def publish_live(broker: Publisher, prefix: str, event: dict[str, Any]) -> None:
+async def publish_live(broker: Broker, prefix: str, event: dict[str, Any]) -> None:
     """Send one dashboard event (stamped with ``t_s``, UNIX seconds, when it has none)."""
     if event.get("type") not in EVENT_KEYS:
         raise ValueError(f"unknown live event type {event.get('type')!r}")

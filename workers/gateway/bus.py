@@ -18,10 +18,11 @@ import asyncio
 import contextlib
 import logging
 import time
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
+from app.core.broker import Broker
 from app.core.problems import ConflictError, InputError
 from app.robots.gateway_bus import (
     ESTOP,
@@ -37,12 +38,6 @@ from app.robots.gateway_bus import (
 from workers.gateway.kuka import KukaRsiGateway
 
 log = logging.getLogger(__name__)
-
-
-class Broker(Protocol):
-    async def publish(self, topic: str, message: dict[str, Any]) -> None: ...
-
-    def subscribe(self, topic: str) -> Any: ...  # async context manager yielding an async iterator
 
 
 def apply_control(gateway: KukaRsiGateway, message: dict[str, Any]) -> None:
