@@ -61,7 +61,6 @@ class RobotClient:
         capabilities: tuple[str, ...] = ("frames", "telemetry"),
         max_unacked: int = 256,
         on_result: Callback | None = None,
-        on_command: Callback | None = None,
     ) -> None:
         self.url = base_url.replace("http", "ws", 1).rstrip("/") + f"/api/v1/robots/{robot_id}/stream"
         self.robot_id, self.token = robot_id, token
@@ -74,7 +73,7 @@ class RobotClient:
             "tag_size_m": tag_size_m,
         }
         self.max_unacked = max_unacked
-        self.on_result, self.on_command = on_result, on_command
+        self.on_result = on_result
         self.record = StreamRecord()
         self.next_seq = 0
         self.unacked: OrderedDict[int, bytes] = OrderedDict()
@@ -175,8 +174,6 @@ class RobotClient:
             elif kind == "command":
                 command = protocol.parse_command(message)
                 self.record.commands.append(command)
-                if self.on_command:
-                    self.on_command(command)
             elif kind == "error":
                 self.record.errors.append(message)
 

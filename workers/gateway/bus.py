@@ -109,9 +109,10 @@ class GatewayService:
 
     def state(self) -> dict[str, Any]:
         """The state message: the latest commands' status, the emergency stop, the tool pose."""
+        latest = list(self._gateway_ids.items())[-STATUS_HISTORY:]  # what the message carries
         commands = {
             command_id: "stopped" if gateway_id is None else str(self.gateway.status(gateway_id))
-            for command_id, gateway_id in self._gateway_ids.items()
+            for command_id, gateway_id in latest
         }
         robot = self.gateway.robot_state()
         return state_message(commands, self._errors, self.gateway.estopped, None if robot is None else robot.T_base_tcp)
