@@ -4,7 +4,9 @@
 ticks :class:`app.assembly.achiever.PlanAchiever` with the robot's pose source and gateway. Every completed
 step is stored (record and ``last_completed_step``, one transaction) before the next one is sent, so a
 crash of this process, or of any other, resumes at the first step not completed. Pause, resume and abort
-arrive through the API as a changed ``status`` of the run; the driver reads it every ``poll_s``.
+arrive through the API as a changed ``status`` of the run; the driver reads it every ``poll_s``. Once
+stored, what the driver did (started, each step done, completed, failed, paused by the gateway) goes to
+dashboards as a ``run_progress`` live event (``app.assembly.progress``); the API tells its own changes.
 
 :func:`run` is the worker of the embedded default: it drives each run (one left ``running`` by a worker
 that died first, then the oldest ``pending``) on the simulated KUKA site of the plan's wall design
@@ -27,8 +29,9 @@ from sqlalchemy import select, update
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
 from app.assembly.achiever import AchieverConfig, Gateway, PlanAchiever, PoseSource, RunStatus, StepRecord
-from app.assembly.models import AssemblyRun, AssemblyStepRecord, Plan, PlanStep, WallDesign
-from app.assembly.runs import instruction, record_row, run_state
+from app.assembly.models import AssemblyRun, AssemblyStepRecord, Plan, WallDesign
+from app.assembly.progress import Publish, plan_instructions, publish_stored, publisher
+from app.assembly.runs import progress_event, record_row, run_state
 from app.core.context import ServiceContext
 from app.core.problems import NotFoundError
 from workers.gateway.bus import follow_control
@@ -38,7 +41,8 @@ log = logging.getLogger(__name__)
 
 
 class RunDriver:
-    """Achieves run ``run_id`` with ``poses`` and ``gateway``; ``now_s`` is the robot's clock."""
+    """Achieves run ``run_id`` with ``poses`` and ``gateway``; ``now_s`` is the robot's clock; ``publish``
+    (None: nobody) gets the run's progress events."""
 
     def __init__(
         self,
@@ -48,6 +52,7 @@ class RunDriver:
         gateway: Gateway,
         now_s: Callable[[], float],
         config: AchieverConfig | None = None,
+        publish: Publish | None = None,
     ) -> None:
         self.sessionmaker = sessionmaker
         self.run_id = run_id
@@ -55,6 +60,8 @@ class RunDriver:
         self.gateway = gateway
         self.now_s = now_s
         self.config = config or AchieverConfig()
+        self.publish = publish
+        self.robot_id: int | None = None
         self._completed: list[StepRecord] = []
 
     async def load(self) -> PlanAchiever:
@@ -63,9 +70,8 @@ class RunDriver:
             run = await session.get(AssemblyRun, self.run_id)
             if run is None:
                 raise NotFoundError(f"no run {self.run_id}")
-            steps = await session.scalars(
-                select(PlanStep).where(PlanStep.plan_id == run.plan_id).order_by(PlanStep.index)
-            )
+            self.robot_id = run.robot_id
+            plan = await plan_instructions(session, run.plan_id)
             records = await session.scalars(
                 select(AssemblyStepRecord)
                 .where(AssemblyStepRecord.run_id == self.run_id)
@@ -77,27 +83,40 @@ class RunDriver:
                 run.error,
                 [(r.step_index, r.command, r.poses_used) for r in records],
             )
-            plan = [instruction(s.kind, s.frame, s.values) for s in steps]
         return PlanAchiever(
             plan, state, self.poses, self.gateway, self.now_s, self.config, lambda _run, r: self._completed.append(r)
         )
 
-    async def _store_completed(self, session: AsyncSession) -> None:
+    async def _store_completed(self, session: AsyncSession) -> list[int]:
+        """Adds the steps completed since the last store; their indices."""
+        done = [record.step_index for record in self._completed]
         for record in self._completed:
             session.add(AssemblyStepRecord(run_id=self.run_id, **record_row(record)))
             await session.execute(
                 update(AssemblyRun).where(AssemblyRun.id == self.run_id).values(last_completed_step=record.step_index)
             )
         self._completed.clear()
+        return done
 
-    async def _store_status(self, session: AsyncSession, achiever: PlanAchiever) -> None:
-        """The achiever's own status changes (started, completed, failed, paused by the gateway); never
-        over an abort."""
-        await session.execute(
+    async def _tell(self, achiever: PlanAchiever, change: str, last_completed_step: int | None = None) -> None:
+        """Publish ``change`` of the run (after ``last_completed_step``: by default the achiever's)."""
+        if self.publish is None:
+            return
+        run = achiever.run
+        last = run.last_completed_step if last_completed_step is None else last_completed_step
+        await self.publish(
+            progress_event(self.run_id, self.robot_id, change, run.status, achiever.steps, last, run.error)
+        )
+
+    async def _store_status(self, session: AsyncSession, achiever: PlanAchiever) -> bool:
+        """The achiever's own status changes (completed, failed, paused by the gateway); never over an
+        abort. Whether it was stored."""
+        result = await session.execute(
             update(AssemblyRun)
             .where(AssemblyRun.id == self.run_id, AssemblyRun.status != str(RunStatus.aborted))
             .values(status=str(achiever.run.status), error=achiever.run.error)
         )
+        return bool(result.rowcount)
 
     async def _requested_status(self) -> RunStatus:
         async with self.sessionmaker() as session:
@@ -128,17 +147,22 @@ class RunDriver:
                     .values(status=str(RunStatus.running), error=None)
                 )
                 await session.commit()
+            await self._tell(achiever, "started")
         loop = asyncio.get_running_loop()
         next_poll = loop.time() + poll_s
         while not achiever.done:
             before = achiever.run.status
             achiever.tick()
             if self._completed or achiever.run.status != before:
+                changed = achiever.run.status != before
                 async with self.sessionmaker() as session:
-                    await self._store_completed(session)
-                    if achiever.run.status != before:
-                        await self._store_status(session, achiever)
+                    done = await self._store_completed(session)
+                    changed = changed and await self._store_status(session, achiever)
                     await session.commit()
+                for index in done:
+                    await self._tell(achiever, "step_done", index)
+                if changed:
+                    await self._tell(achiever, str(achiever.run.status))
             if loop.time() >= next_poll:
                 self._follow(achiever, await self._requested_status())
                 next_poll = loop.time() + poll_s
@@ -222,6 +246,7 @@ async def drive_on_simulated_site(
                 simulation.gateway,
                 simulation.clock.now_s,
                 AchieverConfig(max_pose_age_s=config.max_pose_age_s),
+                publisher(ctx),
             )
             return await driver.drive()
         finally:
@@ -231,12 +256,14 @@ async def drive_on_simulated_site(
             await asyncio.to_thread(simulation.close)
 
 
-async def _fail(sessionmaker: async_sessionmaker[AsyncSession], run_id: int, error: str) -> None:
-    async with sessionmaker() as session:
-        await session.execute(
-            update(AssemblyRun).where(AssemblyRun.id == run_id).values(status=str(RunStatus.failed), error=error)
-        )
+async def _fail(ctx: ServiceContext, run_id: int, error: str) -> None:
+    async with ctx.sessionmaker() as session:
+        run = await session.get(AssemblyRun, run_id)
+        if run is None:
+            return
+        run.status, run.error = str(RunStatus.failed), error
         await session.commit()
+        await publish_stored(ctx, session, [run], "failed")
 
 
 async def run(ctx: ServiceContext) -> None:
@@ -248,10 +275,10 @@ async def run(ctx: ServiceContext) -> None:
             continue
         run_id, design_json = claimed
         if design_json is None:
-            await _fail(ctx.sessionmaker, run_id, "the plan has no wall design: the simulated site is built from one")
+            await _fail(ctx, run_id, "the plan has no wall design: the simulated site is built from one")
             continue
         try:
             await drive_on_simulated_site(ctx, run_id, design_json)
         except Exception as exc:  # one broken run must not end the worker
             log.exception("run %s failed", run_id)
-            await _fail(ctx.sessionmaker, run_id, f"achiever worker: {exc}")
+            await _fail(ctx, run_id, f"achiever worker: {exc}")

@@ -3,7 +3,8 @@
 A run is created ``pending``; the achiever worker starts it (``running``) and records every completed
 step. Supervisors pause (a run stops after the step in flight), resume and abort it; ``completed`` and
 ``failed`` are set by the achiever. Plan steps are stored as ``PlanStep`` rows (``kind``, ``frame``,
-``values``: mm and degrees) and turn back into the plan format's instructions here.
+``values``: mm and degrees) and turn back into the plan format's instructions here. Every change of a run is
+also told to dashboards as a ``run_progress`` live event (:func:`progress_event`).
 """
 
 from __future__ import annotations
@@ -11,8 +12,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from app.assembly.achiever import RunState, RunStatus, StepRecord
-from app.assembly.plan_format import Goto, Gripper, Instruction, Shift
+from app.assembly.achiever import RunState, RunStatus, StepRecord, placed_blocks
+from app.assembly.plan_format import Goto, Gripper, Instruction, Shift, emit_instruction
 from app.core.problems import ConflictError
 
 # action -> (statuses it applies to, status it sets)
@@ -63,3 +64,43 @@ def run_state(
 def record_row(record: StepRecord) -> dict[str, Any]:
     """The column values of one ``AssemblyStepRecord``."""
     return {"step_index": record.step_index, "command": record.command, "poses_used": record.poses_used}
+
+
+# what happened to a run, as a run_progress event says it
+PROGRESS_CHANGES = ("started", "step_done", "paused", "resumed", "aborted", "completed", "failed")
+_CHANGE_OF_ACTION = {"pause": "paused", "resume": "resumed", "abort": "aborted"}
+
+
+def change_of_action(action: str) -> str:
+    """The progress change a supervisor's ``action`` (pause, resume, abort) makes."""
+    return _CHANGE_OF_ACTION[action]
+
+
+def progress_event(
+    run_id: int,
+    robot_id: int | None,
+    change: str,
+    status: str,
+    steps: Sequence[Instruction],
+    last_completed_step: int,
+    error: str | None = None,
+) -> dict[str, Any]:
+    """The ``run_progress`` live event of a run after ``change``: its status, steps done of ``steps`` (the
+    plan's instructions), blocks placed so far, and the last completed step (index and plan text)."""
+    if change not in PROGRESS_CHANGES:
+        raise ValueError(f"unknown run progress change {change!r}")
+    last = None
+    if 0 <= last_completed_step < len(steps):
+        last = {"index": last_completed_step, "text": emit_instruction(steps[last_completed_step])}
+    return {
+        "type": "run_progress",
+        "run_id": run_id,
+        "robot_id": robot_id,
+        "change": change,
+        "status": str(status),
+        "last_completed_step": last_completed_step,
+        "step_count": len(steps),
+        "blocks_placed": len(placed_blocks(steps, last_completed_step)),
+        "step": last,
+        "error": error,
+    }

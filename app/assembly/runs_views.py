@@ -1,17 +1,19 @@
 """Routes for assembly runs: start a plan on a robot, follow it step by step, pause, resume, abort.
 
 The achiever worker does the work; these routes only create runs and change their status (pause takes
-effect after the step in flight). Supervisors and admins write; viewers read.
+effect after the step in flight), telling dashboards each change as a ``run_progress`` live event.
+Supervisors and admins write; viewers read.
 """
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter, Depends, Request
 from sqlalchemy import select
 
 from app.assembly.models import AssemblyRun, AssemblyStepRecord, Plan
+from app.assembly.progress import publish_stored
 from app.assembly.run_schemas import RunCreate, RunOut, StepRecordOut
-from app.assembly.runs import after_action, current_step
+from app.assembly.runs import after_action, change_of_action, current_step
 from app.assembly.views import plan_step_count
 from app.core.auth import READ, WRITE
 from app.core.database import SessionDep, get_or_404
@@ -71,26 +73,27 @@ async def read_run_steps(run_id: RowId, session: SessionDep) -> list[StepRecordO
     return [StepRecordOut.model_validate(r) for r in await session.scalars(query)]
 
 
-async def _act(session: SessionDep, run_id: int, action: str) -> RunOut:
+async def _act(request: Request, session: SessionDep, run_id: int, action: str) -> RunOut:
     run = await get_or_404(session, AssemblyRun, run_id, "run")
     run.status = str(after_action(run.status, action))
     await session.commit()
+    await publish_stored(request.app.state.ctx, session, [run], change_of_action(action))
     return await _run_out(session, run)
 
 
 @router.post("/{run_id}/pause", response_model=RunOut, dependencies=[Depends(WRITE)])
-async def pause_run(run_id: RowId, session: SessionDep) -> RunOut:
+async def pause_run(run_id: RowId, request: Request, session: SessionDep) -> RunOut:
     """Stop after the step in flight (409 unless pending or running)."""
-    return await _act(session, run_id, "pause")
+    return await _act(request, session, run_id, "pause")
 
 
 @router.post("/{run_id}/resume", response_model=RunOut, dependencies=[Depends(WRITE)])
-async def resume_run(run_id: RowId, session: SessionDep) -> RunOut:
+async def resume_run(run_id: RowId, request: Request, session: SessionDep) -> RunOut:
     """Go on from the first step not completed (409 unless paused)."""
-    return await _act(session, run_id, "resume")
+    return await _act(request, session, run_id, "resume")
 
 
 @router.post("/{run_id}/abort", response_model=RunOut, dependencies=[Depends(WRITE)])
-async def abort_run(run_id: RowId, session: SessionDep) -> RunOut:
+async def abort_run(run_id: RowId, request: Request, session: SessionDep) -> RunOut:
     """End the run for good (409 once it is over)."""
-    return await _act(session, run_id, "abort")
+    return await _act(request, session, run_id, "abort")

@@ -15,6 +15,7 @@ from sqlalchemy import select
 
 from app.assembly.achiever import RunStatus
 from app.assembly.models import AssemblyRun
+from app.assembly.progress import publish_stored
 from app.core.auth import WRITE
 from app.core.database import SessionDep, get_or_404
 from app.core.schemas import ApiModel, RowId
@@ -49,6 +50,7 @@ async def emergency_stop(robot_id: RowId, request: Request, session: SessionDep)
     for run in runs:
         run.status, run.error = str(RunStatus.paused), "emergency stop"
     await session.commit()
+    await publish_stored(request.app.state.ctx, session, runs, "paused")
     return EstopOut(robot_id=robot_id, action=ESTOP, paused_runs=[run.id for run in runs])
 
 

@@ -1,17 +1,28 @@
 """Stored runs: the runs API (create, read, pause/resume/abort) and the achiever worker resuming from the
-database after a crash, with a fake pose source and gateway."""
+database after a crash, with a fake pose source and gateway; their run_progress live events."""
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 
 import numpy as np
 import pytest
 
 from app.assembly.models import AssemblyRun, AssemblyStepRecord
-from app.assembly.runs import after_action, current_step, instruction
+from app.assembly.plan_format import emit_instruction
+from app.assembly.progress import publisher
+from app.assembly.runs import after_action, current_step, instruction, progress_event
 from app.core.problems import ConflictError
-from tests.assembly.achiever_fakes import PAPER_PLAN_TEXT, T_BASE_BLOCK0, T_BASE_BUILDING, Clock, Gateway, Poses
+from tests.assembly.achiever_fakes import (
+    PAPER_PLAN,
+    PAPER_PLAN_TEXT,
+    T_BASE_BLOCK0,
+    T_BASE_BUILDING,
+    Clock,
+    Gateway,
+    Poses,
+)
 from workers.achiever import RunDriver
 
 
@@ -26,6 +37,18 @@ def test_transitions():
     assert current_step("completed", 7, 8) is None
     assert instruction("goto", "block0", [1, 2, 3, 4, 5, 6]).frame == "block0"
     assert instruction("gripper", None, [1]).closed is True
+
+
+def test_progress_events_count_blocks_and_name_the_last_step():
+    none_yet = progress_event(3, 1, "started", "running", PAPER_PLAN, -1)
+    assert (none_yet["step"], none_yet["blocks_placed"], none_yet["step_count"]) == (None, 0, 8)
+    carrying = progress_event(3, 1, "step_done", "running", PAPER_PLAN, 6)
+    assert carrying["step"] == {"index": 6, "text": "Goto building 200.00 -300.00 19.05 -63.92 0.00 0.00"}
+    assert carrying["blocks_placed"] == 0  # block0 is still in the gripper
+    placed = progress_event(3, 1, "completed", "completed", PAPER_PLAN, 7)
+    assert (placed["blocks_placed"], placed["step"]["text"], placed["run_id"]) == (1, "Gripper 0", 3)
+    with pytest.raises(ValueError):
+        progress_event(3, 1, "exploded", "failed", PAPER_PLAN, 7)
 
 
 async def make_run(client, tokens) -> int:
@@ -114,6 +137,70 @@ async def test_worker_stores_every_step_and_resumes_after_a_crash(app, client, t
     assert np.allclose(steps[1]["poses_used"]["block0"]["T_base_frame"], T_BASE_BLOCK0)
     final = (await client.get(f"/api/v1/runs/{run_id}", headers=tokens.header("viewer"))).json()
     assert final["status"] == "completed" and final["last_completed_step"] == 7
+
+
+@contextlib.asynccontextmanager
+async def live_events(app):
+    """The run_progress events the app's live feed hands its SSE and WebSocket subscribers, as they come."""
+    seen: list[dict] = []
+
+    async def collect() -> None:
+        async with app.state.live.events() as events:
+            subscribed.set()
+            async for event in events:
+                if event["type"] == "run_progress":
+                    seen.append(event)
+
+    subscribed = asyncio.Event()
+    task = asyncio.create_task(collect())
+    await subscribed.wait()
+    try:
+        yield seen
+    finally:
+        task.cancel()
+        await asyncio.gather(task, return_exceptions=True)
+
+
+async def until(predicate, timeout_s: float = 5.0) -> None:
+    async with asyncio.timeout(timeout_s):
+        while not predicate():
+            await asyncio.sleep(0.005)
+
+
+async def test_a_driven_run_tells_dashboards_each_step_and_the_end(app, client, tokens):
+    run_id = await make_run(client, tokens)
+    clock, poses, gateway = fakes()
+    driver = RunDriver(app.state.sessionmaker, run_id, poses, gateway, clock, publish=publisher(app.state.ctx))
+    async with live_events(app) as seen:
+        assert await drive_until(driver, clock, poses) == "completed"
+        await until(lambda: len(seen) == 10)
+    assert [e["change"] for e in seen] == ["started", *["step_done"] * 8, "completed"]
+    assert [e["last_completed_step"] for e in seen] == [-1, *range(8), 7]
+    assert [e["blocks_placed"] for e in seen] == [0] * 8 + [1, 1]  # placed when the gripper opens at step 8
+    assert [e["step"]["text"] for e in seen[1:-1]] == [emit_instruction(step) for step in PAPER_PLAN]
+    assert {(e["run_id"], e["step_count"], e["error"]) for e in seen} == {(run_id, 8, None)}
+    assert seen[-1]["status"] == "completed"
+    board = (await client.get("/api/v1/live", headers=tokens.header("viewer"))).json()
+    assert board["runs"] == [seen[-1]]  # polling sees what subscribers saw last
+
+
+async def test_pause_resume_abort_are_told_to_dashboards(app, client, tokens):
+    run_id = await make_run(client, tokens)
+    supervisor = tokens.header("supervisor")
+    async with live_events(app) as seen:
+        for action in ("pause", "resume", "abort"):
+            assert (await client.post(f"/api/v1/runs/{run_id}/{action}", headers=supervisor)).status_code == 200
+        assert (await client.post(f"/api/v1/runs/{run_id}/abort", headers=supervisor)).status_code == 409
+        await until(lambda: len(seen) == 3)
+        await asyncio.sleep(0.05)  # a refused action tells nothing
+    assert [(e["change"], e["status"]) for e in seen] == [
+        ("paused", "paused"),
+        ("resumed", "running"),
+        ("aborted", "aborted"),
+    ]
+    assert {(e["run_id"], e["step_count"], e["blocks_placed"], e["step"]) for e in seen} == {(run_id, 8, 0, None)}
+    board = (await client.get("/api/v1/live", headers=tokens.header("viewer"))).json()
+    assert board["runs"] == [seen[-1]]
 
 
 async def test_worker_follows_pause_and_abort_from_the_api(app, client, tokens):

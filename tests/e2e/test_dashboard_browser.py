@@ -1,5 +1,5 @@
 """The dashboard in headless chromium: "Build the demo wall" creates a run of the demo plan on the demo
-arm, and the "Assembly runs" table shows it (status, steps done / total)."""
+arm, and the "Assembly runs" table shows it (status, steps done / total), and its progress, live."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import threading
 import time
 from pathlib import Path
 
+import httpx
 import pytest
 import uvicorn
 
@@ -72,7 +73,14 @@ def test_the_demo_button_creates_a_run_that_the_runs_table_shows(settings, serve
             page.wait_for_selector("#runs tbody tr", timeout=10_000)
             started = page.text_content("#demo-status")
             cells = page.locator("#runs tbody tr").first.locator("td").all_text_contents()
+            # Pausing it is told live (run_progress over the WebSocket): the row shows the blocks placed.
+            paused = httpx.post(f"{served}/api/v1/runs/{cells[0]}/pause", headers={"Authorization": f"Bearer {token}"})
+            page.wait_for_function("document.querySelector('#runs tbody tr td:nth-child(6)').textContent === '0'")
+            page.wait_for_function("document.querySelector('#runs tbody tr td:nth-child(4)').textContent === 'paused'")
+            live_cells = page.locator("#runs tbody tr").first.locator("td").all_text_contents()
         finally:
             browser.close()
     assert started == f"run {cells[0]} started"
-    assert cells[1:] == [str(demo.plan_id), str(demo.robot_id), "pending", "0 / 216", ""]
+    assert cells[1:] == [str(demo.plan_id), str(demo.robot_id), "pending", "0 / 216", "", "", ""]
+    assert paused.status_code == 200
+    assert live_cells[1:] == [str(demo.plan_id), str(demo.robot_id), "paused", "0 / 216", "0", "", ""]

@@ -1,5 +1,5 @@
 """The emergency stop through the API: it reaches the simulated site's gateway over the broker, holds the
-arm, pauses the run; after the release a resumed run sends the interrupted step again and goes on."""
+arm, pauses the run (told live); after the release a resumed run sends the interrupted step again and goes on."""
 
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ from app.assembly.sequence import generate_plan
 from app.core.broker import MemoryBroker
 from app.core.problems import ConflictError
 from sim.assembly import first_blocks_steps
+from tests.assembly.test_achiever_runs import live_events
 from workers.achiever import claim_run, drive_on_simulated_site, obey_emergency_stop
 from workers.gateway.kuka import GatewayConfig, KukaRsiGateway
 
@@ -33,7 +34,14 @@ async def wait_for(condition, wall_s: float, what: str) -> None:
     raise AssertionError(f"not within {wall_s} s: {what}")
 
 
-async def test_estop_holds_the_arm_and_pauses_the_run_and_release_lets_it_go_on(app, client, tokens):
+@pytest.fixture
+async def told(app):
+    """The run_progress events dashboards are told during the test."""
+    async with live_events(app) as seen:
+        yield seen
+
+
+async def test_estop_holds_the_arm_and_pauses_the_run_and_release_lets_it_go_on(app, client, tokens, told):
     supervisor = tokens.header("supervisor")
     design = parse_design(DESIGN)
     plan_text = emit(type(plan := generate_plan(design, lay_out(design)))(tuple(first_blocks_steps(plan, 1))))
@@ -102,6 +110,13 @@ async def test_estop_holds_the_arm_and_pauses_the_run_and_release_lets_it_go_on(
     finally:
         driver.cancel()
         await asyncio.gather(driver, return_exceptions=True)
+    changes = [(e["change"], e["error"]) for e in told]
+    first_resume = [c for c, _ in changes].index("resumed")
+    assert changes[0] == ("started", None) and ("step_done", None) in changes[:first_resume]
+    assert ("paused", "emergency stop") in changes[:first_resume]  # the API's (the achiever's own may be there too)
+    refused = [e for c, e in changes[first_resume:] if c == "paused"]
+    assert len(refused) == 1 and "emergency stop is active" in refused[0]
+    assert [c for c, _ in changes].count("resumed") == 2 and changes[-1][0] == "step_done"
 
 
 async def test_estop_of_an_unknown_robot_is_404(client, tokens):

@@ -1,14 +1,21 @@
-"""The live board keeps the latest event of each kind per robot, run and item; late old events lose."""
+"""The live board keeps the latest event of each kind per robot, run and item; late old events lose. Assembly
+runs tell their progress live and on the board, in both modes."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 
+import httpx
 import pytest
+from websockets.asyncio.client import connect
 
 from app.core.broker import MemoryBroker
 from app.live.board import LiveBoard, matches
 from app.live.topics import publish_live
+from tests.e2e.test_achiever_worker import DESIGN, first_block_plan_text
+from tests.streaming.stack import seed, serve
+from tests.streaming.test_stream_integration import _ws
 
 
 def test_latest_event_per_robot_wins_by_sequence_then_time() -> None:
@@ -52,3 +59,67 @@ async def test_publish_live_stamps_and_checks_the_type() -> None:
     assert event["run_id"] == 1 and event["t_s"] > 0
     with pytest.raises(ValueError):
         await publish_live(broker, "p:", {"type": "gossip"})
+
+
+async def _run_progress(socket, until_status: set[str], timeout_s: float) -> list[dict]:
+    """run_progress events from a live WebSocket (after its snapshot) until one has a status of ``until_status``."""
+    assert json.loads(await socket.recv())["type"] == "snapshot"
+    seen: list[dict] = []
+    async with asyncio.timeout(timeout_s):
+        while not seen or seen[-1]["status"] not in until_status:
+            seen.append(json.loads(await socket.recv()))
+    return seen
+
+
+async def _plan(http: httpx.AsyncClient, text: str, design: dict | None = None) -> int:
+    body = {"name": "first block", "text": text}
+    if design is not None:
+        created = await http.post("/api/v1/designs", json=design)
+        assert created.status_code == 201, created.text
+        body["wall_design_id"] = created.json()["id"]
+    plan = await http.post("/api/v1/plans", json=body)
+    assert plan.status_code == 201, plan.text
+    return plan.json()["id"]
+
+
+@pytest.mark.slow
+async def test_a_run_on_the_simulated_site_is_seen_live_and_on_the_board(deployment) -> None:
+    seeded = await seed(deployment)
+    with serve(deployment) as server:  # the achiever worker inside drives the run on a simulated site
+        async with (
+            httpx.AsyncClient(base_url=server.url, headers={"Authorization": f"Bearer {seeded.admin}"}) as http,
+            connect(_ws(server.url, f"/api/v1/live/ws?types=run_progress&token={seeded.viewer}")) as socket,
+        ):
+            plan_id = await _plan(http, first_block_plan_text(), DESIGN)  # 9 steps: pick, place, retreat
+            run = await http.post("/api/v1/runs", json={"plan_id": plan_id, "robot_id": seeded.robot_ids[0]})
+            run_id = run.json()["id"]
+            seen = await _run_progress(socket, {"completed", "failed"}, 120.0)
+            board = (await http.get("/api/v1/live")).json()
+    assert [e["change"] for e in seen] == ["started", *["step_done"] * 9, "completed"]
+    assert [e["last_completed_step"] for e in seen] == [-1, *range(9), 8]
+    assert seen[-1]["blocks_placed"] == 1 and seen[-1]["status"] == "completed" and seen[-1]["error"] is None
+    assert seen[-1]["step"] == {"index": 8, "text": first_block_plan_text().splitlines()[-1]}
+    assert {(e["run_id"], e["robot_id"], e["step_count"]) for e in seen} == {(run_id, seeded.robot_ids[0], 9)}
+    assert board["runs"] == [seen[-1]]
+
+
+async def test_pause_resume_abort_are_seen_live_and_on_the_board(deployment) -> None:
+    seeded = await seed(deployment)
+    with serve(deployment, workers=False) as server:  # no achiever: only the API changes the run
+        async with (
+            httpx.AsyncClient(base_url=server.url, headers={"Authorization": f"Bearer {seeded.admin}"}) as http,
+            connect(_ws(server.url, f"/api/v1/live/ws?types=run_progress&token={seeded.viewer}")) as socket,
+        ):
+            plan_id = await _plan(http, "Gripper 0\nGripper 1\nGripper 0\n")
+            run_id = (await http.post("/api/v1/runs", json={"plan_id": plan_id})).json()["id"]
+            for action in ("pause", "resume", "abort"):
+                assert (await http.post(f"/api/v1/runs/{run_id}/{action}")).status_code == 200
+            seen = await _run_progress(socket, {"aborted"}, 10.0)
+            board = (await http.get("/api/v1/live")).json()
+    assert [(e["change"], e["status"]) for e in seen] == [
+        ("paused", "paused"),
+        ("resumed", "running"),
+        ("aborted", "aborted"),
+    ]
+    assert {(e["run_id"], e["step_count"], e["last_completed_step"]) for e in seen} == {(run_id, 3, -1)}
+    assert board["runs"] == [seen[-1]]
