@@ -27,7 +27,8 @@ def _load(args: argparse.Namespace) -> int:
         latency = result["latency_ms"]
         print(
             f"{result['frames_processed']}/{result['frames_sent']} frames processed "
-            f"({result['pipeline_fps']} fps; detector alone {result['detector_fps']} fps), "
+            f"({result['pipeline_fps']} fps; detector alone {result['detector_fps']} fps, "
+            f"estimator alone {result['estimator_alone_fps']} fps), "
             f"{result['frames_dropped']} dropped; latency p50/p95/p99 {latency['p50']}/{latency['p95']}/"
             f"{latency['p99']} ms; dashboard p99 {result['dashboard_p99_ms']} ms; "
             f"RSS {result['rss_mb_start']} -> {result['rss_mb_end']} MB"
@@ -46,6 +47,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     load.add_argument("--dashboards", type=int, default=0, help="dashboards polling the live board once a second")
     load.add_argument("--url", help="load this running API instead of starting an embedded one")
     load.add_argument("--admin-token", help="admin token of --url (to create the robots and their tokens)")
-    load.add_argument("--detector-seconds", type=float, default=10.0, help="how long the raw detector runs alone")
+    load.add_argument(
+        "--detector-seconds", type=float, default=10.0, help="seconds each baseline (detector, estimator) runs alone"
+    )
     load.add_argument("--json", action="store_true", help="print the result as JSON")
     load.set_defaults(handler=_load)

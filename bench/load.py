@@ -7,14 +7,16 @@ estimator in a child process, SQLite) on a loopback port in a scratch data direc
 process's resident memory and the CPU time of it and its children; with ``--url``
 (and ``--admin-token``) it loads a running deployment. Robots send at ``fps`` each through the real
 protocol (``sim.robot_client``); each dashboard polls the live board (``GET /api/v1/live``) once a second.
-Before the load, the raw tag detector runs alone on the same frames on one thread, so the pipeline's
-frames per second can be compared with what the detector alone achieves.
+Before the load, on the same frames and one thread, the raw tag detector runs alone (JPEG decode and
+AprilTag 3 at the base decimation on every whole frame), then the pose worker's estimator alone (the same
+plus the robot's adaptive decimation and the poses), so the pipeline's frames per second can be compared
+with each.
 
 Prints ``{"frames_sent", "frames_processed", "frames_dropped", "latency_ms": {"p50", "p95", "p99"},
-"dashboard_p99_ms", "rss_mb_start", "rss_mb_end"}`` plus ``pipeline_fps``, ``detector_fps``, CPU
-milliseconds per processed frame (API, estimator) and of the detector alone, ``dashboard_server_p99_ms``
-(the upper edge of the API's own latency histogram bucket holding the p99, from ``/metrics``) and
-``rss_mb_samples`` (one every ten seconds). Dashboards poll from a process of their own.
+"dashboard_p99_ms", "rss_mb_start", "rss_mb_end"}`` plus ``pipeline_fps``, ``detector_fps``,
+``estimator_alone_fps``, CPU milliseconds per processed frame (API, estimator) and of the two baselines,
+``dashboard_server_p99_ms`` (the upper edge of the API's own latency histogram bucket holding the p99,
+from ``/metrics``) and ``rss_mb_samples`` (one every ten seconds). Dashboards poll from a process of their own.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any
@@ -39,12 +41,16 @@ import psutil
 import uvloop
 
 from app.core.server_thread import free_port
+from app.core.settings import Settings
 from app.vision.camera import Camera
+from app.vision.decimation import AdaptiveDecimation
+from app.vision.pipeline import FramePoseEstimator, decode_gray
 from app.vision.tags import TagDetector
 from sim.robot_client import WALL_TAG_SIZE_M, RobotClient, tag_wall_frames
 
 CAMERA = Camera.from_intrinsics(1000.0, 1000.0, 640.0, 480.0, 1280, 960)
 FRAMES_PER_ROBOT = 12
+BASE_DECIMATE = 2.0  # the pose worker's FramePoseEstimator default
 DASHBOARD_PERIOD_S = 1.0
 RSS_PERIOD_S = 10.0
 
@@ -152,9 +158,10 @@ async def _sample_rss(pid: int | None, until: float, samples_mb: list[float]) ->
     process = psutil.Process(pid)
     while True:
         samples_mb.append(round(process.memory_info().rss / 2**20, 1))
-        if time.monotonic() >= until:
+        remaining_s = until - time.monotonic()
+        if remaining_s < 0.05:  # a shorter sleep may wake at once (millisecond timers) and sample again
             return
-        await asyncio.sleep(min(RSS_PERIOD_S, max(0.0, until - time.monotonic())))
+        await asyncio.sleep(min(RSS_PERIOD_S, remaining_s))
 
 
 def _cpu_s(pid: int | None) -> dict[str, float]:
@@ -196,18 +203,28 @@ def _dropped(metrics_text: str) -> int:
     return int(float(match.group(1))) if match else 0
 
 
-def detector_alone(frames: list[bytes], seconds: float) -> tuple[float, float]:
-    """The raw tag detector alone (decode + detect, one thread) on these frames: frames per second, and
-    CPU milliseconds per frame (which the machine's other load does not change)."""
-    import cv2
-
-    detector = TagDetector("apriltag", decimate=2.0, threads=1)
+def alone(process: Callable[[bytes], object], frames: list[bytes], seconds: float) -> tuple[float, float]:
+    """``process`` alone on these frames, in turn, on one thread: frames per second, and CPU milliseconds per
+    frame (which the machine's other load does not change)."""
     count, start, cpu_start = 0, time.perf_counter(), time.process_time()
     while time.perf_counter() - start < seconds:
-        gray = cv2.imdecode(np.frombuffer(frames[count % len(frames)], np.uint8), cv2.IMREAD_GRAYSCALE)
-        detector.detect(gray)
+        process(frames[count % len(frames)])
         count += 1
     return count / (time.perf_counter() - start), (time.process_time() - cpu_start) / count * 1e3
+
+
+def raw_detector() -> Callable[[bytes], object]:
+    """JPEG decode + AprilTag 3 at the pipeline's base decimation on every whole frame: the raw detector."""
+    detector = TagDetector("apriltag", decimate=BASE_DECIMATE, threads=1)
+    return lambda jpeg: detector.detect(decode_gray(jpeg))
+
+
+def pipeline_estimator() -> Callable[[bytes], object]:
+    """What the pose worker's estimator process does with one robot's frames: decode, detect with the
+    robot's adaptive decimation, poses."""
+    estimator = FramePoseEstimator(CAMERA, WALL_TAG_SIZE_M, decimate=BASE_DECIMATE)
+    decimation = AdaptiveDecimation(BASE_DECIMATE, full_every=Settings().pose_full_detect_every)
+    return lambda jpeg: estimator.process(jpeg, decimation)
 
 
 async def load(target: Target, robots: int, fps: float, seconds: float, dashboards: int) -> dict[str, Any]:
@@ -281,7 +298,10 @@ def run(
 ) -> dict[str, Any]:
     """The whole benchmark: the raw detector alone first, then the load on the service."""
     baseline_frames = [jpeg for jpeg, _ in tag_wall_frames(CAMERA, FRAMES_PER_ROBOT, seed=0)]
-    raw_fps, raw_cpu_ms = detector_alone(baseline_frames, detector_seconds) if detector_seconds > 0 else (None, None)
+    baselines = {}
+    if detector_seconds > 0:
+        baselines["detector"] = alone(raw_detector(), baseline_frames, detector_seconds)
+        baselines["estimator_alone"] = alone(pipeline_estimator(), baseline_frames, detector_seconds)
     if url is not None:
         if not admin_token:
             raise ValueError("--url needs --admin-token")
@@ -289,6 +309,8 @@ def run(
     else:
         with embedded_server() as target:
             result = uvloop.run(load(target, robots, fps, seconds, dashboards))
-    result["detector_fps"] = None if raw_fps is None else round(raw_fps, 2)
-    result["detector_cpu_ms_per_frame"] = None if raw_cpu_ms is None else round(raw_cpu_ms, 2)
+    for name in ("detector", "estimator_alone"):
+        fps, cpu_ms = baselines.get(name, (None, None))
+        result[f"{name}_fps"] = None if fps is None else round(fps, 2)
+        result[f"{name}_cpu_ms_per_frame"] = None if cpu_ms is None else round(cpu_ms, 2)
     return result

@@ -6,7 +6,9 @@ If the worker dies between taking and acknowledging a frame, another worker recl
 ``frame_redeliver_after_s``; the unique ``(robot_id, frame_seq, kind)`` turns a second store into nothing.
 Estimation runs off the event loop, in ``pose_processes`` estimator processes (so that, in the embedded
 mode, tag detection does not hold the API process's interpreter), or on one thread when that is 0. A worker
-keeps two frames in flight per estimator, so the estimator is not idle while a result is stored.
+keeps two frames in flight per estimator, so the estimator is not idle while a result is stored. Each
+estimator keeps one ``AdaptiveDecimation`` per robot: a robot's frames are searched for tags as coarsely
+as the tags it saw allow, and every ``pose_full_detect_every``-th frame at full detail.
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ from app.sites.models import SurveyedMarker
 from app.vision import building
 from app.vision.bundles import TagBundle
 from app.vision.camera import Camera
+from app.vision.decimation import AdaptiveDecimation
 from app.vision.pipeline import FramePoseEstimator
 
 log = logging.getLogger(__name__)
@@ -53,6 +56,7 @@ FRAME_LATENCY = Histogram(
     buckets=(0.01, 0.025, 0.05, 0.1, 0.15, 0.25, 0.5, 1.0, 2.5, 10.0),
 )
 MARKERS_REFRESH_S = 30.0
+ESTIMATOR_NICE = 5
 STREAM = "pose"
 
 
@@ -60,6 +64,8 @@ STREAM = "pose"
 class EstimateJob:
     """Everything the estimator needs for one frame, picklable for an estimator process."""
 
+    robot_id: int
+    full_detect_every: int
     camera: dict[str, Any]  # camera JSON
     tag_size_m: float
     bundles: tuple[dict[str, Any], ...]  # the site's marker bundles (bundle JSON)
@@ -72,7 +78,9 @@ class EstimateJob:
 # A site's marker bundles (JSON) and, per bundle, (name, T_building_marker, survey sigma in metres).
 SiteMarkers = tuple[tuple[dict[str, Any], ...], tuple[tuple[str, list[Any], float], ...]]
 
-_estimators: dict[str, FramePoseEstimator] = {}  # per estimator process (or thread): one per configuration
+# Per estimator process (or thread): one estimator per configuration, one decimation policy per robot camera.
+_estimators: dict[str, FramePoseEstimator] = {}
+_decimations: dict[tuple[str, int], AdaptiveDecimation] = {}
 
 
 def estimate(job: EstimateJob) -> dict[str, Any]:
@@ -82,7 +90,12 @@ def estimate(job: EstimateJob) -> dict[str, Any]:
         if key not in _estimators:
             bundles = [TagBundle.from_json(b) for b in job.bundles]
             _estimators[key] = FramePoseEstimator(Camera.from_json(job.camera), job.tag_size_m, bundles)
-        poses = _estimators[key].process(job.image)
+        estimator = _estimators[key]
+        decimation = _decimations.get((key, job.robot_id))
+        if decimation is None or decimation.full_every != job.full_detect_every:
+            decimation = AdaptiveDecimation(estimator.detector.decimate, full_every=job.full_detect_every)
+            _decimations[key, job.robot_id] = decimation
+        poses = estimator.process(job.image, decimation)
     except InputError as exc:
         return {"error": str(exc)}
     T_base_camera = None if job.T_base_camera is None else np.asarray(job.T_base_camera, dtype=float)
@@ -91,9 +104,12 @@ def estimate(job: EstimateJob) -> dict[str, Any]:
 
 
 def _estimator_pool(processes: int) -> Executor:
+    """Estimator processes run niced: where they share cores with the API (the embedded mode), the API's
+    event loop (acks, results, dashboards) gets a core first and the estimators take the rest."""
     if processes <= 0:
         return ThreadPoolExecutor(1, thread_name_prefix="pose")
-    return ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn"))
+    context = multiprocessing.get_context("spawn")
+    return ProcessPoolExecutor(processes, mp_context=context, initializer=os.nice, initargs=(ESTIMATOR_NICE,))
 
 
 class PoseWorker:
@@ -130,6 +146,8 @@ class PoseWorker:
         meta = frame.meta
         bundles, surveyed = await self.site_markers(int(meta["site_id"]))
         job = EstimateJob(
+            robot_id=frame.robot_id,
+            full_detect_every=self.ctx.settings.pose_full_detect_every,
             camera={k: meta["camera"][k] for k in ("K", "dist", "width", "height")},
             tag_size_m=float(meta["tag_size_m"]),
             bundles=bundles,

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import logging
+from collections.abc import Iterable
 
 from alembic import command
 
@@ -65,10 +67,23 @@ def _token(args: argparse.Namespace) -> int:
     return 0
 
 
+def _freeze_startup_objects(worker_names: Iterable[str]) -> None:
+    """Import the workers, then move every object alive now (modules, classes, routes: about 190k) out of
+    the cycle collector's reach. Its full passes otherwise scan them all and, under the load benchmark,
+    held the event loop for 100-150 ms each: the dashboards' slowest requests."""
+    from workers import load_worker
+
+    for name in worker_names:
+        load_worker(name)
+    gc.collect()
+    gc.freeze()
+
+
 def _serve(args: argparse.Namespace) -> int:
     import uvicorn
 
     from app.main import create_app
+    from workers import WORKERS
 
     settings = get_settings()
     logging.basicConfig(level=settings.log_level)
@@ -83,6 +98,7 @@ def _serve(args: argparse.Namespace) -> int:
 
         print(asyncio.run(announce_demo(settings, f"http://{host}:{args.port}", admin)), flush=True)
     app = create_app(settings, in_process_workers=args.embedded)
+    _freeze_startup_objects(WORKERS if args.embedded else ())
     uvicorn.run(app, host=args.host, port=args.port, log_level=settings.log_level.lower())
     return 0
 
@@ -94,6 +110,8 @@ def _worker(args: argparse.Namespace) -> int:
 
     settings = get_settings()
     logging.basicConfig(level=settings.log_level)
+
+    _freeze_startup_objects(args.names)
 
     async def main() -> None:
         ctx = ServiceContext.open(settings)

@@ -35,7 +35,8 @@ def create_engine(settings: Settings) -> AsyncEngine:
     url = settings.resolved_database_url
     if settings.is_sqlite:
         settings.data_dir.mkdir(parents=True, exist_ok=True)
-        engine = create_async_engine(url, connect_args={"timeout": 30})
+        # An aiosqlite connection is a thread; one over the pool is opened and closed around each use.
+        engine = create_async_engine(url, connect_args={"timeout": 30}, pool_size=10, max_overflow=10)
 
         @event.listens_for(engine.sync_engine, "connect")
         def _sqlite_pragmas(dbapi_connection, _record) -> None:  # type: ignore[no-untyped-def]

@@ -45,6 +45,12 @@ class Settings(BaseSettings):
     pose_processes: int = Field(
         1, description="Estimator processes of a pose worker (0: a thread of the worker's own process)."
     )
+    pose_full_detect_every: int = Field(
+        10,
+        ge=1,
+        description="A robot's frames are searched for tags as coarsely as the tags in view allow, and every this "
+        "many frames at the full detail (1: every frame at full detail).",
+    )
     default_tag_size_m: float = Field(0.16, description="Black-square edge of a tag outside every known bundle.")
 
     @property

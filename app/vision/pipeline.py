@@ -17,6 +17,7 @@ import numpy as np
 from app.core.problems import InputError
 from app.vision.bundles import TagBundle
 from app.vision.camera import Camera
+from app.vision.decimation import AdaptiveDecimation
 from app.vision.poses import BundlePose, TagPose, estimate_bundle_pose, estimate_tag_poses, ideal_corners
 from app.vision.tags import Backend, TagDetection, TagDetector
 
@@ -30,6 +31,7 @@ class FramePoses:
     bundles: list[BundlePose]
     elapsed_ms: float = 0.0
     image_size: tuple[int, int] = field(default=(0, 0))  # (width, height) in pixels
+    decimate: float = 0.0  # the quad decimation that found the detections
 
     def to_json(self) -> dict[str, Any]:
         """The JSON form of ``insitu tags detect`` (transforms 4x4 in metres)."""
@@ -74,7 +76,8 @@ class FramePoseEstimator:
     """Tag and bundle poses per frame for one camera. A tag's size (black-square edge, metres) is its
     bundle's, else its entry in ``tag_sizes_m``, else ``tag_size_m``. By default the corner points are
     undistorted; ``undistort_image`` undistorts the whole frame first (more accurate, slower; detections'
-    corners are then in ideal pixels). One instance per thread."""
+    corners are then in ideal pixels). ``decimate`` is the detector's quad decimation; a stream of frames
+    from one camera may instead pass its own ``AdaptiveDecimation`` to ``process``. One instance per thread."""
 
     def __init__(
         self,
@@ -93,6 +96,7 @@ class FramePoseEstimator:
         self.tag_size_m = float(tag_size_m)
         self.bundles = list(bundles)
         self.detector = TagDetector(backend, decimate=decimate, threads=threads)
+        self._detectors = {self.detector.decimate: self.detector}
         self._sizes_m = {**(tag_sizes_m or {}), **{t.id: t.size_m for b in self.bundles for t in b.tags}}
         # Optionally detect in the undistorted image: a distorted lens bends tag edges, which the detector
         # fits as straight lines (biasing corners by ~0.1-0.3 px towards the image corners); one remap
@@ -103,8 +107,16 @@ class FramePoseEstimator:
             self._undistort_map = cv2.initUndistortRectifyMap(camera.K, camera.dist, None, camera.K, size, cv2.CV_16SC2)
         self._pose_camera = camera.ideal() if self._undistort_map is not None else camera
 
-    def process(self, image: bytes | np.ndarray) -> FramePoses:
-        """Detect, then estimate every tag's pose and every bundle seen in ``image``."""
+    def detect(self, gray: np.ndarray, decimate: float) -> list[TagDetection]:
+        """The tags in ``gray`` found with quad decimation ``decimate`` (one long-lived detector each)."""
+        if decimate not in self._detectors:
+            base = self.detector
+            self._detectors[decimate] = TagDetector(base.backend, base.family, decimate, base.threads)
+        return self._detectors[decimate].detect(gray)
+
+    def process(self, image: bytes | np.ndarray, decimation: AdaptiveDecimation | None = None) -> FramePoses:
+        """Detect (at this estimator's decimation, or as the stream's ``decimation`` chooses), then estimate
+        every tag's pose and every bundle seen in ``image``."""
         start = time.perf_counter()
         gray = decode_gray(image)
         if gray.shape != (self.camera.height, self.camera.width):
@@ -116,7 +128,10 @@ class FramePoseEstimator:
         if self._undistort_map is not None:
             gray = cv2.remap(gray, *self._undistort_map, cv2.INTER_LINEAR)
         camera = self._pose_camera
-        detections = self.detector.detect(gray)
+        if decimation is None:
+            detections, decimate = self.detector.detect(gray), self.detector.decimate
+        else:
+            detections, decimate = decimation.detect(lambda d: self.detect(gray, d))
         corners = ideal_corners(detections, camera)
         tags = estimate_tag_poses(detections, camera, self.tag_size_m, self._sizes_m, corners)
         bundles = [
@@ -125,4 +140,4 @@ class FramePoseEstimator:
             if (pose := estimate_bundle_pose(detections, camera, bundle, tags, corners)) is not None
         ]
         elapsed_ms = (time.perf_counter() - start) * 1e3
-        return FramePoses(detections, tags, bundles, elapsed_ms, (gray.shape[1], gray.shape[0]))
+        return FramePoses(detections, tags, bundles, elapsed_ms, (gray.shape[1], gray.shape[0]), decimate)

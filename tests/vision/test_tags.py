@@ -84,10 +84,12 @@ def test_several_tags_are_sorted_by_id(renderer: Renderer) -> None:
 def test_one_long_lived_detector_per_thread_and_configuration() -> None:
     image = np.full((480, 640), 128, np.uint8)
     TagDetector().detect(image)
+    first = dict(tags_module._thread_state.apriltag)
     TagDetector().detect(image)
     TagDetector(decimate=1.0).detect(image)
     mine = dict(tags_module._thread_state.apriltag)
-    assert len(mine) == 2
+    assert set(mine) - set(first) <= {("tag36h11", 1.0, 1)} and ("tag36h11", 1.0, 1) in mine
+    assert all(mine[key] is detector for key, detector in first.items())  # the same objects, not new ones
     other: dict = {}
 
     def detect_in_thread() -> None:
