@@ -30,9 +30,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from app.assembly.plan_format import Goto, Gripper, Instruction, Shift
+from app.assembly.plan_format import Goto, Gripper, Instruction, Shift, line_pose, shifted_pose
 from app.core.problems import ConflictError, InputError
-from app.geometry.transforms import T_from_xyzabc
 
 BUILDING_FRAME = "building"
 
@@ -99,11 +98,6 @@ class AchieverConfig:
     max_pose_age_s: float = 1.0
     pose_after_step_start: bool = False
     speed_m_s: float | None = None
-
-
-def _T_plan(step: Goto | Shift) -> np.ndarray:
-    """The pose of a plan line's ``x y z a b c`` (mm, degrees)."""
-    return T_from_xyzabc(np.asarray(step.xyz_mm, dtype=float) / 1000.0, step.abc_deg)
 
 
 def _as_list(T: np.ndarray) -> list[list[float]]:
@@ -241,19 +235,13 @@ class PlanAchiever:
     def _target(self, step: Goto | Shift, poses: dict[str, StampedPose]) -> np.ndarray:
         """Step 3: the tool pose in the robot base frame."""
         if isinstance(step, Goto):
-            return poses[step.frame].T_base_frame @ _T_plan(step)
+            return poses[step.frame].T_base_frame @ line_pose(step)
         previous = next((r for r in reversed(self.run.records) if "T_base_tcp" in r.command), None)
         last_goto = next((r for r in reversed(self.run.records) if r.poses_used), None)
         if previous is None or last_goto is None:
             raise InputError.at("Plan step refused", "a Shift needs a Goto before it")
         (used,) = last_goto.poses_used.values()
-        R_frame = np.asarray(used["T_base_frame"])[:3, :3]
-        T_previous = np.asarray(previous.command["T_base_tcp"])
-        delta = _T_plan(step)
-        target = np.array(T_previous)
-        target[:3, 3] += R_frame @ delta[:3, 3]
-        target[:3, :3] = R_frame @ delta[:3, :3] @ R_frame.T @ T_previous[:3, :3]
-        return target
+        return shifted_pose(np.asarray(used["T_base_frame"])[:3, :3], np.asarray(previous.command["T_base_tcp"]), step)
 
     def _send(self, index: int, step: Instruction, poses: dict[str, StampedPose]) -> None:
         """Step 4: send the command to the gateway."""

@@ -28,10 +28,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from app.assembly.design import PAPER_BLOCK_SIZE, BlockSize
-from app.assembly.plan_format import Goto, Gripper, Instruction, Plan, emit_instruction
+from app.assembly.plan_format import Goto, Gripper, Instruction, Plan, emit_instruction, line_pose, shifted_pose
 from app.geometry.capsules import capsule_box_clearance_m, segment_point_distance_m
 from app.geometry.obb import OrientedBoxes, overlap_depth_m
-from app.geometry.transforms import T_from_xyzabc, apply, euler_zyx_deg_to_R, inv, make_T, rotation_angle_rad
+from app.geometry.transforms import apply, inv, make_T, rotation_angle_rad
 from app.robots.kinematics import KR_ARM, KR_GRIPPER, ArmModel, GripperModel
 
 TOLERANCE_M = 1e-4
@@ -75,16 +75,6 @@ class _State:
     placed_T: list[np.ndarray] = field(default_factory=list)  # T_building_block (block centre)
 
 
-def _shifted(
-    T_building_frame: np.ndarray, T_building_tcp: np.ndarray, xyz_m: np.ndarray, abc_deg: tuple[float, float, float]
-) -> np.ndarray:
-    """The tcp moved by ``xyz_m`` along the frame's axes and turned by ``abc_deg`` (frame axes, about
-    the tcp)."""
-    T_frame_tcp = inv(T_building_frame) @ T_building_tcp
-    R = euler_zyx_deg_to_R(*abc_deg) @ T_frame_tcp[:3, :3]
-    return T_building_frame @ make_T(R, T_frame_tcp[:3, 3] + np.asarray(xyz_m))
-
-
 def _boxes(T_list: list[np.ndarray], block: BlockSize) -> OrientedBoxes:
     T = np.asarray(T_list).reshape(-1, 4, 4)
     half = np.array([block.length_m, block.depth_m, block.height_m]) / 2
@@ -119,19 +109,18 @@ def check_plan(
         if isinstance(step, Gripper):
             _grip(step, state, waiting, lambda r, d, i=i, step=step: fail(i, step, r, d))
             continue
-        xyz_m, abc = np.asarray(step.xyz_mm) / 1000.0, step.abc_deg
         if isinstance(step, Goto):
             if step.frame not in frames:
                 fail(i, step, "unknown_frame", f"no pose is known for frame '{step.frame}'")
                 state.T_building_tcp, state.frame = None, None
                 continue
-            target = frames[step.frame] @ T_from_xyzabc(xyz_m, abc)
+            target = frames[step.frame] @ line_pose(step)
             state.frame = step.frame
         else:
             if state.T_building_tcp is None or state.frame is None:
                 fail(i, step, "no_pose", "Shift needs a known pose from an earlier Goto")
                 continue
-            target = _shifted(frames[state.frame], state.T_building_tcp, xyz_m, abc)
+            target = shifted_pose(frames[state.frame][:3, :3], state.T_building_tcp, step)
         moves = _move_poses(state.T_building_tcp, target)
         state.T_building_tcp = target
         T_base_flange = T_base_building @ target @ T_tcp_flange

@@ -11,6 +11,8 @@ paper writes them (``Gripper``, ``Goto``, ``Shift``: case matters). ``#`` starts
 the line; blank lines are allowed. :func:`parse` reports every error with its line and column (1-based)
 in one :class:`InputError`; :func:`emit` writes the canonical form (single spaces, two decimals), so
 ``emit(parse(text)) == text`` for every plan the project writes. See ``docs/plan-format.md``.
+:func:`line_pose` and :func:`shifted_pose` are what a line means as a pose (metres), for everyone who moves
+the tcp by a plan: the achiever and the plan check.
 """
 
 from __future__ import annotations
@@ -19,7 +21,10 @@ import math
 import re
 from dataclasses import dataclass
 
+import numpy as np
+
 from app.core.problems import InputError, InputProblem
+from app.geometry.transforms import T_from_xyzabc
 
 TITLE = "Invalid plan"
 _NUMBER = re.compile(r"[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?\Z")
@@ -76,6 +81,23 @@ class Plan:
     @property
     def steps(self) -> list[Instruction]:
         return [e for e in self.entries if isinstance(e, Gripper | Goto | Shift)]
+
+
+def line_pose(step: Goto | Shift) -> np.ndarray:
+    """The pose of a line's ``x y z a b c`` (mm, degrees) in metres: ``Goto`` puts the tcp at
+    ``T_ref_frame @ line_pose(step)``."""
+    return T_from_xyzabc(np.asarray(step.xyz_mm, dtype=float) / 1000.0, step.abc_deg)
+
+
+def shifted_pose(R_ref_frame: np.ndarray, T_ref_tcp: np.ndarray, step: Shift) -> np.ndarray:
+    """Where ``step`` moves the tcp from ``T_ref_tcp``: by its ``x y z`` along the axes of the last ``Goto``'s
+    frame (orientation ``R_ref_frame``, in the same reference frame) and turned by its ``a b c`` about
+    those axes, about the tcp point."""
+    delta = line_pose(step)
+    target = np.array(T_ref_tcp, dtype=float)
+    target[:3, 3] += R_ref_frame @ delta[:3, 3]
+    target[:3, :3] = R_ref_frame @ delta[:3, :3] @ R_ref_frame.T @ target[:3, :3]
+    return target
 
 
 def _number_text(value: float) -> str:

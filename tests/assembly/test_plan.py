@@ -8,10 +8,10 @@ import pytest
 from app.assembly.design import PAPER_BLOCK_SIZE, parse_design
 from app.assembly.layout import lay_out
 from app.assembly.plan_check import check_plan
-from app.assembly.plan_format import Blank, Comment, Goto, Gripper, Shift, emit, parse
+from app.assembly.plan_format import Blank, Comment, Goto, Gripper, Shift, emit, parse, shifted_pose
 from app.assembly.sequence import assembly_sequence, generate_plan
 from app.core.problems import InputError
-from app.geometry.transforms import T_from_xyzabc
+from app.geometry.transforms import T_from_xyzabc, euler_zyx_deg_to_R, inv, make_T
 
 from .achiever_fakes import PAPER_PLAN_TEXT  # the first paper's plan segment, section 3.3.2
 
@@ -179,3 +179,14 @@ def test_the_swept_wrist_capsule_is_the_arms_wrist_capsule():
     for end in (0, 1):
         np.testing.assert_allclose(T_base_tcp[:3, :3] @ wrist_tcp[end] + T_base_tcp[:3, 3], wrist_base[end], atol=1e-12)
     assert wrist_tcp[2] == wrist_base[2]
+
+
+def test_a_shift_moves_and_turns_the_tcp_along_the_last_goto_frames_axes():
+    T_ref_frame = T_from_xyzabc([1.0, -0.5, 0.2], [40.0, 10.0, -5.0])
+    T_ref_tcp = T_from_xyzabc([1.3, -0.2, 0.6], [-20.0, 5.0, 170.0])
+    step = Shift((10.0, -20.0, 500.0), (15.0, -3.0, 2.0))
+    # The tcp in the frame: moved by x y z along its axes, turned by a b c about them.
+    T_frame_tcp = inv(T_ref_frame) @ T_ref_tcp
+    moved = make_T(euler_zyx_deg_to_R(15.0, -3.0, 2.0) @ T_frame_tcp[:3, :3], T_frame_tcp[:3, 3] + [0.01, -0.02, 0.5])
+    assert np.allclose(shifted_pose(T_ref_frame[:3, :3], T_ref_tcp, step), T_ref_frame @ moved, atol=1e-12)
+    assert np.allclose(shifted_pose(T_ref_frame[:3, :3], T_ref_tcp, Shift((0, 0, 0), (0, 0, 0))), T_ref_tcp)
