@@ -11,8 +11,10 @@ The commanded pose becomes joint angles through the arm's kinematics: one damped
 numeric Jacobian per cycle, warm-started at the current angles, which is what a small per-cycle
 correction needs; the damping keeps the wrist from spinning near its singularity (A5 near 0, common
 when the gripper points straight down close to the robot). The joints then move within their speed and
-acceleration limits and joint limits. The arm is ``app.robots.kinematics.KR_ARM`` (KUKA KR 120 R2500 pro,
-a KR 100-class arm) with the two-finger gripper's ``T_flange_tcp``.
+acceleration limits and joint limits. The tool pose is computed once per move of the joints (the
+Jacobian's differences aside): the cycle's report, correction and listeners all use it. The arm is
+``app.robots.kinematics.KR_ARM`` (KUKA KR 120 R2500 pro, a KR 100-class arm) with the two-finger gripper's
+``T_flange_tcp``.
 
 The controller drives the simulation's :class:`sim.world.SimClock`, one cycle at a time; at time scale 1
 the cycle is the real one.
@@ -100,7 +102,7 @@ class SimulatedKukaController:
         self.listener = listener
         self.sensor_address = sensor_address
         self._lock = threading.Lock()
-        self.q = np.asarray(q0_rad, dtype=float).copy()
+        self.q = np.asarray(q0_rad, dtype=float).copy()  # sets the tool pose too
         self.qd = np.zeros(6)
         self.T_command = self.T_base_tcp()
         self.digital_outputs = {1: False}
@@ -113,9 +115,19 @@ class SimulatedKukaController:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
+    @property
+    def q(self) -> np.ndarray:
+        """The axis angles (radians)."""
+        return self._q
+
+    @q.setter
+    def q(self, q_rad: np.ndarray) -> None:
+        self._q = q_rad
+        self._T_base_tcp = self.arm.fk(q_rad) @ self.T_flange_tcp
+
     def T_base_tcp(self) -> np.ndarray:
-        """The actual tool pose in the robot base frame."""
-        return self.arm.fk(self.q) @ self.T_flange_tcp
+        """The actual tool pose in the robot base frame (a copy of the one of the current angles)."""
+        return self._T_base_tcp.copy()
 
     # ---- one cycle, without the network ------------------------------------------------------------
     def state(self, ipoc: int) -> RobotState:
@@ -155,7 +167,7 @@ class SimulatedKukaController:
     def _move_joints(self) -> None:
         """One damped least-squares step toward the commanded pose, bounded by the joint limits."""
         dt = self.config.cycle_s
-        T = self.T_base_tcp()
+        T = self._T_base_tcp
         e_p, e_r = pose_error(self.T_command, T)
         error = np.concatenate([e_p, e_r])
         if np.linalg.norm(error) > 1e-9:

@@ -249,3 +249,30 @@ def test_a_restarted_gateway_keeps_the_gripper_closed(pairs):
         controller.close()
         if restarted is not None:
             restarted.close()
+
+
+class CountingArm:
+    """KR_ARM, counting its forward kinematics."""
+
+    joint_limits_rad = KR_ARM.joint_limits_rad
+    joint_speed_limits_rad_s = KR_ARM.joint_speed_limits_rad_s
+
+    def __init__(self) -> None:
+        self.fk_calls = 0
+
+    def fk(self, q_rad: np.ndarray) -> np.ndarray:
+        self.fk_calls += 1
+        return KR_ARM.fk(q_rad)
+
+
+def test_one_cycle_computes_the_tool_pose_once_besides_the_jacobian(pairs, monkeypatch):
+    controller, gateway = pairs()
+    gateway.move_to(T_START @ T_from_xyzabc([0.0, 0.05, 0.0], [0.0, 0.0, 0.0]))
+    step(controller, gateway, 5)  # moving: the Jacobian is needed every cycle
+    arm = CountingArm()
+    monkeypatch.setattr(controller, "arm", arm)
+    before = controller.T_base_tcp()
+    step(controller, gateway, 1)  # the state sent, the reply, the joints moved
+    assert arm.fk_calls == 6 + 1  # six differences of the Jacobian, then the pose of the new angles
+    assert errors(before, controller.T_base_tcp())[0] > 1e-5
+    assert np.allclose(controller.T_base_tcp(), KR_ARM.fk(controller.q) @ KR_GRIPPER.T_flange_tcp)
