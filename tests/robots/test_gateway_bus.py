@@ -138,3 +138,18 @@ def test_the_gateway_executes_a_command_id_once_and_records_why_it_refused_one(a
     assert state["commands"]["2"] == "stopped" and "unknown kind" in state["errors"]["2"]
     with pytest.raises(KeyError):  # the repeat made no second gateway command
         gateway.status(2)
+
+
+def test_a_long_lived_client_keeps_only_its_latest_finished_commands():
+    client = BrokerGateway(MemoryBroker(), PREFIX, ROBOT_ID, lost_after_s=0.0, keep_finished=3)
+    sent = [client.set_gripper(i % 2 == 0) for i in range(1000)]
+    running = client.move_to(T_START)
+    state = {"commands": {str(i): "done" for i in sent} | {str(running): "running"}, "errors": {str(sent[-1]): "why"}}
+    client.take_state({**state, "estopped": False, "T_base_tcp": None})
+    assert [client.status(i) for i in sent[-3:]] == ["done"] * 3 and client.errors == {sent[-1]: "why"}
+    assert client.status(running) == "running"  # never dropped while it runs
+    assert (len(client._status), len(client._sent_at_s)) == (4, 1)
+    with pytest.raises(KeyError):
+        client.status(sent[-4])
+    client.take_state({"commands": {}, "estopped": False, "T_base_tcp": None})  # it aged out: lost
+    assert client.status(running) == "stopped" and sent[-3] not in client._status and len(client._status) == 3

@@ -9,7 +9,8 @@ publishes its state on ``gateway.<robot_id>.status`` (:mod:`app.robots.gateway_b
 methods are synchronous, as the achiever's loop wants, so a command goes out through an ordered outbox
 and ``status`` answers from a table a subscriber keeps up to date. A command the gateway does not know
 ``lost_after_s`` after it was sent (the message was lost, or the gateway restarted) counts as stopped:
-the run pauses instead of waiting for ever.
+the run pauses instead of waiting for ever. Its tables keep every running command and the latest
+``keep_finished`` finished ones, so a long-lived achiever does not grow them without end.
 """
 
 from __future__ import annotations
@@ -150,16 +151,24 @@ class BrokerGateway:
     """The achiever's ``Gateway`` for robot ``robot_id`` over the broker; use as an async context manager
     inside the event loop that runs the achiever."""
 
-    def __init__(self, broker: Broker, prefix: str, robot_id: int, lost_after_s: float = 3.0) -> None:
+    def __init__(
+        self,
+        broker: Broker,
+        prefix: str,
+        robot_id: int,
+        lost_after_s: float = 3.0,
+        keep_finished: int = STATUS_HISTORY,
+    ) -> None:
         self.broker = broker
         self.prefix = prefix
         self.robot_id = robot_id
         self.lost_after_s = lost_after_s
+        self.keep_finished = keep_finished
         self.errors: dict[int, str] = {}  # command id -> why the gateway stopped or refused it
         self.estopped = False
         self.T_base_tcp: np.ndarray | None = None  # the robot's tool pose as the gateway last reported it
-        self._status: dict[int, str] = {}
-        self._sent_at_s: dict[int, float] = {}
+        self._status: dict[int, str] = {}  # in the order sent
+        self._sent_at_s: dict[int, float] = {}  # of the running commands
         self._last_id = 0
         self._outbox: asyncio.Queue[dict[str, Any]] = asyncio.Queue()
         self._heard = asyncio.Event()
@@ -193,7 +202,8 @@ class BrokerGateway:
         return command_id
 
     def status(self, command_id: int) -> str:
-        """``running``, ``done`` or ``stopped``; ``KeyError`` for an id this client never sent."""
+        """``running``, ``done`` or ``stopped``; ``KeyError`` for an id this client never sent (or one
+        finished before the latest ``keep_finished``)."""
         return self._status[command_id]
 
     # ---- plumbing --------------------------------------------------------------------------------
@@ -214,9 +224,7 @@ class BrokerGateway:
         reported = {int(i): str(s) for i, s in message.get("commands", {}).items()}
         errors = {int(i): str(e) for i, e in message.get("errors", {}).items()}
         now = time.monotonic()
-        for command_id, status in self._status.items():
-            if status != "running":
-                continue
+        for command_id in list(self._sent_at_s):
             if command_id in reported:
                 self._status[command_id] = reported[command_id]
                 if command_id in errors:
@@ -224,10 +232,20 @@ class BrokerGateway:
             elif now - self._sent_at_s[command_id] > self.lost_after_s:
                 self._status[command_id] = "stopped"
                 self.errors[command_id] = "the gateway does not know this command (lost, or the gateway restarted)"
+            if self._status[command_id] != "running":
+                del self._sent_at_s[command_id]
+        self._forget_finished()
         self.estopped = bool(message.get("estopped"))
         pose = message.get("T_base_tcp")
         self.T_base_tcp = None if pose is None else np.asarray(pose, dtype=float)
         self._heard.set()
+
+    def _forget_finished(self) -> None:
+        """Drop all but the latest ``keep_finished`` finished commands."""
+        finished = [i for i in self._status if i not in self._sent_at_s]
+        for command_id in finished[: max(0, len(finished) - self.keep_finished)]:
+            del self._status[command_id]
+            self.errors.pop(command_id, None)
 
     async def _listen(self, states: Any) -> None:
         async for message in states:
