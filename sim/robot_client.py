@@ -2,10 +2,11 @@
 
 :class:`RobotClient` says hello, sends frames and telemetry, keeps every frame until the server acknowledges
 it, and when the connection drops reconnects (with backoff) and resends what the server had not yet
-acknowledged (the welcome says the last acknowledged sequence). Results, commands and errors reach the
-callbacks; results also carry the frame-to-result latency. The simulated Scout and the KUKA's base camera
-drive it with their own frames; :func:`tag_wall_frames` renders frames with tags in view for tests and
-benchmarks.
+acknowledged (the welcome says the last acknowledged sequence). It acknowledges every command it hears and
+keeps each command id once (the server sends a command again when it missed the ack). Results, commands
+and errors are recorded; results also carry the frame-to-result latency and reach ``on_result``. The
+simulated Scout and the KUKA's base camera drive it with their own frames; :func:`tag_wall_frames` renders
+frames with tags in view for tests and benchmarks.
 """
 
 from __future__ import annotations
@@ -38,10 +39,13 @@ Callback = Callable[[dict[str, Any]], None]
 
 @dataclass
 class StreamRecord:
-    """What the robot heard: results (with ``latency_s`` added), commands, errors, welcomes."""
+    """What the robot heard: results (with ``latency_s`` added), commands (each id once, in the order first
+    heard, as ``protocol.parse_command`` gives them), every command id as delivered (repeats included),
+    errors, welcomes."""
 
     results: dict[int, dict[str, Any]] = field(default_factory=dict)
     commands: list[dict[str, Any]] = field(default_factory=list)
+    command_ids: list[int] = field(default_factory=list)
     errors: list[dict[str, Any]] = field(default_factory=list)
     welcomes: list[dict[str, Any]] = field(default_factory=list)
     acked: set[int] = field(default_factory=set)
@@ -49,7 +53,8 @@ class StreamRecord:
 
 class RobotClient:
     """One robot's stream. ``base_url`` is the API's http(s) URL; ``camera`` the hello's camera (camera
-    JSON, ``{"name": ...}``, or None for the camera registered for the robot)."""
+    JSON, ``{"name": ...}``, or None for the camera registered for the robot). ``ack_commands`` False
+    plays a robot that never acknowledges a command (tests of the server's resending)."""
 
     def __init__(
         self,
@@ -61,6 +66,7 @@ class RobotClient:
         capabilities: tuple[str, ...] = ("frames", "telemetry"),
         max_unacked: int = 256,
         on_result: Callback | None = None,
+        ack_commands: bool = True,
     ) -> None:
         self.url = base_url.replace("http", "ws", 1).rstrip("/") + f"/api/v1/robots/{robot_id}/stream"
         self.robot_id, self.token = robot_id, token
@@ -74,6 +80,7 @@ class RobotClient:
         }
         self.max_unacked = max_unacked
         self.on_result = on_result
+        self.ack_commands = ack_commands
         self.record = StreamRecord()
         self.next_seq = 0
         self.unacked: OrderedDict[int, bytes] = OrderedDict()
@@ -172,10 +179,20 @@ class RobotClient:
                 if self.on_result:
                     self.on_result(message)
             elif kind == "command":
-                command = protocol.parse_command(message)
-                self.record.commands.append(command)
+                await self._on_command(socket, message)
             elif kind == "error":
                 self.record.errors.append(message)
+
+    async def _on_command(self, socket: ClientConnection, message: dict[str, Any]) -> None:
+        """Keep a command once per id and acknowledge it (again, when it is heard again)."""
+        command_id = message.pop("id")
+        command = protocol.parse_command(message)
+        if command_id not in self.record.command_ids:
+            self.record.commands.append(command)
+        self.record.command_ids.append(command_id)
+        if self.ack_commands:
+            await socket.send(json.dumps({"type": "command_ack", "id": command_id}))
+            self._sent_since_beat = True
 
     async def send_frame(
         self, image: bytes, header: dict[str, Any] | None = None, captured_at_s: float | None = None

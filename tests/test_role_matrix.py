@@ -39,6 +39,7 @@ POLICY: dict[tuple[str, str], str | set[str]] = {
     ("GET", "/api/v1/jobs/{job_id}"): READ,
     ("WS", "/api/v1/robots/{robot_id}/stream"): {OWN},
     ("POST", "/api/v1/robots/{robot_id}/commands"): WRITE,
+    ("GET", "/api/v1/robots/{robot_id}/commands"): READ,
     ("GET", "/api/v1/live"): READ,
     ("GET", "/api/v1/live/robots/{robot_id}"): READ,
     ("GET", "/api/v1/live/events"): READ,

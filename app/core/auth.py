@@ -2,10 +2,12 @@
 
 Anonymous calls get 401 (with ``WWW-Authenticate: Bearer``); a known token whose role may not call the
 route gets 403; a robot token may touch only routes of its own robot (a ``robot_id`` path parameter).
+WebSockets follow the same rule (:func:`refusal`), answered with an error message and close code 4401 or 4403.
 """
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Awaitable, Callable
 
@@ -52,6 +54,16 @@ def unauthorized(detail: str) -> Problem:
     return Problem(401, "Unauthorized", detail, headers={"WWW-Authenticate": "Bearer"})
 
 
+def refusal(principal: Principal, allowed: frozenset[Role], robot_id: object | None) -> str | None:
+    """Why ``principal`` may not use a route open to the ``allowed`` roles, None when it may: the role is not
+    allowed, or it is a robot's token and the route's ``robot_id`` path parameter names another robot."""
+    if principal.role not in allowed:
+        return f"role {principal.role.value} may not call this route"
+    if principal.role is Role.robot and robot_id is not None and str(principal.robot_id) != str(robot_id):
+        return "a robot token may only act for its own robot"
+    return None
+
+
 def require(*roles: Role) -> Callable[..., Awaitable[Principal]]:
     """A dependency admitting only the given roles."""
     allowed = frozenset(roles)
@@ -66,11 +78,9 @@ def require(*roles: Role) -> Callable[..., Awaitable[Principal]]:
         principal = await known_principal(session, credentials.credentials)
         if principal is None:
             raise unauthorized("unknown or revoked token")
-        if principal.role not in allowed:
-            raise Problem(403, "Forbidden", f"role {principal.role.value} may not call this route")
-        robot_id = request.path_params.get("robot_id")
-        if principal.role is Role.robot and robot_id is not None and str(principal.robot_id) != str(robot_id):
-            raise Problem(403, "Forbidden", "a robot token may only act for its own robot")
+        reason = refusal(principal, allowed, request.path_params.get("robot_id"))
+        if reason is not None:
+            raise Problem(403, "Forbidden", reason)
         return principal
 
     return dependency
@@ -88,6 +98,24 @@ async def websocket_principal(websocket: WebSocket) -> Principal | None:
         return await known_principal(session, secret.strip())
 
 
-READ = require(Role.admin, Role.supervisor, Role.viewer)
+async def websocket_admit(websocket: WebSocket, *roles: Role) -> Principal | None:
+    """Who opened this accepted WebSocket, when :func:`refusal` lets them use it; else None, once an error
+    message went down and the socket closed with 4401 (``unauthorized``: no, unknown or revoked token) or
+    4403 (``forbidden``)."""
+    principal = await websocket_principal(websocket)
+    if principal is None:
+        code, error, detail = 4401, "unauthorized", "a known bearer token is required"
+    elif (reason := refusal(principal, frozenset(roles), websocket.path_params.get("robot_id"))) is not None:
+        code, error, detail = 4403, "forbidden", reason
+    else:
+        return principal
+    with contextlib.suppress(Exception):  # the client may be gone already
+        await websocket.send_json({"type": "error", "code": error, "detail": detail})
+        await websocket.close(code)
+    return None
+
+
+READ_ROLES = (Role.admin, Role.supervisor, Role.viewer)
+READ = require(*READ_ROLES)
 WRITE = require(Role.admin, Role.supervisor)
 ADMIN = require(Role.admin)

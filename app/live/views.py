@@ -14,8 +14,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, Query, Request, WebSocket
 from fastapi.responses import Response, StreamingResponse
 
-from app.auth.service import Role
-from app.core.auth import READ, websocket_principal
+from app.core.auth import READ, READ_ROLES, websocket_admit
 from app.core.errors import Problem, invalid_field
 from app.core.schemas import RowId
 from app.live.board import matches
@@ -29,7 +28,6 @@ TypesQuery = Annotated[
     str | None, Query(max_length=200, description=f"comma-separated event types of {', '.join(EVENT_TYPES)}")
 ]
 RobotQuery = Annotated[int | None, Query(description="only events about this robot")]
-_VIEWER_ROLES = {Role.admin, Role.supervisor, Role.viewer}
 
 
 def _types(types: str | None) -> set[str] | None:
@@ -90,11 +88,7 @@ async def live_events(request: Request, types: TypesQuery = None, robot_id: Robo
 async def live_socket(websocket: WebSocket, types: str | None = None, robot_id: int | None = None) -> None:
     """The same events over a WebSocket (token in the Authorization header or ``?token=``)."""
     await websocket.accept()
-    principal = await websocket_principal(websocket)
-    if principal is None or principal.role not in _VIEWER_ROLES:
-        code, error = (4401, "unauthorized") if principal is None else (4403, "forbidden")
-        await websocket.send_json({"type": "error", "code": error, "detail": "a dashboard token is required"})
-        await websocket.close(code)
+    if await websocket_admit(websocket, *READ_ROLES) is None:
         return
     wanted = {t for t in (types or "").split(",") if t} or None
     feed = _feed(websocket)

@@ -36,3 +36,20 @@ class FrameResult(CreatedAt, Base):
     captured_at: Mapped[datetime]
     body: Mapped[dict[str, Any]]
     frame_path: Mapped[str | None] = mapped_column(String(1000))  # kept as evidence, when asked
+
+
+class RobotCommand(CreatedAt, Base):
+    """A command for a robot (a ``protocol.Command`` body), kept so that it reaches a robot that is offline
+    when it is given: ``queued`` until the robot's stream carries it, ``sent`` until the robot acknowledges
+    it (sent again after a reconnection), ``acked``; ``expired`` once ``expires_at`` passed before the
+    robot acknowledged it, or when a later stop voided it. An expired command is never sent."""
+
+    __tablename__ = "robot_commands"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    robot_id: Mapped[int] = mapped_column(ForeignKey("robots.id", ondelete="CASCADE"), index=True)
+    body: Mapped[dict[str, Any]]
+    status: Mapped[str] = mapped_column(String(10))  # queued | sent | acked | expired
+    expires_at: Mapped[datetime]
+    sent_at: Mapped[datetime | None]
+    acked_at: Mapped[datetime | None]

@@ -129,7 +129,14 @@ class Ping(_Message):
     t: float | None = None
 
 
-RobotMessage = Annotated[Hello | Telemetry | Ping, Field(discriminator="type")]
+class CommandAck(_Message):
+    """The robot has command ``id`` (it may hear one again after a reconnection: it acts on each id once)."""
+
+    type: Literal["command_ack"]
+    id: int = Field(ge=1, le=2**31 - 1)  # a row id of robot_commands (PostgreSQL INTEGER)
+
+
+RobotMessage = Annotated[Hello | Telemetry | Ping | CommandAck, Field(discriminator="type")]
 _robot_message = TypeAdapter(RobotMessage)
 
 # --- server -> robot --------------------------------------------------------------------------------------
@@ -187,6 +194,12 @@ def ack(seq: int, duplicate: bool = False) -> dict[str, Any]:
     return {"type": "ack", "seq": seq, "duplicate": duplicate}
 
 
+def command(command_id: int, body: dict[str, Any]) -> dict[str, Any]:
+    """Stored command ``command_id`` (``body``: a :data:`Command`, dumped) as it goes down the stream; the robot
+    answers with a ``command_ack`` of the same id."""
+    return {**body, "id": command_id}
+
+
 def result(seq: int, kind: str, body: dict[str, Any]) -> dict[str, Any]:
     """What a worker computed from frame ``seq`` (``kind``: pose, detect, fine_goal)."""
     return {"type": "result", "seq": seq, "kind": kind, "body": body}
@@ -195,7 +208,7 @@ def result(seq: int, kind: str, body: dict[str, Any]) -> dict[str, Any]:
 # --- codecs -----------------------------------------------------------------------------------------------
 
 
-def parse_robot_message(text: str | bytes) -> Hello | Telemetry | Ping:
+def parse_robot_message(text: str | bytes) -> Hello | Telemetry | Ping | CommandAck:
     """A robot's JSON message, typed; unknown types and bad fields raise :class:`ProtocolError`."""
     try:
         raw = json.loads(text)
@@ -203,7 +216,7 @@ def parse_robot_message(text: str | bytes) -> Hello | Telemetry | Ping:
         raise ProtocolError("bad-json", f"not JSON: {exc}") from None
     if not isinstance(raw, dict) or not isinstance(raw.get("type"), str):
         raise ProtocolError("invalid-message", "a message is a JSON object with a string 'type'")
-    if raw["type"] not in ("hello", "telemetry", "ping"):
+    if raw["type"] not in ("hello", "telemetry", "ping", "command_ack"):
         raise ProtocolError("unknown-type", f"unknown message type {raw['type']!r}")
     try:
         return _robot_message.validate_python(raw)

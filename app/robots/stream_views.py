@@ -1,9 +1,10 @@
-"""The robot stream (WebSocket, ``docs/robot-protocol.md``) and the route that sends a robot a command.
+"""The robot stream (WebSocket, ``docs/robot-protocol.md``) and the routes that give a robot commands.
 
 One connection per robot: hello -> welcome (with the last acknowledged sequence, to resume after), then
 binary frames (queued for the pose worker, and for the detect stream while an inspection mission of the
-robot runs; each acknowledged once queued), telemetry and pings up; acks, results, commands and errors
-down. A bad message gets an error and is dropped; the connection goes on.
+robot runs; each acknowledged once queued), telemetry, pings and command acks up; acks, results, commands
+and errors down. A bad message gets an error and is dropped; the connection goes on. Commands are stored
+(``app.robots.commands``): the ones that waited for the robot go down once the stream opens.
 """
 
 from __future__ import annotations
@@ -13,14 +14,15 @@ import contextlib
 import logging
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from datetime import datetime
+from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Request, WebSocket, WebSocketDisconnect
+from fastapi import APIRouter, Depends, Query, Request, WebSocket, WebSocketDisconnect
 from sqlalchemy import select
 from sqlalchemy.ext.asyncio import AsyncSession
 
-from app.auth.service import Principal, Role
-from app.core.auth import WRITE, websocket_principal
+from app.auth.service import Role
+from app.core.auth import READ, WRITE, websocket_admit
 from app.core.context import ServiceContext
 from app.core.database import SessionDep, get_or_404
 from app.core.models import utcnow
@@ -28,9 +30,10 @@ from app.core.problems import InputError
 from app.core.schemas import RowId
 from app.inspection.models import InspectionMission
 from app.live.topics import publish_live, robot_topic
-from app.robots import protocol
+from app.robots import commands, protocol
 from app.robots.frame_bus import QueuedFrame
-from app.robots.models import Robot
+from app.robots.models import Robot, RobotCommand
+from app.robots.schemas import CommandIn, RobotCommandOut
 from app.vision.camera import Camera
 from app.vision.models import CameraRecord
 
@@ -47,11 +50,11 @@ CLOSE_TRY_AGAIN = 1013
 
 class StreamClosed(Exception):
     """The session ends: the protocol error ``error_code`` with ``detail`` is sent first, then the socket
-    closes with ``code``."""
+    closes with 1008 (policy)."""
 
-    def __init__(self, error_code: str, detail: str, code: int = CLOSE_POLICY) -> None:
+    def __init__(self, error_code: str, detail: str) -> None:
         super().__init__(detail)
-        self.message, self.code = protocol.ProtocolError(error_code, detail).to_message(), code
+        self.message = protocol.ProtocolError(error_code, detail).to_message()
 
 
 @dataclass
@@ -202,6 +205,11 @@ async def _on_text(stream: RobotSession, text: str) -> None:
         event = {"type": "robot_pose", "robot_id": stream.robot.id, **(pose or {}), "battery_pct": message.battery_pct}
         await publish_live(stream.ctx.broker, stream.ctx.settings.key_prefix, event)
         await _persist(stream)
+    elif isinstance(message, protocol.CommandAck):
+        async with stream.ctx.sessionmaker() as session:
+            known = await commands.acknowledge(session, stream.robot.id, message.id)
+        if not known:
+            raise protocol.ProtocolError("unknown-command", f"no command {message.id} was sent to this robot")
     else:
         raise protocol.ProtocolError("unexpected-hello", "hello was already received")
 
@@ -224,27 +232,39 @@ async def _receive(stream: RobotSession) -> None:
             await stream.send(exc.to_message())
 
 
+async def _send_command(
+    stream: RobotSession, message: dict[str, Any], seen_status: str, seen_sent_at: datetime | None
+) -> None:
+    """Send a stored command's ``message`` when this stream wins it (``commands.claim``): of two API
+    processes or two streams of the robot, one sends it."""
+    async with stream.ctx.sessionmaker() as session:
+        claimed = await commands.claim(session, message["id"], seen_status, seen_sent_at)
+    if claimed:
+        await stream.send(message)
+
+
 async def _forward(stream: RobotSession) -> None:
-    """Results, commands and worker errors published for this robot go down its stream."""
+    """Results, commands and worker errors published for this robot go down its stream; once subscribed
+    (so that a command given meanwhile is not missed), the commands that waited for the robot go first."""
     ctx = stream.ctx
     while True:
         try:
             async with ctx.broker.subscribe(robot_topic(ctx.settings.key_prefix, stream.robot.id)) as messages:
+                async with ctx.sessionmaker() as session:
+                    waiting = await commands.waiting(session, stream.robot.id)
+                for command in waiting:
+                    message = protocol.command(command.id, command.body)
+                    await _send_command(stream, message, command.status, command.sent_at)
                 async for message in messages:
-                    await stream.send(message)
+                    if message.get("type") == "command":
+                        await _send_command(stream, message, commands.QUEUED, None)
+                    else:
+                        await stream.send(message)
         except (asyncio.CancelledError, WebSocketDisconnect, RuntimeError):
             raise
-        except Exception:  # broker away: try again
+        except Exception:  # broker or database away: try again
             log.warning("robot %s lost its broker subscription", stream.robot.id, exc_info=True)
             await asyncio.sleep(1.0)
-
-
-def _authorised(principal: Principal | None, robot_id: int) -> StreamClosed | None:
-    if principal is None:
-        return StreamClosed("unauthorized", "a robot token is required", 4401)
-    if principal.role is not Role.robot or principal.robot_id != robot_id:
-        return StreamClosed("forbidden", "only this robot's token", 4403)
-    return None
 
 
 @router.websocket("/api/v1/robots/{robot_id}/stream")
@@ -253,9 +273,8 @@ async def robot_stream(websocket: WebSocket, robot_id: int) -> None:
     await websocket.accept()
     stream: RobotSession | None = None
     try:
-        refused = _authorised(await websocket_principal(websocket), robot_id)
-        if refused is not None:
-            raise refused
+        if await websocket_admit(websocket, Role.robot) is None:
+            return
         stream = await _open_session(ctx, websocket, robot_id)
         tasks = [asyncio.create_task(_receive(stream)), asyncio.create_task(_forward(stream))]
         try:
@@ -270,7 +289,7 @@ async def robot_stream(websocket: WebSocket, robot_id: int) -> None:
     except StreamClosed as closed:
         with contextlib.suppress(Exception):
             await websocket.send_json(closed.message)
-            await websocket.close(closed.code)
+            await websocket.close(CLOSE_POLICY)
     except WebSocketDisconnect:
         pass
     except Exception:  # the database or the broker is away: the robot is told to come back later
@@ -287,15 +306,33 @@ async def robot_stream(websocket: WebSocket, robot_id: int) -> None:
 @router.post(
     "/api/v1/robots/{robot_id}/commands",
     status_code=202,
+    response_model=RobotCommandOut,
     dependencies=[Depends(WRITE)],
-    summary="Send a robot a command (goal, velocity, arm, stop) down its stream",
+    summary="Give a robot a command (goal, velocity, arm, stop), kept until its stream carries it or it expires",
 )
-async def send_command(
-    robot_id: RowId, body: protocol.Command, request: Request, session: SessionDep
-) -> dict[str, Any]:
-    """Published on the robot's topic: whichever API process holds the robot's stream sends it down."""
+async def send_command(robot_id: RowId, body: CommandIn, request: Request, session: SessionDep) -> RobotCommand:
+    """Stored ``queued``, then published on the robot's topic: whichever API process holds the robot's stream
+    sends it down now; a robot that is offline gets it when it connects, unless it expired first."""
     await get_or_404(session, Robot, robot_id, "robot")
-    command = body.model_dump()
+    command = await commands.store(session, robot_id, body.model_dump(exclude={"expires_in_s"}), body.expires_in_s)
     ctx: ServiceContext = request.app.state.ctx
-    await ctx.broker.publish(robot_topic(ctx.settings.key_prefix, robot_id), command)
+    try:
+        await ctx.broker.publish(
+            robot_topic(ctx.settings.key_prefix, robot_id), protocol.command(command.id, command.body)
+        )
+    except Exception:  # stored: the stream sends it once it subscribes again, or when the robot reconnects
+        log.warning("command %s of robot %s not published", command.id, robot_id, exc_info=True)
     return command
+
+
+@router.get(
+    "/api/v1/robots/{robot_id}/commands",
+    response_model=list[RobotCommandOut],
+    dependencies=[Depends(READ)],
+    summary="A robot's commands, newest first: queued, sent, acknowledged by the robot, or expired",
+)
+async def list_commands(
+    robot_id: RowId, session: SessionDep, limit: Annotated[int, Query(ge=1, le=1000)] = 100
+) -> list[RobotCommand]:
+    await get_or_404(session, Robot, robot_id, "robot")
+    return await commands.recent(session, robot_id, limit)
