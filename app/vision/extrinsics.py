@@ -16,11 +16,11 @@ import cv2
 import numpy as np
 
 from app.core.problems import InputError, InputProblem
-from app.geometry.registration import register_points
+from app.geometry.registration import Registration, point_pairs, register_points
 from app.geometry.transforms import apply, inv, is_rigid, make_T
 from app.vision.bundles import TagBundle
 from app.vision.camera import Camera
-from app.vision.poses import refine_pose
+from app.vision.poses import refine_pose, reprojection_rms
 from app.vision.tags import TagDetector
 
 
@@ -71,8 +71,7 @@ def observe_marker(gray: np.ndarray, camera: Camera, marker: TagBundle, detector
     T_camera_plane = homography_pose(in_plane, ideal_points, camera.K)
     T_camera_plane = refine_pose(in_plane, ideal_points, camera.K, T_camera_plane)
     T_camera_marker = T_camera_plane @ inv(T_marker_plane)
-    residual = camera.ideal().project(apply(T_camera_marker, object_points)) - ideal_points
-    rms = float(np.sqrt(np.mean(np.sum(residual**2, axis=1))))
+    rms = reprojection_rms(object_points, ideal_points, camera.K, T_camera_marker)
     return MarkerView(T_camera_marker, rms, len(object_points))
 
 
@@ -136,14 +135,9 @@ def validation_residual_mm(
 ) -> float:
     """The paper's eq. 2 at a new marker pose: RMS (mm) of ``X_base - T_base_camera @ X_camera``, where
     ``X_camera`` are the marker points ``X_marker`` as the camera sees them."""
-    X_base = np.asarray(X_base, dtype=float)
-    X_marker = np.asarray(X_marker, dtype=float)
-    if X_base.ndim != 2 or X_base.shape[1:] != (3,) or X_base.shape != X_marker.shape or not len(X_base):
-        raise InputError.at("Invalid point pairs", "expected N x 3 X_base_m and X_marker_m pairs", "points")
+    X_marker, X_base = point_pairs(X_marker, X_base, min_points=1)
     view = observe_marker(gray, camera, marker, detector or TagDetector())
-    X_camera = apply(view.T_camera_marker, X_marker)
-    residual = X_base - apply(T_base_camera, X_camera)
-    return float(np.sqrt(np.mean(np.sum(residual**2, axis=1))) * 1e3)
+    return Registration.of(T_base_camera @ view.T_camera_marker, X_marker, X_base).rms_m * 1e3
 
 
 def parse_point_pairs(source: Any) -> tuple[np.ndarray, np.ndarray]:

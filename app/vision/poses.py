@@ -74,7 +74,8 @@ def _rvec_tvec(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return cv2.Rodrigues(T[:3, :3])[0], T[:3, 3].reshape(3, 1).copy()
 
 
-def _rms(object_points: np.ndarray, image_points: np.ndarray, K: np.ndarray, T: np.ndarray) -> float:
+def reprojection_rms(object_points: np.ndarray, image_points: np.ndarray, K: np.ndarray, T: np.ndarray) -> float:
+    """RMS distance (pixels) between the points seen (ideal pixels of ``K``) and projected at pose ``T``."""
     rvec, tvec = _rvec_tvec(T)
     projected = cv2.projectPoints(object_points, rvec, tvec, K, None)[0].reshape(-1, 2)
     return float(np.sqrt(np.mean(np.sum((projected - image_points) ** 2, axis=1))))
@@ -124,7 +125,7 @@ def estimate_tag_poses(
         errors = [float(e) for e in np.ravel(errors)]
         order = np.argsort(errors)
         best = refine_pose(object_points, image_points, camera.K, solutions[order[0]])
-        best_rms = _rms(object_points, image_points, camera.K, best)
+        best_rms = reprojection_rms(object_points, image_points, camera.K, best)
         if len(solutions) > 1:
             alternative, alternative_rms = solutions[order[1]], errors[order[1]]
         else:
@@ -174,10 +175,10 @@ def estimate_bundle_pose(
         pose = pose_by_id[tag.id]
         for T_camera_tag in (pose.T_camera_tag, pose.T_camera_tag_alternative):
             T = T_camera_tag @ inv(tag.T_bundle_tag)
-            candidates.append((_rms(object_points, image_points, camera.K, T), T))
+            candidates.append((reprojection_rms(object_points, image_points, camera.K, T), T))
     candidates.sort(key=lambda c: c[0])
     best = refine_pose(object_points, image_points, camera.K, candidates[0][1])
-    best_rms = _rms(object_points, image_points, camera.K, best)
+    best_rms = reprojection_rms(object_points, image_points, camera.K, best)
     distinct = [rms for rms, T in candidates if rotation_angle_rad(T[:3, :3], best[:3, :3]) > _DISTINCT_ROTATION_RAD]
     ambiguous = bool(distinct) and is_ambiguous(best_rms, min(distinct))
     return BundlePose(
