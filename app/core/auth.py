@@ -13,10 +13,9 @@ from collections.abc import Awaitable, Callable
 
 from fastapi import Depends, Request, WebSocket
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
-from sqlalchemy.ext.asyncio import AsyncSession
+from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
 from app.auth.service import Principal, Role, authenticate, hash_token
-from app.core.database import SessionDep
 from app.core.errors import Problem
 
 # Tokens recently found valid, by hash, so that a dashboard polling every second costs no query. A revoked
@@ -25,13 +24,15 @@ RECENT_TOKEN_S = 2.0
 _recent: dict[str, tuple[float, Principal]] = {}
 
 
-async def known_principal(session: AsyncSession, secret: str) -> Principal | None:
-    """:func:`authenticate`, answered from the recent tokens when it was asked less than RECENT_TOKEN_S ago."""
+async def known_principal(sessionmaker: async_sessionmaker[AsyncSession], secret: str) -> Principal | None:
+    """:func:`authenticate`, answered from the recent tokens when it was asked less than RECENT_TOKEN_S ago
+    (then without even a session: a dashboard's poll costs the database nothing)."""
     key, now = hash_token(secret), time.monotonic()
     recent = _recent.get(key)
     if recent is not None and now - recent[0] < RECENT_TOKEN_S:
         return recent[1]
-    principal = await authenticate(session, secret)
+    async with sessionmaker() as session:
+        principal = await authenticate(session, secret)
     if len(_recent) > 10_000:
         _recent.clear()
     if principal is None:
@@ -69,13 +70,11 @@ def require(*roles: Role) -> Callable[..., Awaitable[Principal]]:
     allowed = frozenset(roles)
 
     async def dependency(
-        request: Request,
-        session: SessionDep,
-        credentials: HTTPAuthorizationCredentials | None = Depends(_bearer),
+        request: Request, credentials: HTTPAuthorizationCredentials | None = Depends(_bearer)
     ) -> Principal:
         if credentials is None or credentials.scheme.lower() != "bearer":
             raise unauthorized("a bearer token is required")
-        principal = await known_principal(session, credentials.credentials)
+        principal = await known_principal(request.app.state.sessionmaker, credentials.credentials)
         if principal is None:
             raise unauthorized("unknown or revoked token")
         reason = refusal(principal, allowed, request.path_params.get("robot_id"))
@@ -94,8 +93,7 @@ async def websocket_principal(websocket: WebSocket) -> Principal | None:
         secret = websocket.query_params.get("token", "")
     if not secret:
         return None
-    async with websocket.app.state.sessionmaker() as session:
-        return await known_principal(session, secret.strip())
+    return await known_principal(websocket.app.state.sessionmaker, secret.strip())
 
 
 async def websocket_admit(websocket: WebSocket, *roles: Role) -> Principal | None:
