@@ -137,6 +137,13 @@ async def _dashboard(
             await asyncio.sleep(max(0.0, DASHBOARD_PERIOD_S - (time.perf_counter() - start)))
 
 
+async def _robot(client: RobotClient, frames: list[bytes], fps: float, seconds: float, offset_s: float) -> None:
+    """One robot's stream, started ``offset_s`` late: independent robots are not in step (the robots of a
+    run start spread over one frame period, as the dashboards are spread over their second)."""
+    await asyncio.sleep(offset_s)
+    await client.stream(frames, fps, seconds)
+
+
 def dashboards_process(url: str, token: str, dashboards: int, seconds: float) -> tuple[list[float], list[str]]:
     """``dashboards`` pollers for ``seconds``, in a process of their own so that the robots' sending does
     not delay them: their latencies (s) and errors."""
@@ -253,7 +260,12 @@ async def load(target: Target, robots: int, fps: float, seconds: float, dashboar
             else None
         )
         started, cpu_start = time.monotonic(), _cpu_s(target.pid)
-        await asyncio.gather(*(c.stream(frames, fps, seconds) for c, frames in zip(clients, frame_sets, strict=True)))
+        await asyncio.gather(
+            *(
+                _robot(client, frames, fps, seconds, offset_s=i / (fps * robots))
+                for i, (client, frames) in enumerate(zip(clients, frame_sets, strict=True))
+            )
+        )
         await sampling
         if polling is not None:
             dashboard_s, dashboard_errors = await polling

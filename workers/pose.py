@@ -103,6 +103,11 @@ def estimate(job: EstimateJob) -> dict[str, Any]:
     return pose_result_body(poses, T_base_camera, surveyed, job.captured_at_s)
 
 
+def warm_up() -> None:
+    """Nothing: calling it in an estimator process imports this module and so the detector's libraries,
+    which would otherwise hold the first frame for a second or two."""
+
+
 def _estimator_pool(processes: int) -> Executor:
     """Estimator processes run niced: where they share cores with the API (the embedded mode), the API's
     event loop (acks, results, dashboards) gets a core first and the estimators take the rest."""
@@ -214,8 +219,10 @@ class PoseWorker:
                 await asyncio.sleep(1.0)
 
     async def run(self) -> None:
-        """``in_flight`` take-and-handle loops, until cancelled."""
+        """Start the estimators, then ``in_flight`` take-and-handle loops, until cancelled."""
         try:
+            loop = asyncio.get_running_loop()
+            await asyncio.gather(*(loop.run_in_executor(self.pool, warm_up) for _ in range(self.in_flight)))
             await asyncio.gather(*(self._work() for _ in range(self.in_flight)))
         finally:
             self.pool.shutdown(wait=False, cancel_futures=True)

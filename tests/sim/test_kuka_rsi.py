@@ -20,7 +20,7 @@ from app.robots.rsi import decode_correction, decode_robot_state, encode_correct
 from sim.kuka import ControllerConfig, SimulatedKukaController
 from sim.world import SimClock
 from workers.gateway.control import MotionLimits
-from workers.gateway.kuka import CommandStatus, GatewayConfig, KukaRsiGateway
+from workers.gateway.kuka import COMMAND_HISTORY, CommandStatus, GatewayConfig, KukaRsiGateway
 
 T_START = T_from_xyzabc([1.5, 0.0, 0.8], [0.0, 0.0, 0.0])  # gripper straight down, 1.5 m out
 
@@ -276,3 +276,16 @@ def test_one_cycle_computes_the_tool_pose_once_besides_the_jacobian(pairs, monke
     assert arm.fk_calls == 6 + 1  # six differences of the Jacobian, then the pose of the new angles
     assert errors(before, controller.T_base_tcp())[0] > 1e-5
     assert np.allclose(controller.T_base_tcp(), KR_ARM.fk(controller.q) @ KR_GRIPPER.T_flange_tcp)
+
+
+def test_the_gateway_remembers_the_latest_commands_only() -> None:
+    gateway = KukaRsiGateway(GatewayConfig())
+    try:
+        ids = [gateway.set_gripper(closed=i % 2 == 0) for i in range(COMMAND_HISTORY + 100)]
+        assert gateway.status(ids[-1]) is CommandStatus.running
+        assert gateway.status(ids[-2]) is CommandStatus.stopped  # replaced by the newest
+        assert gateway.status(ids[-COMMAND_HISTORY]) is CommandStatus.stopped
+        with pytest.raises(KeyError):
+            gateway.status(ids[-COMMAND_HISTORY - 1])
+    finally:
+        gateway.close()

@@ -41,6 +41,10 @@ GRIPPER_OUTPUT = 1
 SETTLE_CYCLES = 3
 """A move is complete when the tool has been within tolerance for this many cycles in a row."""
 
+COMMAND_HISTORY = 1024
+"""Commands whose status a gateway remembers, the newest (its service reports the latest 64): a gateway
+building a wall of ten thousand blocks does not keep a hundred thousand of them."""
+
 
 class CommandStatus(StrEnum):
     """Where one gateway command is."""
@@ -134,7 +138,8 @@ class KukaRsiGateway:
             return command.id
 
     def status(self, command_id: int) -> CommandStatus:
-        """Where command ``command_id`` is; ``KeyError`` for an id this gateway never issued."""
+        """Where command ``command_id`` is; ``KeyError`` for an id this gateway never issued, or issued
+        more than ``COMMAND_HISTORY`` commands ago."""
         with self._lock:
             return self._commands[command_id].status
 
@@ -172,6 +177,8 @@ class KukaRsiGateway:
             self._active.status = CommandStatus.stopped
         self._commands[command.id] = command
         self._active = command
+        while len(self._commands) > COMMAND_HISTORY:  # the oldest first; the active one is the newest
+            del self._commands[next(iter(self._commands))]
 
     # ---- the RSI loop -------------------------------------------------------------------------------
     def handle(self, state: RobotState) -> Correction:
