@@ -16,6 +16,7 @@ COMMAND_MODULES = [
     "app.core.cli",
     "app.assembly.cli",
     "app.vision.cli",
+    "app.detection.cli",
     "sim.cli",
     "bench.cli",
 ]

@@ -51,6 +51,13 @@ class Settings(BaseSettings):
         description="A robot's frames are searched for tags as coarsely as the tags in view allow, and every this "
         "many frames at the full detail (1: every frame at full detail).",
     )
+    detect_processes: int = Field(
+        1, description="Detector processes of a detection worker (0: a thread of the worker's own process)."
+    )
+    detector_weights: Path | None = Field(
+        None, description="YOLO weights of the detection worker (default: the shipped models/ppe-yolov8n.pt)."
+    )
+    detector_min_confidence: float = Field(0.25, gt=0, lt=1, description="Detections below this are dropped.")
     default_tag_size_m: float = Field(0.16, description="Black-square edge of a tag outside every known bundle.")
 
     @property

@@ -59,17 +59,25 @@ class FramePoses:
         }
 
 
-def decode_gray(image: bytes | np.ndarray) -> np.ndarray:
-    """An 8-bit grayscale array from JPEG/PNG bytes, a gray array or a BGR array."""
+def decode_image(image: bytes | np.ndarray, gray: bool = True) -> np.ndarray:
+    """An 8-bit grayscale (``gray``) or BGR array from JPEG/PNG bytes, a gray array or a BGR array."""
     if isinstance(image, bytes | bytearray | memoryview):
-        gray = cv2.imdecode(np.frombuffer(image, np.uint8), cv2.IMREAD_GRAYSCALE)
-        if gray is None:
+        flags = cv2.IMREAD_GRAYSCALE if gray else cv2.IMREAD_COLOR
+        decoded = cv2.imdecode(np.frombuffer(image, np.uint8), flags)
+        if decoded is None:
             raise InputError.at("Invalid image", "not a JPEG or PNG image", "image")
-        return gray
+        return decoded
     image = np.asarray(image)
     if image.dtype != np.uint8 or image.ndim not in (2, 3):
         raise InputError.at("Invalid image", "expected an 8-bit gray or BGR image", "image")
-    return image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    if (image.ndim == 2) == gray:
+        return image
+    return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY if gray else cv2.COLOR_GRAY2BGR)
+
+
+def decode_gray(image: bytes | np.ndarray) -> np.ndarray:
+    """The grayscale the tags are found in (:func:`decode_image`)."""
+    return decode_image(image, gray=True)
 
 
 class FramePoseEstimator:

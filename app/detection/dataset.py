@@ -1,0 +1,59 @@
+"""The worker-PPE dataset (YOLO format, ``../shared/data/ppe-hardhat-workwear``) split by file, seeded.
+
+The shared folder holds one ``images/`` and one ``labels/`` folder and no split; training and evaluation
+need the same split every time, so it is drawn here from the sorted file names with a fixed seed and
+written as two lists of image paths plus a ``data.yaml`` that Ultralytics reads.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from app.core.problems import InputError
+
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
+VAL_FRACTION = 0.15
+SEED = 0
+
+
+@dataclass(frozen=True)
+class Split:
+    names: dict[int, str]
+    train: list[Path]
+    val: list[Path]
+
+
+def split(dataset_dir: Path, val_fraction: float = VAL_FRACTION, seed: int = SEED) -> Split:
+    """The dataset's images split into train and val (a ``val_fraction`` of them), the same for a seed."""
+    config_path = dataset_dir / "data.yaml"
+    if not config_path.is_file():
+        raise InputError.at("Invalid dataset", f"no data.yaml in {dataset_dir}", "dataset_dir")
+    names = {int(k): str(v) for k, v in yaml.safe_load(config_path.read_text())["names"].items()}
+    images = sorted(p for p in (dataset_dir / "images").iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    if len(images) < 2:
+        raise InputError.at("Invalid dataset", "fewer than two images", "dataset_dir")
+    order = np.random.default_rng(seed).permutation(len(images))
+    n_val = max(1, round(val_fraction * len(images)))
+    val = sorted(images[i] for i in order[:n_val])
+    train = sorted(images[i] for i in order[n_val:])
+    return Split(names, train, val)
+
+
+def write_split(dataset: Split, out_dir: Path) -> Path:
+    """``train.txt``, ``val.txt`` and ``data.yaml`` for Ultralytics under ``out_dir``; the yaml's path."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for name, paths in (("train", dataset.train), ("val", dataset.val)):
+        (out_dir / f"{name}.txt").write_text("".join(f"{p.resolve()}\n" for p in paths))
+    config = {
+        "path": str(out_dir.resolve()),
+        "train": "train.txt",
+        "val": "val.txt",
+        "names": dataset.names,
+    }
+    config_path = out_dir / "data.yaml"
+    config_path.write_text(yaml.safe_dump(config, sort_keys=False))
+    return config_path

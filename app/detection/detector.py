@@ -1,0 +1,68 @@
+"""The worker-PPE detector: a YOLO model (Ultralytics) run on one frame at a time.
+
+The shipped weights (``models/ppe-yolov8n.pt``, trained by ``app.detection.train``) find the four classes
+of the shared PPE dataset: ``helmet``, ``no_helmet``, ``no_wear``, ``wear``. Nothing is downloaded: the
+model is read from disk and Ultralytics runs offline. A ``Detector`` holds its model for its lifetime and
+is not thread-safe: keep one per thread (or process).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from app.core.problems import InputError
+from app.vision.pipeline import decode_image
+
+SHIPPED_WEIGHTS = Path(__file__).resolve().parents[2] / "models" / "ppe-yolov8n.pt"
+IMAGE_SIZE_PX = 320  # what the shipped model was trained at
+MIN_CONFIDENCE = 0.25
+
+
+@dataclass(frozen=True)
+class Box:
+    """One object found in a frame: its class, the model's confidence, and its box in image pixels."""
+
+    class_name: str
+    confidence: float
+    box_px: tuple[float, float, float, float]  # x1, y1, x2, y2
+
+    def to_json(self) -> dict[str, Any]:
+        return {"class_name": self.class_name, "confidence": self.confidence, "box_px": list(self.box_px)}
+
+
+class Detector:
+    """A YOLO model from ``weights`` (default: the shipped PPE model) with its confidence threshold."""
+
+    def __init__(
+        self, weights: Path | None = None, min_confidence: float = MIN_CONFIDENCE, image_size_px: int = IMAGE_SIZE_PX
+    ) -> None:
+        weights = weights or SHIPPED_WEIGHTS
+        if not weights.is_file():
+            raise InputError.at("Invalid detector", f"no weights at {weights}", "weights")
+        if not 0.0 < min_confidence < 1.0:
+            raise InputError.at("Invalid detector", "must be between 0 and 1", "min_confidence")
+        os.environ.setdefault("YOLO_OFFLINE", "1")
+        from ultralytics import YOLO
+
+        self.model = YOLO(str(weights), task="detect")
+        self.names: dict[int, str] = dict(self.model.names)
+        self.min_confidence = min_confidence
+        self.image_size_px = image_size_px
+
+    def detect(self, image: bytes | np.ndarray) -> list[Box]:
+        """Every object found in ``image`` at or above the confidence threshold, most confident first."""
+        bgr = decode_image(image, gray=False)
+        (result,) = self.model.predict(
+            bgr, imgsz=self.image_size_px, conf=self.min_confidence, device="cpu", verbose=False
+        )
+        boxes = result.boxes
+        found = [
+            Box(self.names[int(c)], round(float(p), 4), tuple(round(float(v), 1) for v in xyxy))  # type: ignore[arg-type]
+            for xyxy, p, c in zip(boxes.xyxy.tolist(), boxes.conf.tolist(), boxes.cls.tolist(), strict=True)
+        ]
+        return sorted(found, key=lambda b: -b.confidence)
