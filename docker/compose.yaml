@@ -37,6 +37,9 @@ services:
     <<: *insitu
     command: ["insitu", "worker", "pose"]
     deploy: {replicas: 2}
+  worker-detect:  # PPE detections of the frames of robots on a running inspection mission (the same group)
+    <<: *insitu
+    command: ["insitu", "worker", "detect"]
   worker-jobs:
     <<: *insitu
     command: ["insitu", "worker", "jobs"]

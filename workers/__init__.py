@@ -15,6 +15,7 @@ WorkerFn = Callable[[ServiceContext], Awaitable[None]]
 WORKERS: dict[str, str] = {
     "jobs": "workers.jobs:run",
     "pose": "workers.pose:run",
+    "detect": "workers.detect:run",
     "achiever": "workers.achiever:run",
     "gateway": "workers.gateway.worker:run",
 }

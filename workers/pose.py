@@ -5,10 +5,11 @@ down the robot's stream and to the dashboards, and only then acknowledges the fr
 If the worker dies between taking and acknowledging a frame, another worker reclaims it after
 ``frame_redeliver_after_s``; the unique ``(robot_id, frame_seq, kind)`` turns a second store into nothing.
 Estimation runs off the event loop, in ``pose_processes`` estimator processes (so that, in the embedded
-mode, tag detection does not hold the API process's interpreter), or on one thread when that is 0. A worker
-keeps two frames in flight per estimator, so the estimator is not idle while a result is stored. Each
-estimator keeps one ``AdaptiveDecimation`` per robot: a robot's frames are searched for tags as coarsely
-as the tags it saw allow, and every ``pose_full_detect_every``-th frame at full detail.
+mode, tag detection does not hold the API process's interpreter), or on one thread when that is 0
+(``workers.frames``, shared with the detect worker). A worker keeps two frames in flight per estimator, so
+the estimator is not idle while a result is stored. Each estimator keeps one ``AdaptiveDecimation`` per
+robot: a robot's frames are searched for tags as coarsely as the tags it saw allow, and every
+``pose_full_detect_every``-th frame at full detail.
 """
 
 from __future__ import annotations
@@ -16,26 +17,19 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
-import multiprocessing
 import os
 import socket
 import time
-from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
-from prometheus_client import Counter, Histogram
 from sqlalchemy import select
-from sqlalchemy.dialects import postgresql, sqlite
-from sqlalchemy.exc import IntegrityError
 from sqlalchemy.ext.asyncio import AsyncSession
 
 from app.core.context import ServiceContext
 from app.core.problems import InputError
-from app.live.topics import publish_live, robot_topic
-from app.robots import protocol
 from app.robots.frame_bus import QueuedFrame
 from app.robots.models import FrameResult
 from app.robots.pose_results import pose_result_body
@@ -45,18 +39,11 @@ from app.vision.bundles import TagBundle
 from app.vision.camera import Camera
 from app.vision.decimation import AdaptiveDecimation
 from app.vision.pipeline import FramePoseEstimator
+from workers.frames import FrameWorker, insert_for
 
 log = logging.getLogger(__name__)
 
-FRAMES_PROCESSED = Counter("insitu_frames_processed_total", "Frames a worker finished", ["stream", "outcome"])
-FRAME_LATENCY = Histogram(
-    "insitu_frame_result_seconds",
-    "From a frame's arrival at the API to its stored result",
-    ["stream"],
-    buckets=(0.01, 0.025, 0.05, 0.1, 0.15, 0.25, 0.5, 1.0, 2.5, 10.0),
-)
 MARKERS_REFRESH_S = 30.0
-ESTIMATOR_NICE = 5
 STREAM = "pose"
 
 
@@ -108,22 +95,11 @@ def warm_up() -> None:
     which would otherwise hold the first frame for a second or two."""
 
 
-def _estimator_pool(processes: int) -> Executor:
-    """Estimator processes run niced: where they share cores with the API (the embedded mode), the API's
-    event loop (acks, results, dashboards) gets a core first and the estimators take the rest."""
-    if processes <= 0:
-        return ThreadPoolExecutor(1, thread_name_prefix="pose")
-    context = multiprocessing.get_context("spawn")
-    return ProcessPoolExecutor(processes, mp_context=context, initializer=os.nice, initargs=(ESTIMATOR_NICE,))
+class PoseWorker(FrameWorker):
+    stream = STREAM
 
-
-class PoseWorker:
     def __init__(self, ctx: ServiceContext, consumer: str) -> None:
-        self.ctx = ctx
-        self.consumer = consumer
-        # Two frames per estimator: one estimating while the other's result is stored and sent.
-        self.in_flight = 2 * max(1, ctx.settings.pose_processes)
-        self.pool = _estimator_pool(ctx.settings.pose_processes)
+        super().__init__(ctx, consumer, ctx.settings.pose_processes, warm_up)
         self._markers: dict[int, tuple[float, SiteMarkers]] = {}
 
     async def site_markers(self, site_id: int) -> SiteMarkers:
@@ -162,27 +138,13 @@ class PoseWorker:
             image=frame.image,
         )
         body = await asyncio.get_running_loop().run_in_executor(self.pool, estimate, job)
-        prefix = self.ctx.settings.key_prefix
         if "error" in body:
-            error = protocol.ProtocolError("corrupt-image", body["error"], frame.seq).to_message()
-            await self.ctx.broker.publish(robot_topic(prefix, frame.robot_id), error)
-            await self.ctx.frame_bus.ack(frame)
-            FRAMES_PROCESSED.labels(STREAM, "rejected").inc()
+            await self.reject_image(frame, body["error"])
             return
-        try:
-            async with self.ctx.sessionmaker() as session:
-                stored = await store_result(session, frame, body, self.frame_path(frame))
-        except IntegrityError:  # the robot was deleted meanwhile: nothing to store it for
-            await self.ctx.frame_bus.ack(frame)
-            FRAMES_PROCESSED.labels(STREAM, "rejected").inc()
-            return
-        if stored:
-            await self.ctx.broker.publish(robot_topic(prefix, frame.robot_id), protocol.result(frame.seq, STREAM, body))
-            event = {"type": "tag_poses", "robot_id": frame.robot_id, "seq": frame.seq, "body": body}
-            await publish_live(self.ctx.broker, prefix, event)
-            FRAME_LATENCY.labels(STREAM).observe(max(0.0, time.time() - float(meta["received_at_s"])))
-        await self.ctx.frame_bus.ack(frame)
-        FRAMES_PROCESSED.labels(STREAM, "stored" if stored else "duplicate").inc()
+        event = {"type": "tag_poses", "robot_id": frame.robot_id, "seq": frame.seq, "body": body}
+        await self.store_and_publish(
+            frame, lambda session: store_result(session, frame, body, self.frame_path(frame)), body, event
+        )
 
     def frame_path(self, frame: QueuedFrame) -> str | None:
         """Keeps the frame as evidence while an inspection mission runs; its path, or None."""
@@ -194,45 +156,11 @@ class PoseWorker:
         path.write_bytes(frame.image)
         return str(path)
 
-    async def next_frames(self, reclaim_due: float) -> tuple[list[QueuedFrame], float]:
-        """Frames of dead workers first (checked every half redelivery period), then new ones."""
-        idle_s = self.ctx.settings.frame_redeliver_after_s
-        if time.monotonic() >= reclaim_due:
-            reclaimed = await self.ctx.frame_bus.reclaim(STREAM, self.consumer, idle_s)
-            reclaim_due = time.monotonic() + idle_s / 2
-            if reclaimed:
-                log.info("pose worker %s reclaimed %d frames", self.consumer, len(reclaimed))
-                return reclaimed, reclaim_due
-        return await self.ctx.frame_bus.take(STREAM, self.consumer, block_s=1.0), reclaim_due
-
-    async def _work(self) -> None:
-        reclaim_due = 0.0
-        while True:
-            try:
-                frames, reclaim_due = await self.next_frames(reclaim_due)
-                for frame in frames:
-                    await self.handle(frame)
-            except asyncio.CancelledError:
-                raise
-            except Exception:  # database or broker away: the frames stay unacknowledged; try again soon
-                log.warning("pose worker %s: frame not finished", self.consumer, exc_info=True)
-                await asyncio.sleep(1.0)
-
-    async def run(self) -> None:
-        """Start the estimators, then ``in_flight`` take-and-handle loops, until cancelled."""
-        try:
-            loop = asyncio.get_running_loop()
-            await asyncio.gather(*(loop.run_in_executor(self.pool, warm_up) for _ in range(self.in_flight)))
-            await asyncio.gather(*(self._work() for _ in range(self.in_flight)))
-        finally:
-            self.pool.shutdown(wait=False, cancel_futures=True)
-
 
 async def store_result(session: AsyncSession, frame: QueuedFrame, body: dict[str, Any], frame_path: str | None) -> bool:
     """Insert the frame's result unless it is already there (a redelivered frame); whether it was new."""
-    dialect = postgresql if session.bind.dialect.name == "postgresql" else sqlite
     statement = (
-        dialect.insert(FrameResult)
+        insert_for(session)(FrameResult)
         .values(
             robot_id=frame.robot_id,
             frame_seq=frame.seq,

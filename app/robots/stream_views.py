@@ -184,7 +184,7 @@ async def _on_frame(stream: RobotSession, message: bytes) -> None:
     }
     try:
         await stream.ctx.frame_bus.put(QueuedFrame("pose", robot_id, meta, frame.image))
-        if mission_id is not None:  # no detector consumes this stream yet (a later issue); it stays bounded
+        if mission_id is not None:  # for the detect worker (workers/detect.py)
             await stream.ctx.frame_bus.put(QueuedFrame("detect", robot_id, meta, frame.image))
         await stream.ctx.frame_bus.set_last_acked(robot_id, frame.seq)
     except Exception:

@@ -1,7 +1,7 @@
-"""The distributed mode on the real PostgreSQL and Redis: a pose worker process killed while it holds a frame,
-a job worker process killed in the middle of a job, the database going away and coming back, Redis going
-away, and two API servers (each with its own engine, Redis connections and live board, as two processes
-would have) sharing robots, commands and dashboards."""
+"""The distributed mode on the real PostgreSQL and Redis: a pose worker process and a detect worker process
+killed while they hold a frame, a job worker process killed in the middle of a job, the database going away
+and coming back, Redis going away, and two API servers (each with its own engine, Redis connections and live
+board, as two processes would have) sharing robots, commands and dashboards."""
 
 from __future__ import annotations
 
@@ -18,10 +18,12 @@ from pathlib import Path
 import httpx
 import pytest
 import redis
+from sqlalchemy import select
 from websockets.asyncio.client import connect
 
 from app.core.context import ServiceContext
 from app.core.settings import Settings
+from app.inspection.models import Detection
 from app.jobs.models import Job
 from app.jobs.service import enqueue
 from app.vision.bundles import calibration_rig
@@ -31,7 +33,8 @@ from sim.render import Renderer
 from sim.robot_client import WALL_TAG_SIZE_M, RobotClient
 from tests.distributed.proxy import TcpProxy
 from tests.pg import PG_PORT
-from tests.streaming.stack import CAMERA, mode_settings, seed, serve, stored_seqs
+from tests.streaming.ppe import PPE_CAMERA, direct_boxes, ppe_frames, seed_mission, with_detector
+from tests.streaming.stack import CAMERA, mode_settings, seed, serve, service_context, stored_seqs
 from tests.vision.conftest import FIREFLY as CALIBRATION_CAMERA
 from tests.vision.conftest import render_rig_pngs
 
@@ -48,6 +51,7 @@ def distributed(tmp_path: Path, migrated_template: Path):
         frame_queue_per_robot=64,
         frame_redeliver_after_s=1.0,
         pose_processes=0,
+        detect_processes=0,
     ) as settings:
         yield settings
 
@@ -68,18 +72,30 @@ def _worker(settings: Settings, name: str = "pose") -> subprocess.Popen[bytes]:
         "INSITU_KEY_PREFIX": settings.key_prefix,
         "INSITU_FRAME_REDELIVER_AFTER_S": str(settings.frame_redeliver_after_s),
         "INSITU_POSE_PROCESSES": str(settings.pose_processes),
+        "INSITU_DETECT_PROCESSES": str(settings.detect_processes),
+        "INSITU_DETECTOR_MIN_CONFIDENCE": str(settings.detector_min_confidence),
         "INSITU_JOB_STALE_AFTER_S": str(settings.job_stale_after_s),
         "INSITU_DATA_DIR": str(settings.data_dir),
         "INSITU_LOG_LEVEL": "WARNING",
     }
+    if settings.detector_weights is not None:
+        env["INSITU_DETECTOR_WEIGHTS"] = str(settings.detector_weights)
     return subprocess.Popen([sys.executable, "-m", "app.cli", "worker", name], cwd=ROOT, env=env)
 
 
-def _held_by(settings: Settings, robot_id: int, pid: int) -> list[bytes]:
+def _stop(*processes: subprocess.Popen[bytes] | None) -> None:
+    """End the worker processes still running."""
+    for process in processes:
+        if process is not None and process.poll() is None:
+            process.send_signal(signal.SIGTERM)
+            process.wait(10)
+
+
+def _held_by(settings: Settings, robot_id: int, pid: int, stream: str = "pose") -> list[bytes]:
     """Entry ids of the robot's frames that the worker process ``pid`` has taken and not acknowledged."""
     client = redis.Redis.from_url(settings.broker_url)
     try:
-        pending = client.xpending_range(f"{settings.key_prefix}frames:pose:{robot_id}", "workers", "-", "+", 100)
+        pending = client.xpending_range(f"{settings.key_prefix}frames:{stream}:{robot_id}", "workers", "-", "+", 100)
     except redis.ResponseError:
         return []
     finally:
@@ -115,14 +131,62 @@ async def test_a_worker_killed_holding_a_frame_loses_and_duplicates_nothing(dist
             await asyncio.sleep(1.5)  # a redelivery after this point would show as a duplicate below
             await robot.close()
     finally:
-        for process in (first, second):
-            if process is not None and process.poll() is None:
-                process.send_signal(signal.SIGTERM)
-                process.wait(10)
+        _stop(first, second)
     assert held, "the kill did not find the worker holding a frame"
     assert len(stored_at_kill) < count
     assert await stored_seqs(distributed, robot_id) == list(range(count))  # each frame once, none lost
     assert _held_by(distributed, robot_id, first.pid) == []  # what the dead worker held was taken over
+
+
+def _stream_length(settings: Settings, stream: str, robot_id: int) -> int:
+    """Frames of the robot in the stream: waiting, or held by a worker (an acknowledged one is deleted)."""
+    client = redis.Redis.from_url(settings.broker_url)
+    try:
+        return client.xlen(f"{settings.key_prefix}frames:{stream}:{robot_id}")
+    finally:
+        client.close()
+
+
+async def _detections_per_frame(settings: Settings, mission_id: int, robot_id: int, seqs: list[int]) -> list[int]:
+    """How many detections are stored for each frame, counted by the frame's dedupe key prefix."""
+    async with service_context(settings) as ctx, ctx.sessionmaker() as session:
+        keys = list(await session.scalars(select(Detection.dedupe_key).where(Detection.mission_id == mission_id)))
+    return [sum(key.startswith(f"{mission_id}:{robot_id}:{seq}:") for key in keys) for seq in seqs]
+
+
+async def test_a_detect_worker_killed_mid_work_loses_and_duplicates_no_detection(distributed, tmp_path) -> None:
+    jpegs = ppe_frames(8)
+    settings = with_detector(distributed, tmp_path, jpegs)  # on a thread, as in the fixture
+    seeded, mission_id = await seed_mission(settings, "running")
+    robot_id = seeded.robot_ids[0]
+    expected = [len(direct_boxes(settings, jpeg)) for jpeg in jpegs]
+    first, second = _worker(settings, "detect"), None
+    try:
+        with serve(settings, workers=False) as server:
+            robot = await RobotClient(server.url, robot_id, seeded.robot_tokens[0], PPE_CAMERA).start()
+            sent = [await robot.send_frame(jpeg) for jpeg in jpegs]
+            deadline = time.monotonic() + 60
+            while True:  # kill it holding a frame, after it finished some
+                held = _held_by(settings, robot_id, first.pid, "detect")
+                finished = len(sent) - _stream_length(settings, "detect", robot_id)
+                if held and finished >= 2:
+                    break
+                assert time.monotonic() < deadline and first.poll() is None, "the first worker never got that far"
+                await asyncio.sleep(0.003)
+            first.send_signal(signal.SIGKILL)
+            first.wait(10)
+            second = _worker(settings, "detect")
+            deadline = time.monotonic() + 60
+            while _stream_length(settings, "detect", robot_id) > 0:
+                assert time.monotonic() < deadline, "frames were lost"
+                await asyncio.sleep(0.2)
+            await robot.close()
+    finally:
+        _stop(first, second)
+    assert sum(expected) > 0, "the detector found nothing: the counts below would prove nothing"
+    assert held and 2 <= finished < len(sent)  # killed mid-work
+    assert await _detections_per_frame(settings, mission_id, robot_id, sent) == expected  # each once, none lost
+    assert _held_by(settings, robot_id, first.pid, "detect") == []  # what the dead worker held was taken over
 
 
 async def test_database_down_answers_503_and_recovers_by_itself(distributed) -> None:
@@ -287,10 +351,7 @@ async def test_a_job_worker_killed_mid_job_leaves_the_job_to_another_that_comple
             await asyncio.sleep(0.2)
         job, stored = await _job_row(settings, job_id)
     finally:
-        for process in (first, second):
-            if process is not None and process.poll() is None:
-                process.send_signal(signal.SIGTERM)
-                process.wait(10)
+        _stop(first, second)
     assert killed_in.status == "running" and f":{first.pid}:" in killed_in.worker, "killed before it held the job"
     assert job.status == "succeeded", job.error
     assert job.attempts == 2 and f":{second.pid}:" in job.worker  # taken over once, finished by the second

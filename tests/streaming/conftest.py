@@ -21,7 +21,7 @@ def wall_frames() -> list[tuple[bytes, np.ndarray]]:
 
 @pytest.fixture(params=[pytest.param(m, marks=[pytest.mark.services] if m == "distributed" else []) for m in MODES])
 def deployment(request: pytest.FixtureRequest, tmp_path: Path, migrated_template: Path) -> Iterator[Settings]:
-    with mode_settings(
-        request.param, tmp_path, migrated_template, frame_queue_per_robot=64, pose_processes=0
+    with mode_settings(  # models on a thread: a process per server would cost each test seconds
+        request.param, tmp_path, migrated_template, frame_queue_per_robot=64, pose_processes=0, detect_processes=0
     ) as settings:
         yield settings

@@ -228,10 +228,13 @@ async def test_a_running_mission_routes_frames_to_detection_and_keeps_them_as_ev
         session.add(InspectionMission(site_id=seeded.site_id, robot_id=robot_id, name="level 2", status="running"))
         await session.commit()
     detect_before = FRAMES_QUEUED.labels("detect")._value.get()
+    heard: list[dict] = []
     with serve(deployment) as server:
-        robot = await RobotClient(server.url, robot_id, seeded.robot_tokens[0], HELLO_CAMERA).start()
+        robot = RobotClient(server.url, robot_id, seeded.robot_tokens[0], HELLO_CAMERA, on_result=heard.append)
+        await robot.start()
         sent = [await robot.send_frame(jpeg) for jpeg, _ in wall_frames[:2]]
-        await _until(lambda: all(seq in robot.record.results for seq in sent))
+        expected = {(seq, kind) for seq in sent for kind in ("pose", "detect")}
+        await _until(lambda: {(r["seq"], r["kind"]) for r in heard} == expected)
         await robot.close()
     assert FRAMES_QUEUED.labels("detect")._value.get() - detect_before == 2
     async with service_context(deployment) as ctx, ctx.sessionmaker() as session:

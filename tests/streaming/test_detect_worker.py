@@ -1,0 +1,126 @@
+"""Frames of a robot on a running inspection mission reach the detect worker: each frame's detections are
+stored once, equal to what the detector finds in that frame, sent to the robot (``detect`` results) and to
+the dashboards (``detection`` events). Both modes (embedded: SQLite + in-process queues; distributed:
+PostgreSQL + Redis)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import time
+from typing import Any
+
+import httpx
+import pytest
+from sqlalchemy import select, update
+from websockets.asyncio.client import connect
+
+from app.inspection.models import Detection, InspectionMission
+from app.live.topics import robot_topic
+from app.robots.frame_bus import FRAMES_QUEUED, QueuedFrame
+from sim.robot_client import RobotClient
+from tests.streaming.ppe import PPE_CAMERA, assert_same_boxes, direct_boxes, ppe_frames, seed_mission, with_detector
+from tests.streaming.stack import serve, service_context
+from workers.detect import DetectWorker
+
+
+async def _until(predicate, timeout_s: float = 30.0) -> None:
+    deadline = asyncio.get_running_loop().time() + timeout_s
+    while not predicate():
+        assert asyncio.get_running_loop().time() < deadline, "condition not met in time"
+        await asyncio.sleep(0.02)
+
+
+@pytest.fixture(scope="module")
+def frames() -> list[bytes]:
+    return ppe_frames(3)
+
+
+async def stored_detections(settings, robot_id: int) -> list[Detection]:
+    async with service_context(settings) as ctx, ctx.sessionmaker() as session:
+        query = select(Detection).where(Detection.robot_id == robot_id).order_by(Detection.frame_seq, Detection.id)
+        return list(await session.scalars(query))
+
+
+async def test_mission_frames_are_detected_stored_once_and_pushed(deployment, frames, tmp_path, monkeypatch) -> None:
+    monkeypatch.setattr("app.robots.stream_views.MISSION_CHECK_S", 0.0)  # the mission's start is seen at once
+    settings = with_detector(deployment, tmp_path, frames, detect_processes=1)  # as deployed: a detector process
+    seeded, mission_id = await seed_mission(settings, "pending")
+    robot_id = seeded.robot_ids[0]
+    detect_queued = FRAMES_QUEUED.labels("detect")._value.get()
+    results: list[dict[str, Any]] = []
+    garbage = b"\x89PNG\r\n\x1a\n" + bytes(range(256)) * 8 + b"IEND\xaeB`\x82"  # PNG outside, not inside
+    with serve(settings) as server:
+        dashboard = await connect(
+            server.url.replace("http", "ws", 1) + f"/api/v1/live/ws?types=detection&token={seeded.viewer}"
+        )
+        assert json.loads(await dashboard.recv())["type"] == "snapshot"
+        robot = RobotClient(server.url, robot_id, seeded.robot_tokens[0], PPE_CAMERA, on_result=results.append)
+        await robot.start()
+        before = await robot.send_frame(frames[0])  # the mission has not started: pose only
+        await _until(lambda: any(r["seq"] == before for r in results))
+        queued_before_start = FRAMES_QUEUED.labels("detect")._value.get() - detect_queued
+        async with service_context(settings) as ctx, ctx.sessionmaker() as session:
+            await session.execute(
+                update(InspectionMission).where(InspectionMission.id == mission_id).values(status="running")
+            )
+            await session.commit()
+        sent = [await robot.send_frame(jpeg) for jpeg in frames]
+        corrupt = await robot.send_frame(garbage)
+        await _until(lambda: {r["seq"] for r in results if r["kind"] == "detect"} == set(sent), 60)
+        await _until(lambda: sum(e.get("seq") == corrupt for e in robot.record.errors) == 2)
+        seen_live = [json.loads(await asyncio.wait_for(dashboard.recv(), 10)) for _ in sent]
+        async with httpx.AsyncClient(base_url=server.url) as http:
+            board = await http.get("/api/v1/live", headers={"Authorization": f"Bearer {seeded.viewer}"})
+        await robot.close()
+        await dashboard.close()
+    stored = await stored_detections(settings, robot_id)
+    detect_results = {r["seq"]: r["body"] for r in results if r["kind"] == "detect"}
+    live = {e["seq"]: e for e in seen_live}
+    assert queued_before_start == 0 and before not in detect_results
+    assert sorted(live) == sent and sum(r["kind"] == "detect" for r in results) == len(sent)  # each once
+    assert [(e["code"], e["seq"]) for e in robot.record.errors] == [("corrupt-image", corrupt)] * 2  # pose, detect
+    assert {d.frame_seq for d in stored} <= set(sent)
+    for seq, jpeg in zip(sent, frames, strict=True):
+        rows = [d for d in stored if d.frame_seq == seq]
+        expected = direct_boxes(settings, jpeg)
+        assert_same_boxes(
+            [{"class_name": d.class_name, "confidence": d.confidence, "box_px": d.box_px} for d in rows], expected
+        )
+        assert [d.dedupe_key for d in rows] == [f"{mission_id}:{robot_id}:{seq}:{i}" for i in range(len(rows))]
+        assert {(d.mission_id, d.position_building_m, d.checklist_item_id) for d in rows} <= {(mission_id, None, None)}
+        assert detect_results[seq]["mission_id"] == mission_id
+        assert_same_boxes(detect_results[seq]["boxes"], expected)
+        assert (live[seq]["robot_id"], live[seq]["mission_id"]) == (robot_id, mission_id)
+        assert live[seq]["boxes"] == detect_results[seq]["boxes"]
+    [live_robot] = board.json()["robots"]
+    assert live_robot["detection"]["seq"] == sent[-1]
+    assert live_robot["detection"]["boxes"] == detect_results[sent[-1]]["boxes"]
+
+
+async def test_a_redelivered_frame_stores_and_announces_its_detections_once(deployment, frames, tmp_path) -> None:
+    """As after a worker that died between storing a frame's detections and acknowledging the frame."""
+    settings = with_detector(deployment, tmp_path, frames[:1], detect_processes=0)
+    seeded, mission_id = await seed_mission(settings, "running")
+    robot_id = seeded.robot_ids[0]
+    async with service_context(settings) as ctx:
+        meta = {"seq": 7, "captured_at_s": 1.5, "received_at_s": time.time(), "mission_id": mission_id}
+        await ctx.frame_bus.put(QueuedFrame("detect", robot_id, meta, frames[0]))
+        [frame] = await ctx.frame_bus.take("detect", "test")
+        worker = DetectWorker(ctx, "test")
+        try:
+            async with ctx.broker.subscribe(robot_topic(settings.key_prefix, robot_id)) as messages:
+                await worker.handle(frame)
+                await worker.handle(frame)  # delivered again
+                heard = await asyncio.wait_for(anext(messages), 5)
+                with pytest.raises(TimeoutError):
+                    await asyncio.wait_for(anext(messages), 0.5)
+        finally:
+            worker.pool.shutdown()
+        assert await ctx.frame_bus.reclaim("detect", "test", idle_s=0.0) == []  # acknowledged
+    rows = await stored_detections(settings, robot_id)
+    expected = direct_boxes(settings, frames[0])
+    assert len(expected) > 0
+    assert [d.dedupe_key for d in rows] == [f"{mission_id}:{robot_id}:7:{i}" for i in range(len(expected))]
+    assert (heard["kind"], heard["seq"], heard["body"]["mission_id"]) == ("detect", 7, mission_id)
+    assert_same_boxes(heard["body"]["boxes"], expected)

@@ -1,0 +1,144 @@
+"""What the frame workers (pose, detect) share: the executor their model runs in, started and warmed up before
+the first frame, and the loop that takes frames (a dead worker's first), handles each, and acknowledges it
+once its result is stored (or it is rejected).
+
+The executor is ``processes`` spawned processes, niced: where they share cores with the API (the embedded
+mode), the API's event loop (acks, results, dashboards) gets a core first and the models take the rest; with
+``processes`` 0 it is one thread. A worker keeps two frames in flight per process, so the model is not idle
+while a result is stored and sent.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import multiprocessing
+import os
+import time
+from collections.abc import Awaitable, Callable
+from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
+from typing import Any
+
+from prometheus_client import Counter, Histogram
+from sqlalchemy.dialects import postgresql, sqlite
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.ext.asyncio import AsyncSession
+
+from app.core.context import ServiceContext
+from app.live.topics import publish_live, robot_topic
+from app.robots import protocol
+from app.robots.frame_bus import QueuedFrame
+
+log = logging.getLogger(__name__)
+
+FRAMES_PROCESSED = Counter("insitu_frames_processed_total", "Frames a worker finished", ["stream", "outcome"])
+FRAME_LATENCY = Histogram(
+    "insitu_frame_result_seconds",
+    "From a frame's arrival at the API to its stored result",
+    ["stream"],
+    buckets=(0.01, 0.025, 0.05, 0.1, 0.15, 0.25, 0.5, 1.0, 2.5, 10.0),
+)
+ESTIMATOR_NICE = 5
+
+
+def estimator_pool(processes: int, name: str) -> Executor:
+    """``processes`` spawned, niced processes, or one thread named ``name`` when that is 0."""
+    if processes <= 0:
+        return ThreadPoolExecutor(1, thread_name_prefix=name)
+    context = multiprocessing.get_context("spawn")
+    return ProcessPoolExecutor(processes, mp_context=context, initializer=os.nice, initargs=(ESTIMATOR_NICE,))
+
+
+def insert_for(session: AsyncSession) -> Callable[..., Any]:
+    """The dialect's INSERT (with ON CONFLICT DO NOTHING) for the session's database."""
+    return (postgresql if session.bind.dialect.name == "postgresql" else sqlite).insert
+
+
+class FrameWorker:
+    """Takes the frames of ``stream`` and hands each to :meth:`handle`; subclasses say what is done with one.
+    ``warm_up`` (picklable) is run in the executor ``in_flight`` times before the first frame is taken."""
+
+    stream: str
+
+    def __init__(self, ctx: ServiceContext, consumer: str, processes: int, warm_up: Callable[[], object]) -> None:
+        self.ctx = ctx
+        self.consumer = consumer
+        # Two frames per process: one in the model while the other's result is stored and sent.
+        self.in_flight = 2 * max(1, processes)
+        self.pool = estimator_pool(processes, self.stream)
+        self.warm_up = warm_up
+
+    async def handle(self, frame: QueuedFrame) -> None:
+        raise NotImplementedError
+
+    async def done(self, frame: QueuedFrame, outcome: str) -> None:
+        """Acknowledge the frame, counted by ``outcome`` (stored, duplicate, rejected)."""
+        await self.ctx.frame_bus.ack(frame)
+        FRAMES_PROCESSED.labels(self.stream, outcome).inc()
+
+    async def reject_image(self, frame: QueuedFrame, detail: str) -> None:
+        """An image that fails when decoded: a ``corrupt-image`` error to the robot, and the frame is done."""
+        error = protocol.ProtocolError("corrupt-image", detail, frame.seq).to_message()
+        await self.ctx.broker.publish(robot_topic(self.ctx.settings.key_prefix, frame.robot_id), error)
+        await self.done(frame, "rejected")
+
+    async def store_and_publish(
+        self,
+        frame: QueuedFrame,
+        store: Callable[[AsyncSession], Awaitable[bool]],
+        body: dict[str, Any],
+        event: dict[str, Any],
+    ) -> None:
+        """Store once (``store`` says whether what it stored was new), send what is new to the robot (a
+        ``result`` of this stream's kind) and to the dashboards (``event``), then acknowledge. A store the
+        database refuses (its robot or mission was deleted meanwhile: nothing to store it for) rejects the frame."""
+        try:
+            async with self.ctx.sessionmaker() as session:
+                stored = await store(session)
+        except IntegrityError:
+            await self.done(frame, "rejected")
+            return
+        if stored:
+            prefix = self.ctx.settings.key_prefix
+            result = protocol.result(frame.seq, self.stream, body)
+            await self.ctx.broker.publish(robot_topic(prefix, frame.robot_id), result)
+            await publish_live(self.ctx.broker, prefix, event)
+            FRAME_LATENCY.labels(self.stream).observe(max(0.0, time.time() - float(frame.meta["received_at_s"])))
+        await self.done(frame, "stored" if stored else "duplicate")
+
+    async def next_frames(self, reclaim_due: float) -> tuple[list[QueuedFrame], float]:
+        """Frames of dead workers first (checked every half redelivery period), then new ones."""
+        idle_s = self.ctx.settings.frame_redeliver_after_s
+        if time.monotonic() >= reclaim_due:
+            reclaimed = await self.ctx.frame_bus.reclaim(self.stream, self.consumer, idle_s)
+            reclaim_due = time.monotonic() + idle_s / 2
+            if reclaimed:
+                log.info("%s worker %s reclaimed %d frames", self.stream, self.consumer, len(reclaimed))
+                return reclaimed, reclaim_due
+        return await self.ctx.frame_bus.take(self.stream, self.consumer, block_s=1.0), reclaim_due
+
+    async def _work(self) -> None:
+        reclaim_due = 0.0
+        while True:
+            try:
+                frames, reclaim_due = await self.next_frames(reclaim_due)
+                for frame in frames:
+                    await self.handle(frame)
+            except asyncio.CancelledError:
+                raise
+            except Exception:  # database or broker away: the frames stay unacknowledged; try again soon
+                log.warning("%s worker %s: frame not finished", self.stream, self.consumer, exc_info=True)
+                await asyncio.sleep(1.0)
+
+    async def run(self) -> None:
+        """Start the executor (warmed up), then ``in_flight`` take-and-handle loops, until cancelled."""
+        try:
+            loop = asyncio.get_running_loop()
+            try:
+                await asyncio.gather(*(loop.run_in_executor(self.pool, self.warm_up) for _ in range(self.in_flight)))
+            except Exception:  # in the embedded mode nothing else would say why this stream's frames wait
+                log.exception("%s worker %s: its model did not start", self.stream, self.consumer)
+                raise
+            await asyncio.gather(*(self._work() for _ in range(self.in_flight)))
+        finally:
+            self.pool.shutdown(wait=False, cancel_futures=True)
