@@ -34,5 +34,5 @@ def test_written_split_is_what_ultralytics_reads(tmp_path: Path) -> None:
 
 
 def test_a_folder_without_data_yaml_is_refused(tmp_path: Path) -> None:
-    with pytest.raises(InputError, match="no data.yaml"):
+    with pytest.raises(InputError, match=r"no data\.yaml"):
         split(tmp_path)
