@@ -66,6 +66,21 @@ def _percentile_ms(values_s: list[float], q: float) -> float | None:
     return round(float(np.percentile(values_s, q)) * 1e3, 2) if values_s else None
 
 
+def _wait_for_workers(url: str, timeout_s: float = 120.0) -> None:
+    """Until the server is ready and its pose and detect workers have started their model processes (their
+    start-up, seconds of both cores, is not part of the load)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with contextlib.suppress(httpx.HTTPError):
+            if httpx.get(url + "/readyz", timeout=1).status_code == 200:
+                metrics = httpx.get(url + "/metrics", timeout=1).text
+                ready = re.findall(r'^insitu_frame_worker_ready\{stream="(\w+)"\} (\S+)$', metrics, re.M)
+                if {stream for stream, n in ready if float(n) >= 1} >= {"pose", "detect"}:
+                    return
+        time.sleep(0.1)
+    raise RuntimeError("the embedded server's frame workers did not start")
+
+
 @contextlib.contextmanager
 def embedded_server() -> Iterator[Target]:
     """``insitu serve --embedded`` on a free loopback port in a scratch data directory."""
@@ -91,11 +106,7 @@ def embedded_server() -> Iterator[Target]:
             if admin is None:
                 raise RuntimeError("the embedded server did not start")
             url = f"http://127.0.0.1:{port}"
-            for _ in range(200):
-                with contextlib.suppress(httpx.HTTPError):
-                    if httpx.get(url + "/readyz", timeout=1).status_code == 200:
-                        break
-                time.sleep(0.05)
+            _wait_for_workers(url)
             yield Target(url, admin, process.pid)
         finally:
             process.terminate()

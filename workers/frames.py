@@ -19,7 +19,7 @@ from collections.abc import Awaitable, Callable
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from typing import Any
 
-from prometheus_client import Counter, Histogram
+from prometheus_client import Counter, Gauge, Histogram
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.ext.asyncio import AsyncSession
@@ -37,6 +37,9 @@ FRAME_LATENCY = Histogram(
     "From a frame's arrival at the API to its stored result",
     ["stream"],
     buckets=(0.01, 0.025, 0.05, 0.1, 0.15, 0.25, 0.5, 1.0, 2.5, 10.0),
+)
+FRAME_WORKER_READY = Gauge(
+    "insitu_frame_worker_ready", "Frame workers of this process whose model processes have started", ["stream"]
 )
 ESTIMATOR_NICE = 5
 
@@ -139,6 +142,10 @@ class FrameWorker:
             except Exception:  # in the embedded mode nothing else would say why this stream's frames wait
                 log.exception("%s worker %s: its model did not start", self.stream, self.consumer)
                 raise
-            await asyncio.gather(*(self._work() for _ in range(self.in_flight)))
+            FRAME_WORKER_READY.labels(self.stream).inc()
+            try:
+                await asyncio.gather(*(self._work() for _ in range(self.in_flight)))
+            finally:
+                FRAME_WORKER_READY.labels(self.stream).dec()
         finally:
             self.pool.shutdown(wait=False, cancel_futures=True)
