@@ -3,11 +3,11 @@ finds the workers' protective equipment in each (``app.detection.detector.Detect
 found as a ``Detection`` exactly once, then sends the frame's boxes down the robot's stream (a ``detect``
 result) and to the dashboards (a ``detection`` event), and only then acknowledges the frame.
 
-A frame's detections are stored by one INSERT ... ON CONFLICT DO NOTHING on their ``dedupe_key`` (mission,
-robot, sequence, index), so a frame redelivered after its worker died stores nothing twice and is not
-announced again. A frame with nothing found stores nothing and is answered with an empty result. Where a
-detection is in the building (``position_building_m``) and which checklist item it is about
-(``checklist_item_id``) belong to the inspection issue: both stay None here.
+A frame's ``detect`` result (a ``FrameResult``, unique per robot, sequence and kind) and its detections
+(unique ``dedupe_key``: mission, robot, sequence, index) are inserted with ON CONFLICT DO NOTHING in one
+transaction, so a frame redelivered after its worker died, boxes or none, stores nothing twice and is not
+announced again. Where a detection is in the building (``position_building_m``) and which checklist item it
+is about (``checklist_item_id``) belong to the inspection issue: both stay None here.
 
 The detector runs off the event loop, in ``detect_processes`` spawned, niced processes (``workers.frames``)
 whose model is loaded before the first frame is taken, or on one thread when that is 0.
@@ -30,7 +30,7 @@ from app.core.problems import InputError
 from app.detection.detector import Detector
 from app.inspection.models import Detection
 from app.robots.frame_bus import QueuedFrame
-from workers.frames import FrameWorker, insert_for
+from workers.frames import FrameWorker, insert_for, insert_frame_result
 
 STREAM = "detect"
 
@@ -84,7 +84,7 @@ class DetectWorker(FrameWorker):
         body = {"mission_id": mission_id, "boxes": found["boxes"], "captured_at_s": frame.meta["captured_at_s"]}
         event = {"type": "detection", "robot_id": frame.robot_id, "mission_id": mission_id, "seq": frame.seq}
         await self.store_and_publish(
-            frame, lambda session: store_detections(session, frame, found["boxes"]), body, event | body
+            frame, lambda session: store_detections(session, frame, body, found["boxes"]), body, event | body
         )
 
 
@@ -93,29 +93,31 @@ def dedupe_key(frame: QueuedFrame, index: int) -> str:
     return f"{frame.meta['mission_id']}:{frame.robot_id}:{frame.seq}:{index}"
 
 
-async def store_detections(session: AsyncSession, frame: QueuedFrame, boxes: list[dict[str, Any]]) -> bool:
-    """Insert the frame's detections unless they are already there (a redelivered frame); whether they were new
-    (True for a frame with none: there is nothing to repeat)."""
-    if not boxes:
-        return True
-    rows = [
-        {
-            "mission_id": frame.meta["mission_id"],
-            "robot_id": frame.robot_id,
-            "checklist_item_id": None,
-            "frame_seq": frame.seq,
-            "class_name": box["class_name"],
-            "confidence": box["confidence"],
-            "box_px": box["box_px"],
-            "position_building_m": None,
-            "dedupe_key": dedupe_key(frame, index),
-        }
-        for index, box in enumerate(boxes)
-    ]
-    statement = insert_for(session)(Detection).values(rows).on_conflict_do_nothing(index_elements=["dedupe_key"])
-    result = await session.execute(statement)
-    await session.commit()
-    return result.rowcount > 0
+async def store_detections(
+    session: AsyncSession, frame: QueuedFrame, body: dict[str, Any], boxes: list[dict[str, Any]]
+) -> bool:
+    """The frame's ``detect`` result and each of its boxes as a ``Detection``, unless they are already there
+    (a redelivered frame); whether they were new (also for a frame where nothing was found). Not committed."""
+    if not await insert_frame_result(session, frame, body):
+        return False
+    if boxes:
+        rows = [
+            {
+                "mission_id": frame.meta["mission_id"],
+                "robot_id": frame.robot_id,
+                "checklist_item_id": None,
+                "frame_seq": frame.seq,
+                "class_name": box["class_name"],
+                "confidence": box["confidence"],
+                "box_px": box["box_px"],
+                "position_building_m": None,
+                "dedupe_key": dedupe_key(frame, index),
+            }
+            for index, box in enumerate(boxes)
+        ]
+        insert = insert_for(session)(Detection).values(rows).on_conflict_do_nothing(index_elements=["dedupe_key"])
+        await session.execute(insert)
+    return True
 
 
 async def run(ctx: ServiceContext) -> None:

@@ -17,6 +17,7 @@ import os
 import time
 from collections.abc import Awaitable, Callable
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
+from datetime import UTC, datetime
 from typing import Any
 
 from prometheus_client import Counter, Gauge, Histogram
@@ -28,6 +29,7 @@ from app.core.context import ServiceContext
 from app.live.topics import publish_live, robot_topic
 from app.robots import protocol
 from app.robots.frame_bus import QueuedFrame
+from app.robots.models import FrameResult
 
 log = logging.getLogger(__name__)
 
@@ -55,6 +57,26 @@ def estimator_pool(processes: int, name: str) -> Executor:
 def insert_for(session: AsyncSession) -> Callable[..., Any]:
     """The dialect's INSERT (with ON CONFLICT DO NOTHING) for the session's database."""
     return (postgresql if session.bind.dialect.name == "postgresql" else sqlite).insert
+
+
+async def insert_frame_result(
+    session: AsyncSession, frame: QueuedFrame, body: dict[str, Any], frame_path: str | None = None
+) -> bool:
+    """Insert the frame's ``FrameResult`` of its stream unless it is already there (a redelivered frame);
+    whether it was new. Not committed."""
+    statement = (
+        insert_for(session)(FrameResult)
+        .values(
+            robot_id=frame.robot_id,
+            frame_seq=frame.seq,
+            kind=frame.stream,
+            captured_at=datetime.fromtimestamp(float(frame.meta["captured_at_s"]), UTC),
+            body=body,
+            frame_path=frame_path,
+        )
+        .on_conflict_do_nothing(index_elements=["robot_id", "frame_seq", "kind"])
+    )
+    return (await session.execute(statement)).rowcount == 1
 
 
 class FrameWorker:
@@ -92,12 +114,14 @@ class FrameWorker:
         body: dict[str, Any],
         event: dict[str, Any],
     ) -> None:
-        """Store once (``store`` says whether what it stored was new), send what is new to the robot (a
-        ``result`` of this stream's kind) and to the dashboards (``event``), then acknowledge. A store the
-        database refuses (its robot or mission was deleted meanwhile: nothing to store it for) rejects the frame."""
+        """Store once (``store`` says whether what it stored was new; this commits it), send what is new to the
+        robot (a ``result`` of this stream's kind) and to the dashboards (``event``), then acknowledge. A store
+        the database refuses (its robot or mission was deleted meanwhile: nothing to store it for) rejects the
+        frame."""
         try:
             async with self.ctx.sessionmaker() as session:
                 stored = await store(session)
+                await session.commit()
         except IntegrityError:
             await self.done(frame, "rejected")
             return

@@ -21,17 +21,14 @@ import os
 import socket
 import time
 from dataclasses import dataclass
-from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
 from sqlalchemy import select
-from sqlalchemy.ext.asyncio import AsyncSession
 
 from app.core.context import ServiceContext
 from app.core.problems import InputError
 from app.robots.frame_bus import QueuedFrame
-from app.robots.models import FrameResult
 from app.robots.pose_results import pose_result_body
 from app.sites.models import SurveyedMarker
 from app.vision import building
@@ -39,7 +36,7 @@ from app.vision.bundles import TagBundle
 from app.vision.camera import Camera
 from app.vision.decimation import AdaptiveDecimation
 from app.vision.pipeline import FramePoseEstimator
-from workers.frames import FrameWorker, insert_for
+from workers.frames import FrameWorker, insert_frame_result
 
 log = logging.getLogger(__name__)
 
@@ -143,7 +140,7 @@ class PoseWorker(FrameWorker):
             return
         event = {"type": "tag_poses", "robot_id": frame.robot_id, "seq": frame.seq, "body": body}
         await self.store_and_publish(
-            frame, lambda session: store_result(session, frame, body, self.frame_path(frame)), body, event
+            frame, lambda session: insert_frame_result(session, frame, body, self.frame_path(frame)), body, event
         )
 
     def frame_path(self, frame: QueuedFrame) -> str | None:
@@ -155,25 +152,6 @@ class PoseWorker(FrameWorker):
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_bytes(frame.image)
         return str(path)
-
-
-async def store_result(session: AsyncSession, frame: QueuedFrame, body: dict[str, Any], frame_path: str | None) -> bool:
-    """Insert the frame's result unless it is already there (a redelivered frame); whether it was new."""
-    statement = (
-        insert_for(session)(FrameResult)
-        .values(
-            robot_id=frame.robot_id,
-            frame_seq=frame.seq,
-            kind=frame.stream,
-            captured_at=datetime.fromtimestamp(float(frame.meta["captured_at_s"]), UTC),
-            body=body,
-            frame_path=frame_path,
-        )
-        .on_conflict_do_nothing(index_elements=["robot_id", "frame_seq", "kind"])
-    )
-    result = await session.execute(statement)
-    await session.commit()
-    return result.rowcount == 1
 
 
 async def run(ctx: ServiceContext) -> None:

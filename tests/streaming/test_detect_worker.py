@@ -10,7 +10,9 @@ import json
 import time
 from typing import Any
 
+import cv2
 import httpx
+import numpy as np
 import pytest
 from sqlalchemy import select, update
 from websockets.asyncio.client import connect
@@ -18,6 +20,7 @@ from websockets.asyncio.client import connect
 from app.inspection.models import Detection, InspectionMission
 from app.live.topics import robot_topic
 from app.robots.frame_bus import FRAMES_QUEUED, QueuedFrame
+from app.robots.models import FrameResult
 from sim.robot_client import RobotClient
 from tests.streaming.ppe import PPE_CAMERA, assert_same_boxes, direct_boxes, ppe_frames, seed_mission, with_detector
 from tests.streaming.stack import serve, service_context
@@ -98,14 +101,12 @@ async def test_mission_frames_are_detected_stored_once_and_pushed(deployment, fr
     assert live_robot["detection"]["boxes"] == detect_results[sent[-1]]["boxes"]
 
 
-async def test_a_redelivered_frame_stores_and_announces_its_detections_once(deployment, frames, tmp_path) -> None:
-    """As after a worker that died between storing a frame's detections and acknowledging the frame."""
-    settings = with_detector(deployment, tmp_path, frames[:1], detect_processes=0)
-    seeded, mission_id = await seed_mission(settings, "running")
-    robot_id = seeded.robot_ids[0]
+async def _handled_twice(settings, robot_id: int, mission_id: int, image: bytes) -> dict[str, Any]:
+    """A frame handled twice by one worker, as after a worker that died between storing its detections and
+    acknowledging it; the one result the robot heard (there must be only one)."""
     async with service_context(settings) as ctx:
         meta = {"seq": 7, "captured_at_s": 1.5, "received_at_s": time.time(), "mission_id": mission_id}
-        await ctx.frame_bus.put(QueuedFrame("detect", robot_id, meta, frames[0]))
+        await ctx.frame_bus.put(QueuedFrame("detect", robot_id, meta, image))
         [frame] = await ctx.frame_bus.take("detect", "test")
         worker = DetectWorker(ctx, "test")
         try:
@@ -118,9 +119,29 @@ async def test_a_redelivered_frame_stores_and_announces_its_detections_once(depl
         finally:
             worker.pool.shutdown()
         assert await ctx.frame_bus.reclaim("detect", "test", idle_s=0.0) == []  # acknowledged
+        async with ctx.sessionmaker() as session:
+            results = list(await session.scalars(select(FrameResult).where(FrameResult.robot_id == robot_id)))
+    assert [(r.frame_seq, r.kind, r.body) for r in results] == [(7, "detect", heard["body"])]
+    return heard
+
+
+async def test_a_redelivered_frame_stores_and_announces_its_detections_once(deployment, frames, tmp_path) -> None:
+    settings = with_detector(deployment, tmp_path, frames[:1], detect_processes=0)
+    seeded, mission_id = await seed_mission(settings, "running")
+    robot_id = seeded.robot_ids[0]
+    heard = await _handled_twice(settings, robot_id, mission_id, frames[0])
     rows = await stored_detections(settings, robot_id)
     expected = direct_boxes(settings, frames[0])
     assert len(expected) > 0
     assert [d.dedupe_key for d in rows] == [f"{mission_id}:{robot_id}:7:{i}" for i in range(len(expected))]
     assert (heard["kind"], heard["seq"], heard["body"]["mission_id"]) == ("detect", 7, mission_id)
     assert_same_boxes(heard["body"]["boxes"], expected)
+
+
+async def test_a_redelivered_frame_with_nothing_found_is_announced_once(deployment, frames, tmp_path) -> None:
+    """A grey frame, with a threshold no box of it reaches: an empty result, stored and sent once."""
+    settings = with_detector(deployment, tmp_path, frames[:1], detect_processes=0, detector_min_confidence=0.99)
+    seeded, mission_id = await seed_mission(settings, "running")
+    blank = cv2.imencode(".jpg", np.full((PPE_CAMERA["height"], PPE_CAMERA["width"], 3), 128, np.uint8))[1]
+    heard = await _handled_twice(settings, seeded.robot_ids[0], mission_id, blank.tobytes())
+    assert heard["body"]["boxes"] == [] and await stored_detections(settings, seeded.robot_ids[0]) == []

@@ -238,5 +238,7 @@ async def test_a_running_mission_routes_frames_to_detection_and_keeps_them_as_ev
         await robot.close()
     assert FRAMES_QUEUED.labels("detect")._value.get() - detect_before == 2
     async with service_context(deployment) as ctx, ctx.sessionmaker() as session:
-        paths = list(await session.scalars(select(FrameResult.frame_path).order_by(FrameResult.frame_seq)))
+        stored = sorted((r.frame_seq, r.kind, r.frame_path) for r in await session.scalars(select(FrameResult)))
+    assert [(seq, kind) for seq, kind, _ in stored] == sorted(expected)
+    paths = [path for _, kind, path in stored if kind == "pose"]  # the pose worker keeps the frame as evidence
     assert [Path(p).read_bytes() for p in paths] == [jpeg for jpeg, _ in wall_frames[:2]]
