@@ -128,3 +128,15 @@ async def test_a_lost_race_on_a_unique_name_is_a_409_not_a_500(app, client, toke
     response = await client.get("/race-probe")
     assert response.status_code == 409
     assert response.headers["content-type"] == PROBLEM
+
+
+async def test_ids_beyond_the_id_columns_are_invalid_input_not_a_driver_error(client, tokens) -> None:
+    """PostgreSQL's INTEGER ids end at 2^31 - 1: a larger id in a path or a body is a 422 at its field."""
+    response = await client.get(f"/api/v1/sites/{2**31}", headers=tokens.header("viewer"))
+    assert response.status_code == 422 and response.json()["errors"][0]["loc"] == ["path", "site_id"]
+    body = {"role": "admin", "robot_id": -(10**35)}
+    response = await client.post("/api/v1/tokens", json=body, headers=tokens.header("admin"))
+    assert response.status_code == 422 and response.json()["errors"][0]["loc"] == ["body", "robot_id"]
+    body = {"site_id": 10**30, "name": "r", "kind": "scout"}
+    response = await client.post("/api/v1/robots", json=body, headers=tokens.header("supervisor"))
+    assert response.status_code == 422 and response.json()["errors"][0]["loc"] == ["body", "site_id"]

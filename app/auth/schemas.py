@@ -7,12 +7,12 @@ from datetime import datetime
 from pydantic import Field
 
 from app.auth.service import Role
-from app.core.schemas import ApiModel, OrmModel
+from app.core.schemas import ROW_ID_MAX, ApiModel, OrmModel
 
 
 class TokenCreate(ApiModel):
     role: Role
-    robot_id: int | None = Field(None, description="Required for, and only for, role robot")
+    robot_id: int | None = Field(None, ge=1, le=ROW_ID_MAX, description="Required for, and only for, role robot")
     name: str = Field("", max_length=200)
 
 

@@ -12,9 +12,9 @@ from app.geometry.transforms import is_rigid
 
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 
-# Row ids fit a signed 64-bit integer (SQLite INTEGER, PostgreSQL BIGINT): a larger one is a 422, never an
-# overflow in the database driver.
-ROW_ID_MAX = 2**63 - 1
+# Row ids fit the id columns of both databases (PostgreSQL INTEGER: signed 32-bit; SQLite's is 64-bit): a
+# larger one is a 422, never an overflow in the database driver.
+ROW_ID_MAX = 2**31 - 1
 RowId = Annotated[int, Path(ge=1, le=ROW_ID_MAX)]
 
 

@@ -133,7 +133,7 @@ class CommandAck(_Message):
     """The robot has command ``id`` (it may hear one again after a reconnection: it acts on each id once)."""
 
     type: Literal["command_ack"]
-    id: int = Field(ge=1, le=2**31 - 1)  # a row id of robot_commands (PostgreSQL INTEGER)
+    id: int = Field(ge=1, le=2**31 - 1)  # a row id of robot_commands (app.core.schemas.ROW_ID_MAX)
 
 
 RobotMessage = Annotated[Hello | Telemetry | Ping | CommandAck, Field(discriminator="type")]

@@ -7,12 +7,12 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Field
 
-from app.core.schemas import ApiModel, OrmModel
+from app.core.schemas import ROW_ID_MAX, ApiModel, OrmModel
 from app.robots import protocol
 
 
 class RobotCreate(ApiModel):
-    site_id: int
+    site_id: int = Field(ge=1, le=ROW_ID_MAX)
     name: str = Field(min_length=1, max_length=200)
     kind: Literal["kuka", "scout"]
 
