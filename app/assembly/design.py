@@ -68,6 +68,11 @@ class WallDesign:
     from_guide: bool = False  # the surface was extruded from a guide curve (errors point at "height_m")
 
 
+# No number of a design (metres, weights, knots) is beyond this: a site is smaller than 1000 km, and lengths
+# built from larger coordinates overflow to infinity.
+MAX_MAGNITUDE = 1e6
+
+
 class _Reader:
     """Collects problems while reading typed values out of the JSON."""
 
@@ -83,6 +88,9 @@ class _Reader:
             return None
         if not math.isfinite(value):
             self.fail("must be a finite number", *loc)
+            return None
+        if abs(value) > MAX_MAGNITUDE:
+            self.fail(f"must be between {-MAX_MAGNITUDE:g} and {MAX_MAGNITUDE:g}", *loc)
             return None
         if positive and value <= 0:
             self.fail("must be greater than 0", *loc)

@@ -154,3 +154,9 @@ def test_misspelt_fields_are_errors_not_silent_defaults(paper_wall):
     arc = arc_wall(2.0, 40)
     arc["guide"]["radius"] = 2.0
     assert locs(arc) == [("guide", "radius")]
+
+
+def test_coordinates_beyond_a_site_are_refused_where_they_are(paper_wall):
+    """A control point 1e308 m out (finite, but the control polygon's length overflows to infinity)."""
+    paper_wall["surface"]["control_points_m"][1][1][0] = 1e308
+    assert locs(paper_wall) == [("surface", "control_points_m", 1, 1, 0)]
