@@ -18,10 +18,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from app.detection.dataset import split, write_split
+from app.detection.dataset import SHARED_DATASET, split, write_split
 from app.detection.detector import IMAGE_SIZE_PX, SHIPPED_WEIGHTS, Detector
-
-DATASET = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "ppe-hardhat-workwear"
 
 
 def evaluate(weights: Path, dataset_dir: Path, timed_images: int = 100) -> dict[str, Any]:
@@ -60,7 +58,7 @@ def evaluate(weights: Path, dataset_dir: Path, timed_images: int = 100) -> dict[
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--weights", default=str(SHIPPED_WEIGHTS))
-    parser.add_argument("--data", default=str(DATASET))
+    parser.add_argument("--data", default=str(SHARED_DATASET))
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     result = evaluate(Path(args.weights), Path(args.data))

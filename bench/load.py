@@ -45,12 +45,11 @@ from app.core.settings import Settings
 from app.vision.camera import Camera
 from app.vision.decimation import AdaptiveDecimation
 from app.vision.pipeline import FramePoseEstimator, decode_gray
-from app.vision.tags import TagDetector
+from app.vision.tags import DEFAULT_DECIMATE, TagDetector
 from sim.robot_client import WALL_TAG_SIZE_M, RobotClient, tag_wall_frames
 
 CAMERA = Camera.from_intrinsics(1000.0, 1000.0, 640.0, 480.0, 1280, 960)
 FRAMES_PER_ROBOT = 12
-BASE_DECIMATE = 2.0  # the pose worker's FramePoseEstimator default
 DASHBOARD_PERIOD_S = 1.0
 RSS_PERIOD_S = 10.0
 
@@ -233,15 +232,15 @@ def alone(process: Callable[[bytes], object], frames: list[bytes], seconds: floa
 
 def raw_detector() -> Callable[[bytes], object]:
     """JPEG decode + AprilTag 3 at the pipeline's base decimation on every whole frame: the raw detector."""
-    detector = TagDetector("apriltag", decimate=BASE_DECIMATE, threads=1)
+    detector = TagDetector("apriltag", decimate=DEFAULT_DECIMATE, threads=1)
     return lambda jpeg: detector.detect(decode_gray(jpeg))
 
 
 def pipeline_estimator() -> Callable[[bytes], object]:
     """What the pose worker's estimator process does with one robot's frames: decode, detect with the
     robot's adaptive decimation, poses."""
-    estimator = FramePoseEstimator(CAMERA, WALL_TAG_SIZE_M, decimate=BASE_DECIMATE)
-    decimation = AdaptiveDecimation(BASE_DECIMATE, full_every=Settings().pose_full_detect_every)
+    estimator = FramePoseEstimator(CAMERA, WALL_TAG_SIZE_M, decimate=DEFAULT_DECIMATE)
+    decimation = AdaptiveDecimation(DEFAULT_DECIMATE, full_every=Settings().pose_full_detect_every)
     return lambda jpeg: estimator.process(jpeg, decimation)
 
 

@@ -5,9 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from app.detection.dataset import VAL_FRACTION
-
-DEFAULT_DATASET = Path("../shared/data/ppe-hardhat-workwear")
+from app.detection.dataset import SHARED_DATASET, VAL_FRACTION
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -41,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     train = detect_sub.add_parser(
         "train", help=f"train from scratch on a seeded split ({VAL_FRACTION:.0%} val), resumable; long: use nohup"
     )
-    train.add_argument("--data", default=str(DEFAULT_DATASET), help="YOLO dataset folder (data.yaml, images, labels)")
+    train.add_argument("--data", default=str(SHARED_DATASET), help="YOLO dataset folder (data.yaml, images, labels)")
     train.add_argument("--out", default="var/train-ppe", help="output folder; a stopped run here resumes")
     train.add_argument("--hours", type=float, default=0.9, help="training time budget")
     train.set_defaults(handler=_train)

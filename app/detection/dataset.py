@@ -16,6 +16,7 @@ import yaml
 from app.core.problems import InputError
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
+SHARED_DATASET = Path(__file__).resolve().parents[3] / "shared" / "data" / "ppe-hardhat-workwear"
 VAL_FRACTION = 0.15
 SEED = 0
 

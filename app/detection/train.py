@@ -12,9 +12,9 @@ import os
 from pathlib import Path
 
 from app.detection.dataset import split, write_split
+from app.detection.detector import IMAGE_SIZE_PX
 
 ARCHITECTURE = "yolov8n.yaml"
-IMAGE_SIZE_PX = 320
 
 
 def train(dataset_dir: Path, out_dir: Path, hours: float, epochs: int = 300, batch: int = 32) -> Path:

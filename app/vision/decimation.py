@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from app.vision.tags import TagDetection
+from app.vision.tags import DEFAULT_DECIMATE, TagDetection
 
 MIN_SIDE_PX = 20.0  # a tag's shortest side in the decimated image: 2.5 pixels per cell of tag36h11's 8 x 8
 MAX_DECIMATE = 6
@@ -38,7 +38,7 @@ def shortest_side_px(detection: TagDetection) -> float:
 class AdaptiveDecimation:
     """The decimation choice for one stream of frames (one robot's camera); not thread-safe."""
 
-    base: float = 2.0
+    base: float = DEFAULT_DECIMATE
     min_side_px: float = MIN_SIDE_PX
     max_decimate: int = MAX_DECIMATE
     full_every: int = FULL_EVERY

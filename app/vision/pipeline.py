@@ -19,7 +19,7 @@ from app.vision.bundles import TagBundle
 from app.vision.camera import Camera
 from app.vision.decimation import AdaptiveDecimation
 from app.vision.poses import BundlePose, TagPose, estimate_bundle_pose, estimate_tag_poses, ideal_corners
-from app.vision.tags import Backend, TagDetection, TagDetector
+from app.vision.tags import DEFAULT_DECIMATE, Backend, TagDetection, TagDetector
 
 
 @dataclass(frozen=True)
@@ -93,7 +93,7 @@ class FramePoseEstimator:
         tag_size_m: float,
         bundles: Sequence[TagBundle] = (),
         backend: Backend = "apriltag",
-        decimate: float = 2.0,
+        decimate: float = DEFAULT_DECIMATE,
         threads: int = 1,
         tag_sizes_m: Mapping[int, float] | None = None,
         undistort_image: bool = False,

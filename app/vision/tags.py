@@ -25,6 +25,7 @@ from app.vision.tag_images import FAMILY
 Backend = Literal["apriltag", "aruco"]
 BACKENDS: tuple[Backend, ...] = ("apriltag", "aruco")
 BORDER_MARGIN_PX = 3.0
+DEFAULT_DECIMATE = 2.0  # quad decimation: every tag of the paper's set-ups is found at 2
 
 # Corner order of every detection, in units of half the tag size, in the tag frame (z = 0).
 TAG_CORNERS_UNIT = np.array([[-1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [1.0, -1.0, 0.0], [-1.0, -1.0, 0.0]])
@@ -94,7 +95,7 @@ class TagDetector:
     """
 
     def __init__(
-        self, backend: Backend = "apriltag", family: str = FAMILY, decimate: float = 2.0, threads: int = 1
+        self, backend: Backend = "apriltag", family: str = FAMILY, decimate: float = DEFAULT_DECIMATE, threads: int = 1
     ) -> None:
         if backend not in BACKENDS:
             raise InputError.at("Invalid tag detector", f"backend must be one of {list(BACKENDS)}", "backend")

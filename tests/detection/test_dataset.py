@@ -8,9 +8,9 @@ import pytest
 import yaml
 
 from app.core.problems import InputError
+from app.detection.dataset import SHARED_DATASET as DATASET
 from app.detection.dataset import split, write_split
 
-DATASET = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "ppe-hardhat-workwear"
 needs_dataset = pytest.mark.skipif(not (DATASET / "data.yaml").is_file(), reason="shared PPE dataset absent")
 
 

@@ -11,11 +11,12 @@ import pytest
 from PIL import Image
 
 from app.core.settings import Settings
+from app.detection.dataset import SHARED_DATASET
 from app.detection.detector import SHIPPED_WEIGHTS, Detector
 from app.inspection.models import InspectionMission
 from tests.streaming.stack import Seeded, seed, service_context
 
-PPE_IMAGES = Path(__file__).resolve().parents[3] / "shared" / "data" / "ppe-hardhat-workwear" / "images"
+PPE_IMAGES = SHARED_DATASET / "images"
 WIDTH, HEIGHT = 640, 480
 PPE_CAMERA = {"K": [[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]], "dist": [0.0] * 5}
 PPE_CAMERA |= {"width": WIDTH, "height": HEIGHT}
