@@ -17,10 +17,12 @@ from app.assembly.runs import after_action, change_of_action, current_step
 from app.assembly.views import plan_step_count
 from app.core.auth import READ, WRITE
 from app.core.database import SessionDep, get_or_404
+from app.core.errors import invalid_field
 from app.core.schemas import RowId
 from app.robots.models import Robot
 
 router = APIRouter(prefix="/api/v1/runs", tags=["assembly"])
+ARM_KIND = "kuka"  # the robot kind that builds: a run drives an arm
 
 
 async def _run_out(session: SessionDep, run: AssemblyRun) -> RunOut:
@@ -44,7 +46,9 @@ async def create_run(body: RunCreate, session: SessionDep) -> RunOut:
     """A new run of a stored plan, ``pending`` until the achiever worker starts it."""
     await get_or_404(session, Plan, body.plan_id, "plan")
     if body.robot_id is not None:
-        await get_or_404(session, Robot, body.robot_id, "robot")
+        robot = await get_or_404(session, Robot, body.robot_id, "robot")
+        if robot.kind != ARM_KIND:
+            raise invalid_field(f"robot {robot.id} is a {robot.kind}, not an arm ({ARM_KIND})", "body", "robot_id")
     run = AssemblyRun(plan_id=body.plan_id, robot_id=body.robot_id, status="pending")
     session.add(run)
     await session.commit()

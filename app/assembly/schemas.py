@@ -13,7 +13,7 @@ from app.core.schemas import ROW_ID_MAX, ApiModel, FiniteFloat, OrmModel
 MAX_PLAN_CHARS = 1_000_000
 
 
-class BlockOut(ApiModel):
+class BlockOut(OrmModel):
     name: str = Field(description="c<course>b<index>, e.g. c1b4")
     course: int
     position_m: list[float] = Field(description="Block centre in the design's building frame, metres")
@@ -21,7 +21,7 @@ class BlockOut(ApiModel):
     support_fraction: float = Field(description="Share of the bottom face resting on the course below")
 
 
-class CollisionOut(ApiModel):
+class CollisionOut(OrmModel):
     a: str
     b: str
     depth_m: float = Field(description="Interpenetration along the least-overlap axis, metres")
@@ -77,7 +77,7 @@ class PlanCheckRequest(ApiModel):
     )
 
 
-class StepFailureOut(ApiModel):
+class StepFailureOut(OrmModel):
     index: int
     line: int
     instruction: str
@@ -85,7 +85,7 @@ class StepFailureOut(ApiModel):
     detail: str
 
 
-class PlanCheckOut(ApiModel):
+class PlanCheckOut(OrmModel):
     ok: bool
     steps_checked: int
     placed: int

@@ -11,7 +11,7 @@ from app.core.schemas import ROW_ID_MAX, ApiModel, OrmModel
 
 
 class TokenCreate(ApiModel):
-    role: Role
+    role: Role = Field(strict=False)
     robot_id: int | None = Field(None, ge=1, le=ROW_ID_MAX, description="Required for, and only for, role robot")
     name: str = Field("", max_length=200)
 

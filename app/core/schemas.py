@@ -34,13 +34,16 @@ Pose4x4 = Annotated[
 
 
 class ApiModel(BaseModel):
-    """Base of request bodies: unknown fields are an error, not silently dropped."""
+    """Base of request bodies: unknown fields are an error, not silently dropped, and a value of the wrong JSON
+    type is an error at its field, not coerced (strict: ``false`` is no number, ``0`` no boolean, ``"1"`` no
+    integer). A JSON integer is still a valid float. An enum field says ``Field(strict=False)``: JSON carries its
+    values, never its instances."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 class OrmModel(BaseModel):
-    """Base of responses read from table rows."""
+    """Base of responses, read from table rows or built by the views."""
 
     model_config = ConfigDict(from_attributes=True)
 

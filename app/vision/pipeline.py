@@ -59,25 +59,33 @@ class FramePoses:
         }
 
 
-def decode_image(image: bytes | np.ndarray, gray: bool = True) -> np.ndarray:
-    """An 8-bit grayscale (``gray``) or BGR array from JPEG/PNG bytes, a gray array or a BGR array."""
+def decode_image(image: bytes | np.ndarray, gray: bool = True, loc: tuple[str | int, ...] = ("image",)) -> np.ndarray:
+    """An 8-bit grayscale (``gray``) or BGR array from JPEG/PNG bytes, a gray array or a BGR array.
+
+    Empty or undecodable bytes are an :class:`InputError` at ``loc`` (the upload's field), never OpenCV's error.
+    """
     if isinstance(image, bytes | bytearray | memoryview):
         flags = cv2.IMREAD_GRAYSCALE if gray else cv2.IMREAD_COLOR
-        decoded = cv2.imdecode(np.frombuffer(image, np.uint8), flags)
+        if len(image) == 0:
+            raise InputError.at("Invalid image", "empty: no image bytes", *loc)
+        try:
+            decoded = cv2.imdecode(np.frombuffer(image, np.uint8), flags)
+        except cv2.error:
+            decoded = None
         if decoded is None:
-            raise InputError.at("Invalid image", "not a JPEG or PNG image", "image")
+            raise InputError.at("Invalid image", "not a JPEG or PNG image", *loc)
         return decoded
     image = np.asarray(image)
     if image.dtype != np.uint8 or image.ndim not in (2, 3):
-        raise InputError.at("Invalid image", "expected an 8-bit gray or BGR image", "image")
+        raise InputError.at("Invalid image", "expected an 8-bit gray or BGR image", *loc)
     if (image.ndim == 2) == gray:
         return image
     return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY if gray else cv2.COLOR_GRAY2BGR)
 
 
-def decode_gray(image: bytes | np.ndarray) -> np.ndarray:
+def decode_gray(image: bytes | np.ndarray, loc: tuple[str | int, ...] = ("image",)) -> np.ndarray:
     """The grayscale the tags are found in (:func:`decode_image`)."""
-    return decode_image(image, gray=True)
+    return decode_image(image, gray=True, loc=loc)
 
 
 class FramePoseEstimator:

@@ -85,8 +85,8 @@ async def start_intrinsic_calibration(
     if len(images) < MIN_IMAGES:
         raise InputError.at("Cannot calibrate", f"at least {MIN_IMAGES} images are needed", "images")
     uploaded = [{"name": f.filename or f"image{i}", "data": await f.read()} for i, f in enumerate(images)]
-    for image in uploaded:
-        decode_gray(image["data"])  # a bad upload fails here, not in the job
+    for index, image in enumerate(uploaded):
+        decode_gray(image["data"], loc=("images", index))  # a bad upload fails here, not in the job
     params = {
         "camera_id": camera_id,
         "method": method,
