@@ -17,6 +17,7 @@ COMMAND_MODULES = [
     "app.assembly.cli",
     "app.vision.cli",
     "app.detection.cli",
+    "app.bim.cli",
     "sim.cli",
     "bench.cli",
 ]

@@ -210,3 +210,22 @@ def measure_components(
             )
         )
     return components, warnings
+
+
+def component_json(component: Component) -> dict[str, Any]:
+    """A component as the CLI and the API print it (metres, building frame; rounded to micrometres)."""
+
+    def rounded(values: np.ndarray) -> list[float]:
+        return [round(float(v), 6) + 0.0 for v in values]  # + 0.0 turns -0.0 into 0.0
+
+    return {
+        "guid": component.guid,
+        "ifc_class": component.ifc_class,
+        "name": component.name,
+        "storey": component.storey,
+        "position": rounded(component.position),
+        "width": round(component.width_m, 6),
+        "height": round(component.height_m, 6),
+        "depth": round(component.depth_m, 6),
+        "normal": rounded(component.normal),
+    }

@@ -209,8 +209,8 @@ def read_ifc(
         candidates = [p for p in candidates if _wanted(p, classes)]
     components, component_warnings = measure_components(model, candidates, meshes, lambda p: _storey_of(p, memo))
     elements = [e for key, e in meshes.items() if classes is None or _wanted(model.by_id(key), classes)]
-    if progress is not None:
-        progress(total, total)
+    if progress is not None and len(meshes) != total:
+        progress(total, total)  # elements that failed count as done
     return Building(
         schema=model.schema,
         unit_scale_m=unit_scale_m,
