@@ -1,0 +1,155 @@
+"""Occupancy maps against analytic footprints, and the ROS map_server files they are written to."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+import shapely
+import yaml
+from scipy.ndimage import binary_dilation
+from shapely.geometry import Polygon
+from shapely.geometry import box as rectangle
+
+from app.bim.building import Building, Element, Storey
+from app.bim.maps import ROBOT_HEIGHT_M, map_png, occupancy_grid, read_ros_map, write_ros_map
+from app.core.problems import InputError
+from app.navigation.grid import OccupancyGrid
+from tests.bim.synthetic import box, wall_with_door
+
+
+def expected_cells(grid: OccupancyGrid, footprint: Polygon) -> tuple[np.ndarray, np.ndarray]:
+    """Cells whose centre lies in the footprint, and cells whose square overlaps it at all."""
+    rows, cols = grid.shape
+    i, j = np.mgrid[0:rows, 0:cols]
+    ox, oy = grid.origin_xy
+    r = grid.resolution_m
+    cells = shapely.box(ox + j * r, oy + i * r, ox + (j + 1) * r, oy + (i + 1) * r)
+    centres = shapely.points(ox + (j + 0.5) * r, oy + (i + 0.5) * r)
+    return shapely.contains(footprint, centres), shapely.area(shapely.intersection(cells, footprint)) > 0
+
+
+def assert_within_one_cell(grid: OccupancyGrid, expected: tuple[np.ndarray, np.ndarray]) -> None:
+    """Every cell whose centre is in the footprint is occupied, and every occupied cell is at most one cell
+    from one that the footprint overlaps."""
+    inside, touched = expected
+    missing = inside & ~grid.occupied
+    assert not missing.any(), f"{missing.sum()} cells of the footprint are free"
+    stray = grid.occupied & ~binary_dilation(touched, np.ones((3, 3), bool))
+    assert not stray.any(), f"{stray.sum()} occupied cells lie beyond one cell of the footprint"
+
+
+def one_storey(*elements: Element) -> Building:
+    return Building("IFC4", 1.0, [Storey("g", "Ground", 0.0), Storey("u", "Upper", 3.0)], list(elements), [])
+
+
+def test_a_box_wall_gives_its_footprint_cells() -> None:
+    grid = occupancy_grid(one_storey(box("w", (1.0, 0.0, 0.0), (1.2, 3.0, 2.7))), "Ground", resolution_m=0.05)
+    assert grid.origin_xy == pytest.approx((0.5, -0.5))  # extent - 0.5 m margin, on multiples of 5 cm
+    assert_within_one_cell(grid, expected_cells(grid, rectangle(1.0, 0.0, 1.2, 3.0)))
+    # Across the wall: 4 cells of 5 cm (the face at 1.2 m lies on a cell edge and may mark one more).
+    assert 4 <= grid.occupied[30].sum() <= 5
+
+
+def test_a_rotated_wall_and_a_round_column_give_their_footprints() -> None:
+    angle = np.radians(30.0)
+    R = np.array([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]])
+    wall = box("w", (0.0, -0.1, 0.0), (4.0, 0.1, 2.7))
+    wall.vertices = wall.vertices @ R.T + [1.0, 2.0, 0.0]
+    # A 16-sided column, fan-triangulated top and bottom: a closed mesh that is not a box.
+    n = 16
+    ring = np.c_[0.3 * np.cos(np.arange(n) * 2 * np.pi / n) + 5.0, 0.3 * np.sin(np.arange(n) * 2 * np.pi / n) + 1.0]
+    vertices = np.r_[np.c_[ring, np.zeros(n)], np.c_[ring, np.full(n, 2.7)]]
+    k = np.arange(n)
+    sides = np.r_[np.c_[k, (k + 1) % n, n + k], np.c_[(k + 1) % n, n + (k + 1) % n, n + k]]
+    caps = np.r_[np.c_[np.zeros(n - 2), k[2:], k[1:-1]], np.c_[np.full(n - 2, n), n + k[1:-1], n + k[2:]]]
+    column = Element("c", "IfcColumn", "c", None, "Ground", vertices, np.r_[sides, caps].astype(np.int32))
+    grid = occupancy_grid(one_storey(wall, column), "Ground", resolution_m=0.05)
+    wall_footprint = Polygon(wall.vertices[[0, 1, 3, 2], :2])
+    assert_within_one_cell(grid, expected_cells(grid, wall_footprint.union(Polygon(ring))))
+
+
+def test_the_band_keeps_low_obstacles_and_drops_what_the_robot_passes_under() -> None:
+    building = one_storey(
+        box("kerb", (1.0, 1.0, 0.0), (2.0, 1.5, 0.1)),  # 10 cm high: in the map
+        box("beam", (0.0, 3.0, ROBOT_HEIGHT_M + 0.2), (4.0, 3.3, 2.7), "IfcBeam"),  # above the robot
+        box("table", (3.0, 0.5, 0.7), (3.6, 1.1, 0.75), "IfcFurnishingElement"),  # a top in the band
+        box("finish", (0.0, 0.0, 0.0), (4.0, 4.0, 0.03), "IfcCovering"),  # below the band
+        box("upstairs", (0.0, 2.0, 3.0), (4.0, 2.2, 5.7), storey="Upper"),
+        box("unplaced", (0.5, 2.5, 0.0), (0.8, 2.8, 1.0), storey=None),  # no storey, reaches the band
+        box("roof-thing", (2.5, 2.5, 4.0), (2.8, 2.8, 5.0), storey=None),  # no storey, above it
+        box("space", (0.0, 0.0, 0.0), (4.0, 4.0, 2.7), "IfcSpace"),
+        box("hole", (0.0, 0.0, 0.0), (4.0, 4.0, 2.7), "IfcOpeningElement"),
+    )
+    grid = occupancy_grid(building, "Ground", resolution_m=0.05)
+    footprint = shapely.union_all(
+        [rectangle(1.0, 1.0, 2.0, 1.5), rectangle(3.0, 0.5, 3.6, 1.1), rectangle(0.5, 2.5, 0.8, 2.8)]
+    )
+    assert_within_one_cell(grid, expected_cells(grid, footprint))
+    upper = occupancy_grid(building, "Upper", resolution_m=0.05)
+    upstairs = shapely.union_all([rectangle(0.0, 2.0, 4.0, 2.2), rectangle(2.5, 2.5, 2.8, 2.8)])
+    assert_within_one_cell(upper, expected_cells(upper, upstairs))
+
+
+def test_open_doors_leave_the_opening_free_and_closed_ones_fill_it() -> None:
+    building = wall_with_door(y0=3.0, door_x=(2.0, 2.9))
+    opened = occupancy_grid(building, "Ground", resolution_m=0.05)
+    closed = occupancy_grid(building, "Ground", resolution_m=0.05, doors="closed")
+    (row, c0), (_, c1) = opened.cell_of(np.array([[1.5, 3.1], [3.5, 3.1]]))  # across the wall, around the door
+    assert (~opened.occupied[row, c0:c1]).sum() * 0.05 == pytest.approx(0.9, abs=0.051)  # the door's width
+    assert closed.occupied[row, c0:c1].all()
+    walls_and_leaf = [rectangle(0.0, 3.0, 2.0, 3.2), rectangle(2.9, 3.0, 6.0, 3.2), rectangle(2.0, 3.07, 2.9, 3.13)]
+    assert_within_one_cell(closed, expected_cells(closed, shapely.union_all(walls_and_leaf)))
+    assert_within_one_cell(opened, expected_cells(opened, shapely.union_all(walls_and_leaf[:2])))
+
+
+def test_an_unknown_storey_is_named_with_the_known_ones() -> None:
+    with pytest.raises(InputError) as caught:
+        occupancy_grid(wall_with_door(), "Roof")
+    assert "'Roof'" in str(caught.value) and "'Ground'" in str(caught.value) and "'Upper'" in str(caught.value)
+    assert caught.value.problems[0].loc == ("storey",)
+    with pytest.raises(InputError):
+        occupancy_grid(wall_with_door(), "Ground", resolution_m=0.0)
+
+
+def test_a_written_map_reads_back_identical_and_loads_as_ros_does(tmp_path) -> None:
+    grid = occupancy_grid(wall_with_door(), "Ground", resolution_m=0.05)
+    pgm, yml = write_ros_map(grid, tmp_path / "maps", "ground")
+    spec = yaml.safe_load(yml.read_text())
+    assert spec == {
+        "image": "ground.pgm",
+        "resolution": 0.05,
+        "origin": [grid.origin_xy[0], grid.origin_xy[1], 0.0],
+        "negate": 0,
+        "occupied_thresh": 0.65,
+        "free_thresh": 0.196,
+        "mode": "trinary",
+    }
+    assert pgm.read_bytes().startswith(b"P5\n")
+    image = cv2.imread(str(pgm), cv2.IMREAD_UNCHANGED)
+    assert image.shape == grid.shape and set(np.unique(image)) == {0, 254}
+    # map_server's first image row is the highest y: the wall (y 3.0-3.2) is near the top, the slab's edge
+    # at y = -0.5 is the bottom, so the wall's row counted from the top is (top - 3.1) / resolution.
+    top_y = grid.origin_xy[1] + grid.shape[0] * 0.05
+    assert image[int((top_y - 3.1) / 0.05), int((1.0 - grid.origin_xy[0]) / 0.05)] == 0
+    back = read_ros_map(yml)
+    assert back.origin_xy == grid.origin_xy and back.resolution_m == grid.resolution_m
+    assert np.array_equal(back.occupied, grid.occupied)
+    assert np.array_equal(cv2.imdecode(np.frombuffer(map_png(grid), np.uint8), cv2.IMREAD_UNCHANGED), image)
+
+
+def test_any_map_server_map_reads_by_its_thresholds(tmp_path) -> None:
+    # A negated map with unknown cells, as a SLAM tool might save it: p = v / 255 with negate 1.
+    image = np.array([[255, 0, 128], [200, 10, 166]], np.uint8)
+    cv2.imwrite(str(tmp_path / "slam.png"), image)
+    (tmp_path / "slam.yaml").write_text(
+        "image: slam.png\nresolution: 0.1\norigin: [-1.0, 2.0, 0.0]\nnegate: 1\noccupied_thresh: 0.65\n"
+        "free_thresh: 0.196\n"
+    )
+    grid = read_ros_map(tmp_path / "slam.yaml")
+    # Row 0 of the grid is the image's last row; occupied where v / 255 > 0.65 (v >= 166).
+    assert grid.occupied.tolist() == [[True, False, True], [True, False, False]]
+    assert grid.origin_xy == (-1.0, 2.0) and grid.resolution_m == 0.1
+    (tmp_path / "turned.yaml").write_text("image: slam.png\nresolution: 0.1\norigin: [0.0, 0.0, 0.5]\n")
+    with pytest.raises(InputError):
+        read_ros_map(tmp_path / "turned.yaml")
