@@ -140,3 +140,31 @@ async def test_ids_beyond_the_id_columns_are_invalid_input_not_a_driver_error(cl
     body = {"site_id": 10**30, "name": "r", "kind": "scout"}
     response = await client.post("/api/v1/robots", json=body, headers=tokens.header("supervisor"))
     assert response.status_code == 422 and response.json()["errors"][0]["loc"] == ["body", "site_id"]
+
+
+async def test_only_database_and_broker_failures_are_503_anything_else_a_500_without_internals(app, client) -> None:
+    import redis.exceptions
+
+    failures = {
+        "/probe/missing-file": FileNotFoundError(2, "No such file", "/srv/insitu/secret/weights.pt"),
+        "/probe/permission": PermissionError(13, "Permission denied", "/srv/insitu/var"),
+        "/probe/broker": redis.exceptions.ConnectionError("Error 111 connecting to 127.0.0.1:6379"),
+    }
+
+    def failing(failure: Exception):
+        async def probe() -> None:
+            raise failure
+
+        return probe
+
+    for path, failure in failures.items():
+        app.add_api_route(path, failing(failure))
+    for path in ("/probe/missing-file", "/probe/permission"):
+        response = await client.get(path)
+        assert response.status_code == 500 and response.headers["content-type"] == PROBLEM
+        assert "retry-after" not in response.headers and "/srv" not in response.text
+        assert response.json()["detail"] == "unexpected error"
+    response = await client.get("/probe/broker")
+    assert response.status_code == 503 and response.headers["content-type"] == PROBLEM
+    assert response.json()["type"].endswith("broker-unavailable") and "6379" not in response.text
+    assert response.headers["retry-after"] == str(app.state.settings.db_retry_after_s)

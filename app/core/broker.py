@@ -17,6 +17,9 @@ from typing import Any, Protocol
 
 import redis.asyncio as aioredis
 
+# What the Redis client raises when the broker cannot be reached (refused, timed out, connection lost).
+BROKER_UNREACHABLE: tuple[type[Exception], ...] = (aioredis.ConnectionError, aioredis.TimeoutError)
+
 
 class Broker(Protocol):
     url: str
@@ -94,7 +97,7 @@ class RedisBroker:
     async def ping(self) -> bool:
         try:
             return bool(await self.redis.ping())
-        except (aioredis.ConnectionError, aioredis.TimeoutError, OSError):
+        except (*BROKER_UNREACHABLE, OSError):
             return False
 
     async def close(self) -> None:

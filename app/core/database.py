@@ -20,7 +20,7 @@ from sqlalchemy.engine import Connection
 from sqlalchemy.exc import DBAPIError
 from sqlalchemy.ext.asyncio import AsyncEngine, AsyncSession, async_sessionmaker, create_async_engine
 
-from app.core.errors import Problem
+from app.core.errors import DatabaseUnreachableError, Problem
 from app.core.settings import Settings
 
 MIGRATIONS_DIR = Path(__file__).resolve().parents[2] / "migrations"
@@ -48,7 +48,17 @@ def create_engine(settings: Settings) -> AsyncEngine:
             cursor.close()
 
         return engine
-    return create_async_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=10, pool_timeout=5)
+    engine = create_async_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=10, pool_timeout=5)
+
+    @event.listens_for(engine.sync_engine, "do_connect")
+    def _unreachable_on_connect(dialect, _record, cargs, cparams):  # type: ignore[no-untyped-def]
+        # The driver raises a bare OSError for a refused or unresolvable server; name it for what it is.
+        try:
+            return dialect.loaded_dbapi.connect(*cargs, **cparams)
+        except OSError as exc:
+            raise DatabaseUnreachableError(f"{engine.url.render_as_string(hide_password=True)}: {exc}") from exc
+
+    return engine
 
 
 def alembic_config(database_url: str) -> Config:

@@ -2,7 +2,8 @@
 
 Every 4xx/5xx is ``application/problem+json`` with ``type``, ``title``, ``status``, ``detail`` and, for invalid
 input, ``errors``: a list of ``{"loc": [field path...], "msg", "line"?, "column"?}``. Bad input is a 4xx, never
-a 500; an unreachable database is a 503 with ``Retry-After``.
+a 500; an unreachable database or broker (and nothing else) is a 503 with ``Retry-After``; any other failure is a
+500 that tells nothing of the program's internals.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from sqlalchemy.exc import DBAPIError, IntegrityError, OperationalError
 from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from app.core.broker import BROKER_UNREACHABLE
 from app.core.problems import ConflictError, InputError, NotFoundError
 
 log = logging.getLogger(__name__)
@@ -96,10 +98,21 @@ def _loc(loc: tuple[Any, ...] | list[Any]) -> list[str | int]:
     return [x if isinstance(x, int) else str(x) for x in loc]
 
 
-def _is_db_unavailable(exc: Exception) -> bool:
-    if isinstance(exc, OperationalError | PoolTimeoutError):
-        return True
-    return isinstance(exc, DBAPIError) and exc.connection_invalidated
+class DatabaseUnreachableError(ConnectionError):
+    """The database server cannot be reached (refused, unknown host, timed out): what the engine raises for
+    the driver's ``OSError`` on connect (``app.core.database``), so no other ``OSError`` passes for it."""
+
+
+def unavailable_service(exc: BaseException) -> str | None:
+    """``"database"`` or ``"broker"`` when ``exc`` is a failure to reach that service (then 503 and a retry,
+    or one line from the CLI), else None: every other error is the program's own."""
+    if isinstance(exc, DatabaseUnreachableError | OperationalError | PoolTimeoutError):
+        return "database"
+    if isinstance(exc, DBAPIError) and exc.connection_invalidated:
+        return "database"
+    if isinstance(exc, BROKER_UNREACHABLE):
+        return "broker"
+    return None
 
 
 def install_error_handlers(app: FastAPI, retry_after_s: int) -> None:
@@ -156,21 +169,24 @@ def install_error_handlers(app: FastAPI, retry_after_s: int) -> None:
             instance=request.url.path,
         )
 
-    # The database's failures get their own handlers besides the catch-all: Starlette answers a handler of
+    # The services' failures get their own handlers besides the catch-all: Starlette answers a handler of
     # ``Exception`` and then re-raises, which drops the client's keep-alive connection mid-outage.
+    @app.exception_handler(DatabaseUnreachableError)
     @app.exception_handler(OperationalError)
     @app.exception_handler(DBAPIError)
     @app.exception_handler(PoolTimeoutError)
-    @app.exception_handler(OSError)
+    @app.exception_handler(BROKER_UNREACHABLE[0])
+    @app.exception_handler(BROKER_UNREACHABLE[1])
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
-        if _is_db_unavailable(exc) or isinstance(exc, ConnectionError | OSError):
-            log.warning("database unavailable: %s", exc)
+        service = unavailable_service(exc)
+        if service is not None:
+            log.warning("%s unavailable: %s", service, exc)
             return problem_response(
                 503,
                 "Service Unavailable",
-                "the database is unreachable; retry later",
-                kind="database-unavailable",
+                f"the {service} is unreachable; retry later",
+                kind=f"{service}-unavailable",
                 instance=request.url.path,
                 headers={"Retry-After": str(retry_after_s)},
             )
