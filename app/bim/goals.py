@@ -1,0 +1,514 @@
+"""Goal points: where a mobile robot stands to inspect each checklist item (second paper, section III-C-2).
+
+The paper's goal (eqs. 1-5, Algorithm 1) stands on the item's normal at the viewing distance that fits the
+item in the camera's fields of view, enlarged by the scaling factor `s`, facing it (heading `alpha - 180`);
+two consecutive coplanar items closer than `Tr` share one goal. `paper_goal_points` computes exactly that.
+
+`goal_points` does what the paper leaves to chance. It starts every item (and every group of coplanar items
+within `Tr`) as close as its face fits the image, and keeps a pose only if the robot can stand there (free on
+the map inflated by its footprint), can get there (reachable from the start) and sees the face (every corner
+in the image, nearly every face point unoccluded: `app.bim.visibility`). A pose that fails moves back along the
+normal, then around the item on arcs, to the nearest that passes; an item without one is `unreachable` with
+the reason. A greedy set cover then picks the fewest goals that see every reachable item (eq. 5 generalised:
+any goal may serve any items it sees), and the visit order minimises travel (nearest neighbour, then 2-opt).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from app.bim.building import Building, Component
+from app.bim.visibility import Occluders, T_building_camera, face_of, views_of
+from app.core.problems import InputError, InputProblem
+from app.navigation.costmap import inflate, reachable_from
+from app.navigation.grid import OccupancyGrid
+from app.vision.camera import Camera, json_object
+
+# The Scout's camera as the paper mounts it; the paper gives no number for its height, this is the project's.
+SCOUT_CAMERA_HEIGHT_M = 0.8  # the PTZ camera on the Scout 2.0's mast, above the floor
+SCOUT_FOOTPRINT_RADIUS_M = 0.35  # half the Scout 2.0's width (0.699 m): the map is inflated by it
+PAPER_SCALING_FACTOR = 0.1  # s in eq. 3: a tenth of the item's size as margin in the image
+PAPER_SHARING_RADIUS_M = 1.5  # Tr in Algorithm 1
+COPLANAR_ANGLE_RAD = math.radians(5.0)  # normals this close count as equal (alpha_i = alpha_i+1)
+COPLANAR_OFFSET_M = 0.1  # faces this close along their normal lie in one plane
+STEP_M = 0.1  # spacing of the candidate poses along the normal and on the arcs
+ARC_STEP_RAD = math.radians(10.0)
+ARC_MAX_RAD = math.radians(70.0)  # beyond this the face is seen too obliquely to inspect
+MAX_VIEWING_DISTANCE_M = 8.0
+_CHUNK = 96  # candidate poses whose views are computed at once, nearest first
+
+
+def wrap_rad(angle: float) -> float:
+    """An angle in [-pi, pi)."""
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+def _positive(source: dict[str, Any], name: str, default: float, problems: list[InputProblem]) -> float:
+    value = source.get(name, default)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
+        problems.append(InputProblem("must be a non-negative number", (name,)))
+        return default
+    return float(value)
+
+
+@dataclass(frozen=True)
+class ViewingCamera:
+    """The robot's camera as goal points need it: intrinsics, mounting height and the paper's parameters.
+
+    `height_m` is d0 (camera above the floor, looking level), `scaling_factor` is s, `sharing_radius_m` is Tr;
+    `footprint_radius_m` inflates the map; an item must appear at least `min_height_px` tall (this bounds how
+    far a goal may move away) and `min_coverage` of its face must be seen.
+    """
+
+    camera: Camera
+    height_m: float = SCOUT_CAMERA_HEIGHT_M
+    scaling_factor: float = PAPER_SCALING_FACTOR
+    sharing_radius_m: float = PAPER_SHARING_RADIUS_M
+    footprint_radius_m: float = SCOUT_FOOTPRINT_RADIUS_M
+    min_height_px: float = 24.0
+    min_coverage: float = 0.95
+
+    @classmethod
+    def from_json(cls, source: str | bytes | dict[str, Any]) -> ViewingCamera:
+        """The camera JSON (`K`, `dist`, `width`, `height`), optionally with the fields above; Scout defaults."""
+        source = json_object(source, "Invalid camera", "K, dist, width, height")
+        camera = Camera.from_json(source)
+        problems: list[InputProblem] = []
+        defaults = cls(camera)
+        values = {
+            name: _positive(source, name, getattr(defaults, name), problems)
+            for name in (
+                "height_m",
+                "scaling_factor",
+                "sharing_radius_m",
+                "footprint_radius_m",
+                "min_height_px",
+                "min_coverage",
+            )
+        }
+        if values["min_coverage"] > 1:
+            problems.append(InputProblem("must be at most 1", ("min_coverage",)))
+        if problems:
+            raise InputError("Invalid camera", problems)
+        return replace(defaults, **values)
+
+    @property
+    def half_fov_h_rad(self) -> float:
+        """phi_h = FoV_h / 2, on the image's narrower side of the principal point (the image spans -0.5..W-0.5)."""
+        c = self.camera
+        return math.atan(min(c.cx + 0.5, c.width - 0.5 - c.cx) / c.fx)
+
+    @property
+    def half_fov_v_rad(self) -> float:
+        """phi_v = FoV_v / 2, on the image's narrower side of the principal point."""
+        c = self.camera
+        return math.atan(min(c.cy + 0.5, c.height - 0.5 - c.cy) / c.fy)
+
+
+# --- the paper -----------------------------------------------------------------------------------------------
+
+
+def alpha_rad(normal: np.ndarray) -> float:
+    """Eq. 1: the angle of the item's surface normal from the building's x axis (atan2 for the quadrant)."""
+    return math.atan2(float(normal[1]), float(normal[0]))
+
+
+def paper_viewing_distance_m(top_m: float, width_m: float, camera: ViewingCamera) -> float:
+    """Eq. 3 with Algorithm 1's rule `H <= 2 d0 -> H = 2 d0`: d = max(d_v, d_h).
+
+    `top_m` is H = z + h, the item's top above the floor; `width_m` is W. Raising H to 2 d0 makes d_v the
+    distance at which the floor below the item enters the level camera's view (the paper's d_min).
+    """
+    s, d0 = camera.scaling_factor, camera.height_m
+    top_m = max(top_m, 2 * d0)
+    d_v = (1 + s) * (top_m - d0) / math.tan(camera.half_fov_v_rad)
+    d_h = (1 + s) * (width_m / 2) / math.tan(camera.half_fov_h_rad)
+    return max(d_v, d_h)
+
+
+@dataclass(frozen=True)
+class PaperGoal:
+    """A goal of Algorithm 1: (x_g, y_g, psi) in the building frame (yaw in radians), and the items it covers."""
+
+    pose: tuple[float, float, float]
+    items: tuple[str, ...]
+    viewing_distance_m: float
+
+    def to_json(self) -> dict[str, Any]:
+        return {"pose": list(self.pose), "items": list(self.items), "viewing_distance_m": self.viewing_distance_m}
+
+
+def _paper_goal(xy: np.ndarray, alpha: float, distance_m: float, items: tuple[str, ...]) -> PaperGoal:
+    """Eqs. 2 and 4: the goal `distance_m` out along the normal, heading alpha - 180 degrees."""
+    x, y = xy + distance_m * np.array([math.cos(alpha), math.sin(alpha)])
+    return PaperGoal((float(x), float(y), wrap_rad(alpha - math.pi)), items, distance_m)
+
+
+def _same_angle(a: float, b: float) -> bool:
+    return abs(wrap_rad(a - b)) <= COPLANAR_ANGLE_RAD
+
+
+def paper_goal_points(components: Sequence[Component], camera: ViewingCamera, floor_z_m: float) -> list[PaperGoal]:
+    """Algorithm 1 over the checklist in its order: items i and i+1 share a goal (eq. 5) when they face the
+    same way and their positions are closer than Tr; otherwise item i gets its own (eqs. 2-4)."""
+    goals = []
+    i = 0
+    while i < len(components):
+        a = components[i]
+        alpha = alpha_rad(a.normal)
+        top_a = float(a.position[2]) - floor_z_m + a.height_m
+        if i + 1 < len(components):
+            b = components[i + 1]
+            gap_m = float(np.linalg.norm(np.asarray(b.position[:2]) - np.asarray(a.position[:2])))
+            if gap_m < camera.sharing_radius_m and _same_angle(alpha, alpha_rad(b.normal)):
+                top = max(top_a, float(b.position[2]) - floor_z_m + b.height_m)  # H_o = max(H_i, H_i+1)
+                width = a.width_m / 2 + gap_m + b.width_m / 2  # W_o = W_i / 2 + B_i + W_i+1 / 2
+                middle = (np.asarray(a.position[:2]) + np.asarray(b.position[:2])) / 2
+                d = paper_viewing_distance_m(top, width, camera)
+                goals.append(_paper_goal(middle, alpha, d, (a.guid, b.guid)))
+                i += 2
+                continue
+        d = paper_viewing_distance_m(top_a, a.width_m, camera)
+        goals.append(_paper_goal(np.asarray(a.position[:2], dtype=float), alpha, d, (a.guid,)))
+        i += 1
+    return goals
+
+
+# --- better than the paper -----------------------------------------------------------------------------------
+
+
+@dataclass
+class Goal:
+    """One stop of the robot: its pose (x, y, yaw) and, for each item it serves, the share of the face it sees
+    and the face's height in pixels."""
+
+    pose: tuple[float, float, float]
+    items: list[str]
+    coverage: dict[str, float]
+    height_px: dict[str, float]
+
+    def T_building_camera(self, camera: ViewingCamera, floor_z_m: float) -> np.ndarray:
+        """The camera's optical frame at this goal (level, `camera.height_m` above the floor)."""
+        x, y, yaw = self.pose
+        return T_building_camera(x, y, yaw, floor_z_m + camera.height_m)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "pose": [round(v, 4) for v in self.pose],
+            "items": list(self.items),
+            "coverage": {g: round(v, 3) for g, v in self.coverage.items()},
+            "height_px": {g: round(v, 1) for g, v in self.height_px.items()},
+        }
+
+
+@dataclass
+class GoalPlan:
+    """Goals in visit order, the items no pose can serve (with the reason), and the paper's goals beside them."""
+
+    goals: list[Goal]
+    unreachable: list[dict[str, str]]  # {"guid", "reason"}
+    travel_m: float  # from the start through every goal, by the path lengths the order was chosen with
+    paper_goals: list[PaperGoal] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "goals": [g.to_json() for g in self.goals],
+            "unreachable": list(self.unreachable),
+            "travel_m": round(self.travel_m, 3),
+            "paper_goals": [g.to_json() for g in self.paper_goals],
+        }
+
+
+NO_FREE_POSE = "no free pose in front"
+NOT_REACHABLE = "not reachable from start"
+OCCLUDED = "occluded"
+
+
+@dataclass
+class _Site:
+    """What every candidate pose is checked against."""
+
+    grid: OccupancyGrid  # inflated by the robot's footprint
+    reachable: np.ndarray  # (rows, cols) bool
+    occluders: Occluders
+    camera: ViewingCamera
+    camera_z_m: float
+
+    def standable(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(free, reachable) for poses (P, 2)."""
+        ij = self.grid.cell_of(xy)
+        inside = self.grid.inside(ij)
+        i, j = np.where(inside, ij[:, 0], 0), np.where(inside, ij[:, 1], 0)
+        free = inside & ~self.grid.occupied[i, j]
+        return free, free & self.reachable[i, j]
+
+    def cameras(self, poses: np.ndarray) -> np.ndarray:
+        return np.stack([T_building_camera(x, y, yaw, self.camera_z_m) for x, y, yaw in poses])
+
+    def sees(self, items: Sequence[Component], poses: np.ndarray) -> np.ndarray:
+        """(P,) whether each pose frames every item and sees at least `min_coverage` of each face."""
+        T = self.cameras(poses)
+        ok = np.ones(len(poses), dtype=bool)
+        for item in items:
+            views = views_of(item, T[ok], self.camera.camera, self.occluders, self.camera.scaling_factor)
+            ok[ok] = views.framed & (views.coverage >= self.camera.min_coverage)
+            if not ok.any():
+                break
+        return ok
+
+
+def _candidates(items: Sequence[Component], site: _Site) -> np.ndarray:
+    """Poses (P, 3) to try for a group of coplanar items, nearest first: on the normal, then on arcs.
+
+    The first is the closest pose whose level camera fits the group's face with the paper's margin s (eq. 3
+    from the actual top and bottom of the face instead of H >= 2 d0); the farthest still shows the smallest
+    item `min_height_px` tall.
+    """
+    camera = site.camera
+    faces = [face_of(c) for c in items]
+    normal = np.mean([f.normal for f in faces], axis=0)
+    normal /= np.linalg.norm(normal)
+    right = np.array([normal[1], -normal[0], 0.0])
+    corners = np.concatenate([f.corners for f in faces])
+    along = corners @ right
+    plane_m = max(float(f.centre @ normal) for f in faces)
+    centre_xy = (normal * plane_m + right * (along.min() + along.max()) / 2)[:2]
+    half_width = (along.max() - along.min()) / 2
+    above = corners[:, 2].max() - site.camera_z_m
+    below = site.camera_z_m - corners[:, 2].min()
+    s = camera.scaling_factor
+    near = (1 + s) * max(
+        above / math.tan(camera.half_fov_v_rad),
+        below / math.tan(camera.half_fov_v_rad),
+        half_width / math.tan(camera.half_fov_h_rad),
+    )
+    smallest_m = min(c.height_m for c in items)
+    far = min(MAX_VIEWING_DISTANCE_M, camera.camera.fy * smallest_m / camera.min_height_px)
+    distances = np.arange(near, max(near, far) + 1e-9, STEP_M)
+    alpha = math.atan2(normal[1], normal[0])
+    on_normal = np.column_stack(
+        [centre_xy + np.outer(distances, normal[:2]), np.full(len(distances), wrap_rad(alpha - math.pi))]
+    )
+    turns = np.arange(ARC_STEP_RAD, ARC_MAX_RAD + 1e-9, ARC_STEP_RAD)
+    angles = alpha + np.concatenate([turns, -turns])
+    a, r = np.meshgrid(angles, distances)
+    a, r = a.ravel(), r.ravel()
+    arc_xy = centre_xy + np.column_stack([np.cos(a), np.sin(a)]) * r[:, None]
+    on_arcs = np.column_stack([arc_xy, np.mod(a, 2 * math.pi) - math.pi])  # facing the centre: wrap(a - pi)
+    first = on_normal[0, :2]
+    on_arcs = on_arcs[np.argsort(np.linalg.norm(on_arcs[:, :2] - first, axis=1), kind="stable")]
+    return np.concatenate([on_normal, on_arcs])
+
+
+def _first_seeing(items: Sequence[Component], poses: np.ndarray, site: _Site) -> int | None:
+    """Index of the first of `poses` that sees all `items`, checked a chunk at a time."""
+    for start in range(0, len(poses), _CHUNK):
+        ok = site.sees(items, poses[start : start + _CHUNK])
+        if ok.any():
+            return start + int(np.argmax(ok))
+    return None
+
+
+def _place(items: Sequence[Component], site: _Site) -> tuple[np.ndarray | None, str]:
+    """The nearest passing pose for `items`, or None and why there is none: the poses that would see them
+    are unreachable, or none of them is free, or there are none."""
+    poses = _candidates(items, site)
+    free, reachable = site.standable(poses[:, :2])
+    found = _first_seeing(items, poses[reachable], site)
+    if found is not None:
+        return poses[reachable][found], ""
+    if _first_seeing(items, poses[free & ~reachable], site) is not None:
+        return None, NOT_REACHABLE
+    if _first_seeing(items, poses[~free], site) is not None:
+        return None, NO_FREE_POSE
+    return None, OCCLUDED
+
+
+def coplanar_groups(components: Sequence[Component], sharing_radius_m: float) -> list[list[int]]:
+    """Indices of items facing the same way in one plane, linked by gaps under `sharing_radius_m` (eq. 5's
+    "coplanar and close", for any number of items); only groups of two or more."""
+    n = len(components)
+    parent = list(range(n))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    faces = [face_of(c, samples_per_side=1) for c in components]
+    for i in range(n):
+        for j in range(i + 1, n):
+            a, b = components[i], components[j]
+            same_way = _same_angle(alpha_rad(a.normal), alpha_rad(b.normal))
+            in_plane = abs(float((faces[j].centre - faces[i].centre) @ faces[i].normal)) <= COPLANAR_OFFSET_M
+            gap_m = float(np.linalg.norm(np.asarray(a.position[:2]) - np.asarray(b.position[:2])))
+            if same_way and in_plane and gap_m < sharing_radius_m:
+                parent[root(i)] = root(j)
+    groups: dict[int, list[int]] = {}
+    for i in range(n):
+        groups.setdefault(root(i), []).append(i)
+    return [g for g in groups.values() if len(g) > 1]
+
+
+def _targets(components: Sequence[Component], sharing_radius_m: float) -> list[list[int]]:
+    """Item sets to place a goal for: each item, each coplanar group, and neighbouring pairs along it."""
+    targets = [[i] for i in range(len(components))]
+    for group in coplanar_groups(components, sharing_radius_m):
+        face = face_of(components[group[0]], samples_per_side=1)
+        along = sorted(group, key=lambda i: float(np.asarray(components[i].position) @ face.right))
+        targets.append(along)
+        if len(along) > 2:
+            targets.extend([a, b] for a, b in itertools.pairwise(along))
+    return targets
+
+
+def _set_cover(sees: np.ndarray, height_px: np.ndarray) -> list[tuple[int, list[int]]]:
+    """Greedy set cover: repeatedly the pose that sees most items not yet served (ties: larger images).
+
+    `sees` and `height_px` are (poses, items); returns (pose index, items it serves) in the order picked.
+    """
+    left = sees.any(axis=0)
+    picked = []
+    while left.any():
+        gain = (sees & left).sum(axis=1)
+        size = np.where(sees & left, height_px, 0.0).sum(axis=1)
+        best = int(np.lexsort((-size, -gain))[0])
+        served = np.flatnonzero(sees[best] & left)
+        picked.append((best, served.tolist()))
+        left[served] = False
+    return picked
+
+
+def _route_length(route: Sequence[int], lengths: np.ndarray) -> float:
+    return float(sum(lengths[a, b] for a, b in itertools.pairwise(route)))
+
+
+def _two_opt(route: list[int], lengths: np.ndarray) -> list[int]:
+    """2-opt on an open route whose first stop (the start) stays first.
+
+    An extra stop at distance 0 from every other closes the route, so reversing a stretch that reaches the
+    end is one more 2-opt move.
+    """
+    n = len(lengths)
+    closed = np.zeros((n + 1, n + 1))
+    closed[:n, :n] = lengths
+    route = [*route, n]
+    improved = True
+    while improved:
+        improved = False
+        for i in range(1, len(route) - 2):
+            for k in range(i + 1, len(route) - 1):
+                a, b, c, d = route[i - 1], route[i], route[k], route[k + 1]
+                if closed[a, c] + closed[b, d] < closed[a, b] + closed[c, d] - 1e-9:
+                    route[i : k + 1] = route[i : k + 1][::-1]
+                    improved = True
+    return route[:-1]
+
+
+def visit_order(lengths: np.ndarray) -> list[int]:
+    """The order of stops 1..n from stop 0 that travels least: nearest neighbour then 2-opt, and the given
+    order then 2-opt, whichever is shorter (so never longer than the given order)."""
+    n = len(lengths)
+    route = [0]
+    left = set(range(1, n))
+    while left:
+        nearest = min(left, key=lambda j: (lengths[route[-1], j], j))
+        route.append(nearest)
+        left.remove(nearest)
+    routes = [_two_opt(route, lengths), _two_opt(list(range(n)), lengths)]
+    return min(routes, key=lambda r: _route_length(r, lengths))[1:]
+
+
+def straight_lengths(points_xy: np.ndarray) -> np.ndarray:
+    """Straight-line distances (n, n) between points (n, 2)."""
+    points_xy = np.asarray(points_xy, dtype=float)
+    return np.linalg.norm(points_xy[:, None] - points_xy[None], axis=-1)
+
+
+def _floor_z_m(building: Building, storey: str) -> float:
+    for s in building.storeys:
+        if s.name == storey:
+            return s.elevation_m
+    names = ", ".join(s.name for s in building.storeys)
+    raise InputError.at("Unknown storey", f"no storey {storey!r} in the model (storeys: {names})", "storey")
+
+
+def goal_points(
+    building: Building,
+    components: Sequence[Component],
+    grid: OccupancyGrid,
+    camera: ViewingCamera,
+    *,
+    start_xy: Sequence[float],
+    storey: str,
+    path_lengths: Callable[[OccupancyGrid, np.ndarray], np.ndarray] | None = None,
+) -> GoalPlan:
+    """Goals that see every item of `components` (all on `storey`, whose map is `grid`) from poses the robot,
+    starting at `start_xy`, can reach; in the order that travels least.
+
+    `path_lengths(inflated_grid, points_xy)` gives the travel lengths (n, n) between points; straight lines by
+    default (an A* length on the inflated map is the better measure where a planner is at hand).
+    """
+    floor_z_m = _floor_z_m(building, storey)
+    problems = [
+        InputProblem(f"{c.guid} is on storey {c.storey!r}, not {storey!r}", ("items", i))
+        for i, c in enumerate(components)
+        if c.storey != storey
+    ]
+    if problems:
+        raise InputError("Items not on the storey", problems)
+    inflated = inflate(grid, camera.footprint_radius_m)
+    start = np.asarray(start_xy, dtype=float).reshape(2)
+    reachable = reachable_from(inflated, start)  # InputError when the start is not free
+    site = _Site(inflated, reachable, Occluders(building.elements), camera, floor_z_m + camera.height_m)
+    paper = paper_goal_points(components, camera, floor_z_m)
+
+    poses, reasons = [], {}
+    for target in _targets(components, camera.sharing_radius_m):
+        pose, reason = _place([components[i] for i in target], site)
+        if pose is not None:
+            poses.append(pose)
+        elif len(target) == 1:
+            reasons[target[0]] = reason
+    paper_poses = np.array([g.pose for g in paper], dtype=float).reshape(-1, 3)
+    poses.extend(paper_poses[site.standable(paper_poses[:, :2])[1]])  # the paper's own goals compete too
+    poses_arr = np.array(poses, dtype=float).reshape(-1, 3)
+
+    sees = np.zeros((len(poses_arr), len(components)), dtype=bool)
+    coverage = np.zeros(sees.shape)
+    height_px = np.zeros(sees.shape)
+    if len(poses_arr):
+        T = site.cameras(poses_arr)
+        for j, item in enumerate(components):
+            views = views_of(item, T, camera.camera, site.occluders, camera.scaling_factor)
+            sees[:, j] = views.framed & (views.coverage >= camera.min_coverage)
+            coverage[:, j], height_px[:, j] = views.coverage, views.height_px
+
+    goals = [
+        Goal(
+            tuple(float(v) for v in poses_arr[p]),  # type: ignore[arg-type]
+            [components[j].guid for j in served],
+            {components[j].guid: float(coverage[p, j]) for j in served},
+            {components[j].guid: float(height_px[p, j]) for j in served},
+        )
+        for p, served in _set_cover(sees, height_px)
+    ]
+    # The given order: goals by their first item's place in the checklist.
+    place = {c.guid: i for i, c in enumerate(components)}
+    goals.sort(key=lambda g: min(place[guid] for guid in g.items))
+    stops = np.vstack([start, np.array([g.pose[:2] for g in goals]).reshape(-1, 2)])
+    lengths = (path_lengths or (lambda _grid, xy: straight_lengths(xy)))(inflated, stops)
+    order = visit_order(lengths)
+    unreachable = [
+        {"guid": components[j].guid, "reason": reasons.get(j, OCCLUDED)}
+        for j in range(len(components))
+        if not sees[:, j].any()
+    ]
+    return GoalPlan([goals[k - 1] for k in order], unreachable, _route_length([0, *order], lengths), paper)

@@ -1,0 +1,185 @@
+"""What a robot's camera sees of a component from a pose on the floor: framing, occlusion, size in pixels.
+
+A component's *face* is the rectangle a robot looks at: `width_m` by `height_m`, half its depth out of its
+position along its normal. The camera stands `height_m` above the storey's floor and looks level along the
+robot's heading (the second paper's fixed camera): its optical frame (x right, y down, z forward) is
+`T_building_camera`. A face point counts as seen when it projects inside the image and the segment from the
+camera to it meets no element of the building other than the item itself; hits inside the item's own box
+(its host wall when the wall was not cut by an opening, its frame) do not count either.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from app.bim.building import Component, Element
+from app.vision.camera import Camera
+
+FACE_SAMPLES_PER_SIDE = 5  # 25 face points, at the centres of a 5 x 5 grid (inset by a tenth of each side)
+# Elements that are no obstacle to sight: spaces, openings and other virtual or annotation geometry.
+NOT_OCCLUDING = frozenset(
+    {"IfcSpace", "IfcOpeningElement", "IfcOpeningStandardCase", "IfcVirtualElement", "IfcAnnotation", "IfcGrid"}
+)
+_BOX_MARGIN_M = 0.02  # hits this close to the item's own box belong to it (its frame, the wall around it)
+_SKIP_M = 1e-4  # how far past an ignored hit a ray goes on
+_MAX_SKIPS = 8  # ignored hits followed along one ray before it counts as blocked
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+@dataclass(frozen=True)
+class Face:
+    """The rectangle of a component a robot looks at, in the building frame."""
+
+    centre: np.ndarray  # (3,)
+    normal: np.ndarray  # (3,) horizontal, out of the face
+    right: np.ndarray  # (3,) horizontal, along the face, to the right as seen from the front
+    corners: np.ndarray  # (4, 3): bottom-left, bottom-right, top-right, top-left as seen from the front
+    points: np.ndarray  # (FACE_SAMPLES_PER_SIDE**2, 3) sample points on it
+
+
+def face_of(component: Component, samples_per_side: int = FACE_SAMPLES_PER_SIDE) -> Face:
+    """The front face of `component`, from its position, size and normal."""
+    normal = _unit(np.array([component.normal[0], component.normal[1], 0.0], dtype=float))
+    right = np.array([normal[1], -normal[0], 0.0])  # seen from the front, looking along -normal
+    up = np.array([0.0, 0.0, 1.0])
+    centre = np.asarray(component.position, dtype=float) + normal * component.depth_m / 2 + up * component.height_m / 2
+    half_w, half_h = component.width_m / 2, component.height_m / 2
+    signs = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=float)
+    corners = centre + signs[:, :1] * half_w * right + signs[:, 1:] * half_h * up
+    steps = (np.arange(samples_per_side) + 0.5) / samples_per_side * 2 - 1  # cell centres in [-1, 1]
+    su, sv = np.meshgrid(steps, steps)
+    points = centre + su.reshape(-1, 1) * half_w * right + sv.reshape(-1, 1) * half_h * up
+    return Face(centre, normal, right, corners, points)
+
+
+def T_building_camera(x_m: float, y_m: float, yaw_rad: float, camera_z_m: float) -> np.ndarray:
+    """The level camera's optical frame at (x, y, camera_z) looking along `yaw_rad` (0: building +x)."""
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    T = np.eye(4)
+    T[:3, 0] = (s, -c, 0.0)  # x: right of the heading
+    T[:3, 1] = (0.0, 0.0, -1.0)  # y: down
+    T[:3, 2] = (c, s, 0.0)  # z: forward
+    T[:3, 3] = (x_m, y_m, camera_z_m)
+    return T
+
+
+def pixels_of(points_building: np.ndarray, T_building_camera: np.ndarray, camera: Camera) -> np.ndarray:
+    """Pixels (P, N, 2) of building-frame points (N, 3) from camera poses (P, 4, 4); NaN behind the camera."""
+    T = np.asarray(T_building_camera, dtype=float).reshape(-1, 4, 4)
+    R, t = T[:, :3, :3], T[:, :3, 3]
+    points = np.asarray(points_building, dtype=float).reshape(-1, 3)
+    p_camera = np.einsum("pji,pnj->pni", R, points[None] - t[:, None])  # R^T (X - t) per pose
+    return camera.project(p_camera.reshape(-1, 3)).reshape(len(T), len(points), 2)
+
+
+def inside_image(uv: np.ndarray, camera: Camera) -> np.ndarray:
+    """Whether pixels (..., 2) lie in the image (its edges are half a pixel beyond the outer pixel centres)."""
+    u, v = uv[..., 0], uv[..., 1]
+    with np.errstate(invalid="ignore"):
+        return (u >= -0.5) & (u <= camera.width - 0.5) & (v >= -0.5) & (v <= camera.height - 0.5)
+
+
+class Occluders:
+    """The building's elements as one ray-casting scene (Embree through trimesh when installed)."""
+
+    def __init__(self, elements: list[Element]):
+        solid = [e for e in elements if e.ifc_class not in NOT_OCCLUDING and len(e.faces)]
+        self.guids = np.array([e.guid for e in solid], dtype=object)
+        if not solid:
+            self._rays = None
+            return
+        vertices = [np.asarray(e.vertices, dtype=float) for e in solid]
+        # Shift to the model's middle: Embree casts in float32, and georeferenced models sit far from 0.
+        self._offset = np.concatenate(vertices).mean(axis=0)
+        starts = np.cumsum([0] + [len(v) for v in vertices[:-1]])
+        faces = np.concatenate([np.asarray(e.faces, dtype=np.int64) + s for e, s in zip(solid, starts, strict=True)])
+        self._face_element = np.repeat(np.arange(len(solid)), [len(e.faces) for e in solid])
+        mesh = trimesh.Trimesh(np.concatenate(vertices) - self._offset, faces, process=False)
+        self._rays = mesh.ray
+
+    def blocked(self, origins: np.ndarray, targets: np.ndarray, item: Component) -> np.ndarray:
+        """Whether each segment origin -> target (N, 3) meets an element other than `item` before its end."""
+        origins = np.asarray(origins, dtype=float).reshape(-1, 3)
+        targets = np.asarray(targets, dtype=float).reshape(-1, 3)
+        blocked = np.zeros(len(origins), dtype=bool)
+        if self._rays is None or not len(origins):
+            return blocked
+        directions = targets - origins
+        lengths = np.linalg.norm(directions, axis=1)
+        directions = directions / np.maximum(lengths, 1e-12)[:, None]
+        box = _ItemBox(item)
+        travelled = np.zeros(len(origins))
+        live = np.arange(len(origins))
+        for _ in range(_MAX_SKIPS):
+            starts = origins[live] + directions[live] * travelled[live, None] - self._offset
+            locations, hit_rays, hit_faces = self._rays.intersects_location(
+                starts, directions[live], multiple_hits=False
+            )
+            rays = live[hit_rays]
+            points = locations + self._offset
+            t = np.einsum("ij,ij->i", points - origins[rays], directions[rays])
+            before_end = t < lengths[rays] - _SKIP_M
+            own = (self.guids[self._face_element[hit_faces]] == item.guid) | box.contains(points)
+            blocked[rays[before_end & ~own]] = True
+            live = rays[before_end & own]  # rays that went through the item's own geometry go on
+            if not len(live):
+                return blocked
+            travelled[live] = t[before_end & own] + _SKIP_M
+        blocked[live] = True
+        return blocked
+
+
+class _ItemBox:
+    """The component's own volume (width x height x depth about its position), a little enlarged."""
+
+    def __init__(self, item: Component):
+        face = face_of(item, samples_per_side=1)
+        self.centre = np.asarray(item.position, dtype=float) + np.array([0.0, 0.0, item.height_m / 2])
+        self.axes = np.stack([face.normal, face.right, np.array([0.0, 0.0, 1.0])])
+        self.half = np.array([item.depth_m, item.width_m, item.height_m]) / 2 + _BOX_MARGIN_M
+
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        local = (np.asarray(points, dtype=float) - self.centre) @ self.axes.T
+        return np.all(np.abs(local) <= self.half, axis=-1)
+
+
+@dataclass(frozen=True)
+class Views:
+    """What each of P camera poses sees of one component."""
+
+    framed: np.ndarray  # (P,) bool: the face is before the camera, faces it, and its four corners are in the image
+    coverage: np.ndarray  # (P,) share of its face points inside the image and unoccluded
+    height_px: np.ndarray  # (P,) the face's height in the image (vertical extent of its corners; 0 when not framed)
+
+
+def views_of(
+    item: Component,
+    T_building_camera: np.ndarray,
+    camera: Camera,
+    occluders: Occluders | None,
+    margin: float = 0.0,
+) -> Views:
+    """What cameras at `T_building_camera` (P, 4, 4) see of `item` (no occlusion when `occluders` is None).
+
+    The face counts as framed when it fits the image enlarged by `margin` about its centre (the paper's
+    scaling factor s: 0.1 keeps a tenth of the item's size around it inside the image).
+    """
+    face = face_of(item)
+    T = np.asarray(T_building_camera, dtype=float).reshape(-1, 4, 4)
+    origins = T[:, :3, 3]
+    facing = (origins - face.centre) @ face.normal > 0
+    corners_uv = pixels_of(face.corners, T, camera)
+    enlarged = face.centre + (face.corners - face.centre) * (1 + margin)
+    framed = facing & inside_image(pixels_of(enlarged, T, camera), camera).all(axis=1)
+    seen = inside_image(pixels_of(face.points, T, camera), camera) & facing[:, None]
+    if occluders is not None and seen.any():
+        pose, point = np.nonzero(seen)
+        seen[pose, point] = ~occluders.blocked(origins[pose], face.points[point], item)
+    v = np.where(framed[:, None], corners_uv[..., 1], 0.0)
+    return Views(framed, seen.mean(axis=1), v.max(axis=1) - v.min(axis=1))

@@ -1,0 +1,310 @@
+"""Goal points: the paper's equations on hand-computed cases, then the checked, moved, shared and ordered goals."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from app.bim.building import Building, Component, Storey
+from app.bim.goals import (
+    NO_FREE_POSE,
+    NOT_REACHABLE,
+    OCCLUDED,
+    GoalPlan,
+    ViewingCamera,
+    alpha_rad,
+    goal_points,
+    paper_goal_points,
+    paper_viewing_distance_m,
+    straight_lengths,
+    visit_order,
+)
+from app.bim.maps import occupancy_grid
+from app.core.problems import InputError
+from app.navigation.costmap import inflate
+from app.vision.camera import Camera
+from tests.bim.synthetic import box, wall_with_door
+
+# fx = fy = 500 px and the principal point in the middle: phi_h = atan(500 / 500) = 45 deg, phi_v = atan(0.8).
+CAMERA = ViewingCamera(Camera.from_intrinsics(500, 500, 499.5, 399.5, 1000, 800), height_m=1.0)
+TAN_V, TAN_H = 0.8, 1.0
+
+
+def switch(guid: str, x: float, y: float, normal=(1.0, 0.0), z: float = 1.1) -> Component:
+    return Component(guid, "IfcSwitchingDevice", guid, "Ground", np.array([x, y, z]), 0.08, 0.08, 0.02,
+                     np.array([*normal, 0.0]))  # fmt: skip
+
+
+def angle_error(a: float, b: float) -> float:
+    return abs((a - b + math.pi) % (2 * math.pi) - math.pi)
+
+
+# --- the paper ------------------------------------------------------------------------------------------------
+
+
+def test_a_door_facing_plus_x_gets_its_goal_on_the_normal_at_eq_3s_distance_heading_alpha_minus_180() -> None:
+    door = Component("door", "IfcDoor", "door", "Ground", np.array([2.0, 3.0, 0.0]), 0.9, 2.1, 0.1,
+                     np.array([1.0, 0.0, 0.0]))  # fmt: skip
+    assert alpha_rad(door.normal) == 0.0  # eq. 1
+    # eq. 3: H = 2.1 > 2 d0; d_v = 1.1 (2.1 - 1.0) / 0.8 = 1.5125; d_h = 1.1 * 0.45 / 1 = 0.495
+    (goal,) = paper_goal_points([door], CAMERA, floor_z_m=0.0)
+    assert goal.viewing_distance_m == pytest.approx(1.5125)
+    assert goal.pose[:2] == pytest.approx((2.0 + 1.5125, 3.0))  # eq. 2
+    assert angle_error(goal.pose[2], math.radians(0 - 180)) < 1e-12  # eq. 4
+    assert goal.items == ("door",)
+
+
+def test_a_wide_item_is_limited_by_the_horizontal_field_of_view() -> None:
+    # d_h = 1.1 * (3.0 / 2) / 1 = 1.65 > d_v = 1.1 (2.1 - 1.0) / 0.8 = 1.5125
+    assert paper_viewing_distance_m(2.1, 3.0, CAMERA) == pytest.approx(1.65)
+
+
+def test_an_item_below_twice_the_camera_height_is_viewed_from_the_minimum_distance() -> None:
+    # H = 1.2 <= 2 d0 = 2.0, so H = 2.0: d = 1.1 (2.0 - 1.0) / 0.8 = 1.375 (not 1.1 * 0.2 / 0.8 = 0.275)
+    assert paper_viewing_distance_m(1.2, 0.08, CAMERA) == pytest.approx(1.375)
+    assert paper_viewing_distance_m(0.3, 0.08, CAMERA) == pytest.approx(1.375)
+    assert paper_viewing_distance_m(2.0, 0.08, CAMERA) == pytest.approx(1.375)
+    assert paper_viewing_distance_m(2.4, 0.08, CAMERA) == pytest.approx(1.1 * 1.4 / TAN_V)
+
+
+def test_two_coplanar_switches_1_m_apart_share_one_goal_and_2_m_apart_do_not() -> None:
+    a, b = switch("a", 0.0, 0.0), switch("b", 0.0, 1.0)
+    (shared,) = paper_goal_points([a, b], CAMERA, 0.0)
+    # eq. 5: middle (0, 0.5), H_o = 1.18 -> 2 d0, W_o = 0.04 + 1 + 0.04 = 1.08: d = max(1.375, 1.1 * 0.54 / 1)
+    assert shared.items == ("a", "b")
+    assert shared.pose[:2] == pytest.approx((1.375, 0.5))
+    far = switch("c", 0.0, 2.0)
+    goals = paper_goal_points([a, far], CAMERA, 0.0)
+    assert [g.items for g in goals] == [("a",), ("c",)]
+    assert [g.pose[:2] for g in goals] == [pytest.approx((1.375, 0.0)), pytest.approx((1.375, 2.0))]
+
+
+def test_close_items_facing_different_ways_do_not_share_and_pairs_follow_the_checklist() -> None:
+    a, b = switch("a", 0.0, 0.0), switch("b", 0.5, 0.5, normal=(0.0, -1.0))
+    assert [g.items for g in paper_goal_points([a, b], CAMERA, 0.0)] == [("a",), ("b",)]
+    # Algorithm 1 looks at i and i + 1 only: a, c share, then b is alone, even though b and d could share.
+    c, d = switch("c", 0.0, 0.5), switch("d", 1.0, 0.5, normal=(0.0, -1.0))
+    assert [g.items for g in paper_goal_points([a, c, b, d], CAMERA, 0.0)] == [("a", "c"), ("b", "d")]
+
+
+def test_heights_count_from_the_storey_floor() -> None:
+    upper = switch("a", 0.0, 0.0, z=3.0 + 1.1)
+    assert paper_goal_points([upper], CAMERA, 3.0)[0].viewing_distance_m == pytest.approx(1.375)
+
+
+# --- the camera -----------------------------------------------------------------------------------------------
+
+
+def test_the_viewing_camera_reads_the_camera_json_with_scout_defaults_and_refuses_bad_fields() -> None:
+    source = Camera.from_intrinsics(500, 500, 499.5, 399.5, 1000, 800).to_json()
+    camera = ViewingCamera.from_json(source)
+    assert (camera.height_m, camera.scaling_factor, camera.sharing_radius_m) == (0.8, 0.1, 1.5)
+    assert math.degrees(camera.half_fov_h_rad) == pytest.approx(45.0)
+    assert math.tan(camera.half_fov_v_rad) == pytest.approx(0.8)
+    assert ViewingCamera.from_json({**source, "height_m": 1.2}).height_m == 1.2
+    with pytest.raises(InputError) as error:
+        ViewingCamera.from_json({**source, "height_m": -1, "min_coverage": 2})
+    assert {tuple(p.loc) for p in error.value.problems} == {("height_m",), ("min_coverage",)}
+
+
+# --- better than the paper: checked goals ---------------------------------------------------------------------
+
+
+def face_corners(c: Component) -> np.ndarray:
+    """The four corners of the item's front face, from the component's own numbers."""
+    n = np.array([c.normal[0], c.normal[1], 0.0])
+    along = np.array([-n[1], n[0], 0.0])
+    base = c.position + n * c.depth_m / 2
+    return np.array([base + s * c.width_m / 2 * along + np.array([0, 0, h]) for s in (-1, 1) for h in (0, c.height_m)])
+
+
+def pinhole_pixels(points: np.ndarray, pose, camera: ViewingCamera, floor_z_m: float) -> np.ndarray:
+    """Pixels of building points from a level camera at the goal (optical frame: x right, y down, z forward)."""
+    x, y, yaw = pose
+    forward = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    right = np.array([math.sin(yaw), -math.cos(yaw), 0.0])
+    down = np.array([0.0, 0.0, -1.0])
+    rel = points - np.array([x, y, floor_z_m + camera.height_m])
+    p = np.stack([rel @ right, rel @ down, rel @ forward], axis=1)
+    assert (p[:, 2] > 0).all()
+    return (p @ camera.camera.K.T)[:, :2] / p[:, 2:]
+
+
+def assert_goals_frame_their_items(plan: GoalPlan, building: Building, camera: ViewingCamera, storey: str) -> None:
+    floor = next(s.elevation_m for s in building.storeys if s.name == storey)
+    components = {c.guid: c for c in building.components}
+    w, h = camera.camera.width, camera.camera.height
+    for goal in plan.goals:
+        for guid in goal.items:
+            uv = pinhole_pixels(face_corners(components[guid]), goal.pose, camera, floor)
+            assert (uv >= -0.5).all() and (uv[:, 0] <= w - 0.5).all() and (uv[:, 1] <= h - 0.5).all(), (guid, uv)
+            assert goal.coverage[guid] >= camera.min_coverage
+            assert goal.height_px[guid] == pytest.approx(np.ptp(uv[:, 1]), abs=1.0)
+
+
+def assert_free_on_the_inflated_map(plan: GoalPlan, grid, camera: ViewingCamera) -> None:
+    inflated = inflate(grid, camera.footprint_radius_m)
+    for goal in plan.goals:
+        i, j = inflated.cell_of(np.array(goal.pose[:2]))
+        assert not inflated.occupied[i, j], goal.pose
+
+
+def plan_for(building: Building, guids: list[str], start=(3.0, 0.5), camera: ViewingCamera = CAMERA) -> GoalPlan:
+    grid = occupancy_grid(building, "Ground")
+    items = [c for c in building.components if c.guid in guids]
+    plan = goal_points(building, items, grid, camera, start_xy=start, storey="Ground")
+    assert_goals_frame_their_items(plan, building, camera, "Ground")
+    assert_free_on_the_inflated_map(plan, grid, camera)
+    return plan
+
+
+def test_a_door_and_a_switch_beside_it_share_one_goal_as_close_as_their_faces_fit() -> None:
+    plan = plan_for(wall_with_door(), ["door", "switch"])
+    (goal,) = plan.goals
+    assert sorted(goal.items) == ["door", "switch"] and plan.unreachable == []
+    # The door's own goal: on its normal (x = 2.45) as close as the level camera at 1 m fits its top with the
+    # margin s, (1 + s)(2.1 - 1.0) / 0.8 = 1.5125 m before its face (y = 3.0); it frames the switch beside the
+    # door too, with larger images than the pair's goal (aimed at x = 2.64 from 2 cm farther).
+    assert goal.pose[:2] == pytest.approx((2.45, 3.0 - 1.5125), abs=1e-9)
+    assert angle_error(goal.pose[2], math.pi / 2) < 1e-9  # facing +y, alpha - 180 with alpha = -90
+    # Nearer than the paper's goals, so the door is larger in the image.
+    assert len(plan.paper_goals) == 1 and plan.paper_goals[0].viewing_distance_m > 1.5125 - 0.1
+
+
+def test_a_goal_inside_an_obstacle_moves_back_along_the_normal() -> None:
+    building = wall_with_door()
+    building.elements.append(box("crate", (2.4, 1.2, 0.0), (2.9, 1.7, 0.4), "IfcFurnishingElement"))
+    (goal,) = plan_for(building, ["door"]).goals
+    assert goal.pose[0] == pytest.approx(2.45)  # still on the door's normal
+    # Just beyond the crate and the robot's radius (the nearest free pose, in 0.1 m steps).
+    assert 1.2 - CAMERA.footprint_radius_m - 0.15 < goal.pose[1] < 1.2 - CAMERA.footprint_radius_m
+    assert goal.coverage["door"] == 1.0  # the crate is low: the camera sees the whole door over it
+
+
+def segment_meets_box(a: np.ndarray, b: np.ndarray, lo, hi) -> bool:
+    """Slab test of the segment a -> b against an axis-aligned box."""
+    d = b - a
+    t0, t1 = 0.0, 1.0
+    for k in range(3):
+        if abs(d[k]) < 1e-12:
+            if not lo[k] <= a[k] <= hi[k]:
+                return False
+            continue
+        ta, tb = sorted(((lo[k] - a[k]) / d[k], (hi[k] - a[k]) / d[k]))
+        t0, t1 = max(t0, ta), min(t1, tb)
+    return t0 <= t1
+
+
+def test_a_goal_behind_a_pillar_moves_around_the_item_to_a_pose_that_sees_it() -> None:
+    building = wall_with_door()
+    pillar = ((3.09, 2.2, 0.0), (3.39, 2.5, 2.7))
+    building.elements.append(box("pillar", *pillar, "IfcColumn"))
+    (goal,) = plan_for(building, ["switch"]).goals
+    assert abs(goal.pose[0] - 3.24) > 0.3  # off the switch's normal, which the pillar blocks
+    camera_at = np.array([goal.pose[0], goal.pose[1], CAMERA.height_m])
+    corners = face_corners(building.components[1])
+    assert not any(segment_meets_box(camera_at, c, *pillar) for c in corners)
+    assert goal.coverage["switch"] == 1.0
+
+
+def closed_room(door: bool) -> Building:
+    """A 3 x 3 m room (walls 0.2 m thick, x 4..7, y 4..7) with a switch inside on its west wall, and a big
+    floor around it; with `door`, a 1 m opening in its south wall."""
+    south = [box("south", (4.0, 4.0, 0.0), (7.0, 4.2, 2.7))]
+    if door:
+        south = [box("south-a", (4.0, 4.0, 0.0), (5.0, 4.2, 2.7)), box("south-b", (6.0, 4.0, 0.0), (7.0, 4.2, 2.7))]
+    elements = [
+        *south,
+        box("north", (4.0, 6.8, 0.0), (7.0, 7.0, 2.7)),
+        box("west", (4.0, 4.0, 0.0), (4.2, 7.0, 2.7)),
+        box("east", (6.8, 4.0, 0.0), (7.0, 7.0, 2.7)),
+        box("slab", (0.0, 0.0, -0.2), (10.0, 10.0, 0.0), "IfcSlab"),
+        box("switch", (4.2, 5.46, 1.1), (4.22, 5.54, 1.18), "IfcSwitchingDevice"),
+    ]
+    item = switch("switch", 4.21, 5.5)
+    return Building("IFC4", 1.0, [Storey("g", "Ground", 0.0)], elements, [item])
+
+
+def test_an_item_in_a_closed_room_is_unreachable_from_outside_and_reachable_through_a_door() -> None:
+    plan = plan_for(closed_room(door=False), ["switch"], start=(1.0, 1.0))
+    assert plan.goals == [] and plan.unreachable == [{"guid": "switch", "reason": NOT_REACHABLE}]
+    (goal,) = plan_for(closed_room(door=True), ["switch"], start=(1.0, 1.0)).goals
+    assert 4.2 < goal.pose[0] < 6.8 and 4.2 < goal.pose[1] < 6.8
+
+
+def test_an_item_in_a_pocket_too_narrow_for_the_robot_has_no_free_pose_in_front() -> None:
+    building = wall_with_door()
+    building.elements.append(box("screen", (3.0, 2.5, 0.0), (3.6, 2.6, 2.7)))  # 0.4 m before the switch
+    building.elements.append(box("screen-left", (3.0, 2.6, 0.0), (3.05, 3.0, 2.7)))
+    building.elements.append(box("screen-right", (3.55, 2.6, 0.0), (3.6, 3.0, 2.7)))
+    plan = plan_for(building, ["switch"])
+    assert plan.goals == [] and plan.unreachable == [{"guid": "switch", "reason": NO_FREE_POSE}]
+
+
+def test_an_item_behind_a_counter_taller_than_the_camera_is_occluded() -> None:
+    building = wall_with_door()
+    building.elements.append(box("counter", (2.9, 2.45, 0.0), (3.6, 2.95, 1.3), "IfcFurnishingElement"))
+    plan = plan_for(building, ["switch"])
+    assert plan.goals == [] and plan.unreachable == [{"guid": "switch", "reason": OCCLUDED}]
+
+
+def test_three_switches_in_a_row_share_one_goal_where_the_paper_needs_two() -> None:
+    building = closed_room(door=False)
+    building.components = [switch(f"s{k}", 0.01, 2.0 + k, z=1.1) for k in range(3)]
+    building.elements += [box(f"s{k}", (0.0, 1.96 + k, 1.1), (0.02, 2.04 + k, 1.18), "IfcSwitchingDevice")
+                          for k in range(3)]  # fmt: skip
+    plan = plan_for(building, ["s0", "s1", "s2"], start=(2.0, 8.0))
+    assert [sorted(g.items) for g in plan.goals] == [["s0", "s1", "s2"]]
+    assert [g.items for g in plan.paper_goals] == [("s0", "s1"), ("s2",)]
+
+
+def test_the_visit_order_never_travels_more_than_the_checklist_order() -> None:
+    # Switches on the free sides of the closed room's walls, listed in a zig-zag order.
+    building = closed_room(door=False)
+    spots = [(4.0, 6.5, (-1.0, 0.0)), (7.0, 4.5, (1.0, 0.0)), (4.0, 4.5, (-1.0, 0.0)), (7.0, 6.5, (1.0, 0.0)),
+             (5.5, 7.0, (0.0, 1.0)), (5.5, 4.0, (0.0, -1.0))]  # fmt: skip
+    building.components = [switch(f"s{k}", x + 0.01 * n[0], y + 0.01 * n[1], n) for k, (x, y, n) in enumerate(spots)]
+    plan = plan_for(building, [c.guid for c in building.components], start=(1.0, 5.5))
+    assert sorted(g for goal in plan.goals for g in goal.items) == sorted(c.guid for c in building.components)
+    checklist = sorted(plan.goals, key=lambda g: min(int(guid[1:]) for guid in g.items))
+    stops = np.array([(1.0, 5.5)] + [g.pose[:2] for g in checklist])
+    as_listed = float(np.linalg.norm(np.diff(stops, axis=0), axis=1).sum())
+    assert plan.travel_m <= as_listed + 1e-9
+    visited = np.array([(1.0, 5.5)] + [g.pose[:2] for g in plan.goals])
+    assert plan.travel_m == pytest.approx(float(np.linalg.norm(np.diff(visited, axis=0), axis=1).sum()))
+
+
+def route_length(route: list[int], lengths: np.ndarray) -> float:
+    return float(sum(lengths[a, b] for a, b in itertools.pairwise(route)))
+
+
+def test_visit_order_walks_a_line_in_order_and_is_mostly_optimal_on_random_stops() -> None:
+    points = np.array([[0.0, 0.0], [3.0, 0.0], [1.0, 0.0], [4.0, 0.0], [2.0, 0.0]])
+    assert visit_order(straight_lengths(points)) == [2, 4, 1, 3]
+    rng = np.random.default_rng(7)
+    optimal = 0
+    for _ in range(200):
+        lengths = straight_lengths(rng.uniform(0, 10, (7, 2)))
+        ours = route_length([0, *visit_order(lengths)], lengths)
+        best = min(route_length([0, *r], lengths) for r in itertools.permutations(range(1, 7)))
+        optimal += ours <= best + 1e-9
+        assert ours <= route_length(list(range(7)), lengths) + 1e-9
+    assert optimal >= 170  # measured 177 of 200 (nearest neighbour alone: 73)
+
+
+def test_items_of_another_storey_and_a_start_in_a_wall_are_refused_at_their_field() -> None:
+    building = wall_with_door()
+    grid = occupancy_grid(building, "Ground")
+    other = switch("up", 1.0, 1.0)
+    other.storey = "Upper"
+    with pytest.raises(InputError) as error:
+        goal_points(building, [building.components[0], other], grid, CAMERA, start_xy=(3, 0.5), storey="Ground")
+    assert [tuple(p.loc) for p in error.value.problems] == [("items", 1)]
+    with pytest.raises(InputError) as error:
+        goal_points(building, building.components, grid, CAMERA, start_xy=(1.0, 3.1), storey="Ground")
+    with pytest.raises(InputError) as error:
+        goal_points(building, building.components, grid, CAMERA, start_xy=(3, 0.5), storey="Cellar")
+    assert "Ground" in str(error.value)
