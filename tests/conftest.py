@@ -1,7 +1,7 @@
 """Shared fixtures: a migrated SQLite per test, the app on httpx's ASGI transport, a token per role.
 
-``INSITU_REQUIRE_SERVICES=1`` (set by .ci/run) turns a missing PostgreSQL or Redis into a failure instead of a
-skip for tests marked ``services``.
+``INSITU_REQUIRE_SERVICES=1`` (set by .ci/run) turns a missing PostgreSQL or Redis, shared data set or browser
+into a failure instead of a skip (:func:`require_service`, :func:`shared_data`).
 """
 
 from __future__ import annotations
@@ -29,13 +29,21 @@ REDIS_URL = os.environ.get("INSITU_TEST_REDIS_URL", "redis://127.0.0.1:6379/15")
 
 
 def require_service(name: str, reachable: bool) -> None:
-    """Skip (or, under INSITU_REQUIRE_SERVICES=1, fail) a test whose service is absent."""
+    """Skip (or, under INSITU_REQUIRE_SERVICES=1, fail) a test whose service, shared data or tool is absent:
+    the one rule of every such test, so CI never passes on skips."""
     if reachable:
         return
     message = f"{name} is not reachable"
     if os.environ.get("INSITU_REQUIRE_SERVICES") == "1":
         pytest.fail(message + " and INSITU_REQUIRE_SERVICES=1")
     pytest.skip(message)
+
+
+def shared_data(path: Path, what: str) -> Path:
+    """``path`` in ``../shared`` (data read at test time, never copied into the repository), by
+    :func:`require_service`'s rule: a skip when it is absent, a failure under INSITU_REQUIRE_SERVICES=1."""
+    require_service(f"{what} ({path})", path.exists())
+    return path
 
 
 @pytest.fixture(scope="session")

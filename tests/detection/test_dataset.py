@@ -11,7 +11,7 @@ from app.core.problems import InputError
 from app.detection.dataset import SHARED_DATASET as DATASET
 from app.detection.dataset import split, write_split
 
-needs_dataset = pytest.mark.skipif(not (DATASET / "data.yaml").is_file(), reason="shared PPE dataset absent")
+needs_dataset = pytest.mark.usefixtures("ppe_dataset")  # tests/detection/conftest.py
 
 
 @needs_dataset

@@ -14,6 +14,7 @@ from app.core.settings import Settings
 from app.detection.dataset import SHARED_DATASET
 from app.detection.detector import SHIPPED_WEIGHTS, Detector
 from app.inspection.models import InspectionMission
+from tests.conftest import shared_data
 from tests.streaming.stack import Seeded, seed, service_context
 
 PPE_IMAGES = SHARED_DATASET / "images"
@@ -26,7 +27,7 @@ KEPT_BOXES = range(4, 30)  # where the threshold falls among the most confident 
 def ppe_frames(count: int) -> list[bytes]:
     """The first ``count`` JPEGs of the dataset (by name) that are WIDTH x HEIGHT, as the robot sends them."""
     frames = []
-    for path in sorted(PPE_IMAGES.glob("*.jpg")):
+    for path in sorted(shared_data(PPE_IMAGES, "the shared PPE dataset's images").glob("*.jpg")):
         with Image.open(path) as image:  # reads the header only
             size = image.size
         if size == (WIDTH, HEIGHT):
