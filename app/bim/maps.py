@@ -98,7 +98,7 @@ def occupancy_grid(
     if not extent:
         raise InputError.at("No map", f"storey {storey!r} has no physical element with geometry", "storey")
     xy = np.concatenate(extent)
-    lo = np.floor((xy.min(axis=0) - margin_m) / resolution_m) * resolution_m
+    lo = np.round(np.floor((xy.min(axis=0) - margin_m) / resolution_m) * resolution_m, 9)
     shape = np.ceil((xy.max(axis=0) + margin_m - lo) / resolution_m).astype(np.int64)[::-1]  # rows (y), cols (x)
     if int(shape[0]) * int(shape[1]) > _MAX_CELLS:
         raise InputError.at("Invalid map", f"{shape[0]} x {shape[1]} cells is too many", "resolution_m")

@@ -2,20 +2,26 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
 import shapely
+import trimesh
 import yaml
 from scipy.ndimage import binary_dilation
 from shapely.geometry import Polygon
 from shapely.geometry import box as rectangle
 
 from app.bim.building import Building, Element, Storey
-from app.bim.maps import ROBOT_HEIGHT_M, map_png, occupancy_grid, read_ros_map, write_ros_map
+from app.bim.maps import DOOR_CLASSES, ROBOT_HEIGHT_M, map_png, occupancy_grid, read_ros_map, write_ros_map
+from app.cli import main
 from app.core.problems import InputError
 from app.navigation.grid import OccupancyGrid
 from tests.bim.synthetic import box, wall_with_door
+from tests.conftest import require_service
 
 
 def expected_cells(grid: OccupancyGrid, footprint: Polygon) -> tuple[np.ndarray, np.ndarray]:
@@ -153,3 +159,82 @@ def test_any_map_server_map_reads_by_its_thresholds(tmp_path) -> None:
     (tmp_path / "turned.yaml").write_text("image: slam.png\nresolution: 0.1\norigin: [0.0, 0.0, 0.5]\n")
     with pytest.raises(InputError):
         read_ros_map(tmp_path / "turned.yaml")
+
+
+SHARED_IFC = Path(__file__).resolve().parents[3] / "shared" / "data" / "ifc"
+MODELS = {
+    "duplex": SHARED_IFC / "duplex.ifc",  # feet
+    "open-house": SHARED_IFC / "IfcOpenHouse_IFC4.ifc",  # metres
+    "sample-flat": Path(__file__).resolve().parents[2] / "examples" / "sample-flat.ifc",  # millimetres
+}
+WALLS = ("IfcWall", "IfcWallStandardCase")
+
+
+@pytest.fixture(scope="module", params=sorted(MODELS))
+def model(request: pytest.FixtureRequest) -> Building:
+    path = MODELS[request.param]
+    require_service(f"IFC model {path}", path.is_file())
+    from app.bim.ifc import read_ifc
+
+    return read_ifc(path)
+
+
+def section_polygon(element: Element, height_m: float) -> shapely.Geometry:
+    """The element's cross-section at one height, from its own mesh (trimesh's plane cut, polygonized)."""
+    mesh = trimesh.Trimesh(element.vertices, element.faces, process=False)
+    segments = trimesh.intersections.mesh_plane(mesh, [0.0, 0.0, 1.0], [0.0, 0.0, height_m])
+    # Snapped to a micrometre: the ends of neighbouring segments then meet exactly and close their rings.
+    noded = shapely.node(shapely.set_precision(shapely.multilinestrings(segments[:, :, :2]), 1e-6))
+    return shapely.union_all(shapely.get_parts(shapely.polygonize(shapely.get_parts(noded))))
+
+
+def test_walls_of_real_models_are_where_their_own_meshes_are(model: Building) -> None:
+    checked = 0
+    for storey in model.storeys:
+        walls = [e for e in model.elements if e.storey == storey.name and e.ifc_class in WALLS]
+        if not walls:
+            continue
+        grid = occupancy_grid(model, storey.name)
+        for wall in walls:
+            section = section_polygon(wall, storey.elevation_m + 0.5)  # inside the band
+            if section.is_empty:
+                continue  # a wall that starts higher (a parapet) or ends lower
+            inside, touched = expected_cells(grid, section)
+            assert grid.occupied[inside].all(), f"wall {wall.guid} on {storey.name}: cells of its section are free"
+            assert touched.sum() > 0
+            checked += 1
+    assert checked >= 4
+
+
+def test_open_doors_of_real_models_leave_a_gap_as_wide_as_the_door(model: Building) -> None:
+    doors = [c for c in model.components if c.ifc_class in DOOR_CLASSES and c.storey]
+    assert doors
+    grids = {name: occupancy_grid(model, name) for name in {d.storey for d in doors}}
+    for door in doors:
+        grid = grids[door.storey]
+        # Along the door's line through the wall, 1 cm steps: the free run around the door's centre.
+        along = np.array([-door.normal[1], door.normal[0]])
+        steps = np.arange(-300, 301) * 0.01
+        cells = np.clip(grid.cell_of(door.position[:2] + steps[:, None] * along), 0, np.array(grid.shape) - 1)
+        free = ~grid.occupied[cells[:, 0], cells[:, 1]]
+        assert free[300], f"door {door.guid} on {door.storey} is blocked"
+        blocked = np.flatnonzero(~free)
+        left, right = blocked[blocked < 300], blocked[blocked > 300]
+        run_m = ((right.min() if len(right) else 601) - (left.max() if len(left) else -1) - 1) * 0.01
+        # The clear opening: the leaf's width, a little less than the door's overall width (frame, casing).
+        assert run_m >= 0.7 * door.width_m, f"door {door.guid}: {run_m:.2f} m free of {door.width_m:.2f} m"
+    closed = {name: occupancy_grid(model, name, doors="closed") for name in grids}
+    assert sum(g.occupied.sum() for g in closed.values()) > sum(g.occupied.sum() for g in grids.values())
+
+
+def test_the_map_command_writes_a_ros_map_of_a_storey(tmp_path, capsys) -> None:
+    flat = MODELS["sample-flat"]
+    assert (
+        main(["bim", "map", str(flat), "--storey", "Flat", "--resolution", "0.1", "-o", str(tmp_path), "--json"]) == 0
+    )
+    out = json.loads(capsys.readouterr().out)
+    grid = read_ros_map(out["yaml"])
+    assert (out["rows"], out["cols"]) == grid.shape and out["resolution_m"] == grid.resolution_m == 0.1
+    assert Path(out["pgm"]).is_file() and grid.occupied.any()
+    assert main(["bim", "map", str(flat), "--storey", "Attic", "-o", str(tmp_path / "no")]) == 2
+    assert "'Attic'" in capsys.readouterr().err and not (tmp_path / "no").exists()
