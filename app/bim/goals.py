@@ -24,15 +24,18 @@ from typing import Any
 import numpy as np
 
 from app.bim.building import Building, Component
-from app.bim.visibility import Occluders, T_building_camera, face_of, views_of
+from app.bim.visibility import Occluders, face_of, views_of
 from app.core.problems import InputError, InputProblem
-from app.navigation.costmap import inflate, reachable_from
+from app.navigation.costmap import component_labels, inflate, reachable_from
 from app.navigation.grid import OccupancyGrid
+from app.robots.scout.drive import Pose2D, ScoutBody, T_from_pose
+from app.robots.scout.ptz import PtzMount
 from app.vision.camera import Camera, json_object
 
-# The Scout's camera as the paper mounts it; the paper gives no number for its height, this is the project's.
-SCOUT_CAMERA_HEIGHT_M = 0.8  # the PTZ camera on the Scout 2.0's mast, above the floor
-SCOUT_FOOTPRINT_RADIUS_M = 0.35  # half the Scout 2.0's width (0.699 m): the map is inflated by it
+# The Scout's PTZ camera and footprint as `app.robots.scout` models them (the paper gives no numbers).
+SCOUT_CAMERA_HEIGHT_M = PtzMount().camera_height_m  # 1.0 m: d0, the camera above the floor
+SCOUT_CAMERA_FORWARD_M = PtzMount().head_xyz_m[0]  # 0.25 m: the camera ahead of the base's centre
+SCOUT_FOOTPRINT_RADIUS_M = ScoutBody().inscribed_radius_m  # 0.35 m, half its width: the map is inflated by it
 PAPER_SCALING_FACTOR = 0.1  # s in eq. 3: a tenth of the item's size as margin in the image
 PAPER_SHARING_RADIUS_M = 1.5  # Tr in Algorithm 1
 COPLANAR_ANGLE_RAD = math.radians(5.0)  # normals this close count as equal (alpha_i = alpha_i+1)
@@ -59,15 +62,17 @@ def _positive(source: dict[str, Any], name: str, default: float, problems: list[
 
 @dataclass(frozen=True)
 class ViewingCamera:
-    """The robot's camera as goal points need it: intrinsics, mounting height and the paper's parameters.
+    """The robot's camera as goal points need it: intrinsics, mounting and the paper's parameters.
 
-    `height_m` is d0 (camera above the floor, looking level), `scaling_factor` is s, `sharing_radius_m` is Tr;
-    `footprint_radius_m` inflates the map; an item must appear at least `min_height_px` tall (this bounds how
-    far a goal may move away) and `min_coverage` of its face must be seen.
+    `height_m` is d0 (camera above the floor, looking level: pan and tilt 0), `forward_m` how far ahead of
+    the robot's centre it sits; `scaling_factor` is s, `sharing_radius_m` is Tr; `footprint_radius_m`
+    inflates the map; an item must appear at least `min_height_px` tall (this bounds how far a goal may move
+    away) and `min_coverage` of its face must be seen. The defaults are the Scout's.
     """
 
     camera: Camera
     height_m: float = SCOUT_CAMERA_HEIGHT_M
+    forward_m: float = SCOUT_CAMERA_FORWARD_M
     scaling_factor: float = PAPER_SCALING_FACTOR
     sharing_radius_m: float = PAPER_SHARING_RADIUS_M
     footprint_radius_m: float = SCOUT_FOOTPRINT_RADIUS_M
@@ -85,6 +90,7 @@ class ViewingCamera:
             name: _positive(source, name, getattr(defaults, name), problems)
             for name in (
                 "height_m",
+                "forward_m",
                 "scaling_factor",
                 "sharing_radius_m",
                 "footprint_radius_m",
@@ -97,6 +103,11 @@ class ViewingCamera:
         if problems:
             raise InputError("Invalid camera", problems)
         return replace(defaults, **values)
+
+    def T_building_camera(self, pose: Sequence[float], floor_z_m: float) -> np.ndarray:
+        """The camera's optical frame with the robot at `pose` (x, y, yaw) on the floor at `floor_z_m`."""
+        T_building_base = T_from_pose(Pose2D(*(float(v) for v in pose)), floor_z_m)
+        return T_building_base @ PtzMount((self.forward_m, 0.0, self.height_m)).T_base_camera()
 
     @property
     def half_fov_h_rad(self) -> float:
@@ -194,9 +205,8 @@ class Goal:
     height_px: dict[str, float]
 
     def T_building_camera(self, camera: ViewingCamera, floor_z_m: float) -> np.ndarray:
-        """The camera's optical frame at this goal (level, `camera.height_m` above the floor)."""
-        x, y, yaw = self.pose
-        return T_building_camera(x, y, yaw, floor_z_m + camera.height_m)
+        """The camera's optical frame at this goal (pan and tilt 0)."""
+        return camera.T_building_camera(self.pose, floor_z_m)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -238,7 +248,11 @@ class _Site:
     reachable: np.ndarray  # (rows, cols) bool
     occluders: Occluders
     camera: ViewingCamera
-    camera_z_m: float
+    floor_z_m: float
+
+    @property
+    def camera_z_m(self) -> float:
+        return self.floor_z_m + self.camera.height_m
 
     def standable(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(free, reachable) for poses (P, 2)."""
@@ -249,7 +263,8 @@ class _Site:
         return free, free & self.reachable[i, j]
 
     def cameras(self, poses: np.ndarray) -> np.ndarray:
-        return np.stack([T_building_camera(x, y, yaw, self.camera_z_m) for x, y, yaw in poses])
+        """T_building_camera (P, 4, 4) of robot poses (P, 3)."""
+        return np.array([self.camera.T_building_camera(p, self.floor_z_m) for p in poses]).reshape(-1, 4, 4)
 
     def sees(self, items: Sequence[Component], poses: np.ndarray) -> np.ndarray:
         """(P,) whether each pose frames every item and sees at least `min_coverage` of each face."""
@@ -264,7 +279,8 @@ class _Site:
 
 
 def _candidates(items: Sequence[Component], site: _Site) -> np.ndarray:
-    """Poses (P, 3) to try for a group of coplanar items, nearest first: on the normal, then on arcs.
+    """Robot poses (P, 3) to try for a group of coplanar items, nearest first: the camera on the normal, then
+    on arcs around the group, facing it.
 
     The first is the closest pose whose level camera fits the group's face with the paper's margin s (eq. 3
     from the actual top and bottom of the face instead of H >= 2 d0); the farthest still shows the smallest
@@ -303,7 +319,9 @@ def _candidates(items: Sequence[Component], site: _Site) -> np.ndarray:
     on_arcs = np.column_stack([arc_xy, np.mod(a, 2 * math.pi) - math.pi])  # facing the centre: wrap(a - pi)
     first = on_normal[0, :2]
     on_arcs = on_arcs[np.argsort(np.linalg.norm(on_arcs[:, :2] - first, axis=1), kind="stable")]
-    return np.concatenate([on_normal, on_arcs])
+    cameras = np.concatenate([on_normal, on_arcs])
+    ahead = camera.forward_m * np.column_stack([np.cos(cameras[:, 2]), np.sin(cameras[:, 2])])
+    return np.column_stack([cameras[:, :2] - ahead, cameras[:, 2]])  # the robot's centre behind its camera
 
 
 def _first_seeing(items: Sequence[Component], poses: np.ndarray, site: _Site) -> int | None:
@@ -440,6 +458,44 @@ def _floor_z_m(building: Building, storey: str) -> float:
     raise InputError.at("Unknown storey", f"no storey {storey!r} in the model (storeys: {names})", "storey")
 
 
+def items_to_inspect(
+    building: Building, guids: Sequence[str] | None, storey: str | None
+) -> tuple[str, list[Component]]:
+    """The checklist's storey and components: `guids` in their order (on `storey`, or on the first one's), or
+    without them every component of `storey` (which may be left out when one storey alone has components)."""
+    by_guid = {c.guid: c for c in building.components}
+    if guids:
+        unknown = [InputProblem(f"no component {g!r} in the model", ("items", i)) for i, g in enumerate(guids)
+                   if g not in by_guid]  # fmt: skip
+        if unknown:
+            raise InputError("Unknown items", unknown)
+        components = [by_guid[g] for g in guids]
+        return storey or components[0].storey or "", components
+    if storey is None:
+        storeys = sorted({c.storey for c in building.components if c.storey}, key=str)
+        if len(storeys) != 1:
+            raise InputError.at("Which storey?", f"name one of the storeys with components: {storeys}", "storey")
+        storey = storeys[0]
+    _floor_z_m(building, storey)  # refuses an unknown storey
+    components = [c for c in building.components if c.storey == storey]
+    if not components:
+        raise InputError.at("Nothing to inspect", f"storey {storey!r} has no components", "storey")
+    return storey, components
+
+
+def default_start(grid: OccupancyGrid, camera: ViewingCamera, components: Sequence[Component]) -> np.ndarray:
+    """A start for when none is given: the cell of the largest free region of the map inflated by the robot's
+    footprint (the storey's main floor) nearest to the items' centroid."""
+    labels = component_labels(inflate(grid, camera.footprint_radius_m))
+    sizes = np.bincount(labels.ravel())
+    sizes[0] = 0
+    if not sizes.any():
+        raise InputError.at("No start", "the storey's map has no free cell for the robot", "start")
+    cells = grid.centre_of(np.argwhere(labels == int(np.argmax(sizes))))
+    centroid = np.mean([np.asarray(c.position[:2], dtype=float) for c in components], axis=0)
+    return cells[int(np.argmin(np.linalg.norm(cells - centroid, axis=1)))]
+
+
 def goal_points(
     building: Building,
     components: Sequence[Component],
@@ -467,7 +523,7 @@ def goal_points(
     inflated = inflate(grid, camera.footprint_radius_m)
     start = np.asarray(start_xy, dtype=float).reshape(2)
     reachable = reachable_from(inflated, start)  # InputError when the start is not free
-    site = _Site(inflated, reachable, Occluders(building.elements), camera, floor_z_m + camera.height_m)
+    site = _Site(inflated, reachable, Occluders(building.elements), camera, floor_z_m)
     paper = paper_goal_points(components, camera, floor_z_m)
 
     poses, reasons = [], {}

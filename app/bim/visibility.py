@@ -1,9 +1,8 @@
 """What a robot's camera sees of a component from a pose on the floor: framing, occlusion, size in pixels.
 
 A component's *face* is the rectangle a robot looks at: `width_m` by `height_m`, half its depth out of its
-position along its normal. The camera stands `height_m` above the storey's floor and looks level along the
-robot's heading (the second paper's fixed camera): its optical frame (x right, y down, z forward) is
-`T_building_camera`. A face point counts as seen when it projects inside the image and the segment from the
+position along its normal. Camera poses come as `T_building_camera`, its optical frame (x right, y down,
+z forward) in the building frame. A face point counts as seen when it projects inside the image and the segment from the
 camera to it meets no element of the building other than the item itself; hits inside the item's own box
 (its host wall when the wall was not cut by an opening, its frame) do not count either.
 """
@@ -56,17 +55,6 @@ def face_of(component: Component, samples_per_side: int = FACE_SAMPLES_PER_SIDE)
     su, sv = np.meshgrid(steps, steps)
     points = centre + su.reshape(-1, 1) * half_w * right + sv.reshape(-1, 1) * half_h * up
     return Face(centre, normal, right, corners, points)
-
-
-def T_building_camera(x_m: float, y_m: float, yaw_rad: float, camera_z_m: float) -> np.ndarray:
-    """The level camera's optical frame at (x, y, camera_z) looking along `yaw_rad` (0: building +x)."""
-    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
-    T = np.eye(4)
-    T[:3, 0] = (s, -c, 0.0)  # x: right of the heading
-    T[:3, 1] = (0.0, 0.0, -1.0)  # y: down
-    T[:3, 2] = (c, s, 0.0)  # z: forward
-    T[:3, 3] = (x_m, y_m, camera_z_m)
-    return T
 
 
 def pixels_of(points_building: np.ndarray, T_building_camera: np.ndarray, camera: Camera) -> np.ndarray:

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import itertools
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,17 +18,22 @@ from app.bim.goals import (
     GoalPlan,
     ViewingCamera,
     alpha_rad,
+    default_start,
     goal_points,
+    items_to_inspect,
     paper_goal_points,
     paper_viewing_distance_m,
     straight_lengths,
     visit_order,
 )
+from app.bim.ifc import read_ifc
 from app.bim.maps import occupancy_grid
+from app.cli import main
 from app.core.problems import InputError
-from app.navigation.costmap import inflate
+from app.navigation.costmap import inflate, reachable_from
 from app.vision.camera import Camera
 from tests.bim.synthetic import box, wall_with_door
+from tests.conftest import require_service
 
 # fx = fy = 500 px and the principal point in the middle: phi_h = atan(500 / 500) = 45 deg, phi_v = atan(0.8).
 CAMERA = ViewingCamera(Camera.from_intrinsics(500, 500, 499.5, 399.5, 1000, 800), height_m=1.0)
@@ -101,7 +108,8 @@ def test_heights_count_from_the_storey_floor() -> None:
 def test_the_viewing_camera_reads_the_camera_json_with_scout_defaults_and_refuses_bad_fields() -> None:
     source = Camera.from_intrinsics(500, 500, 499.5, 399.5, 1000, 800).to_json()
     camera = ViewingCamera.from_json(source)
-    assert (camera.height_m, camera.scaling_factor, camera.sharing_radius_m) == (0.8, 0.1, 1.5)
+    assert (camera.height_m, camera.forward_m, camera.scaling_factor, camera.sharing_radius_m) == (1.0, 0.25, 0.1, 1.5)
+    assert camera.footprint_radius_m == pytest.approx(0.699 / 2)
     assert math.degrees(camera.half_fov_h_rad) == pytest.approx(45.0)
     assert math.tan(camera.half_fov_v_rad) == pytest.approx(0.8)
     assert ViewingCamera.from_json({**source, "height_m": 1.2}).height_m == 1.2
@@ -122,12 +130,13 @@ def face_corners(c: Component) -> np.ndarray:
 
 
 def pinhole_pixels(points: np.ndarray, pose, camera: ViewingCamera, floor_z_m: float) -> np.ndarray:
-    """Pixels of building points from a level camera at the goal (optical frame: x right, y down, z forward)."""
+    """Pixels of building points from the level camera `forward_m` ahead of the robot at the goal (optical
+    frame: x right, y down, z forward)."""
     x, y, yaw = pose
     forward = np.array([math.cos(yaw), math.sin(yaw), 0.0])
     right = np.array([math.sin(yaw), -math.cos(yaw), 0.0])
     down = np.array([0.0, 0.0, -1.0])
-    rel = points - np.array([x, y, floor_z_m + camera.height_m])
+    rel = points - (np.array([x, y, floor_z_m + camera.height_m]) + camera.forward_m * forward)
     p = np.stack([rel @ right, rel @ down, rel @ forward], axis=1)
     assert (p[:, 2] > 0).all()
     return (p @ camera.camera.K.T)[:, :2] / p[:, 2:]
@@ -168,7 +177,8 @@ def test_a_door_and_a_switch_beside_it_share_one_goal_as_close_as_their_faces_fi
     # The door's own goal: on its normal (x = 2.45) as close as the level camera at 1 m fits its top with the
     # margin s, (1 + s)(2.1 - 1.0) / 0.8 = 1.5125 m before its face (y = 3.0); it frames the switch beside the
     # door too, with larger images than the pair's goal (aimed at x = 2.64 from 2 cm farther).
-    assert goal.pose[:2] == pytest.approx((2.45, 3.0 - 1.5125), abs=1e-9)
+    # The robot's centre is 0.25 m behind its camera.
+    assert goal.pose[:2] == pytest.approx((2.45, 3.0 - 1.5125 - 0.25), abs=1e-9)
     assert angle_error(goal.pose[2], math.pi / 2) < 1e-9  # facing +y, alpha - 180 with alpha = -90
     # Nearer than the paper's goals, so the door is larger in the image.
     assert len(plan.paper_goals) == 1 and plan.paper_goals[0].viewing_distance_m > 1.5125 - 0.1
@@ -204,7 +214,7 @@ def test_a_goal_behind_a_pillar_moves_around_the_item_to_a_pose_that_sees_it() -
     building.elements.append(box("pillar", *pillar, "IfcColumn"))
     (goal,) = plan_for(building, ["switch"]).goals
     assert abs(goal.pose[0] - 3.24) > 0.3  # off the switch's normal, which the pillar blocks
-    camera_at = np.array([goal.pose[0], goal.pose[1], CAMERA.height_m])
+    camera_at = goal.T_building_camera(CAMERA, 0.0)[:3, 3]
     corners = face_corners(building.components[1])
     assert not any(segment_meets_box(camera_at, c, *pillar) for c in corners)
     assert goal.coverage["switch"] == 1.0
@@ -308,3 +318,56 @@ def test_items_of_another_storey_and_a_start_in_a_wall_are_refused_at_their_fiel
     with pytest.raises(InputError) as error:
         goal_points(building, building.components, grid, CAMERA, start_xy=(3, 0.5), storey="Cellar")
     assert "Ground" in str(error.value)
+
+
+# --- real models ----------------------------------------------------------------------------------------------
+
+SHARED_IFC = Path(__file__).resolve().parents[3] / "shared" / "data" / "ifc"
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+# The examples' camera without its distortion, so that the pinhole check below is the truth.
+EXAMPLE_CAMERA = ViewingCamera(Camera.from_json((EXAMPLES / "camera.json").read_text()).ideal())
+REASONS = {NO_FREE_POSE, NOT_REACHABLE, OCCLUDED}
+
+
+@pytest.fixture(scope="module", params=["sample-flat", "duplex", "IfcOpenHouse_IFC4"])
+def model(request: pytest.FixtureRequest) -> tuple[str, Building]:
+    path = EXAMPLES / "sample-flat.ifc" if request.param == "sample-flat" else SHARED_IFC / f"{request.param}.ifc"
+    require_service(f"{path} (shared data)", path.exists())
+    return request.param, read_ifc(path)
+
+
+def test_every_goal_on_the_sample_flat_duplex_and_ifcopenhouse_frames_its_items(model) -> None:
+    name, building = model
+    served = total = 0
+    for storey in sorted({c.storey for c in building.components if c.storey}):
+        storey, components = items_to_inspect(building, None, storey)
+        grid = occupancy_grid(building, storey)
+        start = default_start(grid, EXAMPLE_CAMERA, components)
+        plan = goal_points(building, components, grid, EXAMPLE_CAMERA, start_xy=start, storey=storey)
+        assert_goals_frame_their_items(plan, building, EXAMPLE_CAMERA, storey)
+        assert_free_on_the_inflated_map(plan, grid, EXAMPLE_CAMERA)
+        reachable = reachable_from(inflate(grid, EXAMPLE_CAMERA.footprint_radius_m), start)
+        for goal in plan.goals:
+            assert reachable[tuple(grid.cell_of(np.array(goal.pose[:2])))]
+        assert {u["reason"] for u in plan.unreachable} <= REASONS
+        seen = [g for goal in plan.goals for g in goal.items]
+        assert sorted(seen + [u["guid"] for u in plan.unreachable]) == sorted(c.guid for c in components)
+        served, total = served + len(seen), total + len(components)
+        assert len(plan.goals) <= len(plan.paper_goals)
+    if name == "sample-flat":
+        assert served == total == 14  # the project's own flat: every item can be seen from its hall and rooms
+    else:
+        assert served >= total / 2, (served, total)  # duplex: 20 of 38 (the rest: unreachable from the main floor, outside faces)
+
+
+def test_the_goals_command_prints_the_plan_and_refuses_an_unknown_item(capsys: pytest.CaptureFixture[str]) -> None:
+    flat, camera = str(EXAMPLES / "sample-flat.ifc"), str(EXAMPLES / "camera.json")
+    assert main(["bim", "goals", flat, "--camera", camera, "--json"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["storey"] == "Flat" and printed["unreachable"] == []
+    assert sum(len(g["items"]) for g in printed["goals"]) == 14
+    guids = printed["goals"][0]["items"]
+    assert main(["bim", "goals", flat, "--camera", camera, "--items", ",".join(guids), "--start", "2", "4"]) == 0
+    assert capsys.readouterr().out.startswith("1 goals on Flat")
+    assert main(["bim", "goals", flat, "--camera", camera, "--items", f"{guids[0]},nope", "--json"]) == 2
+    assert "items.1: no component 'nope'" in capsys.readouterr().err
