@@ -16,6 +16,7 @@ from typing import Any
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 
+from app.assembly.estop import pause_runs
 from app.core.context import ServiceContext
 from app.core.database import ensure_migrated
 from app.core.errors import PROBLEM_MEDIA_TYPE, PROBLEM_SCHEMA, install_error_handlers
@@ -23,6 +24,7 @@ from app.core.limits import BodyLimitMiddleware
 from app.core.metrics import MetricsMiddleware
 from app.core.settings import Settings, get_settings
 from app.live.service import LiveFeed
+from app.streaming.frame_bus import create_frame_bus
 
 log = logging.getLogger(__name__)
 
@@ -34,7 +36,7 @@ ROUTER_MODULES = [
     "app.robots.views",
     "app.jobs.views",
     "app.vision.views",
-    "app.robots.stream_views",
+    "app.streaming.stream_views",
     "app.live.views",
     "app.assembly.views",
     "app.assembly.runs_views",
@@ -74,7 +76,7 @@ def create_app(
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        ctx = ServiceContext.open(settings)
+        ctx = ServiceContext.open(settings, create_frame_bus)
         if check_schema:
             await ensure_migrated(ctx.engine)
         app.state.ctx = ctx
@@ -101,6 +103,7 @@ def create_app(
         lifespan=lifespan,
     )
     app.state.settings = settings
+    app.state.estop_reactions = [pause_runs]  # app.robots.gateway_views.EstopReaction
     install_error_handlers(app, settings.db_retry_after_s)
 
     app.add_middleware(BodyLimitMiddleware, settings=settings)

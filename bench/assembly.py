@@ -31,6 +31,7 @@ from app.core.database import alembic_config
 from app.core.server_thread import ServerThread
 from app.core.settings import Settings
 from app.main import create_app
+from app.streaming.frame_bus import create_frame_bus
 from sim.assembly import AssemblySimulation, SimulationConfig
 from sim.base_camera import StreamTarget, register_kuka
 from sim.scene import site_for_design
@@ -46,7 +47,7 @@ def streaming_service(data_dir: Path, design: dict) -> Iterator[StreamTarget]:
     command.upgrade(alembic_config(settings.resolved_database_url), "head")
 
     async def register() -> tuple[int, str]:
-        ctx = ServiceContext.open(settings)
+        ctx = ServiceContext.open(settings, create_frame_bus)
         try:
             return await register_kuka(ctx.sessionmaker, site_for_design(parse_design(design)))
         finally:

@@ -30,7 +30,7 @@ from app.assembly.layout import lay_out
 from app.assembly.plan_format import Blank, Comment, Goto, Instruction, Plan
 from app.assembly.sequence import assembly_sequence, generate_plan, staged_blocks
 from app.geometry.transforms import T_from_xyzabc, inv
-from app.robots.kinematics import KR_ARM, KR_GRIPPER
+from app.robots.arm.kinematics import KR_ARM, KR_GRIPPER
 from sim.base_camera import BaseCameraPoses, StreamedCameraPoses, StreamTarget
 from sim.kuka import ControllerConfig, SimulatedKukaController
 from sim.scene import AssemblySite, site_for_design

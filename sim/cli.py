@@ -63,7 +63,7 @@ def _kuka(args: argparse.Namespace) -> int:
     import time
 
     from app.geometry.transforms import inv
-    from app.robots.kinematics import KR_ARM, KR_GRIPPER
+    from app.robots.arm.kinematics import KR_ARM, KR_GRIPPER
     from sim.assembly import START_T_BASE_TCP
     from sim.kuka import ControllerConfig, SimulatedKukaController
     from sim.world import SimClock

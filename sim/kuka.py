@@ -13,7 +13,7 @@ correction needs; the damping keeps the wrist from spinning near its singularity
 when the gripper points straight down close to the robot). The joints then move within their speed and
 acceleration limits and joint limits. The tool pose is computed once per move of the joints (the
 Jacobian's differences aside): the cycle's report, correction and listeners all use it. The arm is
-``app.robots.kinematics.KR_ARM`` (KUKA KR 120 R2500 pro, a KR 100-class arm) with the two-finger gripper's
+``app.robots.arm.kinematics.KR_ARM`` (KUKA KR 120 R2500 pro, a KR 100-class arm) with the two-finger gripper's
 ``T_flange_tcp``.
 
 The controller drives the simulation's :class:`sim.world.SimClock`, one cycle at a time; at time scale 1
@@ -32,7 +32,14 @@ from typing import Protocol
 import numpy as np
 
 from app.core.problems import InputError
-from app.robots.rsi import Correction, RobotState, apply_correction, decode_correction, encode_robot_state, output_on
+from app.robots.arm.rsi import (
+    Correction,
+    RobotState,
+    apply_correction,
+    decode_correction,
+    encode_robot_state,
+    output_on,
+)
 from sim.world import SimClock
 from workers.gateway.control import pose_error
 
@@ -40,7 +47,7 @@ log = logging.getLogger(__name__)
 
 
 class Arm(Protocol):
-    """What the controller needs of an arm model (``app.robots.kinematics.ArmModel`` provides it)."""
+    """What the controller needs of an arm model (``app.robots.arm.kinematics.ArmModel`` provides it)."""
 
     joint_limits_rad: np.ndarray  # 6 x 2: lower, upper
     joint_speed_limits_rad_s: np.ndarray  # 6

@@ -27,7 +27,7 @@ from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 
 from app.geometry.transforms import T_from_xyzabc, inv, make_T
-from app.robots import protocol
+from app.streaming import protocol
 from app.vision.camera import Camera
 from sim.fiducials import tag_quad
 from sim.render import Imaging, Renderer, Scene

@@ -22,12 +22,13 @@ from app.core.server_thread import ServerThread
 from app.core.settings import Settings
 from app.main import create_app
 from app.sites.models import Site
+from app.streaming.frame_bus import create_frame_bus
 
 EXAMPLES = int(os.environ.get("INSITU_SCHEMATHESIS_EXAMPLES", "25"))
 
 
 async def _seed(settings_) -> str:
-    ctx = ServiceContext.open(settings_)
+    ctx = ServiceContext.open(settings_, create_frame_bus)
     try:
         async with ctx.sessionmaker() as session:
             session.add(Site(name="schemathesis site"))

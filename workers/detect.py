@@ -27,9 +27,9 @@ from sqlalchemy.ext.asyncio import AsyncSession
 
 from app.core.context import ServiceContext
 from app.core.problems import InputError
+from app.core.transport import QueuedFrame
 from app.detection.detector import Detector
 from app.inspection.models import Detection
-from app.robots.frame_bus import QueuedFrame
 from workers.frames import FrameWorker, insert_for, insert_frame_result
 
 STREAM = "detect"

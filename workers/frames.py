@@ -26,10 +26,10 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.ext.asyncio import AsyncSession
 
 from app.core.context import ServiceContext
+from app.core.transport import QueuedFrame
 from app.live.topics import publish_live, robot_topic
-from app.robots import protocol
-from app.robots.frame_bus import QueuedFrame
 from app.robots.models import FrameResult
+from app.streaming import protocol
 
 log = logging.getLogger(__name__)
 

@@ -28,7 +28,7 @@ from sqlalchemy import select
 
 from app.core.context import ServiceContext
 from app.core.problems import InputError
-from app.robots.frame_bus import QueuedFrame
+from app.core.transport import QueuedFrame
 from app.robots.pose_results import pose_result_body
 from app.sites.models import SurveyedMarker
 from app.vision import building

@@ -25,6 +25,7 @@ from app.core.context import ServiceContext
 from app.core.settings import Settings
 from app.robots.models import Robot
 from app.sites.models import Site
+from app.streaming.frame_bus import create_frame_bus
 
 DEMO_SITE = "demo"
 DEMO_ROBOT = "kuka"
@@ -84,7 +85,7 @@ def demo_line(demo: Demo, base_url: str, token: str) -> str:
 
 async def announce_demo(settings: Settings, base_url: str, token: str) -> str:
     """Seed the demo in the configured database and return :func:`demo_line`."""
-    ctx = ServiceContext.open(settings)
+    ctx = ServiceContext.open(settings, create_frame_bus)
     try:
         return demo_line(await seed_demo(ctx.sessionmaker), base_url, token)
     finally:

@@ -32,7 +32,7 @@ from app.assembly.plan_format import Goto, Gripper, Instruction, Plan, emit_inst
 from app.geometry.capsules import capsule_box_clearance_m, segment_point_distance_m
 from app.geometry.obb import OrientedBoxes, overlap_depth_m
 from app.geometry.transforms import apply, inv, make_T, rotation_angle_rad
-from app.robots.kinematics import KR_ARM, KR_GRIPPER, ArmModel, GripperModel
+from app.robots.arm.kinematics import KR_ARM, KR_GRIPPER, ArmModel, GripperModel
 
 TOLERANCE_M = 1e-4
 GRASP_TOLERANCE_M = 0.02

@@ -32,8 +32,9 @@ def _db(args: argparse.Namespace) -> int:
 async def _check_migrated() -> None:
     from app.core.context import ServiceContext
     from app.core.database import ensure_migrated
+    from app.streaming.frame_bus import create_frame_bus
 
-    ctx = ServiceContext.open(get_settings())
+    ctx = ServiceContext.open(get_settings(), create_frame_bus)
     try:
         await ensure_migrated(ctx.engine)
     finally:
@@ -44,8 +45,9 @@ async def _create_token(role: str, robot_id: int | None, name: str) -> str:
     from app.auth.service import create_token
     from app.core.context import ServiceContext
     from app.core.database import ensure_migrated
+    from app.streaming.frame_bus import create_frame_bus
 
-    ctx = ServiceContext.open(get_settings())
+    ctx = ServiceContext.open(get_settings(), create_frame_bus)
     try:
         await ensure_migrated(ctx.engine)
         async with ctx.sessionmaker() as session:
@@ -106,6 +108,7 @@ def _serve(args: argparse.Namespace) -> int:
 def _worker(args: argparse.Namespace) -> int:
     from app.core.context import ServiceContext
     from app.core.database import ensure_migrated
+    from app.streaming.frame_bus import create_frame_bus
     from workers import load_worker
 
     settings = get_settings()
@@ -114,7 +117,7 @@ def _worker(args: argparse.Namespace) -> int:
     _freeze_startup_objects(args.names)
 
     async def main() -> None:
-        ctx = ServiceContext.open(settings)
+        ctx = ServiceContext.open(settings, create_frame_bus)
         try:
             await ensure_migrated(ctx.engine)
             await asyncio.gather(*(load_worker(name)(ctx) for name in args.names))

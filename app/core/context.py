@@ -1,4 +1,4 @@
-"""What every process of insitu holds: settings, the database engine and sessions, the broker."""
+"""What every process of insitu holds: settings, the database engine and sessions, the broker, the frame bus."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import app.core.tables  # noqa: F401  (every table mapped before the first sessi
 from app.core.broker import MemoryBroker, RedisBroker, create_broker
 from app.core.database import create_engine, create_sessionmaker
 from app.core.settings import Settings
-from app.robots.frame_bus import MemoryFrameBus, RedisFrameBus, create_frame_bus
+from app.core.transport import FrameBus, FrameBusFactory
 
 
 @dataclass
@@ -19,13 +19,15 @@ class ServiceContext:
     engine: AsyncEngine
     sessionmaker: async_sessionmaker[AsyncSession]
     broker: MemoryBroker | RedisBroker
-    frame_bus: MemoryFrameBus | RedisFrameBus
+    frame_bus: FrameBus
 
     @classmethod
-    def open(cls, settings: Settings) -> ServiceContext:
+    def open(cls, settings: Settings, frame_bus_factory: FrameBusFactory) -> ServiceContext:
+        """Connect to what ``settings`` name; ``frame_bus_factory`` (``app.streaming.frame_bus.create_frame_bus``)
+        makes the frame bus that goes with the broker."""
         engine = create_engine(settings)
         broker = create_broker(settings.broker_url)
-        frame_bus = create_frame_bus(broker, settings.key_prefix, settings.frame_queue_per_robot)
+        frame_bus = frame_bus_factory(broker, settings.key_prefix, settings.frame_queue_per_robot)
         return cls(settings, engine, create_sessionmaker(engine), broker, frame_bus)
 
     async def close(self) -> None:

@@ -10,19 +10,24 @@ admins, never a robot's own token.
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Request
-from sqlalchemy import select
+from collections.abc import Awaitable, Callable
 
-from app.assembly.achiever import RunStatus
-from app.assembly.models import AssemblyRun
-from app.assembly.progress import publish_stored
+from fastapi import APIRouter, Depends, Request
+from sqlalchemy.ext.asyncio import AsyncSession
+
 from app.core.auth import WRITE
+from app.core.context import ServiceContext
 from app.core.database import SessionDep, get_or_404
 from app.core.schemas import ApiModel, RowId
 from app.robots.gateway_bus import ESTOP, RELEASE, control_message, control_topic
 from app.robots.models import Robot
 
 router = APIRouter(prefix="/api/v1/robots", tags=["robots"])
+
+EstopReaction = Callable[[ServiceContext, AsyncSession, int], Awaitable[list[int]]]
+"""What another domain does when a robot is stopped, given the robot's id: the ids of the runs it paused.
+``app.main`` wires them into ``app.state.estop_reactions`` (assembly's ``pause_runs``), so robots imports
+no domain that drives robots."""
 
 
 class EstopOut(ApiModel):
@@ -41,17 +46,9 @@ async def _publish(request: Request, session: SessionDep, robot_id: int, action:
 async def emergency_stop(robot_id: RowId, request: Request, session: SessionDep) -> EstopOut:
     """Hold the arm where it is and pause its pending and running runs."""
     await _publish(request, session, robot_id, ESTOP)
-    active = (str(RunStatus.pending), str(RunStatus.running))
-    runs = list(
-        await session.scalars(
-            select(AssemblyRun).where(AssemblyRun.robot_id == robot_id, AssemblyRun.status.in_(active))
-        )
-    )
-    for run in runs:
-        run.status, run.error = str(RunStatus.paused), "emergency stop"
-    await session.commit()
-    await publish_stored(request.app.state.ctx, session, runs, "paused")
-    return EstopOut(robot_id=robot_id, action=ESTOP, paused_runs=[run.id for run in runs])
+    reactions: list[EstopReaction] = request.app.state.estop_reactions
+    paused = [run_id for react in reactions for run_id in await react(request.app.state.ctx, session, robot_id)]
+    return EstopOut(robot_id=robot_id, action=ESTOP, paused_runs=paused)
 
 
 @router.post("/{robot_id}/estop/release", response_model=EstopOut, dependencies=[Depends(WRITE)])

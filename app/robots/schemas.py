@@ -8,7 +8,7 @@ from typing import Annotated, Any, Literal
 from pydantic import Field
 
 from app.core.schemas import ROW_ID_MAX, ApiModel, OrmModel
-from app.robots import protocol
+from app.streaming import protocol
 
 
 class RobotCreate(ApiModel):

@@ -170,7 +170,7 @@ def test_unknown_frames_shift_without_pose_and_empty_grasps_are_named():
 
 def test_the_swept_wrist_capsule_is_the_arms_wrist_capsule():
     from app.assembly.plan_check import _swept_capsules
-    from app.robots.kinematics import KR_ARM, KR_GRIPPER
+    from app.robots.arm.kinematics import KR_ARM, KR_GRIPPER
 
     q = np.radians([20, -70, 110, 30, 50, -40])
     T_base_tcp = KR_ARM.fk(q) @ KR_GRIPPER.T_flange_tcp

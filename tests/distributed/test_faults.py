@@ -26,6 +26,7 @@ from app.core.settings import Settings
 from app.inspection.models import Detection
 from app.jobs.models import Job
 from app.jobs.service import enqueue
+from app.streaming.frame_bus import create_frame_bus
 from app.vision.bundles import calibration_rig
 from app.vision.jobs import CALIBRATE_INTRINSICS
 from app.vision.models import CameraRecord
@@ -301,7 +302,7 @@ async def test_two_api_servers_share_robots_commands_and_dashboards(distributed,
 
 
 async def _job_row(settings: Settings, job_id: int):
-    ctx = ServiceContext.open(settings)
+    ctx = ServiceContext.open(settings, create_frame_bus)
     try:
         async with ctx.sessionmaker() as session:
             job = await session.get(Job, job_id)
@@ -319,7 +320,7 @@ def jobs_deployment(tmp_path: Path, migrated_template: Path):
 
 async def test_a_job_worker_killed_mid_job_leaves_the_job_to_another_that_completes_it_once(jobs_deployment) -> None:
     settings = jobs_deployment
-    ctx = ServiceContext.open(settings)
+    ctx = ServiceContext.open(settings, create_frame_bus)
     try:
         async with ctx.sessionmaker() as session:
             camera = CameraRecord(name="boom", **CALIBRATION_CAMERA.to_json())

@@ -18,13 +18,14 @@ from app.auth.service import create_token
 from app.core.context import ServiceContext
 from app.core.settings import Settings
 from app.main import create_app
+from app.streaming.frame_bus import create_frame_bus
 
 pytestmark = pytest.mark.browser
 CHROMIUM = Path("/usr/bin/chromium")
 
 
 async def seeded(settings: Settings) -> tuple[Demo, str]:
-    ctx = ServiceContext.open(settings)
+    ctx = ServiceContext.open(settings, create_frame_bus)
     try:
         demo = await seed_demo(ctx.sessionmaker)
         async with ctx.sessionmaker() as session:

@@ -15,8 +15,8 @@ import pytest
 
 from app.core.broker import MemoryBroker
 from app.geometry.transforms import T_from_xyzabc, rotation_angle_rad
+from app.robots.arm.kinematics import KR_ARM, KR_GRIPPER
 from app.robots.gateway_bus import ESTOP, RELEASE, control_message, control_topic
-from app.robots.kinematics import KR_ARM, KR_GRIPPER
 from sim.kuka import ControllerConfig, SimulatedKukaController
 from sim.world import SimClock
 from workers.gateway.bus import BrokerGateway, GatewayService

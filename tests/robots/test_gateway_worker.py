@@ -18,8 +18,8 @@ import redis
 
 from app.core.broker import RedisBroker
 from app.geometry.transforms import T_from_xyzabc, inv
+from app.robots.arm.kinematics import KR_ARM, KR_GRIPPER
 from app.robots.gateway_bus import ESTOP, RELEASE, control_message, control_topic
-from app.robots.kinematics import KR_ARM, KR_GRIPPER
 from sim.assembly import START_T_BASE_TCP
 from sim.kuka import ControllerConfig, SimulatedKukaController
 from sim.world import SimClock

@@ -8,7 +8,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from app.geometry.transforms import T_from_xyzabc, make_T
-from app.robots.kinematics import KR_ARM, KR_GRIPPER
+from app.robots.arm.kinematics import KR_ARM, KR_GRIPPER
 
 
 def urdf_fk(q: np.ndarray) -> np.ndarray:

@@ -10,7 +10,7 @@ import pytest
 
 from app.core.problems import InputError
 from app.geometry.transforms import T_from_xyzabc, T_to_xyzabc, rotation_angle_rad
-from app.robots.rsi import (
+from app.robots.arm.rsi import (
     Correction,
     RobotState,
     apply_correction,

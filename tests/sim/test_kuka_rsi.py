@@ -15,8 +15,8 @@ import pytest
 
 from app.core.problems import ConflictError, InputError
 from app.geometry.transforms import T_from_xyzabc, rotation_angle_rad
-from app.robots.kinematics import KR_ARM, KR_GRIPPER
-from app.robots.rsi import decode_correction, decode_robot_state, encode_correction, encode_robot_state
+from app.robots.arm.kinematics import KR_ARM, KR_GRIPPER
+from app.robots.arm.rsi import decode_correction, decode_robot_state, encode_correction, encode_robot_state
 from sim.kuka import ControllerConfig, SimulatedKukaController
 from sim.world import SimClock
 from workers.gateway.control import MotionLimits

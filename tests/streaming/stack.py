@@ -26,6 +26,7 @@ from app.core.settings import Settings
 from app.main import create_app
 from app.robots.models import FrameResult, Robot
 from app.sites.models import Site
+from app.streaming.frame_bus import create_frame_bus
 from app.vision.camera import Camera
 from app.vision.models import CameraRecord
 from tests.conftest import REDIS_URL, require_service
@@ -79,7 +80,7 @@ class Seeded:
 
 async def seed(settings: Settings) -> Seeded:
     """A site, two robots (the second with a registered camera), a token for each robot, a viewer, an admin."""
-    ctx = ServiceContext.open(settings)
+    ctx = ServiceContext.open(settings, create_frame_bus)
     try:
         async with ctx.sessionmaker() as session:
             site = Site(name="stream site")
@@ -108,7 +109,7 @@ def serve(settings: Settings, port: int | None = None, workers: bool = True) -> 
 @asynccontextmanager
 async def service_context(settings: Settings) -> AsyncIterator[ServiceContext]:
     """The deployment's database and queues, opened in the test's own event loop."""
-    ctx = ServiceContext.open(settings)
+    ctx = ServiceContext.open(settings, create_frame_bus)
     try:
         yield ctx
     finally:

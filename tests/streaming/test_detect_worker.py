@@ -17,10 +17,11 @@ import pytest
 from sqlalchemy import select, update
 from websockets.asyncio.client import connect
 
+from app.core.transport import QueuedFrame
 from app.inspection.models import Detection, InspectionMission
 from app.live.topics import robot_topic
-from app.robots.frame_bus import FRAMES_QUEUED, QueuedFrame
 from app.robots.models import FrameResult
+from app.streaming.frame_bus import FRAMES_QUEUED
 from sim.robot_client import RobotClient
 from tests.streaming.ppe import PPE_CAMERA, assert_same_boxes, direct_boxes, ppe_frames, seed_mission, with_detector
 from tests.streaming.stack import serve, service_context
@@ -46,7 +47,7 @@ async def stored_detections(settings, robot_id: int) -> list[Detection]:
 
 
 async def test_mission_frames_are_detected_stored_once_and_pushed(deployment, frames, tmp_path, monkeypatch) -> None:
-    monkeypatch.setattr("app.robots.stream_views.MISSION_CHECK_S", 0.0)  # the mission's start is seen at once
+    monkeypatch.setattr("app.streaming.stream_views.MISSION_CHECK_S", 0.0)  # the mission's start is seen at once
     settings = with_detector(deployment, tmp_path, frames, detect_processes=1)  # as deployed: a detector process
     seeded, mission_id = await seed_mission(settings, "pending")
     robot_id = seeded.robot_ids[0]

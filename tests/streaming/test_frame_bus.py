@@ -10,7 +10,8 @@ from collections.abc import AsyncIterator
 import pytest
 import redis.asyncio as aioredis
 
-from app.robots.frame_bus import FRAMES_DROPPED, MemoryFrameBus, QueuedFrame, RedisFrameBus
+from app.core.transport import QueuedFrame
+from app.streaming.frame_bus import FRAMES_DROPPED, MemoryFrameBus, RedisFrameBus
 from tests.conftest import REDIS_URL, require_service
 from tests.streaming.stack import drop_keys, redis_reachable
 

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from app.robots import protocol
+from app.streaming import protocol
 
 JPEG = cv2.imencode(".jpg", np.full((48, 64), 128, np.uint8))[1].tobytes()
 PNG = cv2.imencode(".png", np.full((48, 64), 128, np.uint8))[1].tobytes()

@@ -16,9 +16,9 @@ from sqlalchemy import select
 from websockets.asyncio.client import connect
 
 from app.inspection.models import InspectionMission
-from app.robots import protocol
-from app.robots.frame_bus import FRAMES_QUEUED
 from app.robots.models import FrameResult, Robot
+from app.streaming import protocol
+from app.streaming.frame_bus import FRAMES_QUEUED
 from sim.robot_client import WALL_TAG_SIZE_M, RobotClient, wall_tag_poses
 from tests.streaming.stack import CAMERA, seed, serve, service_context, stored_seqs
 
@@ -203,7 +203,7 @@ async def test_health_in_both_modes(deployment, path: str) -> None:
 
 
 async def test_a_silent_robot_is_dropped_and_a_pinging_one_kept(deployment, monkeypatch) -> None:
-    monkeypatch.setattr("app.robots.stream_views.HEARTBEAT_S", 0.2)
+    monkeypatch.setattr("app.streaming.stream_views.HEARTBEAT_S", 0.2)
     seeded = await seed(deployment)
     robot_id = seeded.robot_ids[1]
     hello = {"type": "hello", "v": 1, "robot_id": robot_id, "camera": {"name": "scout-2-front"}}

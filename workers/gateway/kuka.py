@@ -29,7 +29,7 @@ from scipy.spatial.transform import Rotation
 
 from app.core.problems import ConflictError, InputError
 from app.geometry.transforms import R_to_euler_zyx_deg
-from app.robots.rsi import Correction, RobotState, decode_robot_state, encode_correction
+from app.robots.arm.rsi import Correction, RobotState, decode_robot_state, encode_correction
 from workers.gateway.control import MotionLimits, PidGains, PosePid, pose_error
 
 log = logging.getLogger(__name__)

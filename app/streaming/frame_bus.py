@@ -6,10 +6,11 @@ worker costs stale frames, never memory. A worker ``take``s frames, and ``ack``s
 stored; a frame taken and not acknowledged within ``frame_redeliver_after_s`` (its worker died) is
 ``reclaim``ed by another worker. The result table's unique key makes the store exactly once.
 
-Two implementations, chosen like the broker by ``INSITU_BROKER_URL``: :class:`MemoryFrameBus` (embedded,
-asyncio inside one process) and :class:`RedisFrameBus` (distributed: one Redis Stream per robot and stream
-with a consumer group, XREADGROUP / XACK / XAUTOCLAIM). The bus also keeps the last sequence number
-acknowledged to each robot, so a reconnecting robot resumes after it.
+The interface (``FrameBus``, ``QueuedFrame``) is ``app.core.transport``'s, so the service context holds a
+frame bus without knowing these. Two implementations, chosen like the broker by ``INSITU_BROKER_URL``:
+:class:`MemoryFrameBus` (embedded, asyncio inside one process) and :class:`RedisFrameBus` (distributed: one
+Redis Stream per robot and stream with a consumer group, XREADGROUP / XACK / XAUTOCLAIM). The bus also keeps
+the last sequence number acknowledged to each robot, so a reconnecting robot resumes after it.
 """
 
 from __future__ import annotations
@@ -19,55 +20,20 @@ import itertools
 import json
 import time
 from collections import deque
-from dataclasses import dataclass, replace
-from typing import Any, Protocol
+from dataclasses import replace
 
 import redis.asyncio as aioredis
 from prometheus_client import Counter
 from redis.exceptions import ResponseError
 
 from app.core.broker import MemoryBroker, RedisBroker
+from app.core.transport import QueuedFrame
 
 FRAMES_QUEUED = Counter("insitu_frames_queued_total", "Frames put into a worker queue", ["stream"])
 FRAMES_DROPPED = Counter(
     "insitu_frames_dropped_total", "Waiting frames dropped because a newer one arrived (queue full)", ["stream"]
 )
 STREAMS = ("pose", "detect")
-
-
-@dataclass(frozen=True)
-class QueuedFrame:
-    """A frame waiting for (or held by) a worker: ``meta`` is the JSON-able envelope the stream endpoint
-    wrote (seq, capture time, header, camera), ``delivery`` the queue's handle used to acknowledge it."""
-
-    stream: str
-    robot_id: int
-    meta: dict[str, Any]
-    image: bytes
-    delivery: str = ""
-
-    @property
-    def seq(self) -> int:
-        return int(self.meta["seq"])
-
-
-class FrameBus(Protocol):
-    """``put`` returns how many waiting frames it dropped; ``take`` gives up to ``count`` frames of each
-    robot with frames waiting, waiting up to ``block_s`` for one."""
-
-    async def put(self, frame: QueuedFrame) -> int: ...
-
-    async def take(self, stream: str, consumer: str, block_s: float = 1.0, count: int = 1) -> list[QueuedFrame]: ...
-
-    async def ack(self, frame: QueuedFrame) -> None: ...
-
-    async def reclaim(self, stream: str, consumer: str, idle_s: float) -> list[QueuedFrame]: ...
-
-    async def last_acked(self, robot_id: int) -> int: ...
-
-    async def set_last_acked(self, robot_id: int, seq: int) -> None: ...
-
-    async def close(self) -> None: ...
 
 
 def _count(stream: str, dropped: int) -> int:

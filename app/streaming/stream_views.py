@@ -4,7 +4,7 @@ One connection per robot: hello -> welcome (with the last acknowledged sequence,
 binary frames (queued for the pose worker, and for the detect stream while an inspection mission of the
 robot runs; each acknowledged once queued), telemetry, pings and command acks up; acks, results, commands
 and errors down. A bad message gets an error and is dropped; the connection goes on. Commands are stored
-(``app.robots.commands``): the ones that waited for the robot go down once the stream opens.
+(``app.streaming.commands``): the ones that waited for the robot go down once the stream opens.
 """
 
 from __future__ import annotations
@@ -28,12 +28,12 @@ from app.core.database import SessionDep, get_or_404
 from app.core.models import utcnow
 from app.core.problems import InputError
 from app.core.schemas import RowId
+from app.core.transport import QueuedFrame
 from app.inspection.models import InspectionMission
 from app.live.topics import publish_live, robot_topic
-from app.robots import commands, protocol
-from app.robots.frame_bus import QueuedFrame
 from app.robots.models import Robot, RobotCommand
 from app.robots.schemas import CommandIn, RobotCommandOut
+from app.streaming import commands, protocol
 from app.vision.camera import Camera
 from app.vision.models import CameraRecord
 
