@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -28,6 +28,7 @@ from app.bim.visibility import Occluders, face_of, views_of
 from app.core.problems import InputError, InputProblem
 from app.navigation.costmap import component_labels, inflate, reachable_from
 from app.navigation.grid import OccupancyGrid
+from app.navigation.planner import PlanningMap
 from app.robots.scout.drive import Pose2D, ScoutBody, T_from_pose
 from app.robots.scout.ptz import PtzMount
 from app.vision.camera import Camera, json_object
@@ -450,6 +451,15 @@ def straight_lengths(points_xy: np.ndarray) -> np.ndarray:
     return np.linalg.norm(points_xy[:, None] - points_xy[None], axis=-1)
 
 
+def path_lengths(grid: OccupancyGrid, points_xy: np.ndarray, robot_radius_m: float) -> np.ndarray:
+    """Lengths (n, n) of the navigation planner's routes between points (n, 2) on the storey's `grid`."""
+    planning_map = PlanningMap(grid, robot_radius_m=robot_radius_m)
+    lengths = np.zeros((len(points_xy), len(points_xy)))
+    for i, j in itertools.combinations(range(len(points_xy)), 2):
+        lengths[i, j] = lengths[j, i] = planning_map.plan(points_xy[i], points_xy[j]).length_m
+    return lengths
+
+
 def _floor_z_m(building: Building, storey: str) -> float:
     for s in building.storeys:
         if s.name == storey:
@@ -504,13 +514,13 @@ def goal_points(
     *,
     start_xy: Sequence[float],
     storey: str,
-    path_lengths: Callable[[OccupancyGrid, np.ndarray], np.ndarray] | None = None,
+    travel: Literal["path", "straight"] = "path",
 ) -> GoalPlan:
     """Goals that see every item of `components` (all on `storey`, whose map is `grid`) from poses the robot,
     starting at `start_xy`, can reach; in the order that travels least.
 
-    `path_lengths(inflated_grid, points_xy)` gives the travel lengths (n, n) between points; straight lines by
-    default (an A* length on the inflated map is the better measure where a planner is at hand).
+    The order minimises the lengths of the planner's routes between the goals (`travel="path"`), or of
+    straight lines (`"straight"`, cheaper: no route is planned).
     """
     floor_z_m = _floor_z_m(building, storey)
     problems = [
@@ -560,7 +570,8 @@ def goal_points(
     place = {c.guid: i for i, c in enumerate(components)}
     goals.sort(key=lambda g: min(place[guid] for guid in g.items))
     stops = np.vstack([start, np.array([g.pose[:2] for g in goals]).reshape(-1, 2)])
-    lengths = (path_lengths or (lambda _grid, xy: straight_lengths(xy)))(inflated, stops)
+    radius_m = camera.footprint_radius_m
+    lengths = path_lengths(grid, stops, radius_m) if travel == "path" else straight_lengths(stops)
     order = visit_order(lengths)
     unreachable = [
         {"guid": components[j].guid, "reason": reasons.get(j, OCCLUDED)}

@@ -33,7 +33,7 @@ from app.core.problems import InputError
 from app.navigation.costmap import inflate, reachable_from
 from app.vision.camera import Camera
 from tests.bim.synthetic import box, wall_with_door
-from tests.conftest import require_service
+from tests.conftest import shared_data
 
 # fx = fy = 500 px and the principal point in the middle: phi_h = atan(500 / 500) = 45 deg, phi_v = atan(0.8).
 CAMERA = ViewingCamera(Camera.from_intrinsics(500, 500, 499.5, 399.5, 1000, 800), height_m=1.0)
@@ -161,12 +161,12 @@ def assert_free_on_the_inflated_map(plan: GoalPlan, grid, camera: ViewingCamera)
         assert not inflated.occupied[i, j], goal.pose
 
 
-def plan_for(building: Building, guids: list[str], start=(3.0, 0.5), camera: ViewingCamera = CAMERA) -> GoalPlan:
+def plan_for(building: Building, guids: list[str], start=(3.0, 0.5), travel="path") -> GoalPlan:
     grid = occupancy_grid(building, "Ground")
     items = [c for c in building.components if c.guid in guids]
-    plan = goal_points(building, items, grid, camera, start_xy=start, storey="Ground")
-    assert_goals_frame_their_items(plan, building, camera, "Ground")
-    assert_free_on_the_inflated_map(plan, grid, camera)
+    plan = goal_points(building, items, grid, CAMERA, start_xy=start, storey="Ground", travel=travel)
+    assert_goals_frame_their_items(plan, building, CAMERA, "Ground")
+    assert_free_on_the_inflated_map(plan, grid, CAMERA)
     return plan
 
 
@@ -277,7 +277,7 @@ def test_the_visit_order_never_travels_more_than_the_checklist_order() -> None:
     spots = [(4.0, 6.5, (-1.0, 0.0)), (7.0, 4.5, (1.0, 0.0)), (4.0, 4.5, (-1.0, 0.0)), (7.0, 6.5, (1.0, 0.0)),
              (5.5, 7.0, (0.0, 1.0)), (5.5, 4.0, (0.0, -1.0))]  # fmt: skip
     building.components = [switch(f"s{k}", x + 0.01 * n[0], y + 0.01 * n[1], n) for k, (x, y, n) in enumerate(spots)]
-    plan = plan_for(building, [c.guid for c in building.components], start=(1.0, 5.5))
+    plan = plan_for(building, [c.guid for c in building.components], start=(1.0, 5.5), travel="straight")
     assert sorted(g for goal in plan.goals for g in goal.items) == sorted(c.guid for c in building.components)
     checklist = sorted(plan.goals, key=lambda g: min(int(guid[1:]) for guid in g.items))
     stops = np.array([(1.0, 5.5)] + [g.pose[:2] for g in checklist])
@@ -331,9 +331,9 @@ REASONS = {NO_FREE_POSE, NOT_REACHABLE, OCCLUDED}
 
 @pytest.fixture(scope="module", params=["sample-flat", "duplex", "IfcOpenHouse_IFC4"])
 def model(request: pytest.FixtureRequest) -> tuple[str, Building]:
-    path = EXAMPLES / "sample-flat.ifc" if request.param == "sample-flat" else SHARED_IFC / f"{request.param}.ifc"
-    require_service(f"{path} (shared data)", path.exists())
-    return request.param, read_ifc(path)
+    if request.param == "sample-flat":
+        return request.param, read_ifc(EXAMPLES / "sample-flat.ifc")
+    return request.param, read_ifc(shared_data(SHARED_IFC / f"{request.param}.ifc", "an IFC model"))
 
 
 def test_every_goal_on_the_sample_flat_duplex_and_ifcopenhouse_frames_its_items(model) -> None:
@@ -357,7 +357,10 @@ def test_every_goal_on_the_sample_flat_duplex_and_ifcopenhouse_frames_its_items(
     if name == "sample-flat":
         assert served == total == 14  # the project's own flat: every item can be seen from its hall and rooms
     else:
-        assert served >= total / 2, (served, total)  # duplex: 20 of 38 (the rest: unreachable from the main floor, outside faces)
+        assert served >= total / 2, (
+            served,
+            total,
+        )  # duplex: 20 of 38 (the rest: unreachable from the main floor, outside faces)
 
 
 def test_the_goals_command_prints_the_plan_and_refuses_an_unknown_item(capsys: pytest.CaptureFixture[str]) -> None:
