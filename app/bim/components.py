@@ -36,6 +36,8 @@ IFC2X3_CONTROLLER_TYPES = ("IfcSwitchingDeviceType", "IfcElectricDistributionPoi
 VERTICAL_FACE_NZ = 0.1  # |nz| below this: a triangle belongs to a vertical face
 PROBE_M = 1.0  # how far to each side of an outer-wall door the building's inside is probed
 FLUSH_M = 0.01  # offsets from a wall's mid-plane smaller than this do not decide a side
+# What IfcOpenShell's Python side raises on a wrongly typed or missing reference of a hostile file.
+MALFORMED = (AttributeError, TypeError, ValueError, IndexError, KeyError, RuntimeError)
 
 
 @dataclass(frozen=True)
@@ -170,6 +172,44 @@ def _component_mesh(product: ifcopenshell.entity_instance, meshes: Mapping[int, 
     return np.concatenate(parts) if parts else None
 
 
+def element_warning(product: ifcopenshell.entity_instance, message: str) -> dict[str, Any]:
+    """One entry of `Building.warnings`: an element left out or not measured, and why."""
+    return {"guid": str(product.GlobalId), "ifc_class": product.is_a(), "message": message}
+
+
+def _measure(
+    product: ifcopenshell.entity_instance,
+    meshes: Mapping[int, Element],
+    orienter: _Orienter,
+    storey_of: Callable[[ifcopenshell.entity_instance], str | None],
+) -> Component | None:
+    """One component from its mesh and host wall; None when it has no geometry."""
+    vertices = _component_mesh(product, meshes)
+    if vertices is None or len(vertices) == 0:
+        return None
+    fills_opening = any(product.is_a(name) for name in OPENING_FILLERS)
+    host = _host_wall(product) if fills_opening else None
+    wall = orienter.frame(host.id()) if host is not None and host.id() in meshes else None
+    if wall is None:
+        wall = orienter.nearest_wall((vertices.min(axis=0) + vertices.max(axis=0)) / 2)
+    normal_xy = orienter.normal(vertices, wall, fills_opening) if wall is not None else _own_axis(vertices)
+    mid, low, high = _frame_along(vertices, normal_xy)
+    along = np.array([-normal_xy[1], normal_xy[0]])
+    size = high - low
+    return Component(
+        guid=product.GlobalId,
+        ifc_class=product.is_a(),
+        name=str(product.Name or ""),
+        storey=storey_of(product),
+        position=np.array([*(mid[0] * along + mid[1] * normal_xy), low[2]]),
+        width_m=float(size[0]),
+        height_m=float(size[2]),
+        depth_m=float(size[1]),
+        normal=np.array([normal_xy[0], normal_xy[1], 0.0]),
+        host_guid=wall.guid if wall is not None else None,
+    )
+
+
 def measure_components(
     model: ifcopenshell.file,
     candidates: Iterable[ifcopenshell.entity_instance],
@@ -178,37 +218,18 @@ def measure_components(
 ) -> tuple[list[Component], list[dict[str, Any]]]:
     """Components of the candidate products whose geometry was built, and a warning for each that has none."""
     orienter = _Orienter(meshes, (w.id() for w in model.by_type(WALL_CLASS)))
-    components, warnings = [], []
+    components: list[Component] = []
+    warnings: list[dict[str, Any]] = []
     for product in candidates:
-        vertices = _component_mesh(product, meshes)
-        if vertices is None or len(vertices) == 0:
-            warnings.append(
-                {"guid": product.GlobalId, "ifc_class": product.is_a(), "message": "no geometry to measure"}
-            )
+        try:
+            component = _measure(product, meshes, orienter, storey_of)
+        except MALFORMED as exc:
+            warnings.append(element_warning(product, f"its host or decomposition is malformed: {exc}"))
             continue
-        fills_opening = any(product.is_a(name) for name in OPENING_FILLERS)
-        host = _host_wall(product) if fills_opening else None
-        wall = orienter.frame(host.id()) if host is not None and host.id() in meshes else None
-        if wall is None:
-            wall = orienter.nearest_wall((vertices.min(axis=0) + vertices.max(axis=0)) / 2)
-        normal_xy = orienter.normal(vertices, wall, fills_opening) if wall is not None else _own_axis(vertices)
-        mid, low, high = _frame_along(vertices, normal_xy)
-        along = np.array([-normal_xy[1], normal_xy[0]])
-        size = high - low
-        components.append(
-            Component(
-                guid=product.GlobalId,
-                ifc_class=product.is_a(),
-                name=product.Name or "",
-                storey=storey_of(product),
-                position=np.array([*(mid[0] * along + mid[1] * normal_xy), low[2]]),
-                width_m=float(size[0]),
-                height_m=float(size[2]),
-                depth_m=float(size[1]),
-                normal=np.array([normal_xy[0], normal_xy[1], 0.0]),
-                host_guid=wall.guid if wall is not None else None,
-            )
-        )
+        if component is None:
+            warnings.append(element_warning(product, "no geometry to measure"))
+        else:
+            components.append(component)
     return components, warnings
 
 

@@ -4,7 +4,8 @@ The iterator triangulates every product in world coordinates and in metres, what
 unit; the spatial structure gives each element its storey (exporters leave elevations wrong, containment is
 what they mean). Doors, windows and wall-mounted items become `Component`s measured from their geometry and
 their host wall (`app.bim.components`). A file that is not usable IFC raises `InputError` before any geometry
-is built; an element whose geometry fails is one entry of `Building.warnings` and the rest imports.
+is built; an element whose geometry fails is one entry of `Building.warnings` and the rest imports. The
+iterator runs in a child process (`app.bim.triangulation`), so a file that crashes IfcOpenShell is refused too.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from __future__ import annotations
 import mmap
 import os
 import re
-from collections.abc import Callable, Collection, Iterator
+from collections.abc import Callable, Collection
 from pathlib import Path
 
 import ifcopenshell
@@ -20,26 +21,29 @@ import ifcopenshell.geom
 import ifcopenshell.util.element
 import ifcopenshell.util.placement
 import ifcopenshell.util.unit
-import numpy as np
 
 from app.bim.building import Building, Element, Storey
-from app.bim.components import COMPONENT_CLASSES, WALL_CLASS, is_component, measure_components
-from app.core.problems import InputError
+from app.bim.cache import load_building, save_building
+from app.bim.components import (
+    COMPONENT_CLASSES,
+    MALFORMED,
+    WALL_CLASS,
+    element_warning,
+    is_component,
+    measure_components,
+)
+from app.bim.plan_shapes import element_footprint, element_obb
+from app.bim.triangulation import EXCLUDED_CLASSES, default_threads, triangulate, unusable_file
 
 SHARED_IFC_DIR = Path(__file__).resolve().parents[3] / "shared" / "data" / "ifc"  # public test models
 MAX_ENTITIES = 2_000_000  # far above any single building's model; beyond it a file is refused as hostile
 SUPPORTED_SCHEMAS = ("IFC2X3", "IFC4", "IFC4X3")
-EXCLUDED_CLASSES = ("IfcOpeningElement",)  # already cut out of their hosts by the iterator
 _HEADER_BYTES = 64 * 1024
 _TRAILER = b"END-ISO-10303-21;"
 _SCHEMA = re.compile(rb"FILE_SCHEMA\s*\(\s*\(\s*'([^']*)'", re.IGNORECASE)
 _ENTITY = re.compile(rb"#\d+\s*=")
 
 Progress = Callable[[int, int], None]
-
-
-def _refuse(path: Path, msg: str) -> InputError:
-    return InputError.at("Unusable IFC file", msg, path.name)
 
 
 def open_model(path: str | os.PathLike[str], *, max_entities: int = MAX_ENTITIES) -> ifcopenshell.file:
@@ -53,28 +57,28 @@ def open_model(path: str | os.PathLike[str], *, max_entities: int = MAX_ENTITIES
     try:
         with path.open("rb") as handle:
             if os.fstat(handle.fileno()).st_size == 0:
-                raise _refuse(path, "the file is empty")
+                raise unusable_file(path.name, "the file is empty")
             with mmap.mmap(handle.fileno(), 0, access=mmap.ACCESS_READ) as data:
                 header = data[:_HEADER_BYTES]
                 if not header.lstrip(b"\xef\xbb\xbf \t\r\n").startswith(b"ISO-10303-21;"):
-                    raise _refuse(path, "not an IFC-SPF file (no ISO-10303-21 header)")
+                    raise unusable_file(path.name, "not an IFC-SPF file (no ISO-10303-21 header)")
                 schema = _SCHEMA.search(header)
                 if schema is None:
-                    raise _refuse(path, "the header names no FILE_SCHEMA")
+                    raise unusable_file(path.name, "the header names no FILE_SCHEMA")
                 name = schema.group(1).decode("ascii", "replace").upper()
                 if not name.startswith(SUPPORTED_SCHEMAS):
-                    raise _refuse(path, f"schema {name!r} is not one of {', '.join(SUPPORTED_SCHEMAS)}")
+                    raise unusable_file(path.name, f"schema {name!r} is not one of {', '.join(SUPPORTED_SCHEMAS)}")
                 if _TRAILER not in data[max(0, len(data) - 4096) :]:
-                    raise _refuse(path, "the file is truncated (no END-ISO-10303-21; at its end)")
+                    raise unusable_file(path.name, "the file is truncated (no END-ISO-10303-21; at its end)")
                 count = sum(1 for _ in _ENTITY.finditer(data))
                 if count > max_entities:
-                    raise _refuse(path, f"{count} entities is more than the limit of {max_entities}")
+                    raise unusable_file(path.name, f"{count} entities is more than the limit of {max_entities}")
     except OSError as exc:
-        raise _refuse(path, f"cannot be read: {exc.strerror or exc}") from exc
+        raise unusable_file(path.name, f"cannot be read: {exc.strerror or exc}") from exc
     try:
         return ifcopenshell.open(str(path))
     except Exception as exc:  # IfcOpenShell raises its own error types for syntax and schema errors
-        raise _refuse(path, f"IfcOpenShell cannot parse it: {exc}") from exc
+        raise unusable_file(path.name, f"IfcOpenShell cannot parse it: {exc}") from exc
 
 
 def _storey_of(entity: ifcopenshell.entity_instance, memo: dict[int, str | None]) -> str | None:
@@ -127,33 +131,18 @@ def _has_body(product: ifcopenshell.entity_instance) -> bool:
     )
 
 
-def _iterate(
-    model: ifcopenshell.file, settings: ifcopenshell.geom.settings, threads: int, include: list | None
-) -> Iterator:
-    """The iterator's shapes, one by one (nothing when no product has geometry)."""
-    if include is not None and not include:
-        return
-    if include is not None:
-        iterator = ifcopenshell.geom.iterator(settings, model, threads, include=include)
-    else:
-        iterator = ifcopenshell.geom.iterator(settings, model, threads, exclude=list(EXCLUDED_CLASSES))
-    if not iterator.initialize():
-        return
-    while True:
-        yield iterator.get()
-        if not iterator.next():
-            return
-
-
-def geometry_settings() -> ifcopenshell.geom.settings:
-    """World coordinates, metres (the iterator's default output unit), triangles: what every pass uses."""
-    settings = ifcopenshell.geom.settings()
-    settings.set("use-world-coords", True)
-    return settings
-
-
-def default_threads() -> int:
-    return max(1, min(8, os.cpu_count() or 1))
+def _selection(
+    model: ifcopenshell.file, classes: Collection[str] | None
+) -> tuple[list[ifcopenshell.entity_instance], list | None]:
+    """The products to import and the iterator's include list (None: every product but the excluded)."""
+    products = [p for p in model.by_type("IfcProduct") if not _wanted(p, EXCLUDED_CLASSES)]
+    if classes is None:
+        return products, None
+    needed = [p for p in products if _wanted(p, classes)]
+    parts = [part for p in needed for part in ifcopenshell.util.element.get_decomposition(p)]
+    hosts = [p for p in products if p.is_a(WALL_CLASS)] if any(is_component(p) for p in needed) else []
+    include = list({p.id(): p for p in needed + parts + hosts}.values())
+    return include, include
 
 
 def read_ifc(
@@ -168,57 +157,78 @@ def read_ifc(
 
     `classes` (IFC class names, subclasses included: `IfcWall` takes `IfcWallStandardCase`) limits the
     elements and components returned; host walls are still triangulated to orient doors and windows.
-    `progress(done, total)` is called as elements are triangulated.
+    `progress(done, total)` is called as elements are triangulated. A malformed element (its geometry, type or
+    containment) is left out with a warning; a malformed model (no project, units, storeys) is an InputError.
     """
     model = open_model(path, max_entities=max_entities)
-    unit_scale_m = float(ifcopenshell.util.unit.calculate_unit_scale(model))
-    products = [p for p in model.by_type("IfcProduct") if not _wanted(p, EXCLUDED_CLASSES)]
-    include = None
-    if classes is not None:
-        needed = [p for p in products if _wanted(p, classes)]
-        parts = [part for p in needed for part in ifcopenshell.util.element.get_decomposition(p)]
-        hosts = [p for p in products if p.is_a(WALL_CLASS)] if any(is_component(p) for p in needed) else []
-        include = list({p.id(): p for p in needed + parts + hosts}.values())
-    expected = {p.id(): p for p in (include if include is not None else products) if _has_body(p)}
+    if not model.by_type("IfcProject"):
+        raise unusable_file(Path(path).name, "the model holds no IfcProject")
+    try:
+        unit_scale_m = float(ifcopenshell.util.unit.calculate_unit_scale(model))
+        storeys = _storeys(model, unit_scale_m)
+        selected, include = _selection(model, classes)
+    except MALFORMED as exc:
+        raise unusable_file(Path(path).name, f"its units or spatial structure are malformed: {exc}") from exc
+    warnings, expected = [], {}
+    for product in selected:
+        try:
+            if _has_body(product):
+                expected[product.id()] = product
+        except MALFORMED as exc:
+            warnings.append(element_warning(product, f"its representation is malformed: {exc}"))
     total = len(expected)
 
     memo: dict[int, str | None] = {}
     meshes: dict[int, Element] = {}
-    for done, shape in enumerate(_iterate(model, geometry_settings(), threads or default_threads(), include), 1):
-        product = model.by_id(shape.id)
-        geometry = shape.geometry
-        meshes[shape.id] = Element(
-            guid=shape.guid,
-            ifc_class=shape.type,
-            name=product.Name or "",
-            type_name=_type_name(product),
-            storey=_storey_of(product, memo),
-            vertices=np.frombuffer(geometry.verts_buffer, dtype=np.float64).reshape(-1, 3),
-            faces=np.frombuffer(geometry.faces_buffer, dtype=np.int32).reshape(-1, 3),
-        )
+    shapes = triangulate(model, threads or default_threads(), include, filename=Path(path).name)
+    for done, mesh in enumerate(shapes, 1):
+        product = model.by_id(mesh.step_id)
+        try:
+            meshes[mesh.step_id] = Element(
+                guid=mesh.guid,
+                ifc_class=mesh.ifc_class,
+                name=str(product.Name or ""),
+                type_name=_type_name(product),
+                storey=_storey_of(product, memo),
+                vertices=mesh.vertices,
+                faces=mesh.faces,
+            )
+        except MALFORMED as exc:
+            warnings.append(element_warning(product, f"its type or containment is malformed: {exc}"))
         if progress is not None:
             progress(min(done, total), total)
-
-    warnings = [
-        {"guid": p.GlobalId, "ifc_class": p.is_a(), "message": "its geometry could not be built; left out"}
+    warned = {w["guid"] for w in warnings}
+    warnings += [
+        element_warning(p, "its geometry could not be built; left out")
         for key, p in expected.items()
-        if key not in meshes
+        if key not in meshes and p.GlobalId not in warned
     ]
-    candidates = [p for p in (include if include is not None else products) if is_component(p)]
-    if classes is not None:
-        candidates = [p for p in candidates if _wanted(p, classes)]
+
+    candidates = [p for p in selected if is_component(p) and (classes is None or _wanted(p, classes))]
     components, component_warnings = measure_components(model, candidates, meshes, lambda p: _storey_of(p, memo))
+    warned = {w["guid"] for w in warnings}
     elements = [e for key, e in meshes.items() if classes is None or _wanted(model.by_id(key), classes)]
     if progress is not None and len(meshes) != total:
         progress(total, total)  # elements that failed count as done
     return Building(
         schema=model.schema,
         unit_scale_m=unit_scale_m,
-        storeys=_storeys(model, unit_scale_m),
+        storeys=storeys,
         elements=elements,
         components=components,
-        warnings=warnings + component_warnings,
+        warnings=warnings + [w for w in component_warnings if w["guid"] not in warned],
     )
 
 
-__all__ = ["COMPONENT_CLASSES", "MAX_ENTITIES", "SHARED_IFC_DIR", "open_model", "read_ifc"]
+# The cache and the plan shapes live in their own modules; the import's callers find them here too.
+__all__ = [
+    "COMPONENT_CLASSES",
+    "MAX_ENTITIES",
+    "SHARED_IFC_DIR",
+    "element_footprint",
+    "element_obb",
+    "load_building",
+    "open_model",
+    "read_ifc",
+    "save_building",
+]
