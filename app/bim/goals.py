@@ -219,13 +219,39 @@ class Goal:
 
 
 @dataclass
+class PaperGoalCheck:
+    """One of the paper's goals put to the same checks: can the robot stand there (`free`) and get there
+    (`reachable`), and how much of each of its items does it frame and see. `passes`: whether `goal_points`
+    would keep it (reachable, every item framed with the margin s and seen to `min_coverage`)."""
+
+    goal: PaperGoal
+    free: bool
+    reachable: bool
+    passes: bool
+    framed: dict[str, bool]
+    coverage: dict[str, float]
+    height_px: dict[str, float]
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            **self.goal.to_json(),
+            "free": self.free,
+            "reachable": self.reachable,
+            "passes": self.passes,
+            "framed": dict(self.framed),
+            "coverage": {g: round(v, 3) for g, v in self.coverage.items()},
+            "height_px": {g: round(v, 1) for g, v in self.height_px.items()},
+        }
+
+
+@dataclass
 class GoalPlan:
-    """Goals in visit order, the items no pose can serve (with the reason), and the paper's goals beside them."""
+    """Goals in visit order, the items no pose can serve (with the reason), and the paper's goals checked."""
 
     goals: list[Goal]
     unreachable: list[dict[str, str]]  # {"guid", "reason"}
     travel_m: float  # from the start through every goal, by the path lengths the order was chosen with
-    paper_goals: list[PaperGoal] = field(default_factory=list)
+    paper_goals: list[PaperGoalCheck] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -347,6 +373,24 @@ def _place(items: Sequence[Component], site: _Site) -> tuple[np.ndarray | None, 
     if _first_seeing(items, poses[~free], site) is not None:
         return None, NO_FREE_POSE
     return None, OCCLUDED
+
+
+def _check_paper_goal(goal: PaperGoal, components: Sequence[Component], site: _Site) -> PaperGoalCheck:
+    pose = np.array([goal.pose])
+    free, reachable = (bool(v[0]) for v in site.standable(pose[:, :2]))
+    T = site.cameras(pose)
+    items = [c for c in components if c.guid in goal.items]
+    views = [views_of(c, T, site.camera.camera, site.occluders, site.camera.scaling_factor) for c in items]
+    seen = all(bool(v.framed[0]) and v.coverage[0] >= site.camera.min_coverage for v in views)
+    return PaperGoalCheck(
+        goal,
+        free,
+        reachable,
+        reachable and seen,
+        {c.guid: bool(v.framed[0]) for c, v in zip(items, views, strict=True)},
+        {c.guid: float(v.coverage[0]) for c, v in zip(items, views, strict=True)},
+        {c.guid: float(v.height_px[0]) for c, v in zip(items, views, strict=True)},
+    )
 
 
 def coplanar_groups(components: Sequence[Component], sharing_radius_m: float) -> list[list[int]]:
@@ -543,8 +587,8 @@ def goal_points(
             poses.append(pose)
         elif len(target) == 1:
             reasons[target[0]] = reason
-    paper_poses = np.array([g.pose for g in paper], dtype=float).reshape(-1, 3)
-    poses.extend(paper_poses[site.standable(paper_poses[:, :2])[1]])  # the paper's own goals compete too
+    paper_checks = [_check_paper_goal(goal, components, site) for goal in paper]
+    poses.extend(np.array(c.goal.pose) for c in paper_checks if c.reachable)  # the paper's goals compete too
     poses_arr = np.array(poses, dtype=float).reshape(-1, 3)
 
     sees = np.zeros((len(poses_arr), len(components)), dtype=bool)
@@ -578,4 +622,4 @@ def goal_points(
         for j in range(len(components))
         if not sees[:, j].any()
     ]
-    return GoalPlan([goals[k - 1] for k in order], unreachable, _route_length([0, *order], lengths), paper)
+    return GoalPlan([goals[k - 1] for k in order], unreachable, _route_length([0, *order], lengths), paper_checks)

@@ -143,7 +143,7 @@ class Views:
 
     framed: np.ndarray  # (P,) bool: the face is before the camera, faces it, and its four corners are in the image
     coverage: np.ndarray  # (P,) share of its face points inside the image and unoccluded
-    height_px: np.ndarray  # (P,) the face's height in the image (vertical extent of its corners; 0 when not framed)
+    height_px: np.ndarray  # (P,) the face's height in the image (its corners' vertical extent; 0 behind the camera)
 
 
 def views_of(
@@ -169,5 +169,6 @@ def views_of(
     if occluders is not None and seen.any():
         pose, point = np.nonzero(seen)
         seen[pose, point] = ~occluders.blocked(origins[pose], face.points[point], item)
-    v = np.where(framed[:, None], corners_uv[..., 1], 0.0)
+    before = facing & np.isfinite(corners_uv).all(axis=(1, 2))
+    v = np.where(before[:, None], corners_uv[..., 1], 0.0)
     return Views(framed, seen.mean(axis=1), v.max(axis=1) - v.min(axis=1))

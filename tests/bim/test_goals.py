@@ -180,8 +180,12 @@ def test_a_door_and_a_switch_beside_it_share_one_goal_as_close_as_their_faces_fi
     # The robot's centre is 0.25 m behind its camera.
     assert goal.pose[:2] == pytest.approx((2.45, 3.0 - 1.5125 - 0.25), abs=1e-9)
     assert angle_error(goal.pose[2], math.pi / 2) < 1e-9  # facing +y, alpha - 180 with alpha = -90
-    # Nearer than the paper's goals, so the door is larger in the image.
-    assert len(plan.paper_goals) == 1 and plan.paper_goals[0].viewing_distance_m > 1.5125 - 0.1
+    # The paper's goal for the pair (eq. 5) is as far from their positions (mid-wall, 0.1 m behind the face),
+    # but it places the robot, not its camera, which stands 0.25 m nearer: the door's top is cut off.
+    (paper,) = plan.paper_goals
+    assert paper.goal.items == ("door", "switch") and paper.goal.viewing_distance_m == pytest.approx(1.5125)
+    assert paper.reachable and not paper.passes and paper.framed == {"door": False, "switch": True}
+    assert paper.height_px["door"] > CAMERA.camera.height / (1 + CAMERA.scaling_factor)
 
 
 def test_a_goal_inside_an_obstacle_moves_back_along_the_normal() -> None:
@@ -268,7 +272,7 @@ def test_three_switches_in_a_row_share_one_goal_where_the_paper_needs_two() -> N
                           for k in range(3)]  # fmt: skip
     plan = plan_for(building, ["s0", "s1", "s2"], start=(2.0, 8.0))
     assert [sorted(g.items) for g in plan.goals] == [["s0", "s1", "s2"]]
-    assert [g.items for g in plan.paper_goals] == [("s0", "s1"), ("s2",)]
+    assert [g.goal.items for g in plan.paper_goals] == [("s0", "s1"), ("s2",)]
 
 
 def test_the_visit_order_never_travels_more_than_the_checklist_order() -> None:
