@@ -18,7 +18,7 @@ from sqlalchemy.ext.asyncio import AsyncSession
 from app.core.auth import WRITE
 from app.core.context import ServiceContext
 from app.core.database import SessionDep, get_or_404
-from app.core.schemas import ApiModel, RowId
+from app.core.schemas import OrmModel, RowId
 from app.robots.gateway_bus import ESTOP, RELEASE, control_message, control_topic
 from app.robots.models import Robot
 
@@ -30,7 +30,7 @@ EstopReaction = Callable[[ServiceContext, AsyncSession, int], Awaitable[list[int
 no domain that drives robots."""
 
 
-class EstopOut(ApiModel):
+class EstopOut(OrmModel):
     robot_id: int
     action: str
     paused_runs: list[int]

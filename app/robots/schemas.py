@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import Field
+from pydantic import Field, ValidationInfo, field_validator
 
 from app.core.schemas import ROW_ID_MAX, ApiModel, OrmModel
 from app.streaming import protocol
@@ -50,8 +50,20 @@ class VelocityCommandIn(protocol.VelocityCommand, _Expiry):
     pass
 
 
+# values an arm step takes, as in the plan format: Gripper 0|1; Goto and Shift x y z a b c
+ARM_VALUE_COUNTS = {"gripper": 1, "goto": 6, "shift": 6}
+
+
 class ArmCommandIn(protocol.ArmCommand, _Expiry):
-    pass
+    @field_validator("values")
+    @classmethod
+    def _as_many_as_its_kind_takes(cls, values: list[float], info: ValidationInfo) -> list[float]:
+        kind = info.data.get("kind")
+        if kind in ARM_VALUE_COUNTS and len(values) != ARM_VALUE_COUNTS[kind]:
+            raise ValueError(f"a {kind} step takes {ARM_VALUE_COUNTS[kind]} values, not {len(values)}")
+        if kind == "gripper" and values[0] not in (0, 1):
+            raise ValueError("a gripper step is 0 (open) or 1 (close)")
+        return values
 
 
 class StopCommandIn(protocol.StopCommand, _Expiry):

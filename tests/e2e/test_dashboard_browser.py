@@ -19,8 +19,9 @@ from app.core.context import ServiceContext
 from app.core.settings import Settings
 from app.main import create_app
 from app.streaming.frame_bus import create_frame_bus
+from tests.conftest import require_service
 
-pytestmark = pytest.mark.browser
+pytestmark = pytest.mark.browser  # a skip without chromium, a failure under INSITU_REQUIRE_SERVICES=1
 CHROMIUM = Path("/usr/bin/chromium")
 
 
@@ -55,14 +56,19 @@ def served(settings: Settings):
 
 
 def test_the_demo_button_creates_a_run_that_the_runs_table_shows(settings, served):
-    if not CHROMIUM.exists():
-        pytest.skip("no /usr/bin/chromium")
-    sync_api = pytest.importorskip("playwright.sync_api")
+    require_service(str(CHROMIUM), CHROMIUM.exists())
+    try:
+        from playwright import sync_api
+    except ImportError:
+        require_service("playwright", False)
     demo, token = asyncio.run(seeded(settings))
     with sync_api.sync_playwright() as playwright:
-        browser = playwright.chromium.launch(
-            executable_path=str(CHROMIUM), args=["--no-sandbox", "--disable-gpu", "--disable-background-networking"]
-        )
+        try:
+            browser = playwright.chromium.launch(
+                executable_path=str(CHROMIUM), args=["--no-sandbox", "--disable-gpu", "--disable-background-networking"]
+            )
+        except sync_api.Error as failed:  # installed but does not start (a broken package, missing libraries)
+            require_service(f"{CHROMIUM} ({failed.message.splitlines()[0]})", False)
         try:
             page = browser.new_page()
             page.goto(served + "/")
