@@ -41,6 +41,7 @@ ROUTER_MODULES = [
     "app.assembly.views",
     "app.assembly.runs_views",
     "app.robots.gateway_views",
+    "app.bim.views",
 ]
 
 

@@ -67,6 +67,17 @@ POLICY: dict[tuple[str, str], str | set[str]] = {
     ("POST", "/api/v1/runs/{run_id}/abort"): WRITE,
     ("POST", "/api/v1/robots/{robot_id}/estop"): WRITE,
     ("POST", "/api/v1/robots/{robot_id}/estop/release"): WRITE,
+    ("POST", "/api/v1/sites/{site_id}/bim"): WRITE,
+    ("GET", "/api/v1/sites/{site_id}/bim"): READ,
+    ("GET", "/api/v1/bim/{model_id}"): READ,
+    ("POST", "/api/v1/bim/{model_id}/import"): WRITE,
+    ("GET", "/api/v1/bim/{model_id}/components"): READ,
+    ("GET", "/api/v1/bim/{model_id}/maps/{storey}"): READ,
+    ("GET", "/api/v1/bim/{model_id}/scene.glb"): READ,
+    ("POST", "/api/v1/sites/{site_id}/checklists"): WRITE,
+    ("POST", "/api/v1/sites/{site_id}/checklists/file"): WRITE,
+    ("GET", "/api/v1/sites/{site_id}/checklists"): READ,
+    ("GET", "/api/v1/checklists/{checklist_id}"): READ,
 }
 
 DOCS = {"/openapi.json", "/docs", "/docs/oauth2-redirect", "/redoc"}

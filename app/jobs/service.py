@@ -23,7 +23,7 @@ from app.jobs.models import Job
 
 log = logging.getLogger(__name__)
 
-JOB_KIND_MODULES: list[str] = ["app.vision.jobs"]
+JOB_KIND_MODULES: list[str] = ["app.vision.jobs", "app.bim.jobs"]
 STALE_AFTER_S = 15.0  # a running job whose heartbeat is older than this is taken over
 MAX_ATTEMPTS = 3
 
