@@ -97,7 +97,7 @@ def triangulate(
             yield _mesh(shape.id, shape.guid, shape.type, shape.geometry.verts_buffer, shape.geometry.faces_buffer)
         return
     receiver, sender = context.Pipe(duplex=False)
-    child = context.Process(target=_child, args=(sender, model, threads, include), daemon=True)
+    child = context.Process(target=_child, args=(sender, model, threads, include))
     child.start()
     sender.close()
     done = 0
