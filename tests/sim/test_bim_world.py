@@ -1,0 +1,160 @@
+"""The simulated inspection site from a BIM: the truth it follows, what the camera sees, where components project."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.bim.building import Building
+from app.bim.maps import occupancy_grid
+from app.geometry.transforms import make_T
+from app.vision.camera import Camera
+from sim.bim_world import SiteTruth, bim_world, obstacles_grid, project_components, render_view, site_truth
+from sim.render import Imaging
+from tests.bim.synthetic import box, wall_with_door
+
+CAMERA = Camera.from_intrinsics(500.0, 500.0, 639.5, 479.5, 1280, 960)
+EYE = np.array([2.7, 0.5, 1.0])
+# Optical frame looking along +y at the wall: camera x is building +x, camera y is building -z.
+T_BUILDING_CAMERA = make_T(np.column_stack([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]), EYE)
+NO_NOISE = Imaging()
+
+
+def pinhole(point: np.ndarray) -> np.ndarray:
+    """The pixel of a building point for CAMERA at T_BUILDING_CAMERA, by hand: depth along +y."""
+    x, y, z = point - EYE
+    return np.array([639.5 + 500.0 * x / y, 479.5 + 500.0 * -z / y])
+
+
+def world(door: bool = True, switch: bool = True, building: Building | None = None):
+    return bim_world(building or wall_with_door(), "Ground", SiteTruth({"door": door, "switch": switch}))
+
+
+def test_the_door_projects_where_a_pinhole_puts_it() -> None:
+    views = {v.guid: v for v in project_components(world(), CAMERA, T_BUILDING_CAMERA)}
+    # The door's leaf is midway through the 0.2 m wall (y = 3.1), x 2.0 to 2.9, 0 to 2.1 m high.
+    top_left, bottom_right = pinhole(np.array([2.0, 3.1, 2.1])), pinhole(np.array([2.9, 3.1, 0.0]))
+    assert np.allclose(views["door"].box_px, [*top_left, *bottom_right], atol=1.0)
+    assert views["door"].visible_share == 1.0 and views["door"].installed and views["door"].in_bim
+    # The switch's plate: 8 cm square on the wall's face (y = 3.0), its front 2 cm (+2 mm) before it.
+    switch_tl = pinhole(np.array([3.2, 2.978, 1.13]))
+    assert np.allclose(views["switch"].box_px[:2], switch_tl, atol=1.0)
+
+
+def test_the_image_shows_the_door_where_it_projects() -> None:
+    empty = render_view(world(door=False), CAMERA, T_BUILDING_CAMERA, imaging=NO_NOISE).astype(float)
+    grey = empty.mean(axis=2)
+    (u0, v0), (u1, v1) = pinhole(np.array([2.0, 3.1, 2.1])), pinhole(np.array([2.9, 3.1, 0.0]))
+    # An empty opening is dark, the wall beside it is not: the edges are where the pinhole says (1.5 px).
+    row = grey[470, 400:800]
+    dark = np.flatnonzero(row < 0.5 * (row.max() + row.min())) + 400
+    assert dark.min() == pytest.approx(u0, abs=1.5) and dark.max() == pytest.approx(u1, abs=1.5)
+    column = grey[150:700, 590]
+    dark = np.flatnonzero(column < 0.5 * (column.max() + column.min())) + 150
+    assert dark.min() == pytest.approx(v0, abs=1.5)
+    inside = grey[int(v0) + 5 : int(v1) - 5, int(u0) + 5 : int(u1) - 5]
+    wall = grey[int(v0) + 5 : int(v1) - 5, int(u0) - 60 : int(u0) - 10]
+    assert inside.mean() < 40 and wall.mean() > 120
+    # Installed, the leaf is wood: red over blue (BGR), and bright; outside the door and switch nothing changes.
+    fitted = render_view(world(door=True), CAMERA, T_BUILDING_CAMERA, imaging=NO_NOISE).astype(float)
+    leaf = fitted[int(v0) + 10 : int(v1) - 10, int(u0) + 10 : int(u1) - 10]
+    assert leaf[:, :, 2].mean() > leaf[:, :, 0].mean() + 40 and leaf.mean() > 80
+    changed = np.abs(fitted - empty).max(axis=2) > 0
+    ys, xs = np.nonzero(changed)
+    assert xs.min() >= u0 - 2 and xs.max() <= u1 + 2 and ys.min() >= v0 - 2 and ys.max() <= v1 + 2
+
+
+def test_a_missing_switch_is_a_bare_box_and_differs_from_the_plate() -> None:
+    fitted, bare = world(switch=True), world(switch=False)
+    box_px = {v.guid: v for v in project_components(fitted, CAMERA, T_BUILDING_CAMERA)}["switch"].box_px
+    u0, v0, u1, v1 = (round(c) for c in box_px)
+    a = render_view(fitted, CAMERA, T_BUILDING_CAMERA, imaging=NO_NOISE)[v0 : v1 + 1, u0 : u1 + 1].astype(float)
+    b = render_view(bare, CAMERA, T_BUILDING_CAMERA, imaging=NO_NOISE)[v0 : v1 + 1, u0 : u1 + 1].astype(float)
+    assert a.mean() > 200 and b.mean() < a.mean() - 40  # a white plate; a darker, smaller back box
+    bare_view = {v.guid: v for v in project_components(bare, CAMERA, T_BUILDING_CAMERA)}["switch"]
+    assert not bare_view.installed and bare_view.box_px[2] - bare_view.box_px[0] < u1 - u0
+
+
+def test_views_are_deterministic_per_seed() -> None:
+    site = world()
+    imaging = Imaging(exposure=0.9, vignetting=0.2, defocus_sigma_px=0.8, noise_sigma=3.0)
+    a = render_view(site, CAMERA, T_BUILDING_CAMERA, imaging=imaging, seed=4)
+    b = render_view(world(), CAMERA, T_BUILDING_CAMERA, imaging=imaging, seed=4)
+    c = render_view(site, CAMERA, T_BUILDING_CAMERA, imaging=imaging, seed=5)
+    assert a.shape == (960, 1280, 3) and a.dtype == np.uint8
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+def test_only_what_the_camera_sees_is_projected() -> None:
+    site = world()
+    # From behind the wall (y = 5, looking along -y): the door is seen (its leaf shows both ways), the
+    # switch on the far face is not.
+    behind = make_T(np.column_stack([[-1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, -1.0, 0.0]]), [2.7, 5.5, 1.0])
+    assert {v.guid for v in project_components(site, CAMERA, behind)} == {"door"}
+    # Turned away: nothing.
+    away = make_T(np.column_stack([[-1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, -1.0, 0.0]]), EYE)
+    assert project_components(site, CAMERA, away) == []
+    # A column between the camera and the door hides part of it.
+    building = wall_with_door()
+    building.elements.append(box("column", (2.3, 1.5, 0.0), (2.5, 1.7, 2.7), "IfcColumn"))
+    door = {v.guid: v for v in project_components(world(building=building), CAMERA, T_BUILDING_CAMERA)}["door"]
+    assert 0.5 < door.visible_share < 0.95
+
+
+def test_the_site_truth_is_seeded_and_its_obstacles_reach_the_lidar_map() -> None:
+    building = wall_with_door()
+    truth = site_truth(building, "Ground", missing_share=0.5, distractors=2, obstacles=1, seed=7)
+    again = site_truth(building, "Ground", missing_share=0.5, distractors=2, obstacles=1, seed=7)
+    assert again.installed == truth.installed
+    assert all(
+        np.array_equal(a.position, b.position) for a, b in zip(again.distractors, truth.distractors, strict=True)
+    )
+    assert np.array_equal(again.obstacles[0].footprint_xy, truth.obstacles[0].footprint_xy)
+    assert len(truth.missing) == 1 and set(truth.installed) == {"door", "switch"}
+    assert len(truth.distractors) == 2
+    for item in truth.distractors:
+        # On one of the wall's faces (y = 3.0 facing -y, or y = 3.2 facing +y), away from the components.
+        face_y = item.position[1] - item.normal[1] * item.depth_m / 2
+        assert face_y == pytest.approx(3.0 if item.normal[1] < 0 else 3.2)
+        assert min(np.linalg.norm(item.position[:2] - c.position[:2]) for c in building.components) > 0.5
+    site = bim_world(building, "Ground", truth)
+    views = project_components(site, CAMERA, T_BUILDING_CAMERA)
+    assert all(v.in_bim == (v.guid in truth.installed) for v in views)
+    grid = occupancy_grid(building, "Ground")
+    lidar = obstacles_grid(site, grid)
+    (pallet,) = truth.obstacles
+    centre = grid.cell_of(pallet.footprint_xy.mean(axis=0))
+    assert not grid.occupied[tuple(centre)] and lidar.occupied[tuple(centre)]
+    added = lidar.occupied & ~grid.occupied
+    assert added.sum() * grid.resolution_m**2 == pytest.approx(1.2 * 0.8, rel=0.35)
+    assert not (grid.occupied & ~lidar.occupied).any()
+
+
+def test_the_sample_flat_renders_each_component_seen_from_its_front() -> None:
+    from app.bim.ifc import read_ifc
+
+    building = read_ifc(Path(__file__).resolve().parents[2] / "examples" / "sample-flat.ifc")
+    storey = building.storeys[0].name
+    truth = site_truth(building, storey, seed=1)
+    site = bim_world(building, storey, truth)
+    # The flat's outer walls' inner faces bound x 0.15..9.85 and y 0.15..7.85: distractor and pallet are inside.
+    (thermostat,), (pallet,) = truth.distractors, truth.obstacles
+    for x, y in (thermostat.position[:2], *pallet.footprint_xy):
+        assert 0.15 <= x <= 9.85 and 0.15 <= y <= 7.85
+    targets = [(c.guid, c.position, c.normal, c.height_m) for c in building.components]
+    targets.append((thermostat.name, thermostat.position, thermostat.normal, thermostat.height_m))
+    for guid, position, normal, height_m in targets:
+        # 1.5 m in front of the item's centre, at its centre's height, looking at it.
+        target = position + np.array([0.0, 0.0, height_m / 2])
+        eye = target + normal * 1.5
+        forward = -normal
+        right = np.cross(forward, [0.0, 0.0, 1.0])
+        T = make_T(np.column_stack([right, np.cross(forward, right), forward]), eye)
+        view = {v.guid: v for v in project_components(site, CAMERA, T)}.get(guid)
+        assert view is not None and view.visible_share > 0.9, guid
+        u0, v0, u1, v1 = view.box_px
+        assert u0 < 639.5 < u1 and v0 < 479.5 < v1  # the box holds the image centre: the item's centre
+    image = render_view(site, CAMERA, T)
+    assert image.std() > 5  # something drawn, not a uniform background
