@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 import yaml
 
-from app.bim.building import Building, Element
+from app.bim.building import Building, Element, Storey
 from app.core.problems import InputError
 from app.navigation.grid import OccupancyGrid
 
@@ -78,7 +78,7 @@ def occupancy_grid(
     the XY extent of the storey's elements plus ``margin_m``, its origin snapped to a multiple of
     ``resolution_m`` in the building frame so that maps of different storeys line up cell for cell.
     """
-    level = _storey(building, storey).elevation_m
+    level = storey_named(building, storey).elevation_m
     if not resolution_m > 0:
         raise InputError.at("Invalid map", "must be a positive number of metres", "resolution_m")
     if doors not in ("open", "closed"):
@@ -130,7 +130,8 @@ def rasterise_band(grid: OccupancyGrid, elements: list[Element], z0: float, z1: 
     _fill_spans(occupied, *(np.concatenate([s[k] for s in spans]) for k in range(3)))
 
 
-def _storey(building: Building, name: str):
+def storey_named(building: Building, name: str) -> Storey:
+    """The storey called ``name``; otherwise ``InputError`` naming the storeys the model has."""
     for storey in building.storeys:
         if storey.name == name:
             return storey
