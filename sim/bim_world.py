@@ -252,6 +252,10 @@ class BimWorld:
     quad_item: np.ndarray  # per quad of the scene: the index of the item it draws, or -1
     _renderers: dict[tuple, Renderer] = field(default_factory=dict, repr=False)
 
+    def __post_init__(self) -> None:
+        self.corners = np.array([q.corners_world for q in self.scene.quads]).reshape(-1, 4, 3)
+        self.double_sided = np.array([q.double_sided for q in self.scene.quads], bool)
+
 
 def bim_world(building: Building, storey: str, truth: SiteTruth | None = None) -> BimWorld:
     """The simulated site of ``storey`` as the truth says (by default every component installed, nothing else)."""
@@ -292,7 +296,31 @@ def render_view(
     key = (camera.K.tobytes(), camera.dist.tobytes(), camera.width, camera.height)
     if key not in world._renderers:
         world._renderers[key] = Renderer(camera)
-    return world._renderers[key].render(world.scene, inv(T_building_camera), imaging, seed=seed, channels=3)
+    renderer = world._renderers[key]
+    T_camera_building = inv(T_building_camera)
+    seen = _in_view(world, renderer, T_camera_building) if world.scene.quads else []
+    return renderer.render(Scene(seen, world.scene.background), T_camera_building, imaging, seed=seed, channels=3)
+
+
+def _in_view(world: BimWorld, renderer: Renderer, T_camera_building: np.ndarray) -> list[TexturedQuad]:
+    """The quads that can show in the view: not wholly outside one side of the renderer's canvas frustum or
+    nearer than its near plane, and not turned away (unless double-sided). All quads at once."""
+    corners = world.corners @ T_camera_building[:3, :3].T + T_camera_building[:3, 3]  # (Q, 4, 3) camera
+    x, y, z = corners[..., 0], corners[..., 1], corners[..., 2]
+    (fx, fy), (cx, cy) = np.diag(renderer.canvas_K)[:2], renderer.canvas_K[:2, 2]
+    width, height = renderer.canvas_size
+    outside = (z <= renderer.near_m).all(axis=1)
+    for plane in (
+        (x - (width - cx) / fx * z),
+        ((-cx - 1) / fx * z - x),
+        (y - (height - cy) / fy * z),
+        ((-cy - 1) / fy * z - y),
+    ):
+        outside |= (plane > 0).all(axis=1)
+    normal = np.cross(corners[:, 1] - corners[:, 0], corners[:, 3] - corners[:, 0])
+    away = np.einsum("ij,ij->i", normal, corners[:, 0]) <= 0
+    keep = ~outside & (~away | world.double_sided)
+    return [world.scene.quads[i] for i in np.flatnonzero(keep)]
 
 
 def project_components(
@@ -303,7 +331,7 @@ def project_components(
     ``samples`` points on its face that are in the image and not hidden by another quad of the world."""
     T_camera_building = inv(T_building_camera)
     eye = T_building_camera[:3, 3]
-    occluders = np.array([q.corners_world for q in world.scene.quads])
+    occluders = world.corners
     views = []
     for index, item in enumerate(world.items):
         centre = item.face.mean(axis=0)
