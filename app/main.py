@@ -45,6 +45,21 @@ ROUTER_MODULES = [
 ]
 
 
+def _statuses_of(method: str, operation: dict[str, Any]) -> list[tuple[str, str]]:
+    """The error statuses the shared plumbing gives an operation, beyond its own: ``get_or_404`` for the rows
+    its path or body names, 409 for a write that meets a taken name or a state (or a concurrent change), 400 for
+    a body that does not parse, 503 whenever the database or the broker is away."""
+    statuses = []
+    if operation.get("parameters") or operation.get("requestBody"):
+        statuses.append(("404", "A row the path or the body names does not exist"))
+    if method in ("post", "put", "patch", "delete"):
+        statuses.append(("409", "Conflicts with what is stored (a name taken, a state that forbids it)"))
+    if operation.get("requestBody"):
+        statuses.append(("400", "The body does not parse (bytes that are not UTF-8, a broken multipart)"))
+    statuses.append(("503", "The database or the broker is unreachable: retry after Retry-After seconds"))
+    return statuses
+
+
 def _problem_openapi(app: FastAPI) -> dict[str, Any]:
     """OpenAPI with every error documented as the problem+json it is."""
     if app.openapi_schema:
@@ -53,7 +68,7 @@ def _problem_openapi(app: FastAPI) -> dict[str, Any]:
     schema.setdefault("components", {}).setdefault("schemas", {})["Problem"] = PROBLEM_SCHEMA
     problem = {"content": {PROBLEM_MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/Problem"}}}}
     for path_item in schema.get("paths", {}).values():
-        for operation in path_item.values():
+        for method, operation in path_item.items():
             responses = operation.setdefault("responses", {})
             secured = bool(operation.get("security"))
             for status, text in (("401", "No or unknown token"), ("403", "Role may not call this")):
@@ -61,6 +76,8 @@ def _problem_openapi(app: FastAPI) -> dict[str, Any]:
                     responses[status] = {"description": text, **problem}
             if "422" in responses or operation.get("requestBody") or operation.get("parameters"):
                 responses["422"] = {"description": "Invalid input (field path in errors)", **problem}
+            for status, text in _statuses_of(method, operation):
+                responses.setdefault(status, {"description": text, **problem})
             for status, entry in responses.items():
                 if status[0] in "45" and "content" not in entry:
                     entry.update(problem)

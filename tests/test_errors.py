@@ -168,3 +168,27 @@ async def test_only_database_and_broker_failures_are_503_anything_else_a_500_wit
     assert response.status_code == 503 and response.headers["content-type"] == PROBLEM
     assert response.json()["type"].endswith("broker-unavailable") and "6379" not in response.text
     assert response.headers["retry-after"] == str(app.state.settings.db_retry_after_s)
+
+
+async def test_a_405_names_every_method_of_its_path(client, tokens) -> None:
+    """Starlette's 405 names the methods of the first route of the path only (``/api/v1/sites``: GET or POST)."""
+    for path, allowed in (
+        ("/api/v1/sites", "GET, POST"),
+        ("/api/v1/tokens/1", "DELETE"),
+        ("/healthz", "GET"),
+    ):
+        response = await client.request("PATCH", path, headers=tokens.header("admin"))
+        assert response.status_code == 405 and response.headers["content-type"] == PROBLEM
+        assert response.headers["allow"] == allowed
+
+
+def test_the_schema_documents_the_statuses_every_route_can_answer() -> None:
+    operations = {
+        (path, method): operation
+        for path, item in create_app(Settings()).openapi()["paths"].items()
+        for method, operation in item.items()
+    }
+    assert {"404", "409", "400", "413", "503"} <= set(operations["/api/v1/runs", "post"]["responses"])
+    assert {"404", "503"} <= set(operations["/api/v1/sites/{site_id}", "get"]["responses"])
+    assert "409" not in operations["/api/v1/sites/{site_id}", "get"]["responses"]
+    assert "404" not in operations["/api/v1/sites", "get"]["responses"]

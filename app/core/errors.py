@@ -17,6 +17,7 @@ from fastapi.responses import JSONResponse
 from sqlalchemy.exc import DBAPIError, IntegrityError, OperationalError
 from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match, Route
 
 from app.core.broker import BROKER_UNREACHABLE
 from app.core.problems import ConflictError, InputError, NotFoundError
@@ -115,6 +116,15 @@ def unavailable_service(exc: BaseException) -> str | None:
     return None
 
 
+def allowed_methods(request: Request) -> list[str]:
+    """Every method some route of the app serves at the request's path: the true ``Allow`` of its 405."""
+    methods: set[str] = set()
+    for route in request.app.router.routes:
+        if isinstance(route, Route) and route.methods and route.matches(request.scope)[0] != Match.NONE:
+            methods |= route.methods
+    return sorted(methods)
+
+
 def install_error_handlers(app: FastAPI, retry_after_s: int) -> None:
     """Route every exception the app can raise to a problem document."""
 
@@ -135,7 +145,10 @@ def install_error_handlers(app: FastAPI, retry_after_s: int) -> None:
         title = {401: "Unauthorized", 403: "Forbidden", 404: "Not Found", 405: "Method Not Allowed"}.get(
             exc.status_code, "HTTP Error"
         )
-        return problem_response(exc.status_code, title, str(exc.detail), instance=request.url.path, headers=exc.headers)
+        headers = exc.headers
+        if exc.status_code == 405:  # Starlette's names only the first route of the path
+            headers = {**(headers or {}), "Allow": ", ".join(allowed_methods(request))}
+        return problem_response(exc.status_code, title, str(exc.detail), instance=request.url.path, headers=headers)
 
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:

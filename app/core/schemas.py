@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any, get_args
 
 import numpy as np
 from fastapi import Path
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
 from app.geometry.transforms import is_rigid
 
@@ -36,10 +36,24 @@ Pose4x4 = Annotated[
 class ApiModel(BaseModel):
     """Base of request bodies: unknown fields are an error, not silently dropped, and a value of the wrong JSON
     type is an error at its field, not coerced (strict: ``false`` is no number, ``0`` no boolean, ``"1"`` no
-    integer). A JSON integer is still a valid float. An enum field says ``Field(strict=False)``: JSON carries its
-    values, never its instances."""
+    integer). A JSON integer is still a valid float, and an integral number (``7.0``) a valid integer. An enum
+    field says ``Field(strict=False)``: JSON carries its values, never its instances."""
 
     model_config = ConfigDict(extra="forbid", strict=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _integral_numbers_are_integers(cls, data: Any) -> Any:
+        """JSON has one number type, and JSON Schema's ``integer`` is any number without a fraction (``7.0``
+        too): an integer field takes it as the integer it is, as the OpenAPI schema promises."""
+        if not isinstance(data, dict):
+            return data
+        for name, field in cls.model_fields.items():
+            value = data.get(name)
+            takes_int = field.annotation is int or int in get_args(field.annotation)
+            if takes_int and isinstance(value, float) and value.is_integer():
+                data = {**data, name: int(value)}
+        return data
 
 
 class OrmModel(BaseModel):
