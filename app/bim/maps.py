@@ -146,9 +146,14 @@ def _reaches(element: Element, z0: float, z1: float) -> bool:
 
 def _clip_to_band(triangles: np.ndarray, z0: float, z1: float) -> np.ndarray:
     """Triangles (T, 3, 3) clipped to ``z0 <= z <= z1`` (Sutherland-Hodgman, all at once): the polygons
-    (P, 5, 3) of those that reach into the band, padded by repeating their last corner."""
-    polygon = triangles
-    valid = np.ones(triangles.shape[:2], bool)
+    (P, 5, 3) of those that reach into the band, padded by repeating their last corner. Only triangles
+    that cross a plane of the band are clipped."""
+    z = triangles[:, :, 2]
+    low, high = z.min(axis=1), z.max(axis=1)
+    within = (low >= z0) & (high <= z1)
+    whole = triangles[within][:, [0, 1, 2, 2, 2]]
+    polygon = triangles[~within & (high >= z0) & (low <= z1)]
+    valid = np.ones(polygon.shape[:2], bool)
     for height, sign in ((z0, 1.0), (z1, -1.0)):
         polygon, valid = _clip_halfspace(polygon, valid, height, sign)
     keep = valid.any(axis=1)
@@ -159,7 +164,7 @@ def _clip_to_band(triangles: np.ndarray, z0: float, z1: float) -> np.ndarray:
     pad = np.arange(5)[None, :] >= count[:, None]
     last = polygon[np.arange(len(polygon)), count - 1]
     polygon[pad] = np.broadcast_to(last[:, None, :], polygon.shape)[pad]
-    return polygon
+    return np.concatenate([whole, polygon])
 
 
 def _clip_halfspace(polygon: np.ndarray, valid: np.ndarray, height: float, sign: float):
