@@ -3,9 +3,11 @@
 The floor is what any importer must pay: `ifcopenshell.open` and one pass of `ifcopenshell.geom.iterator` in
 world coordinates (openings excluded, as the import does), taking every shape's vertex and face buffers.
 `read_ifc` adds the header checks, the child process, the spatial structure, the components and their host
-walls. Runs alternate (floor, import, floor, ...) so load from other work on the machine hits both alike; the
-best of `--repeat` is reported, with the median. Peak memory is measured in a fresh process per side (maximum
-resident set of the process and its children) and, for the import, tracemalloc's peak of Python allocations.
+walls. Both run once on the sample flat first, untimed, so one-time imports and loads are no file's cost. Runs
+alternate (floor, import, floor, ...) so load from other work on the machine hits both alike; the
+best of `--repeat` is reported, with the median. Memory is measured in a fresh process per side (Linux): the
+resident set before the run and its peak during it (VmHWM, restarted through /proc/self/clear_refs), the
+import's triangulation child's peak, and tracemalloc's peak of the import's Python allocations.
 
     python -m bench.bim_import [--repeat 3] [--threads N] [FILE.ifc ...]
 
@@ -54,29 +56,37 @@ def import_building(path: Path, threads: int) -> int:
     return len(read_ifc(path, threads=threads).elements)
 
 
-def _max_rss_mib() -> float:
-    usage = (resource.getrusage(who).ru_maxrss for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
-    return max(usage) / 1024  # Linux reports KiB
+def _status_mib(field: str) -> float:
+    """A memory figure of this process from /proc/self/status (Linux), MiB."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1]) / 1024
+    raise KeyError(field)
 
 
-def _peak_rss_mb(side: str, path: Path, threads: int, queue: multiprocessing.Queue) -> None:
-    before = _max_rss_mib()  # the interpreter with NumPy, shapely and IfcOpenShell loaded
-    tracemalloc_peak = None
+def _peak_memory_of(side: str, path: Path, threads: int, queue: multiprocessing.Queue) -> None:
+    Path("/proc/self/clear_refs").write_text("5")  # restart the peak (VmHWM) from what is resident now
+    resident = _status_mib("VmRSS")  # the interpreter with NumPy, shapely and IfcOpenShell loaded
+    traced = None
     if side == "import":
         tracemalloc.start()
         import_building(path, threads)
-        tracemalloc_peak = tracemalloc.get_traced_memory()[1] / 2**20
+        traced = tracemalloc.get_traced_memory()[1] / 2**20
         tracemalloc.stop()
     else:
         iterator_alone(path, threads)
-    queue.put((before, _max_rss_mib(), tracemalloc_peak))
+    child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024  # the import's triangulation child
+    queue.put(
+        {"resident_mib": resident, "peak_mib": _status_mib("VmHWM"), "child_peak_mib": child, "traced_mib": traced}
+    )
 
 
-def peak_memory(side: str, path: Path, threads: int) -> tuple[float, float, float | None]:
-    """(RSS MiB before, peak RSS MiB, tracemalloc peak MiB or None) of one run of `side` in a fresh process."""
+def peak_memory(side: str, path: Path, threads: int) -> dict[str, float | None]:
+    """Memory of one run of `side` in a fresh process: resident before, peak during (this process and its
+    triangulation child), and for the import tracemalloc's peak of Python allocations; MiB."""
     context = multiprocessing.get_context("spawn")
     queue = context.Queue()
-    process = context.Process(target=_peak_rss_mb, args=(side, path, threads, queue))
+    process = context.Process(target=_peak_memory_of, args=(side, path, threads, queue))
     process.start()
     result = queue.get()
     process.join()
@@ -97,8 +107,8 @@ def measure(path: Path, threads: int, repeat: int) -> dict:
         floor_s.append(seconds)
         seconds, elements = _timed(import_building, path, threads)
         import_s.append(seconds)
-    floor_before, floor_rss, _ = peak_memory("floor", path, threads)
-    import_before, import_rss, import_traced = peak_memory("import", path, threads)
+    floor_memory = peak_memory("floor", path, threads)
+    import_memory = peak_memory("import", path, threads)
     return {
         "file": path.name,
         "threads": threads,
@@ -110,11 +120,12 @@ def measure(path: Path, threads: int, repeat: int) -> dict:
         "import_elements_per_s": round(elements / min(import_s), 1),
         "ratio_best": round(min(import_s) / min(floor_s), 3),
         "ratio_median": round(statistics.median(import_s) / statistics.median(floor_s), 3),
-        "iterator_peak_rss_mib": round(floor_rss, 1),
-        "import_peak_rss_mib": round(import_rss, 1),
-        "iterator_rss_growth_mib": round(floor_rss - floor_before, 1),
-        "import_rss_growth_mib": round(import_rss - import_before, 1),
-        "import_tracemalloc_peak_mib": round(import_traced, 1),
+        "iterator_rss_before_mib": round(floor_memory["resident_mib"], 1),
+        "iterator_peak_rss_mib": round(floor_memory["peak_mib"], 1),
+        "import_rss_before_mib": round(import_memory["resident_mib"], 1),
+        "import_peak_rss_mib": round(import_memory["peak_mib"], 1),
+        "import_child_peak_rss_mib": round(import_memory["child_peak_mib"], 1),
+        "import_tracemalloc_peak_mib": round(import_memory["traced_mib"], 1),
     }
 
 
@@ -125,11 +136,10 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=default_threads())
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as scratch:
-        files = args.files
-        if not files:
-            flat = Path(scratch) / "sample-flat.ifc"
-            write_sample_flat(flat)
-            files = [SHARED_IFC_DIR / "duplex.ifc", SHARED_IFC_DIR / "IfcOpenHouse_IFC4.ifc", flat]
+        flat = Path(scratch) / "sample-flat.ifc"
+        write_sample_flat(flat)
+        iterator_alone(flat, args.threads), import_building(flat, args.threads)  # one-time imports, not timed
+        files = args.files or [SHARED_IFC_DIR / "duplex.ifc", SHARED_IFC_DIR / "IfcOpenHouse_IFC4.ifc", flat]
         for path in files:
             print(json.dumps(measure(path, args.threads, args.repeat)), flush=True)
 

@@ -17,7 +17,7 @@ from collections.abc import Callable, Collection
 from pathlib import Path
 
 import ifcopenshell
-import ifcopenshell.geom
+import ifcopenshell.ifcopenshell_wrapper
 import ifcopenshell.util.element
 import ifcopenshell.util.placement
 import ifcopenshell.util.unit
@@ -34,6 +34,7 @@ from app.bim.components import (
 )
 from app.bim.plan_shapes import element_footprint, element_obb
 from app.bim.triangulation import EXCLUDED_CLASSES, default_threads, triangulate, unusable_file
+from app.core.problems import InputError
 
 SHARED_IFC_DIR = Path(__file__).resolve().parents[3] / "shared" / "data" / "ifc"  # public test models
 MAX_ENTITIES = 2_000_000  # far above any single building's model; beyond it a file is refused as hostile
@@ -131,6 +132,20 @@ def _has_body(product: ifcopenshell.entity_instance) -> bool:
     )
 
 
+def _check_classes(classes: Collection[str]) -> None:
+    """Refuse class names that no IFC schema knows (a typo would otherwise select nothing, silently)."""
+    known = {
+        declaration.name().lower()
+        for schema in ("IFC2X3", "IFC4", "IFC4X3_ADD2")
+        for declaration in ifcopenshell.ifcopenshell_wrapper.schema_by_name(schema).declarations()
+    }
+    for index, name in enumerate(classes):
+        if name.lower() not in known:
+            raise InputError.at(
+                "Unknown IFC class", f"{name!r} is no entity of IFC2X3, IFC4 or IFC4X3", "classes", index
+            )
+
+
 def _selection(
     model: ifcopenshell.file, classes: Collection[str] | None
 ) -> tuple[list[ifcopenshell.entity_instance], list | None]:
@@ -160,6 +175,8 @@ def read_ifc(
     `progress(done, total)` is called as elements are triangulated. A malformed element (its geometry, type or
     containment) is left out with a warning; a malformed model (no project, units, storeys) is an InputError.
     """
+    if classes is not None:
+        _check_classes(classes)
     model = open_model(path, max_entities=max_entities)
     if not model.by_type("IfcProject"):
         raise unusable_file(Path(path).name, "the model holds no IfcProject")

@@ -116,3 +116,10 @@ def test_cli_says_one_line_and_exits_2(tmp_path: Path, capsys: pytest.CaptureFix
     assert main(["bim", "components", str(tmp_path / "garbage.ifc"), "--json"]) == 2
     out, err = capsys.readouterr()
     assert out == "" and err.count("\n") == 1 and "garbage.ifc" in err
+
+
+def test_an_unknown_class_is_refused_at_its_index(flat: tuple[Path, str]) -> None:
+    with pytest.raises(InputError) as caught:
+        read_ifc(flat[0], classes=["IfcDoor", "IfcDor"])
+    assert caught.value.problems[0].loc == ("classes", 1)
+    assert read_ifc(flat[0], classes=["IfcSwitchingDevice", "IfcElectricDistributionPoint"]).components  # IFC4, IFC2X3
