@@ -74,6 +74,7 @@ POLICY: dict[tuple[str, str], str | set[str]] = {
     ("GET", "/api/v1/bim/{model_id}/components"): READ,
     ("GET", "/api/v1/bim/{model_id}/maps/{storey}"): READ,
     ("GET", "/api/v1/bim/{model_id}/scene.glb"): READ,
+    ("POST", "/api/v1/bim/{model_id}/goals"): READ,
     ("POST", "/api/v1/sites/{site_id}/checklists"): WRITE,
     ("POST", "/api/v1/sites/{site_id}/checklists/file"): WRITE,
     ("GET", "/api/v1/sites/{site_id}/checklists"): READ,

@@ -12,7 +12,6 @@ from __future__ import annotations
 from collections import Counter
 from typing import Any
 
-import cv2
 import numpy as np
 from sqlalchemy.ext.asyncio import AsyncSession
 
@@ -20,29 +19,33 @@ from app.bim.building import Building, Component, Element
 from app.bim.cache import save_building
 from app.bim.ifc import read_ifc
 from app.bim.models import CLASS_LENGTH, GUID_LENGTH, NAME_LENGTH, STOREY_LENGTH
+from app.bim.plan_shapes import element_footprint, element_obb
 from app.bim.service import BIM_IMPORT, store_import
 from app.jobs.kinds import JobKind, Progress, register_job_kind
 from app.jobs.models import Job
 
 MAX_WARNINGS = 200  # warnings kept in the summary; the count says how many there were
+FOOTPRINT_TOLERANCE_M = 0.001  # footprints are simplified to this (the union of triangles has many corners)
 
 
 def _cut(text: str | None, length: int) -> str | None:
     return None if text is None else text[:length]
 
 
-def _obb(vertices: np.ndarray) -> dict[str, Any]:
-    """The element's box: its smallest rotated rectangle seen from above, over its height (yaw only)."""
-    (cx, cy), (w, d), angle_deg = cv2.minAreaRect(vertices[:, :2].astype(np.float32))
-    yaw = np.radians(angle_deg)
-    R = [[np.cos(yaw), -np.sin(yaw), 0.0], [np.sin(yaw), np.cos(yaw), 0.0], [0.0, 0.0, 1.0]]
-    z0, z1 = float(vertices[:, 2].min()), float(vertices[:, 2].max())
-    return {"centre_m": [cx, cy, (z0 + z1) / 2], "R": R, "half_extents_m": [w / 2, d / 2, (z1 - z0) / 2]}
+def _obb(element: Element) -> dict[str, Any]:
+    box = element_obb(element)
+    return {
+        "centre_m": box.centres_m[0].round(4).tolist(),
+        "R": box.R[0].round(6).tolist(),
+        "half_extents_m": box.half_extents_m[0].round(4).tolist(),
+    }
 
 
-def _footprint(vertices: np.ndarray) -> list[list[float]]:
-    hull = cv2.convexHull(vertices[:, :2].astype(np.float32)).reshape(-1, 2)
-    return hull.astype(float).round(4).tolist()
+def _footprint(element: Element) -> list[list[list[float]]]:
+    """The footprint's polygons, each its outer ring (metres, to the millimetre)."""
+    footprint = element_footprint(element).simplify(FOOTPRINT_TOLERANCE_M)
+    polygons = getattr(footprint, "geoms", [footprint])
+    return [np.asarray(p.exterior.coords).round(4).tolist() for p in polygons if not p.is_empty]
 
 
 def component_row(element: Element, component: Component | None) -> dict[str, Any]:
@@ -53,8 +56,8 @@ def component_row(element: Element, component: Component | None) -> dict[str, An
         "name": element.name[:NAME_LENGTH],
         "type_name": _cut(element.type_name, NAME_LENGTH),
         "storey": _cut(element.storey, STOREY_LENGTH),
-        "obb": _obb(element.vertices),
-        "footprint": _footprint(element.vertices),
+        "obb": _obb(element),
+        "footprint": _footprint(element),
         "position": None,
         "width_m": None,
         "height_m": None,

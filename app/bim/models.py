@@ -56,8 +56,8 @@ class BimComponent(Base):
     name: Mapped[str] = mapped_column(String(NAME_LENGTH), default="")
     type_name: Mapped[str | None] = mapped_column(String(NAME_LENGTH))
     storey: Mapped[str | None] = mapped_column(String(STOREY_LENGTH))  # from the spatial structure
-    obb: Mapped[dict[str, Any]]  # {"center_m": [x, y, z], "axes": 3x3 (columns), "half_extents_m": [a, b, c]}
-    footprint: Mapped[list[Any]]  # [[x, y], ...] metres, building frame
+    obb: Mapped[dict[str, Any]]  # upright: {"centre_m": [x, y, z], "R": 3x3 (columns: axes), "half_extents_m"}
+    footprint: Mapped[list[Any]]  # polygons, each its outer ring [[x, y], ...], metres, building frame
     position: Mapped[list[Any] | None]  # [x, y, z] metres
     width_m: Mapped[float | None]
     height_m: Mapped[float | None]

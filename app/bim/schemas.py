@@ -18,7 +18,7 @@ from pydantic import Field, TypeAdapter, ValidationError
 
 from app.bim.models import GUID_LENGTH
 from app.core.problems import InputError, InputProblem
-from app.core.schemas import ROW_ID_MAX, ApiModel, OrmModel
+from app.core.schemas import ROW_ID_MAX, ApiModel, FiniteFloat, OrmModel
 
 
 class InspectFor(StrEnum):
@@ -34,7 +34,7 @@ class InspectFor(StrEnum):
 
 Task = Annotated[InspectFor, Field(strict=False)]  # JSON carries the values
 ModelStatus = Literal["queued", "importing", "imported", "failed"]
-Guid = Annotated[str, Field(min_length=1, max_length=GUID_LENGTH, pattern=r"^\S+$")]
+Guid = Annotated[str, Field(min_length=1, max_length=GUID_LENGTH)]
 
 
 class BimModelOut(OrmModel):
@@ -71,8 +71,10 @@ class BimComponentOut(OrmModel):
     depth_m: float | None
     normal: list[float] | None = Field(description="[nx, ny, 0]: out of the face a robot looks at")
     host_guid: str | None
-    obb: dict[str, Any] = Field(description='{"centre_m": [x, y, z], "R": 3x3 (columns: box axes), "half_extents_m"}')
-    footprint: list[list[float]] = Field(description="[[x, y], ...]: the outline seen from above")
+    obb: dict[str, Any] = Field(
+        description='upright box: {"centre_m": [x, y, z], "R": 3x3 (columns: box axes), "half_extents_m"}'
+    )
+    footprint: list[list[list[float]]] = Field(description="polygons seen from above, each its outer ring [[x, y]...]")
 
 
 class ComponentPage(OrmModel):
@@ -124,6 +126,36 @@ class ChecklistSummary(OrmModel):
     bim_model_id: int
     name: str
     created_at: datetime
+
+
+class GoalRequest(ApiModel):
+    """Where the robot should stand to inspect components: the items by GUID (or a checklist's, or every
+    component of ``storey``) and the robot's camera."""
+
+    items: list[Guid] | None = Field(None, min_length=1, max_length=500, description="component GUIDs")
+    checklist_id: int | None = Field(None, ge=1, le=ROW_ID_MAX, description="instead of items: a checklist's")
+    storey: str | None = Field(None, min_length=1, max_length=200, description="default: the first item's storey")
+    camera: dict[str, Any] = Field(
+        description="camera JSON (K, dist, width, height) and optionally height_m, forward_m, scaling_factor, "
+        "sharing_radius_m, footprint_radius_m, min_height_px, min_coverage (the Scout's by default)"
+    )
+    start_xy_m: list[FiniteFloat] | None = Field(
+        None,
+        min_length=2,
+        max_length=2,
+        description="the robot's start [x, y] in the building frame; default: on the storey's main floor",
+    )
+    resolution_m: FiniteFloat = Field(0.05, ge=0.02, le=0.5, description="the map's cell size")
+    travel: Literal["path", "straight"] = Field("path", description="order the goals by planned paths or lines")
+
+
+class GoalPlanOut(OrmModel):
+    storey: str
+    start_xy_m: list[float]
+    goals: list[dict[str, Any]] = Field(description='in visit order: {"pose": [x, y, yaw], "items", "coverage", ...}')
+    unreachable: list[dict[str, str]] = Field(description='items no pose serves: {"guid", "reason"}')
+    travel_m: float
+    paper_goals: list[dict[str, Any]] = Field(description="the paper's own goals (eqs. 1-5), put to the same checks")
 
 
 def _split_tasks(cell: str) -> list[str]:

@@ -219,7 +219,9 @@ async def create_checklist(
     await session.flush()
     session.add_all(
         ChecklistItem(
-            checklist_id=checklist.id, component_id=found[item.guid], inspect_for=[t.value for t in item.inspect_for]
+            checklist_id=checklist.id,
+            component_id=found[item.guid],
+            inspect_for=list(dict.fromkeys(t.value for t in item.inspect_for)),
         )
         for item in body.items
     )

@@ -8,12 +8,15 @@ derived from the import's cached ``Building`` on first request and kept beside i
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import functools
 import os
 import re
 import tempfile
+from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import ifcopenshell
 from fastapi import APIRouter, Depends, File, Form, Query, Request, Response, UploadFile
@@ -23,6 +26,7 @@ from sqlalchemy.exc import IntegrityError
 
 from app.bim.building import Building
 from app.bim.cache import load_building
+from app.bim.goals import ViewingCamera, default_start, goal_points, items_to_inspect
 from app.bim.maps import map_png, occupancy_grid, write_ros_map
 from app.bim.models import BimModel, Checklist
 from app.bim.scene import building_glb
@@ -32,6 +36,8 @@ from app.bim.schemas import (
     ChecklistOut,
     ChecklistSummary,
     ComponentPage,
+    GoalPlanOut,
+    GoalRequest,
     checklist_items_from_file,
 )
 from app.bim.service import (
@@ -56,6 +62,7 @@ from app.sites.models import Site
 
 router = APIRouter(prefix="/api/v1", tags=["bim"])
 IFC_UPLOAD = {"x-body-limit": "ifc"}
+NOT_IMPORTED = {409: {"description": "The model is not imported (yet, or its import failed)"}}
 MAP_MEDIA = {"png": "image/png", "pgm": "image/x-portable-graymap", "yaml": "application/yaml"}
 
 
@@ -141,7 +148,9 @@ def _with_subtypes(schema: str, ifc_class: str) -> list[str]:
     return names
 
 
-@router.get("/bim/{model_id}/components", response_model=ComponentPage, dependencies=[Depends(READ)])
+@router.get(
+    "/bim/{model_id}/components", response_model=ComponentPage, dependencies=[Depends(READ)], responses=NOT_IMPORTED
+)
 async def list_components(
     model_id: RowId,
     session: SessionDep,
@@ -199,7 +208,8 @@ def _render_map(building: Building, storey: str, resolution_m: float, doors: str
     "/bim/{model_id}/maps/{storey}",
     response_class=FileResponse,
     dependencies=[Depends(READ)],
-    responses={200: {"content": {media: {} for media in MAP_MEDIA.values()}, "description": "The map file"}},
+    responses={200: {"content": {media: {} for media in MAP_MEDIA.values()}, "description": "The map file"}}
+    | NOT_IMPORTED,
 )
 async def read_map(
     model_id: RowId,
@@ -239,13 +249,53 @@ def _scene(model: BimModel, data_dir: Path) -> Path:
     "/bim/{model_id}/scene.glb",
     response_class=FileResponse,
     dependencies=[Depends(READ)],
-    responses={200: {"content": {"model/gltf-binary": {}}, "description": "The model as a glTF 2.0 binary scene"}},
+    responses={200: {"content": {"model/gltf-binary": {}}, "description": "The model as a glTF 2.0 binary scene"}}
+    | NOT_IMPORTED,
 )
 async def read_scene(model_id: RowId, request: Request, session: SessionDep) -> FileResponse:
     """Every element's triangulated solid in the building frame (metres, z up), for the simulator and dashboard."""
     model = await _imported(session, model_id)
     path = await asyncio.to_thread(_scene, model, _data_dir(request))
     return FileResponse(path, media_type="model/gltf-binary", filename=f"bim-{model_id}.glb")
+
+
+@contextlib.contextmanager
+def _located(*prefix: str) -> Iterator[None]:
+    """Bad input found by a pure module, placed under ``prefix`` in the request (``body``, ``camera``)."""
+    try:
+        yield
+    except InputError as exc:
+        problems = [replace(p, loc=(*prefix, *p.loc)) for p in exc.problems]
+        raise InputError(exc.title, problems) from exc
+
+
+def _plan_goals(building: Building, body: GoalRequest, guids: list[str] | None) -> dict[str, Any]:
+    with _located("body", "camera"):
+        camera = ViewingCamera.from_json(body.camera)
+    with _located("body"):
+        storey, components = items_to_inspect(building, guids, body.storey)
+        grid = occupancy_grid(building, storey, resolution_m=body.resolution_m)
+        start = body.start_xy_m or default_start(grid, camera, components)
+        plan = goal_points(building, components, grid, camera, start_xy=start, storey=storey, travel=body.travel)
+    return {"storey": storey, "start_xy_m": [float(v) for v in start], **plan.to_json()}
+
+
+@router.post("/bim/{model_id}/goals", response_model=GoalPlanOut, dependencies=[Depends(READ)])
+async def plan_goals(model_id: RowId, body: GoalRequest, request: Request, session: SessionDep) -> dict[str, Any]:
+    """Goal points (second paper, eqs. 1-5 and Algorithm 1, then checked on the map and by ray casts): where
+    the robot stands to see each item, in the order that travels least; stores nothing."""
+    model = await _imported(session, model_id)
+    guids = body.items
+    if body.checklist_id is not None:
+        if guids is not None:
+            raise InputError.at("Invalid goal request", "give items or a checklist, not both", "body", "checklist_id")
+        checklist = await session.get(Checklist, body.checklist_id)
+        if checklist is None or checklist.bim_model_id != model_id:
+            msg = f"bim model {model_id} has no checklist {body.checklist_id}"
+            raise InputError.at("Invalid goal request", msg, "body", "checklist_id")
+        guids = [item.guid for item in (await checklist_out(session, checklist)).items]
+    building = await asyncio.to_thread(_building, model, _data_dir(request))
+    return await asyncio.to_thread(_plan_goals, building, body, guids)
 
 
 @router.post("/sites/{site_id}/checklists", status_code=201, response_model=ChecklistOut, dependencies=[Depends(WRITE)])

@@ -137,7 +137,8 @@ async def test_sample_flat_upload_imports_with_progress_and_counts(app, client, 
         assert np.dot(component["normal"], expected["normal"]) > np.cos(np.radians(5)), component["name"]
         sizes = [component[k] for k in ("width_m", "height_m", "depth_m")]
         assert sizes == pytest.approx([expected[k] for k in ("width", "height", "depth")], abs=0.05)
-        lo, hi = np.min(component["footprint"], axis=0), np.max(component["footprint"], axis=0)
+        (outline,) = component["footprint"]
+        lo, hi = np.min(outline, axis=0), np.max(outline, axis=0)
         assert np.all(lo - 0.01 <= component["position"][:2]) and np.all(component["position"][:2] <= hi + 0.01)
         half_extents = sorted(component["obb"]["half_extents_m"])
         assert 2 * half_extents[-1] == pytest.approx(max(sizes), abs=0.05)
@@ -399,3 +400,34 @@ async def test_garbage_ifc_fails_cleanly_and_a_retry_imports_after_a_fix(
     assert (
         await client.post(f"/api/v1/bim/{good['id']}/import", headers=tokens.header("supervisor"))
     ).status_code == 409
+
+
+async def test_goal_points_for_a_checklist_frame_every_item(app, client, tokens) -> None:
+    model_id = (await imported(app, client, tokens, SAMPLE_FLAT))["id"]
+    components = [c for c in await all_components(client, tokens, model_id) if c["position"] is not None]
+    body = {"bim_model_id": model_id, "name": "all of the flat", "items": [{"guid": c["guid"]} for c in components]}
+    checklist = await client.post(
+        f"/api/v1/sites/{tokens.site_id}/checklists", json=body, headers=tokens.header("supervisor")
+    )
+    camera = json.loads((EXAMPLES / "camera.json").read_text())
+    url, viewer = f"/api/v1/bim/{model_id}/goals", tokens.header("viewer")
+    request = {"checklist_id": checklist.json()["id"], "camera": camera, "travel": "straight"}
+    response = await client.post(url, json=request, headers=viewer)
+    assert response.status_code == 200, response.text
+    plan = response.json()
+    assert plan["storey"] == "Flat" and len(plan["start_xy_m"]) == 2
+    served = [guid for goal in plan["goals"] for guid in goal["items"]]
+    assert sorted(served + [u["guid"] for u in plan["unreachable"]]) == sorted(c["guid"] for c in components)
+    assert len(served) >= len(components) - 2 and len(plan["goals"]) < len(served)  # shared goals
+    for goal in plan["goals"]:
+        assert all(goal["coverage"][guid] >= 0.95 for guid in goal["items"])
+    assert plan["travel_m"] > 0 and plan["paper_goals"]
+
+    bad_camera = await client.post(url, json={**request, "camera": {**camera, "K": [[0, 0, 0]]}}, headers=viewer)
+    assert bad_camera.status_code == 422 and bad_camera.json()["errors"][0]["loc"] == ["body", "camera", "K"]
+    unknown = await client.post(
+        url, json={"items": [served[0], "0NoSuchGuid0000000000a"], "camera": camera}, headers=viewer
+    )
+    assert unknown.status_code == 422 and unknown.json()["errors"][0]["loc"] == ["body", "items", 1]
+    both = await client.post(url, json={**request, "items": [served[0]]}, headers=viewer)
+    assert both.status_code == 422 and both.json()["errors"][0]["loc"] == ["body", "checklist_id"]
