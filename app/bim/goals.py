@@ -22,6 +22,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
+from scipy.sparse.csgraph import connected_components
 
 from app.bim.building import Building, Component
 from app.bim.visibility import Occluders, face_of, views_of
@@ -29,7 +30,7 @@ from app.core.problems import InputError, InputProblem
 from app.navigation.costmap import component_labels, inflate, reachable_from
 from app.navigation.grid import OccupancyGrid
 from app.navigation.planner import PlanningMap
-from app.robots.scout.drive import Pose2D, ScoutBody, T_from_pose
+from app.robots.scout.drive import ScoutBody
 from app.robots.scout.ptz import PtzMount
 from app.vision.camera import Camera, json_object
 
@@ -105,9 +106,16 @@ class ViewingCamera:
             raise InputError("Invalid camera", problems)
         return replace(defaults, **values)
 
-    def T_building_camera(self, pose: Sequence[float], floor_z_m: float) -> np.ndarray:
-        """The camera's optical frame with the robot at `pose` (x, y, yaw) on the floor at `floor_z_m`."""
-        T_building_base = T_from_pose(Pose2D(*(float(v) for v in pose)), floor_z_m)
+    def T_building_camera(self, poses: np.ndarray, floor_z_m: float) -> np.ndarray:
+        """The camera's optical frame (P, 4, 4), pan and tilt 0, with the robot at each of `poses` (P, 3:
+        x, y, yaw) on the floor at `floor_z_m`; one pose (3,) gives one (4, 4)."""
+        poses = np.asarray(poses, dtype=float)
+        c, s = np.cos(poses[..., 2]), np.sin(poses[..., 2])
+        T_building_base = np.zeros((*poses.shape[:-1], 4, 4))
+        T_building_base[..., 0, 0], T_building_base[..., 0, 1] = c, -s
+        T_building_base[..., 1, 0], T_building_base[..., 1, 1] = s, c
+        T_building_base[..., 2, 2] = T_building_base[..., 3, 3] = 1.0
+        T_building_base[..., :3, 3] = np.stack([poses[..., 0], poses[..., 1], np.full_like(c, floor_z_m)], -1)
         return T_building_base @ PtzMount((self.forward_m, 0.0, self.height_m)).T_base_camera()
 
     @property
@@ -207,7 +215,7 @@ class Goal:
 
     def T_building_camera(self, camera: ViewingCamera, floor_z_m: float) -> np.ndarray:
         """The camera's optical frame at this goal (pan and tilt 0)."""
-        return camera.T_building_camera(self.pose, floor_z_m)
+        return camera.T_building_camera(np.array(self.pose), floor_z_m)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -291,7 +299,7 @@ class _Site:
 
     def cameras(self, poses: np.ndarray) -> np.ndarray:
         """T_building_camera (P, 4, 4) of robot poses (P, 3)."""
-        return np.array([self.camera.T_building_camera(p, self.floor_z_m) for p in poses]).reshape(-1, 4, 4)
+        return self.camera.T_building_camera(np.asarray(poses, dtype=float).reshape(-1, 3), self.floor_z_m)
 
     def sees(self, items: Sequence[Component], poses: np.ndarray) -> np.ndarray:
         """(P,) whether each pose frames every item and sees at least `min_coverage` of each face."""
@@ -396,28 +404,17 @@ def _check_paper_goal(goal: PaperGoal, components: Sequence[Component], site: _S
 def coplanar_groups(components: Sequence[Component], sharing_radius_m: float) -> list[list[int]]:
     """Indices of items facing the same way in one plane, linked by gaps under `sharing_radius_m` (eq. 5's
     "coplanar and close", for any number of items); only groups of two or more."""
-    n = len(components)
-    parent = list(range(n))
-
-    def root(i: int) -> int:
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
     faces = [face_of(c, samples_per_side=1) for c in components]
-    for i in range(n):
-        for j in range(i + 1, n):
-            a, b = components[i], components[j]
-            same_way = _same_angle(alpha_rad(a.normal), alpha_rad(b.normal))
-            in_plane = abs(float((faces[j].centre - faces[i].centre) @ faces[i].normal)) <= COPLANAR_OFFSET_M
-            gap_m = float(np.linalg.norm(np.asarray(a.position[:2]) - np.asarray(b.position[:2])))
-            if same_way and in_plane and gap_m < sharing_radius_m:
-                parent[root(i)] = root(j)
-    groups: dict[int, list[int]] = {}
-    for i in range(n):
-        groups.setdefault(root(i), []).append(i)
-    return [g for g in groups.values() if len(g) > 1]
+    alphas = np.array([alpha_rad(c.normal) for c in components])
+    centres = np.array([f.centre for f in faces]).reshape(-1, 3)
+    normals = np.array([f.normal for f in faces]).reshape(-1, 3)
+    positions = np.array([np.asarray(c.position[:2], dtype=float) for c in components]).reshape(-1, 2)
+    same_way = np.abs(np.mod(alphas[:, None] - alphas[None] + math.pi, 2 * math.pi) - math.pi) <= COPLANAR_ANGLE_RAD
+    in_plane = np.abs(np.einsum("ijk,ik->ij", centres[None] - centres[:, None], normals)) <= COPLANAR_OFFSET_M
+    close = straight_lengths(positions) < sharing_radius_m
+    count, labels = connected_components(same_way & in_plane & close, directed=False)
+    groups = [np.flatnonzero(labels == k).tolist() for k in range(count)]
+    return [g for g in groups if len(g) > 1]
 
 
 def _targets(components: Sequence[Component], sharing_radius_m: float) -> list[list[int]]:

@@ -1,10 +1,11 @@
 """What a robot's camera sees of a component from a pose on the floor: framing, occlusion, size in pixels.
 
-A component's *face* is the rectangle a robot looks at: `width_m` by `height_m`, half its depth out of its
-position along its normal. Camera poses come as `T_building_camera`, its optical frame (x right, y down,
-z forward) in the building frame. A face point counts as seen when it projects inside the image and the segment from the
-camera to it meets no element of the building other than the item itself; hits inside the item's own box
-(its host wall when the wall was not cut by an opening, its frame) do not count either.
+A component's *face* is the rectangle a robot looks at, `width_m` by `height_m`: a door's or window's midway
+through its wall's opening, a wall-mounted item's front. Camera poses come as `T_building_camera`, the optical
+frame (x right, y down, z forward) in the building frame. A face point counts as seen when it projects inside
+the image and the segment from the camera to it meets no element of the building other than the item itself;
+hits inside the item's own volume (its host wall when the wall was not cut by an opening) do not count either,
+but the sides of a wall's opening do: seen obliquely, they hide part of a door or window.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ FACE_SAMPLES_PER_SIDE = 5  # 25 face points, at the centres of a 5 x 5 grid (ins
 NOT_OCCLUDING = frozenset(
     {"IfcSpace", "IfcOpeningElement", "IfcOpeningStandardCase", "IfcVirtualElement", "IfcAnnotation", "IfcGrid"}
 )
-_BOX_MARGIN_M = 0.02  # hits this close to the item's own box belong to it (its frame, the wall around it)
+_BOX_MARGIN_M = 0.02  # hits this far in front of or behind the item's own box belong to it
 _SKIP_M = 1e-4  # how far past an ignored hit a ray goes on
 _MAX_SKIPS = 8  # ignored hits followed along one ray before it counts as blocked
 
@@ -42,12 +43,19 @@ class Face:
     points: np.ndarray  # (FACE_SAMPLES_PER_SIDE**2, 3) sample points on it
 
 
+def fills_opening(component: Component) -> bool:
+    """Doors and windows sit in their wall's opening; other components are mounted on a wall's face."""
+    return component.ifc_class.startswith(("IfcDoor", "IfcWindow"))
+
+
 def face_of(component: Component, samples_per_side: int = FACE_SAMPLES_PER_SIDE) -> Face:
-    """The front face of `component`, from its position, size and normal."""
+    """The face of `component` a robot looks at: a door's or window's midway through its opening (where its
+    leaf or pane is, as the simulated site draws it), a wall-mounted item's front."""
     normal = _unit(np.array([component.normal[0], component.normal[1], 0.0], dtype=float))
     right = np.array([normal[1], -normal[0], 0.0])  # seen from the front, looking along -normal
     up = np.array([0.0, 0.0, 1.0])
-    centre = np.asarray(component.position, dtype=float) + normal * component.depth_m / 2 + up * component.height_m / 2
+    out_m = 0.0 if fills_opening(component) else component.depth_m / 2
+    centre = np.asarray(component.position, dtype=float) + normal * out_m + up * component.height_m / 2
     half_w, half_h = component.width_m / 2, component.height_m / 2
     signs = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=float)
     corners = centre + signs[:, :1] * half_w * right + signs[:, 1:] * half_h * up
@@ -124,13 +132,15 @@ class Occluders:
 
 
 class _ItemBox:
-    """The component's own volume (width x height x depth about its position), a little enlarged."""
+    """The component's own volume: its depth a little enlarged (its frame, a wall not cut for it), its width
+    and height a little reduced, so that the sides of its wall's opening still hide what they hide."""
 
     def __init__(self, item: Component):
         face = face_of(item, samples_per_side=1)
         self.centre = np.asarray(item.position, dtype=float) + np.array([0.0, 0.0, item.height_m / 2])
         self.axes = np.stack([face.normal, face.right, np.array([0.0, 0.0, 1.0])])
-        self.half = np.array([item.depth_m, item.width_m, item.height_m]) / 2 + _BOX_MARGIN_M
+        margin = np.array([_BOX_MARGIN_M, -_BOX_MARGIN_M / 2, -_BOX_MARGIN_M / 2])
+        self.half = np.array([item.depth_m, item.width_m, item.height_m]) / 2 + margin
 
     def contains(self, points: np.ndarray) -> np.ndarray:
         local = (np.asarray(points, dtype=float) - self.centre) @ self.axes.T

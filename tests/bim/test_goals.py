@@ -18,6 +18,7 @@ from app.bim.goals import (
     GoalPlan,
     ViewingCamera,
     alpha_rad,
+    coplanar_groups,
     default_start,
     goal_points,
     items_to_inspect,
@@ -31,7 +32,10 @@ from app.bim.maps import occupancy_grid
 from app.cli import main
 from app.core.problems import InputError
 from app.navigation.costmap import inflate, reachable_from
+from app.robots.scout.drive import Pose2D, T_from_pose
+from app.robots.scout.ptz import PtzMount
 from app.vision.camera import Camera
+from sim.bim_world import bim_world, project_components
 from tests.bim.synthetic import box, wall_with_door
 from tests.conftest import shared_data
 
@@ -102,7 +106,23 @@ def test_heights_count_from_the_storey_floor() -> None:
     assert paper_goal_points([upper], CAMERA, 3.0)[0].viewing_distance_m == pytest.approx(1.375)
 
 
+def test_coplanar_groups_chain_close_items_of_one_plane_and_keep_parallel_walls_apart() -> None:
+    row = [switch(f"s{k}", 0.0, 1.2 * k) for k in range(3)]  # 1.2 m gaps: a chain, 2.4 m end to end
+    other_wall = switch("w", 0.5, 0.6)  # same normal, 0.5 m in front of the row's plane
+    facing_away = switch("x", 0.0, 0.3, normal=(-1.0, 0.0))
+    lone = switch("far", 0.0, 4.0)
+    assert coplanar_groups([*row, other_wall, facing_away, lone], 1.5) == [[0, 1, 2]]
+
+
 # --- the camera -----------------------------------------------------------------------------------------------
+
+
+def test_the_goal_camera_is_the_simulated_scouts_ptz_camera_at_pan_and_tilt_0() -> None:
+    pose = (1.0, 2.0, 0.7)
+    T_building_base = T_from_pose(Pose2D(*pose), 3.0)
+    expected = T_building_base @ PtzMount((CAMERA.forward_m, 0.0, CAMERA.height_m)).T_base_camera()
+    assert np.allclose(CAMERA.T_building_camera(np.array(pose), 3.0), expected)
+    assert np.allclose(CAMERA.T_building_camera(np.array([pose, pose]), 3.0), [expected, expected])
 
 
 def test_the_viewing_camera_reads_the_camera_json_with_scout_defaults_and_refuses_bad_fields() -> None:
@@ -122,10 +142,11 @@ def test_the_viewing_camera_reads_the_camera_json_with_scout_defaults_and_refuse
 
 
 def face_corners(c: Component) -> np.ndarray:
-    """The four corners of the item's front face, from the component's own numbers."""
+    """The four corners of the face the robot looks at, from the component's own numbers: a door's or
+    window's midway through its depth (its leaf or pane), another item's front."""
     n = np.array([c.normal[0], c.normal[1], 0.0])
     along = np.array([-n[1], n[0], 0.0])
-    base = c.position + n * c.depth_m / 2
+    base = c.position + (0.0 if c.ifc_class in ("IfcDoor", "IfcWindow") else n * c.depth_m / 2)
     return np.array([base + s * c.width_m / 2 * along + np.array([0, 0, h]) for s in (-1, 1) for h in (0, c.height_m)])
 
 
@@ -175,10 +196,10 @@ def test_a_door_and_a_switch_beside_it_share_one_goal_as_close_as_their_faces_fi
     (goal,) = plan.goals
     assert sorted(goal.items) == ["door", "switch"] and plan.unreachable == []
     # The door's own goal: on its normal (x = 2.45) as close as the level camera at 1 m fits its top with the
-    # margin s, (1 + s)(2.1 - 1.0) / 0.8 = 1.5125 m before its face (y = 3.0); it frames the switch beside the
-    # door too, with larger images than the pair's goal (aimed at x = 2.64 from 2 cm farther).
+    # margin s, (1 + s)(2.1 - 1.0) / 0.8 = 1.5125 m before its leaf (mid-wall, y = 3.1); it frames the switch
+    # beside the door too, with larger images than the pair's goal (aimed at x = 2.64 from the switch's plane).
     # The robot's centre is 0.25 m behind its camera.
-    assert goal.pose[:2] == pytest.approx((2.45, 3.0 - 1.5125 - 0.25), abs=1e-9)
+    assert goal.pose[:2] == pytest.approx((2.45, 3.1 - 1.5125 - 0.25), abs=1e-9)
     assert angle_error(goal.pose[2], math.pi / 2) < 1e-9  # facing +y, alpha - 180 with alpha = -90
     # The paper's goal for the pair (eq. 5) is as far from their positions (mid-wall, 0.1 m behind the face),
     # but it places the robot, not its camera, which stands 0.25 m nearer: the door's top is cut off.
@@ -378,3 +399,28 @@ def test_the_goals_command_prints_the_plan_and_refuses_an_unknown_item(capsys: p
     assert capsys.readouterr().out.startswith("1 goals on Flat")
     assert main(["bim", "goals", flat, "--camera", camera, "--items", f"{guids[0]},nope", "--json"]) == 2
     assert "items.1: no component 'nope'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["sample-flat", "duplex"])
+def test_the_simulated_camera_at_each_goal_shows_its_items_whole(name: str) -> None:
+    """`sim.bim_world.project_components` (the simulated site's own projection, distortion included) finds
+    every item of every goal of the storey inside the image; on the sample flat also all but hidden."""
+    path = EXAMPLES / "sample-flat.ifc" if name == "sample-flat" else shared_data(SHARED_IFC / "duplex.ifc", "IFC")
+    building = read_ifc(path)
+    camera = ViewingCamera.from_json((EXAMPLES / "camera.json").read_text())  # with its distortion
+    storey, components = items_to_inspect(building, None, "Flat" if name == "sample-flat" else "Level 1")
+    grid = occupancy_grid(building, storey)
+    start = default_start(grid, camera, components)
+    plan = goal_points(building, components, grid, camera, start_xy=start, storey=storey, travel="straight")
+    world = bim_world(building, storey)
+    floor_z_m = world.storey.elevation_m
+    checked = 0
+    for goal in plan.goals:
+        views = {v.guid: v for v in project_components(world, camera.camera, goal.T_building_camera(camera, floor_z_m))}
+        for guid in goal.items:
+            u0, v0, u1, v1 = views[guid].box_px  # clipped to the image: touching its edge means cut off
+            assert 0 < u0 < u1 < camera.camera.width - 1 and 0 < v0 < v1 < camera.camera.height - 1, guid
+            if name == "sample-flat":
+                assert views[guid].visible_share >= 0.95, guid
+            checked += 1
+    assert checked == (14 if name == "sample-flat" else 6)
