@@ -87,15 +87,13 @@ def wall_frame(wall: Element) -> WallFrame | None:
     return WallFrame(wall.guid, normal_xy, centre, (high - low) / 2)
 
 
-def _box_distance_m(point: np.ndarray, walls: list[WallFrame]) -> np.ndarray:
-    """Distance from a point to each wall's box, metres."""
-    normals = np.array([w.normal_xy for w in walls])
-    d = point - np.array([w.centre_m for w in walls])
+def _box_distances_m(point: np.ndarray, normals: np.ndarray, centres: np.ndarray, halves: np.ndarray) -> np.ndarray:
+    """Distance from a point to each of W wall boxes (normals (W, 2), centres (W, 3), half extents (W, 3)), m."""
+    d = point - centres
     local = np.column_stack(
         [d[:, 1] * normals[:, 0] - d[:, 0] * normals[:, 1], np.einsum("ij,ij->i", d[:, :2], normals), d[:, 2]]
     )
-    outside = np.maximum(np.abs(local) - np.array([w.half_extents_m for w in walls]), 0.0)
-    return np.linalg.norm(outside, axis=1)
+    return np.linalg.norm(np.maximum(np.abs(local) - halves, 0.0), axis=1)
 
 
 def _host_wall(product: ifcopenshell.entity_instance) -> ifcopenshell.entity_instance | None:
@@ -120,7 +118,10 @@ class _Orienter:
         self._meshes = meshes
         self._frames: dict[int, WallFrame | None] = {}
         wall_ids = [key for key in walls if key in meshes]
-        self._walls = [(key, f) for key in wall_ids if (f := self.frame(key)) is not None]
+        self._walls = [f for key in wall_ids if (f := self.frame(key)) is not None]
+        self._normals = np.array([w.normal_xy for w in self._walls]).reshape(-1, 2)
+        self._centres = np.array([w.centre_m for w in self._walls]).reshape(-1, 3)
+        self._halves = np.array([w.half_extents_m for w in self._walls]).reshape(-1, 3)
         points = [meshes[key].vertices[:, :2] for key in wall_ids]
         self._outline = shapely.MultiPoint(np.concatenate(points)).convex_hull if points else None
 
@@ -132,7 +133,7 @@ class _Orienter:
     def nearest_wall(self, point: np.ndarray) -> WallFrame | None:
         if not self._walls:
             return None
-        return self._walls[int(np.argmin(_box_distance_m(point, [f for _, f in self._walls])))][1]
+        return self._walls[int(np.argmin(_box_distances_m(point, self._normals, self._centres, self._halves)))]
 
     def inside(self, points_xy: np.ndarray) -> np.ndarray:
         if self._outline is None:
@@ -156,10 +157,11 @@ class _Orienter:
 
 def _own_axis(vertices: np.ndarray) -> np.ndarray:
     """Without any wall: the normal of the longer side of the item's minimum rotated footprint rectangle."""
-    rectangle = np.asarray(shapely.MultiPoint(vertices[:, :2]).minimum_rotated_rectangle.exterior.coords)
-    if len(rectangle) < 4:
+    rectangle = shapely.MultiPoint(vertices[:, :2]).minimum_rotated_rectangle
+    if not isinstance(rectangle, shapely.Polygon):  # a point or a segment in plan
         return np.array([1.0, 0.0])
-    sides = np.diff(rectangle[:3], axis=0)
+    corners = np.asarray(rectangle.exterior.coords)
+    sides = np.diff(corners[:3], axis=0)
     longer = sides[int(np.argmax(np.linalg.norm(sides, axis=1)))]
     return _canonical(np.array([-longer[1], longer[0]]) / np.linalg.norm(longer))
 

@@ -12,6 +12,7 @@ from collections import Counter
 from pathlib import Path
 
 import ifcopenshell
+import ifcopenshell.api.root
 import ifcopenshell.geom
 import ifcopenshell.util.element
 import numpy as np
@@ -216,3 +217,18 @@ def test_classes_limit_elements_and_components_but_not_their_orientation(tmp_pat
     assert done == sorted(done) and calls[-1][0] == calls[-1][1] == 4 + 7  # doors and the walls they orient by
     flow = read_ifc(tmp_path / "flat.ifc", classes=["IfcFlowController"])  # switches and the board, IFC4
     assert Counter(c.ifc_class for c in flow.components) == {"IfcSwitchingDevice": 3, "IfcElectricDistributionBoard": 1}
+
+
+def test_items_without_any_wall_take_their_own_footprints_axis(tmp_path: Path) -> None:
+    truth = write_sample_flat(tmp_path / "flat.ifc")
+    model = ifcopenshell.open(str(tmp_path / "flat.ifc"))
+    for wall in model.by_type("IfcWall"):
+        ifcopenshell.api.root.remove_product(model, product=wall)
+    model.write(str(tmp_path / "no-walls.ifc"))
+    building = read_ifc(tmp_path / "no-walls.ifc")
+    assert len(building.components) == 14 and building.warnings == []
+    for c in building.components:
+        expected = truth["components"][c.guid]
+        assert c.host_guid is None and c.normal[2] == 0.0
+        assert abs(c.normal @ expected["normal"]) > np.cos(np.radians(NORMAL_TOL_DEG))  # the axis; no wall, no side
+        assert np.linalg.norm(c.position - expected["position"]) < POSITION_TOL_M
