@@ -42,6 +42,13 @@ class Settings(BaseSettings):
     frame_redeliver_after_s: float = Field(
         10.0, description="A frame a worker took and did not acknowledge within this is given to another worker."
     )
+    frame_max_attempts: int = Field(
+        3, ge=1, description="A frame whose handling fails this many times goes to dead_letters, with its error."
+    )
+    robot_messages_per_s: float = Field(
+        100.0, gt=0, description="Messages (frames, telemetry, pings, ...) a second a robot may send on average."
+    )
+    robot_message_burst: int = Field(200, ge=1, description="Messages a robot may send at once above that rate.")
     pose_processes: int = Field(
         1, description="Estimator processes of a pose worker (0: a thread of the worker's own process)."
     )

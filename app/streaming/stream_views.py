@@ -3,7 +3,8 @@
 One connection per robot: hello -> welcome (with the last acknowledged sequence, to resume after), then
 binary frames (queued for the pose worker, and for the detect stream while an inspection mission of the
 robot runs; each acknowledged once queued), telemetry, pings and command acks up; acks, results, commands
-and errors down. A bad message gets an error and is dropped; the connection goes on. Commands are stored
+and errors down. A bad message gets an error and is dropped; the connection goes on. A robot over its
+message rate (``app.streaming.rate_limit``) has the excess dropped unread. Commands are stored
 (``app.streaming.commands``): the ones that waited for the robot go down once the stream opens.
 """
 
@@ -34,11 +35,26 @@ from app.live.topics import publish_live, robot_topic
 from app.robots.models import Robot, RobotCommand
 from app.robots.schemas import CommandIn, RobotCommandOut
 from app.streaming import commands, protocol
+from app.streaming.rate_limit import RobotRateLimits, TokenBucket
 from app.vision.camera import Camera
 from app.vision.models import CameraRecord
 
 log = logging.getLogger(__name__)
 router = APIRouter(tags=["robots"])
+
+
+class _InvalidUtf8Notice(logging.Filter):
+    """uvicorn closes a text message that is not UTF-8 with 1007, as the protocol says, and logs the traceback
+    of its own decode: a robot's bad input, not a fault of the server, so it is kept as one warning line."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.getMessage().startswith("Invalid UTF-8 sequence"):
+            record.exc_info, record.exc_text = None, None
+            record.levelno, record.levelname = logging.WARNING, "WARNING"
+        return True
+
+
+logging.getLogger("uvicorn.error").addFilter(_InvalidUtf8Notice())
 
 HEARTBEAT_S = 5.0
 HELLO_TIMEOUT_S = 10.0
@@ -67,6 +83,7 @@ class RobotSession:
     camera: dict[str, Any]
     tag_size_m: float
     last_acked_seq: int
+    rate: TokenBucket
     send_lock: asyncio.Lock = field(default_factory=asyncio.Lock)
     mission_id: int | None = None
     mission_checked_at: float = 0.0
@@ -100,6 +117,21 @@ async def _resolve_camera(session: AsyncSession, robot_id: int, hello: protocol.
     return {**camera, "T_base_camera": record.T_base_camera}
 
 
+def _rate_limits(websocket: WebSocket) -> RobotRateLimits:
+    """This API process's message buckets, one per robot (made with the first stream)."""
+    state = websocket.app.state
+    if not hasattr(state, "robot_rate_limits"):
+        settings = state.ctx.settings
+        state.robot_rate_limits = RobotRateLimits(settings.robot_messages_per_s, settings.robot_message_burst)
+    return state.robot_rate_limits
+
+
+def _resume_after(*seqs: int) -> int:
+    """The last acknowledged sequence number: the highest one that can be stored (one above ``MAX_SEQ``, kept
+    from before the protocol bounded it, was never stored and is forgotten)."""
+    return max([-1, *(seq for seq in seqs if seq <= protocol.MAX_SEQ)])
+
+
 async def _open_session(ctx: ServiceContext, websocket: WebSocket, robot_id: int) -> RobotSession:
     """Wait for the hello and answer it with the welcome."""
     try:
@@ -124,11 +156,14 @@ async def _open_session(ctx: ServiceContext, websocket: WebSocket, robot_id: int
         if robot is None:
             raise StreamClosed("unknown-robot", f"no robot {robot_id}")
         camera = await _resolve_camera(session, robot_id, hello)
-    last_acked = max(await ctx.frame_bus.last_acked(robot_id), int(robot.state.get("last_acked_seq", -1)))
+    last_acked = _resume_after(await ctx.frame_bus.last_acked(robot_id), int(robot.state.get("last_acked_seq", -1)))
     tag_size_m = hello.tag_size_m or ctx.settings.default_tag_size_m
-    stream = RobotSession(ctx, websocket, robot, camera, tag_size_m, last_acked)
+    rate = _rate_limits(websocket).bucket(robot_id)
+    stream = RobotSession(ctx, websocket, robot, camera, tag_size_m, last_acked, rate)
     stream.telemetry = {"capabilities": hello.capabilities}
-    await stream.send(protocol.welcome(robot_id, last_acked, HEARTBEAT_S, ctx.settings.max_frame_bytes))
+    settings = ctx.settings
+    welcome = protocol.welcome(robot_id, last_acked, HEARTBEAT_S, settings.max_frame_bytes, rate.rate_per_s)
+    await stream.send(welcome)
     return stream
 
 
@@ -214,6 +249,18 @@ async def _on_text(stream: RobotSession, text: str) -> None:
         raise protocol.ProtocolError("unexpected-hello", "hello was already received")
 
 
+async def _over_rate(stream: RobotSession) -> bool:
+    """Whether this message is over the robot's rate (then it is dropped; the robot is told once a second)."""
+    now = time.monotonic()
+    if stream.rate.admit(now):
+        return False
+    dropped = stream.rate.notice(now)
+    if dropped is not None:
+        detail = f"over {stream.rate.rate_per_s:g} messages a second: {dropped} dropped unread since the last notice"
+        await stream.send(protocol.ProtocolError("rate-limited", detail).to_message())
+    return True
+
+
 async def _receive(stream: RobotSession) -> None:
     while True:
         try:
@@ -223,6 +270,8 @@ async def _receive(stream: RobotSession) -> None:
             raise StreamClosed("heartbeat-timeout", detail) from None
         if message["type"] == "websocket.disconnect":
             return
+        if await _over_rate(stream):
+            continue
         try:
             if message.get("bytes") is not None:
                 await _on_frame(stream, message["bytes"])
@@ -268,14 +317,16 @@ async def _forward(stream: RobotSession) -> None:
 
 
 @router.websocket("/api/v1/robots/{robot_id}/stream")
-async def robot_stream(websocket: WebSocket, robot_id: int) -> None:
+async def robot_stream(websocket: WebSocket, robot_id: str) -> None:
+    """``robot_id`` is taken as text, so that any id is answered on the socket (4401, 4403), not refused at
+    the upgrade: only the robot's own token is admitted, so an admitted id is that robot's integer id."""
     ctx: ServiceContext = websocket.app.state.ctx
     await websocket.accept()
     stream: RobotSession | None = None
     try:
         if await websocket_admit(websocket, Role.robot) is None:
             return
-        stream = await _open_session(ctx, websocket, robot_id)
+        stream = await _open_session(ctx, websocket, int(robot_id))
         tasks = [asyncio.create_task(_receive(stream)), asyncio.create_task(_forward(stream))]
         try:
             done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
