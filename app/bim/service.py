@@ -11,6 +11,7 @@ import hashlib
 import os
 import tempfile
 from collections.abc import Sequence
+from datetime import timedelta
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -22,7 +23,7 @@ from app.bim.schemas import BimModelOut, ChecklistCreate, ChecklistItemOut, Chec
 from app.core.models import utcnow
 from app.core.problems import ConflictError, InputError, InputProblem
 from app.jobs.models import Job
-from app.jobs.service import enqueue
+from app.jobs.service import MAX_ATTEMPTS, STALE_AFTER_S, enqueue
 
 BIM_IMPORT = "bim_import"
 IFC_MAGIC = b"ISO-10303-21;"  # first statement of an IFC-SPF (STEP) file
@@ -106,11 +107,24 @@ async def requeue_import(session: AsyncSession, model: BimModel, data_dir: Path)
     return model
 
 
+def _abandoned(job: Job) -> bool:
+    """A running job no worker will take over any more: its heartbeat is stale after its last attempt."""
+    if job.status != "running" or job.attempts < MAX_ATTEMPTS or job.heartbeat_at is None:
+        return False
+    return job.heartbeat_at < utcnow() - timedelta(seconds=2 * STALE_AFTER_S)
+
+
 def _describe(model: BimModel, job: Job | None) -> BimModelOut:
     if model.imported_at is not None:
         status, progress, error = "imported", 1.0, None
     elif job is None:
         status, progress, error = "failed", 0.0, "its import job is gone; retry the import"
+    elif _abandoned(job):
+        status, progress, error = (
+            "failed",
+            job.progress,
+            f"its import stopped with its worker ({job.attempts} attempts)",
+        )
     else:
         status, progress, error = _JOB_STATUS.get(job.status, "queued"), job.progress, job.error
         if status == "imported":  # the job finished but the model's rows are not there (deleted meanwhile)

@@ -190,6 +190,16 @@ def _write_aside(path: Path, data: bytes) -> None:
     os.replace(temporary, path)
 
 
+@contextlib.contextmanager
+def _located(*prefix: str) -> Iterator[None]:
+    """Bad input found by a pure module, placed under ``prefix`` in the request (``body``, ``camera``)."""
+    try:
+        yield
+    except InputError as exc:
+        problems = [replace(p, loc=(*prefix, *p.loc)) for p in exc.problems]
+        raise InputError(exc.title, problems) from exc
+
+
 def _map_name(storey: str, resolution_m: float, doors: str) -> str:
     slug = re.sub(r"[^A-Za-z0-9]+", "-", storey).strip("-").lower()[:40] or "storey"
     return f"{slug}-{resolution_m:g}m-doors-{doors}"
@@ -234,7 +244,8 @@ async def read_map(
     if not path.exists():
         building = await asyncio.to_thread(_building, model, _data_dir(request))
         folder.mkdir(parents=True, exist_ok=True)
-        await asyncio.to_thread(_render_map, building, storeys[storey], resolution, doors, folder, name)
+        with _located("path"):  # a storey without any physical element has no map
+            await asyncio.to_thread(_render_map, building, storeys[storey], resolution, doors, folder, name)
     return FileResponse(path, media_type=MAP_MEDIA[format], filename=path.name)
 
 
@@ -257,16 +268,6 @@ async def read_scene(model_id: RowId, request: Request, session: SessionDep) -> 
     model = await _imported(session, model_id)
     path = await asyncio.to_thread(_scene, model, _data_dir(request))
     return FileResponse(path, media_type="model/gltf-binary", filename=f"bim-{model_id}.glb")
-
-
-@contextlib.contextmanager
-def _located(*prefix: str) -> Iterator[None]:
-    """Bad input found by a pure module, placed under ``prefix`` in the request (``body``, ``camera``)."""
-    try:
-        yield
-    except InputError as exc:
-        problems = [replace(p, loc=(*prefix, *p.loc)) for p in exc.problems]
-        raise InputError(exc.title, problems) from exc
 
 
 def _plan_goals(building: Building, body: GoalRequest, guids: list[str] | None) -> dict[str, Any]:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+from datetime import timedelta
 from pathlib import Path
 
 import cv2
@@ -20,7 +21,8 @@ from app.bim.ifc import SHARED_IFC_DIR
 from app.bim.maps import read_ros_map
 from app.bim.models import BimComponent
 from app.bim.sample_flat import write_sample_flat
-from app.jobs.service import claim_next, run_job
+from app.core.models import utcnow
+from app.jobs.service import MAX_ATTEMPTS, STALE_AFTER_S, claim_next, run_job
 from tests.conftest import shared_data
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -431,3 +433,18 @@ async def test_goal_points_for_a_checklist_frame_every_item(app, client, tokens)
     assert unknown.status_code == 422 and unknown.json()["errors"][0]["loc"] == ["body", "items", 1]
     both = await client.post(url, json={**request, "items": [served[0]]}, headers=viewer)
     assert both.status_code == 422 and both.json()["errors"][0]["loc"] == ["body", "checklist_id"]
+
+
+async def test_an_import_whose_worker_died_for_good_is_failed_and_retried(app, client, tokens) -> None:
+    model = (await upload(client, tokens, SAMPLE_FLAT)).json()
+    async with app.state.sessionmaker() as session:
+        job = await claim_next(session, "a worker about to be killed")
+        job.attempts, job.heartbeat_at = MAX_ATTEMPTS, utcnow() - timedelta(seconds=10 * STALE_AFTER_S)
+        await session.commit()
+    stuck = (await client.get(f"/api/v1/bim/{model['id']}", headers=tokens.header("viewer"))).json()
+    assert stuck["status"] == "failed" and f"{MAX_ATTEMPTS} attempts" in stuck["error"]
+    retried = await client.post(f"/api/v1/bim/{model['id']}/import", headers=tokens.header("supervisor"))
+    assert retried.status_code == 202 and retried.json()["job_id"] != model["job_id"]
+    assert await run_jobs(app) == 1
+    done = (await client.get(f"/api/v1/bim/{model['id']}", headers=tokens.header("viewer"))).json()
+    assert done["status"] == "imported"
