@@ -81,3 +81,12 @@ def nearest_free(grid: OccupancyGrid, xy: np.ndarray, max_m: float) -> np.ndarra
     distance[grid.occupied[i0:i1, j0:j1] | (distance > max_m)] = np.inf
     best = np.unravel_index(np.argmin(distance), distance.shape)
     return None if not np.isfinite(distance[best]) else centres[best]
+
+
+def with_points(grid: OccupancyGrid, points_xy: np.ndarray) -> OccupancyGrid:
+    """The grid with the cells holding `points_xy` (N, 2) occupied: live obstacles (lidar hits) the map lacks."""
+    occupied = grid.occupied.copy()
+    ij = grid.cell_of(np.asarray(points_xy, dtype=float).reshape(-1, 2))
+    ij = ij[grid.inside(ij)]
+    occupied[ij[:, 0], ij[:, 1]] = True
+    return OccupancyGrid(occupied, grid.resolution_m, grid.origin_xy)

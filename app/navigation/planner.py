@@ -22,7 +22,7 @@ import tcod.path
 from scipy import ndimage
 
 from app.core.problems import InputError, InputProblem
-from app.navigation.costmap import EIGHT_CONNECTED, clearance_m, component_labels, inflate
+from app.navigation.costmap import EIGHT_CONNECTED, clearance_m, component_labels, inflate, nearest_free
 from app.navigation.grid import OccupancyGrid
 
 DEFAULT_CLEARANCE_WEIGHT = 3.0
@@ -86,18 +86,34 @@ class PlanningMap:
         self.cell_cost = np.where(self.inflated.occupied, 0, cost).astype(np.int32)
         self.coarse_cost = _coarsened(self.cell_cost, coarse_factor) if coarse_factor > 1 else None
 
-    def plan(self, start_xy: np.ndarray, goal_xy: np.ndarray) -> Path:
-        """The route from `start_xy` to `goal_xy` (building frame, m); raises `NoPathError` with the reason."""
+    def plan(self, start_xy: np.ndarray, goal_xy: np.ndarray, *, start_tolerance_m: float = 0.0) -> Path:
+        """The route from `start_xy` to `goal_xy` (building frame, m); raises `NoPathError` with the reason.
+
+        A start in collision is refused unless a free cell lies within `start_tolerance_m`: a robot that
+        has come closer to an obstacle than the inflation (backing off, or the obstacle new) then leaves
+        it straight for that cell, the route's first leg.
+        """
         start_xy = np.asarray(start_xy, dtype=float)[:2]
         goal_xy = np.asarray(goal_xy, dtype=float)[:2]
-        start = self._free_cell(start_xy, "start")
         goal = self._free_cell(goal_xy, "goal")
+        try:
+            start = self._free_cell(start_xy, "start")
+            way_out: list[np.ndarray] = []
+        except NoPathError as refusal:
+            near = nearest_free(self.inflated, start_xy, start_tolerance_m) if start_tolerance_m > 0 else None
+            if refusal.reason != "start_in_collision" or near is None:
+                raise
+            start, way_out = self._free_cell(near, "start"), [start_xy]
         if self.labels[start] != self.labels[goal]:
             raise NoPathError("goal_unreachable", "no collision-free route joins the start to the goal", "goal_xy")
         cells = self._cells_between(start, goal)
         points = self.grid.centre_of(cells)
-        points[0], points[-1] = start_xy, goal_xy
-        vertices = self._shortcut(points, self.clearance_m[cells[:, 0], cells[:, 1]])
+        points[-1] = goal_xy
+        if not way_out:
+            points[0] = start_xy
+        vertices = np.concatenate(
+            [np.reshape(way_out, (-1, 2)), self._shortcut(points, self.clearance_m[cells[:, 0], cells[:, 1]])]
+        )
         samples = _sampled(vertices, self.grid.resolution_m / SAMPLES_PER_CELL)
         ij = self.grid.cell_of(samples)
         return Path(

@@ -1,0 +1,407 @@
+"""Local control of a differential (skid-steer) base along a global route, around obstacles the map lacks.
+
+Each control cycle `LocalController.command` turns the robot's pose and velocity, the global route, the
+live obstacle points (lidar hits in the building frame: walls, and whatever the map lacks) and the goal
+pose into a velocity command and a status:
+
+- **driving**: a Dynamic Window Approach (Fox et al. 1997). The (v, w) reachable within one cycle at the
+  acceleration limits are sampled on a grid, each is rolled out as a circular arc over `horizon_s`, arcs
+  whose rectangular footprint comes closer than `safety_margin_m` to an obstacle point before the robot
+  could have stopped on them (one cycle, then braking at the limits) are dropped, and the rest are scored
+  by how far along the route the arc's end gets, how far off the route it is, how far its heading is from
+  the way to a carrot `lookahead_m` further on the route, and the arc's clearance over the whole horizon. Speeds are
+  capped so the robot can stop at the goal. All arcs and points are evaluated at once in NumPy.
+- Near the goal (`approach_m`) a **final approach** faces the goal point, drives onto it (backing onto it
+  when it overshot) and turns in place to the goal's yaw; **reached** once within `position_tolerance_m`
+  and `yaw_tolerance_rad`, at rest.
+- **Escape** when it stalls (no admissible arc, or no progress along the route for `stall_s`): turn in
+  place toward the carrot if that is clear, else back off, for `escape_s`; then **replan** once (the caller
+  plans a new route, best with the live obstacles marked: `app.navigation.costmap.with_points`). After
+  `max_escapes` escapes without progress it reports **stalled** and holds still.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+Status = Literal["driving", "reached", "stalled", "replan"]
+
+
+@dataclass(frozen=True)
+class DriveLimits:
+    """A differential base's limits and its rectangular footprint, centred on the base frame (x forward)."""
+
+    max_speed_mps: float = 1.5
+    max_yaw_rate_radps: float = 0.785
+    max_accel_mps2: float = 1.0
+    max_yaw_accel_radps2: float = 2.0
+    footprint_length_m: float = 0.93
+    footprint_width_m: float = 0.70
+
+    @property
+    def circumscribed_radius_m(self) -> float:
+        return math.hypot(self.footprint_length_m, self.footprint_width_m) / 2
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Tuning of `LocalController`; `period_s` is how often `command` is called."""
+
+    period_s: float = 0.1
+    horizon_s: float = 2.0
+    rollout_steps: int = 20
+    speed_samples: int = 6
+    yaw_rate_samples: int = 13
+    safety_margin_m: float = 0.05  # least distance from the footprint to an obstacle point on an arc
+    comfortable_m: float = 0.2  # clearance below which arcs are penalised
+    lookahead_m: float = 0.6
+    approach_m: float = 0.5
+    turn_in_place_rad: float = math.radians(30)  # the carrot this far off the heading: turn in place first
+    approach_speed_mps: float = 0.3
+    position_tolerance_m: float = 0.05
+    yaw_tolerance_rad: float = math.radians(2.0)
+    stall_s: float = 3.0
+    min_progress_m: float = 0.1
+    escape_s: float = 2.0
+    escape_speed_mps: float = 0.2
+    max_escapes: int = 3
+    weight_progress: float = 1.0  # per metre along the route
+    weight_path: float = 5.0  # per metre off the route (the worst along the arc)
+    weight_heading: float = 0.3  # per radian off the way to the carrot
+    weight_clearance: float = 1.0  # per metre of clearance below comfortable_m
+
+
+@dataclass(frozen=True)
+class Command:
+    v_mps: float
+    w_radps: float
+    status: Status
+
+
+def wrap_rad(angle: np.ndarray | float) -> np.ndarray | float:
+    """Angle(s) folded into [-pi, pi)."""
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+def arcs(pose_xyyaw: np.ndarray, v: np.ndarray, w: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Poses (S, T, 3) after times `t` (T,) at constant (v, w) (S,) from `pose_xyyaw`: exact circular arcs."""
+    x, y, yaw = pose_xyyaw
+    v, w = v[:, None], w[:, None]
+    heading = yaw + w * t
+    straight = np.abs(w) < 1e-9
+    w_safe = np.where(straight, 1.0, w)
+    dx = np.where(straight, v * t * np.cos(yaw), v / w_safe * (np.sin(heading) - np.sin(yaw)))
+    dy = np.where(straight, v * t * np.sin(yaw), -v / w_safe * (np.cos(heading) - np.cos(yaw)))
+    return np.stack([x + dx, y + dy, heading], axis=-1)
+
+
+def footprint_clearance_m(poses: np.ndarray, points_xy: np.ndarray, limits: DriveLimits) -> np.ndarray:
+    """Distance (..., ) from the footprint at each pose (..., 3) to the nearest of `points_xy` (N, 2); 0 inside."""
+    if len(points_xy) == 0:
+        return np.full(poses.shape[:-1], np.inf)
+    # float32 and no (..., N, 2) temporaries: this is the controller's inner loop (arcs x times x points)
+    points = np.asarray(points_xy, dtype=np.float32)
+    dx = points[:, 0] - poses[..., 0, None].astype(np.float32)
+    dy = points[:, 1] - poses[..., 1, None].astype(np.float32)
+    c = np.cos(poses[..., 2, None]).astype(np.float32)
+    s = np.sin(poses[..., 2, None]).astype(np.float32)
+    along = np.maximum(np.abs(c * dx + s * dy) - np.float32(limits.footprint_length_m / 2), 0.0)
+    across = np.maximum(np.abs(c * dy - s * dx) - np.float32(limits.footprint_width_m / 2), 0.0)
+    return np.sqrt((along * along + across * across).min(axis=-1)).astype(float)
+
+
+class Route:
+    """The global route as a polyline with arc lengths: projection, carrot, distance to it."""
+
+    def __init__(self, path_xy: np.ndarray) -> None:
+        self.points = np.asarray(path_xy, dtype=float)
+        if len(self.points) == 1:
+            self.points = np.repeat(self.points, 2, axis=0)
+        self.starts, self.ends = self.points[:-1], self.points[1:]
+        self.seg_len = np.linalg.norm(self.ends - self.starts, axis=1)
+        self.s_at = np.concatenate([[0.0], np.cumsum(self.seg_len)])
+        self.length_m = float(self.s_at[-1])
+
+    def nearest(self, xy: np.ndarray, s_from: float, s_to: float) -> tuple[np.ndarray, np.ndarray]:
+        """Per point of `xy` (P, 2): distance to and arc length at the nearest route point in [s_from, s_to]."""
+        window = (self.s_at[1:] >= s_from) & (self.s_at[:-1] <= s_to)
+        a, b, lengths = self.starts[window], self.ends[window], self.seg_len[window]
+        u = np.einsum("pkd,kd->pk", xy[:, None] - a, b - a) / np.maximum(lengths**2, 1e-12)
+        u = np.clip(u, 0.0, 1.0)
+        distance = np.linalg.norm(a + u[..., None] * (b - a) - xy[:, None], axis=-1)
+        best = np.argmin(distance, axis=1)
+        rows = np.arange(len(xy))
+        return distance[rows, best], self.s_at[:-1][window][best] + u[rows, best] * lengths[best]
+
+    def project(self, xy: np.ndarray, s_from: float, s_to: float) -> float:
+        return float(self.nearest(np.asarray(xy, dtype=float)[None, :2], s_from, s_to)[1][0])
+
+    def turn_ahead_rad(self, s: float, within_m: float) -> float:
+        """The largest change of heading between the route at `s` and the route up to `within_m` further on."""
+        k = int(np.clip(np.searchsorted(self.s_at, s, side="right") - 1, 0, len(self.seg_len) - 1))
+        ahead = (self.s_at[:-1] <= s + within_m) & (np.arange(len(self.seg_len)) >= k) & (self.seg_len > 1e-9)
+        if not ahead.any():
+            return 0.0
+        d = self.ends - self.starts
+        heading = np.arctan2(d[:, 1], d[:, 0])
+        return float(np.abs(wrap_rad(heading[ahead] - heading[k])).max())
+
+    def point_at(self, s: np.ndarray | float) -> np.ndarray:
+        """The route's point(s) at arc length(s) `s`, clamped to its ends."""
+        s = np.clip(s, 0.0, self.length_m)
+        k = np.minimum(np.searchsorted(self.s_at, s, side="right") - 1, len(self.seg_len) - 1)
+        u = (s - self.s_at[k]) / np.maximum(self.seg_len[k], 1e-12)
+        return self.starts[k] + np.asarray(u)[..., None] * (self.ends[k] - self.starts[k])
+
+
+class LocalController:
+    """The local controller of one robot and one goal at a time; keeps its progress between cycles."""
+
+    def __init__(self, limits: DriveLimits, config: ControllerConfig | None = None) -> None:
+        self.limits = limits
+        self.config = config or ControllerConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget route, progress and escapes (a new goal)."""
+        self._route: Route | None = None
+        self._path_key: bytes | None = None
+        self._s = 0.0
+        self._scan = np.zeros((0, 2))  # the last obstacle points given
+        self._points = self._scan  # those of them within this cycle's reach
+        self._best_progress = math.inf
+        self._closest_m = math.inf
+        self._stuck_cycles = 0
+        self._escapes = 0
+        self._escape_cycles = 0
+        self._final_turn = False
+        self._approaching = False
+        self._stalled = False
+
+    def command(
+        self,
+        pose_xyyaw: np.ndarray,
+        velocity_vw: np.ndarray,
+        path_xy: np.ndarray,
+        obstacle_points_xy: np.ndarray | None,
+        goal_pose: np.ndarray,
+    ) -> Command:
+        """This cycle's command. `obstacle_points_xy` (N, 2), building frame; None keeps the last ones."""
+        pose = np.asarray(pose_xyyaw, dtype=float)
+        velocity = np.asarray(velocity_vw, dtype=float)
+        goal = np.asarray(goal_pose, dtype=float)
+        self._take_route(np.asarray(path_xy, dtype=float), pose)
+        if obstacle_points_xy is not None:
+            self._scan = np.asarray(obstacle_points_xy, dtype=float).reshape(-1, 2)
+        self._points = self._near(pose, velocity)
+        route = self._route
+        assert route is not None
+        self._s = route.project(pose[:2], self._s - 0.5, self._s + 2.0)
+        if self._stalled:
+            return self._hold(velocity, "stalled")
+        goal_distance_m = math.dist(pose[:2], goal[:2])
+        remaining_m = max(route.length_m - self._s, goal_distance_m)
+        if not self._approaching and remaining_m < self.config.approach_m:
+            self._approaching, self._best_progress = True, math.inf
+        elif self._approaching and remaining_m > self.config.approach_m + 0.5:
+            self._approaching = False  # pushed off: back to the route
+        if goal_distance_m < self._closest_m - 1.0:
+            self._closest_m, self._escapes = goal_distance_m, 0  # it got on: escapes start afresh
+        progress = remaining_m + (0.25 * abs(float(wrap_rad(goal[2] - pose[2]))) if self._approaching else 0.0)
+        if self._escape_cycles > 0:
+            return self._escape(pose, velocity, progress)
+        command = self._approach(pose, velocity, goal) if self._approaching else self._dwa(pose, velocity, remaining_m)
+        if command is None or self._no_progress(progress):
+            return self._start_escape(pose, velocity, progress)
+        return command
+
+    # ---- route and progress ---------------------------------------------------------------------------------
+    def _take_route(self, path_xy: np.ndarray, pose: np.ndarray) -> None:
+        key = path_xy.tobytes()
+        if key == self._path_key:
+            return
+        self._route, self._path_key = Route(path_xy), key
+        self._s = self._route.project(pose[:2], 0.0, self._route.length_m)
+        self._best_progress, self._stuck_cycles = math.inf, 0
+        self._approaching = self._final_turn = self._stalled = False
+
+    def _near(self, pose: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+        """The obstacle points that an arc of this cycle's window can reach (the rest cannot matter)."""
+        cfg, lim = self.config, self.limits
+        speed_mps = max(abs(velocity[0]) + lim.max_accel_mps2 * cfg.period_s, cfg.escape_speed_mps)
+        reach_m = speed_mps * cfg.horizon_s + lim.circumscribed_radius_m + cfg.comfortable_m + 0.1
+        return self._scan[np.linalg.norm(self._scan - pose[:2], axis=1) < reach_m]
+
+    def _no_progress(self, progress: float) -> bool:
+        if progress < self._best_progress - self.config.min_progress_m:
+            self._best_progress, self._stuck_cycles = progress, 0
+            return False
+        self._stuck_cycles += 1
+        return self._stuck_cycles * self.config.period_s > self.config.stall_s
+
+    # ---- driving ----------------------------------------------------------------------------------------------
+    def _window(self, velocity: np.ndarray, v_cap: float) -> tuple[np.ndarray, np.ndarray]:
+        """Sampled (v, w) pairs (S,) reachable within one cycle, forward only, v at most `v_cap`."""
+        cfg, lim = self.config, self.limits
+        dv, dw = lim.max_accel_mps2 * cfg.period_s, lim.max_yaw_accel_radps2 * cfg.period_s
+        v_lo = max(velocity[0] - dv, 0.0)
+        v_hi = max(min(velocity[0] + dv, lim.max_speed_mps, v_cap), v_lo)
+        w_lo = max(velocity[1] - dw, -lim.max_yaw_rate_radps)
+        w_hi = min(velocity[1] + dw, lim.max_yaw_rate_radps)
+        v, w = np.meshgrid(np.linspace(v_lo, v_hi, cfg.speed_samples), np.linspace(w_lo, w_hi, cfg.yaw_rate_samples))
+        v, w = v.ravel(), w.ravel()
+        moving = (v > 1e-3) | (np.abs(w) > 1e-3)
+        return v[moving], w[moving]
+
+    def _clearances(self, pose: np.ndarray, v: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Rolled-out poses (S, T, 3), and per arc (S,) the least footprint clearance until the robot could
+        have stopped on it (a cycle, then braking at the limits) and over the whole horizon."""
+        cfg, lim = self.config, self.limits
+        t = np.concatenate([[cfg.period_s], np.linspace(0.0, cfg.horizon_s, cfg.rollout_steps + 1)[1:]])
+        poses = arcs(pose, v, w, t)
+        clearance = footprint_clearance_m(poses, self._points, lim)
+        stop_s = cfg.period_s + np.maximum(np.abs(v) / lim.max_accel_mps2, np.abs(w) / lim.max_yaw_accel_radps2)
+        # the first sample past the stop too: the arc overestimates the braking path, never misses it
+        until_stop = t[None, :] <= (stop_s[:, None] + cfg.horizon_s / cfg.rollout_steps)
+        return poses, np.where(until_stop, clearance, np.inf).min(axis=1), clearance.min(axis=1)
+
+    def _admissible(self, pose: np.ndarray, clearance: np.ndarray) -> np.ndarray:
+        """Arcs that keep the safety margin until a stop, or (where the robot is already closer) get no closer."""
+        now = float(footprint_clearance_m(pose[None], self._points, self.limits)[0])
+        return clearance >= min(self.config.safety_margin_m, now - 1e-4)
+
+    def _dwa(self, pose: np.ndarray, velocity: np.ndarray, remaining_m: float) -> Command | None:
+        cfg, lim, route = self.config, self.limits, self._route
+        assert route is not None
+        # can stop at the goal, and the arcs end near it (not in the wall behind it)
+        stop_mps = math.sqrt(2 * 0.5 * lim.max_accel_mps2 * remaining_m)
+        v_cap = max(min(stop_mps, 1.5 * remaining_m / cfg.horizon_s), 0.5 * cfg.approach_speed_mps)
+        if (
+            route.turn_ahead_rad(self._s, velocity[0] ** 2 / (2 * 0.5 * lim.max_accel_mps2) + 1.0)
+            > cfg.turn_in_place_rad
+        ):
+            v_cap = min(v_cap, cfg.approach_speed_mps)  # slow enough to turn in place at the corner
+        turn = self._turn_to_route(pose, velocity)
+        if turn is not None:
+            return turn
+        v, w = self._window(velocity, v_cap)
+        if len(v) == 0:
+            return None
+        poses, stop_clearance, clearance = self._clearances(pose, v, w)
+        ok = self._admissible(pose, stop_clearance)
+        if not ok.any():
+            return None
+        v, w, poses, clearance = v[ok], w[ok], poses[ok], clearance[ok]
+        end = poses[:, -1]
+        reach_m = lim.max_speed_mps * cfg.horizon_s + 1.0
+        _, s_end = route.nearest(end[:, :2], self._s - 0.5, self._s + reach_m)
+        along = poses[:, 1::4, :2]  # the arc's worst distance off the route, not only its end's
+        off_route_m = route.nearest(along.reshape(-1, 2), self._s - 0.5, self._s + reach_m)[0]
+        off_route_m = off_route_m.reshape(along.shape[:2]).max(axis=1)
+        to_carrot = route.point_at(s_end + cfg.lookahead_m) - end[:, :2]
+        heading_error = np.abs(wrap_rad(np.arctan2(to_carrot[:, 1], to_carrot[:, 0]) - end[:, 2]))
+        near_carrot = np.linalg.norm(to_carrot, axis=1) < 0.1  # at the route's end: no heading to keep
+        cost = (
+            -cfg.weight_progress * (s_end - self._s)
+            + cfg.weight_path * off_route_m
+            + cfg.weight_heading * np.where(near_carrot, 0.0, heading_error)
+            + cfg.weight_clearance * np.maximum(cfg.comfortable_m - clearance, 0.0)
+        )
+        best = int(np.argmin(cost))
+        return Command(float(v[best]), float(w[best]), "driving")
+
+    def _turn_to_route(self, pose: np.ndarray, velocity: np.ndarray) -> Command | None:
+        """Turning in place toward the carrot when the route turns away sharply and turning there is clear:
+        a long footprint cannot swing round a sharp corner (or through a door) on an arc."""
+        cfg, route = self.config, self._route
+        assert route is not None
+        carrot = route.point_at(self._s + cfg.lookahead_m)
+        error = float(wrap_rad(math.atan2(carrot[1] - pose[1], carrot[0] - pose[0]) - pose[2]))
+        if abs(error) < cfg.turn_in_place_rad or abs(velocity[0]) > cfg.approach_speed_mps:
+            return None
+        command = self._limited(velocity, 0.0, self._turn_rate(error))
+        w = math.copysign(self.limits.max_yaw_rate_radps, error) * min(abs(error) / cfg.horizon_s, 1.0)
+        _, _, clearance = self._clearances(pose, np.array([0.0]), np.array([w]))  # the whole turn
+        return command if self._admissible(pose, clearance)[0] else None
+
+    def _approach(self, pose: np.ndarray, velocity: np.ndarray, goal: np.ndarray) -> Command | None:
+        """Face the goal point, drive onto it (backing when it is just behind), then turn to the goal's yaw."""
+        cfg, lim = self.config, self.limits
+        offset = goal[:2] - pose[:2]
+        distance_m = float(np.linalg.norm(offset))
+        if distance_m < 0.4 * cfg.position_tolerance_m:
+            self._final_turn = True
+        elif distance_m > 0.9 * cfg.position_tolerance_m:
+            self._final_turn = False
+        if self._final_turn:
+            yaw_error = float(wrap_rad(goal[2] - pose[2]))
+            at_rest = abs(velocity[0]) < 0.01 and abs(velocity[1]) < 0.02
+            if abs(yaw_error) < 0.75 * cfg.yaw_tolerance_rad and at_rest:
+                return Command(0.0, 0.0, "reached")
+            return self._limited(velocity, 0.0, self._turn_rate(yaw_error))
+        bearing = float(wrap_rad(math.atan2(offset[1], offset[0]) - pose[2]))
+        forward_m = math.cos(bearing) * distance_m
+        heading_error = bearing if forward_m >= 0 or distance_m > 0.3 else float(wrap_rad(bearing + math.pi))
+        if forward_m < 0 and distance_m > 0.3:
+            forward_m = 0.0  # far behind: turn toward it first
+        v_stop = math.sqrt(2 * 0.5 * lim.max_accel_mps2 * abs(forward_m))
+        v = math.copysign(min(cfg.approach_speed_mps, v_stop, 1.5 * abs(forward_m)), forward_m)
+        v *= max(0.0, math.cos(heading_error)) ** 4  # turn first when far off the line
+        command = self._limited(velocity, v, self._turn_rate(heading_error))
+        _, stop_clearance, _ = self._clearances(pose, np.array([command.v_mps]), np.array([command.w_radps]))
+        return command if self._admissible(pose, stop_clearance)[0] else None
+
+    def _turn_rate(self, angle_rad: float) -> float:
+        """A yaw rate that turns by `angle_rad` and can still stop there at the yaw acceleration limit."""
+        lim = self.limits
+        w_stop = math.sqrt(2 * 0.5 * lim.max_yaw_accel_radps2 * abs(angle_rad))
+        return math.copysign(min(lim.max_yaw_rate_radps, w_stop, 2.0 * abs(angle_rad)), angle_rad)
+
+    def _limited(self, velocity: np.ndarray, v: float, w: float, status: Status = "driving") -> Command:
+        """(v, w) moved from `velocity` no more than one cycle's accelerations allow."""
+        cfg, lim = self.config, self.limits
+        dv, dw = lim.max_accel_mps2 * cfg.period_s, lim.max_yaw_accel_radps2 * cfg.period_s
+        v = float(np.clip(np.clip(v, -lim.max_speed_mps, lim.max_speed_mps), velocity[0] - dv, velocity[0] + dv))
+        w = float(
+            np.clip(np.clip(w, -lim.max_yaw_rate_radps, lim.max_yaw_rate_radps), velocity[1] - dw, velocity[1] + dw)
+        )
+        return Command(v, w, status)
+
+    def _hold(self, velocity: np.ndarray, status: Status) -> Command:
+        return self._limited(velocity, 0.0, 0.0, status)
+
+    # ---- escape -------------------------------------------------------------------------------------------------
+    def _start_escape(self, pose: np.ndarray, velocity: np.ndarray, progress: float) -> Command:
+        self._escapes += 1
+        if self._escapes > self.config.max_escapes:
+            self._stalled = True
+            return self._hold(velocity, "stalled")
+        self._escape_cycles = max(round(self.config.escape_s / self.config.period_s), 1)
+        return self._escape(pose, velocity, progress)
+
+    def _escape(self, pose: np.ndarray, velocity: np.ndarray, progress: float) -> Command:
+        """Turn toward the carrot where turning is clear, else back off where that is clear; then ask to replan."""
+        self._escape_cycles -= 1
+        if self._escape_cycles == 0:
+            self._best_progress, self._stuck_cycles = progress, 0
+            return self._hold(velocity, "replan")
+        cfg, lim, route = self.config, self.limits, self._route
+        assert route is not None
+        carrot = route.point_at(self._s + cfg.lookahead_m)
+        error = float(wrap_rad(math.atan2(carrot[1] - pose[1], carrot[0] - pose[0]) - pose[2]))
+        turn = math.copysign(lim.max_yaw_rate_radps, error if abs(error) > 1e-3 else 1.0)
+        candidates = [(0.0, turn), (0.0, -turn), (-cfg.escape_speed_mps, 0.0)]
+        if abs(error) < math.radians(20):
+            candidates = candidates[2:] + candidates[:2]  # facing the way already: the way is blocked, back off
+        v = np.array([c[0] for c in candidates])
+        w = np.array([c[1] for c in candidates])
+        _, _, clearance = self._clearances(pose, v, w * 0.5)  # the whole horizon at half the rate: a second's turn
+        ok = self._admissible(pose, clearance)
+        if not ok.any():
+            return self._hold(velocity, "driving")
+        k = int(np.argmax(ok))
+        return self._limited(velocity, float(v[k]), float(w[k]))
