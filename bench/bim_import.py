@@ -3,11 +3,13 @@
 The floor is what any importer must pay: `ifcopenshell.open` and one pass of `ifcopenshell.geom.iterator` in
 world coordinates (openings excluded, as the import does), taking every shape's vertex and face buffers.
 `read_ifc` adds the header checks, the child process, the spatial structure, the components and their host
-walls. Both run once on the sample flat first, untimed, so one-time imports and loads are no file's cost. Runs
-alternate (floor, import, floor, ...) so load from other work on the machine hits both alike; the
-best of `--repeat` is reported, with the median. Memory is measured in a fresh process per side (Linux): the
-resident set before the run and its peak during it (VmHWM, restarted through /proc/self/clear_refs), the
-import's triangulation child's peak, and tracemalloc's peak of the import's Python allocations.
+walls. Both run once on the sample flat first, untimed, so one-time imports and loads are no file's cost.
+Runs alternate (floor, import, floor, ...) so load from other work on the machine hits both alike; the best
+of `--repeat` is reported, with the median, and the median CPU seconds (process and children: on a machine
+shared with other work, wall time is mostly waiting for a core, CPU time is not). Memory is measured in a
+fresh process per side (Linux): the resident set before the run and its peak during it (VmHWM, restarted
+through /proc/self/clear_refs), the import's triangulation child's peak, and tracemalloc's peak of the
+import's Python allocations.
 
     python -m bench.bim_import [--repeat 3] [--threads N] [FILE.ifc ...]
 
@@ -93,33 +95,45 @@ def peak_memory(side: str, path: Path, threads: int) -> dict[str, float | None]:
     return result
 
 
-def _timed(run: Callable[[Path, int], int], path: Path, threads: int) -> tuple[float, int]:
-    start = time.perf_counter()
+def _cpu_s() -> float:
+    """CPU seconds of this process and its waited-for children (the import's triangulation child)."""
+    usage = [resource.getrusage(who) for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
+    return sum(u.ru_utime + u.ru_stime for u in usage)
+
+
+def _timed(run: Callable[[Path, int], int], path: Path, threads: int) -> tuple[float, float, int]:
+    """(wall s, CPU s, count) of one run."""
+    start, cpu = time.perf_counter(), _cpu_s()
     count = run(path, threads)
-    return time.perf_counter() - start, count
+    return time.perf_counter() - start, _cpu_s() - cpu, count
 
 
 def measure(path: Path, threads: int, repeat: int) -> dict:
-    floor_s, import_s = [], []
-    shapes = elements = 0
+    runs: dict[str, list[tuple[float, float]]] = {"floor": [], "import": []}
+    counts = {}
     for _ in range(repeat):
-        seconds, shapes = _timed(iterator_alone, path, threads)
-        floor_s.append(seconds)
-        seconds, elements = _timed(import_building, path, threads)
-        import_s.append(seconds)
+        for side, run in (("floor", iterator_alone), ("import", import_building)):
+            wall_s, cpu_s, counts[side] = _timed(run, path, threads)
+            runs[side].append((wall_s, cpu_s))
+    best = {side: min(w for w, _ in r) for side, r in runs.items()}
+    median = {side: statistics.median(w for w, _ in r) for side, r in runs.items()}
+    cpu = {side: statistics.median(c for _, c in r) for side, r in runs.items()}
     floor_memory = peak_memory("floor", path, threads)
     import_memory = peak_memory("import", path, threads)
     return {
         "file": path.name,
         "threads": threads,
-        "elements": elements,
-        "iterator_shapes": shapes,
-        "iterator_best_s": round(min(floor_s), 3),
-        "import_best_s": round(min(import_s), 3),
-        "iterator_elements_per_s": round(shapes / min(floor_s), 1),
-        "import_elements_per_s": round(elements / min(import_s), 1),
-        "ratio_best": round(min(import_s) / min(floor_s), 3),
-        "ratio_median": round(statistics.median(import_s) / statistics.median(floor_s), 3),
+        "elements": counts["import"],
+        "iterator_shapes": counts["floor"],
+        "iterator_best_s": round(best["floor"], 3),
+        "import_best_s": round(best["import"], 3),
+        "iterator_elements_per_s": round(counts["floor"] / best["floor"], 1),
+        "import_elements_per_s": round(counts["import"] / best["import"], 1),
+        "ratio_best": round(best["import"] / best["floor"], 3),
+        "ratio_median": round(median["import"] / median["floor"], 3),
+        "iterator_cpu_median_s": round(cpu["floor"], 3),
+        "import_cpu_median_s": round(cpu["import"], 3),
+        "ratio_cpu": round(cpu["import"] / cpu["floor"], 3),
         "iterator_rss_before_mib": round(floor_memory["resident_mib"], 1),
         "iterator_peak_rss_mib": round(floor_memory["peak_mib"], 1),
         "import_rss_before_mib": round(import_memory["resident_mib"], 1),

@@ -2,9 +2,9 @@
 
 The iterator is C++ (OpenCASCADE underneath): a hostile file, e.g. a placement relative to itself, overflows
 its stack and kills the process. The child is forked from the importing process, so it shares the parsed model
-without parsing it again, and sends each element's mesh back over a pipe as soon as it is built. If the child
-dies or stops sending for `stall_timeout_s`, the import is refused with an `InputError` that says how far it
-got; nothing of the half-built geometry is returned.
+without parsing it again, and sends the meshes back over a pipe as they are built (in batches, 0.1 s apart).
+If the child dies or stops sending for `stall_timeout_s`, the import is refused with an `InputError` that says
+how far it got; nothing of the half-built geometry is returned.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import time
 from collections.abc import Iterator
 from multiprocessing.connection import Connection
 from typing import NamedTuple
@@ -24,6 +25,7 @@ from app.core.problems import InputError
 
 EXCLUDED_CLASSES = ("IfcOpeningElement",)  # already cut out of their hosts by the iterator
 STALL_TIMEOUT_S = 300.0  # no element in this long: the kernel is stuck on the file
+BATCH_S = 0.1  # the child sends what it has built at least this often
 
 
 class Mesh(NamedTuple):
@@ -70,9 +72,16 @@ def iterate_shapes(model: ifcopenshell.file, threads: int, include: list | None 
 
 
 def _child(sender: Connection, model: ifcopenshell.file, threads: int, include: list | None) -> None:
+    """Send the meshes in batches, at most `BATCH_S` apart: one wake-up of the importer per batch, not per
+    element (on a loaded machine each wake-up waits for a time slice), yet progress stays current."""
+    batch, sent = [], time.monotonic()
     for shape in iterate_shapes(model, threads, include):
         geometry = shape.geometry
-        sender.send((shape.id, shape.guid, shape.type, bytes(geometry.verts_buffer), bytes(geometry.faces_buffer)))
+        batch.append((shape.id, shape.guid, shape.type, bytes(geometry.verts_buffer), bytes(geometry.faces_buffer)))
+        if time.monotonic() - sent >= BATCH_S:
+            sender.send(batch)
+            batch, sent = [], time.monotonic()
+    sender.send(batch)
     sender.send(None)
     sender.close()
 
@@ -122,8 +131,9 @@ def triangulate(
                 ) from None
             if message is None:
                 return
-            done += 1
-            yield _mesh(*message)
+            for fields in message:
+                done += 1
+                yield _mesh(*fields)
     finally:
         receiver.close()
         if child.is_alive():
