@@ -9,7 +9,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import ForeignKey, String, UniqueConstraint
+from sqlalchemy import BigInteger, ForeignKey, String, UniqueConstraint
 from sqlalchemy.orm import Mapped, mapped_column
 
 from app.core.models import Base, CreatedAt, utcnow
@@ -34,7 +34,7 @@ class Detection(CreatedAt, Base):
     mission_id: Mapped[int | None] = mapped_column(ForeignKey("inspection_missions.id", ondelete="CASCADE"), index=True)
     robot_id: Mapped[int | None] = mapped_column(ForeignKey("robots.id", ondelete="SET NULL"), index=True)
     checklist_item_id: Mapped[int | None] = mapped_column(ForeignKey("checklist_items.id", ondelete="SET NULL"))
-    frame_seq: Mapped[int]
+    frame_seq: Mapped[int] = mapped_column(BigInteger)  # the protocol's 0 .. 2^63 - 1
     class_name: Mapped[str] = mapped_column(String(80))
     confidence: Mapped[float]
     box_px: Mapped[list[Any]]  # x1, y1, x2, y2

@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import ForeignKey, String, UniqueConstraint
+from sqlalchemy import BigInteger, ForeignKey, String, UniqueConstraint
 from sqlalchemy.orm import Mapped, mapped_column
 
 from app.core.models import Base, CreatedAt
@@ -31,11 +31,27 @@ class FrameResult(CreatedAt, Base):
 
     id: Mapped[int] = mapped_column(primary_key=True)
     robot_id: Mapped[int] = mapped_column(ForeignKey("robots.id", ondelete="CASCADE"), index=True)
-    frame_seq: Mapped[int]
+    frame_seq: Mapped[int] = mapped_column(BigInteger)  # the protocol's 0 .. 2^63 - 1 (protocol.MAX_SEQ)
     kind: Mapped[str] = mapped_column(String(20))  # pose | detect
     captured_at: Mapped[datetime]
     body: Mapped[dict[str, Any]]
     frame_path: Mapped[str | None] = mapped_column(String(1000))  # kept as evidence, when asked
+
+
+class DeadLetter(CreatedAt, Base):
+    """A frame whose handling failed ``frame_max_attempts`` times (``workers.frames``): kept with its last error
+    and its envelope (not its image) for a person to look at, answered to the robot as a ``frame-failed``
+    error, and acknowledged, so that it is never tried again and never holds up the robot's later frames."""
+
+    __tablename__ = "dead_letters"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    robot_id: Mapped[int] = mapped_column(ForeignKey("robots.id", ondelete="CASCADE"), index=True)
+    stream: Mapped[str] = mapped_column(String(20))  # pose | detect
+    frame_seq: Mapped[int] = mapped_column(BigInteger)
+    attempts: Mapped[int]
+    error: Mapped[str] = mapped_column(String(2000))
+    meta: Mapped[dict[str, Any]]  # the frame's envelope: seq, capture time, header, camera, site, mission
 
 
 class RobotCommand(CreatedAt, Base):
