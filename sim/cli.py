@@ -13,6 +13,14 @@ when every planned block was placed, 1 otherwise; bad input is a message on stde
 simulated KR 120 controller alone, its RSI session sending to the gateway at ``H:N`` (``insitu worker
 gateway``). Its tool starts where the assembly simulation's does; when the session stops for late replies
 (no gateway yet, or one restarting) it starts it again a second later, as an operator would.
+
+``insitu sim drive --ifc FILE.ifc --storey NAME --to X Y YAW_DEG [--from X Y YAW_DEG] [--seed N]
+[--obstacle X Y W D ...] [--resolution M] --json`` drives the simulated Scout 2.0 headless (on simulated
+time, as fast as the host goes) to the goal on the storey's BIM map, with unmapped box obstacles (a
+pallet: centre, width along x, depth along y, metres) in the simulated site, and prints ``{"reached",
+"reason", "path_length_m", "time_s", "min_clearance_m", "final_pose_error_m", "final_yaw_error_deg",
+...}`` measured in the simulation's truth (``sim/driving.py``). Without ``--from`` it starts near the
+storey's middle where it can turn in place. Exit 0 when it reached the goal, 1 otherwise.
 """
 
 from __future__ import annotations
@@ -96,8 +104,45 @@ def _kuka(args: argparse.Namespace) -> int:
     return 0
 
 
+def _drive(args: argparse.Namespace) -> int:
+    import math
+
+    from app.bim.ifc import read_ifc
+    from app.bim.maps import occupancy_grid
+    from app.cli import emit_json
+    from app.robots.scout.drive import Pose2D
+    from sim.driving import drive
+    from sim.scout import Box
+
+    def pose(values: list[float], name: str) -> Pose2D:
+        if not all(math.isfinite(v) for v in values):
+            raise InputError.at("Invalid drive", "must be finite numbers", name)
+        return Pose2D(values[0], values[1], math.radians(values[2]))
+
+    obstacles = []
+    for k, (x, y, width, depth) in enumerate(args.obstacle or []):
+        if not (width > 0 and depth > 0 and math.isfinite(x) and math.isfinite(y)):
+            raise InputError.at("Invalid drive", "a box needs a finite centre and a positive size", "obstacle", k)
+        obstacles.append(Box(x, y, width, depth))
+    if not 0.01 <= args.resolution <= 0.5:
+        raise InputError.at("Invalid drive", "must be within 0.01 .. 0.5 m", "resolution")
+    grid = occupancy_grid(read_ifc(args.ifc), args.storey, resolution_m=args.resolution)
+    start = None if args.start is None else pose(args.start, "from")
+    result = drive(grid, pose(args.to, "to"), start, obstacles, seed=args.seed)
+    if args.json:
+        emit_json(result.summary())
+    else:
+        outcome = "reached" if result.reached else f"failed ({result.reason})"
+        print(
+            f"{outcome} after {result.path_length_m:.2f} m in {result.time_s:.1f} s; final error "
+            f"{result.final_pose_error_m * 100:.1f} cm, {result.final_yaw_error_deg:.2f} deg; "
+            f"least clearance {result.min_clearance_m * 100:.1f} cm"
+        )
+    return 0 if result.reached else 1
+
+
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add ``insitu sim assemble`` and ``insitu sim kuka``."""
+    """Add ``insitu sim assemble``, ``insitu sim kuka`` and ``insitu sim drive``."""
     sim = sub.add_parser("sim", help="simulations of the robots at work")
     sim_sub = sim.add_subparsers(dest="sim_command", required=True, metavar="SIMULATION")
     assemble = sim_sub.add_parser("assemble", help="build a wall design with the simulated KUKA and camera")
@@ -122,3 +167,29 @@ def register(sub: argparse._SubParsersAction) -> None:
     kuka.add_argument("--cycle-ms", type=int, default=12, help="the RSI cycle, 4 or 12 ms")
     kuka.add_argument("--seconds", type=float, help="stop after this many wall seconds (default: run until killed)")
     kuka.set_defaults(handler=_kuka)
+    scout = sim_sub.add_parser("drive", help="drive the simulated Scout to a goal on a storey of an IFC model")
+    scout.add_argument("--ifc", required=True, help="the IFC model")
+    scout.add_argument("--storey", required=True, help="the storey's name")
+    scout.add_argument(
+        "--to", nargs=3, type=float, required=True, metavar=("X_M", "Y_M", "YAW_DEG"), help="goal, building frame"
+    )
+    scout.add_argument(
+        "--from",
+        dest="start",
+        nargs=3,
+        type=float,
+        metavar=("X_M", "Y_M", "YAW_DEG"),
+        help="start, building frame (default: a free cell near the storey's middle)",
+    )
+    scout.add_argument("--seed", type=int, default=0, help="odometry and lidar noise seed")
+    scout.add_argument(
+        "--obstacle",
+        nargs=4,
+        type=float,
+        action="append",
+        metavar=("X_M", "Y_M", "W_M", "D_M"),
+        help="a box the map lacks (centre, size along x and y); repeat for more",
+    )
+    scout.add_argument("--resolution", type=float, default=0.05, help="map cell size, metres")
+    scout.add_argument("--json", action="store_true", help="print the result as JSON")
+    scout.set_defaults(handler=_drive)

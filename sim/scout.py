@@ -171,6 +171,11 @@ class SimulatedScout:
 
     def _footprint_clearance_m(self, pose: Pose2D) -> float:
         """Least distance from the footprint's outline to what stands in the world (within a cell; 0: contact)."""
+        ij = self.world.cell_of(np.array(pose[:2]))
+        if self.world.inside(ij):
+            centre_m = self._caster.clearance_m[ij[0], ij[1]] - self.world.resolution_m
+            if centre_m > self.body.circumscribed_radius_m + 0.25:  # far from everything: no outline needed
+                return float(centre_m - self.body.circumscribed_radius_m)
         per_side = math.ceil(self.body.length_m / self.world.resolution_m)
         ij = self.world.cell_of(self.body.footprint_xy(pose, per_side))
         if not self.world.inside(ij).all():

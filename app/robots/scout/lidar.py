@@ -77,33 +77,41 @@ class RayCaster:
         self.grid = grid
         # metres from each cell's centre to the nearest occupied cell's centre (0 on occupied cells)
         self.clearance_m = distance_transform_edt(~grid.occupied) * grid.resolution_m
+        self._clearance_cells = (self.clearance_m / grid.resolution_m).ravel()
 
     def cast(self, origin_xy: np.ndarray, angles_rad: np.ndarray, range_max_m: float) -> np.ndarray:
         """Distance from ``origin_xy`` along each direction to the first occupied cell (``inf`` when
         none within ``range_max_m``, or when the ray leaves the grid: a grid is convex, so a ray that
         leaves it never comes back). A ray starting in an occupied cell returns 0."""
         grid, res = self.grid, self.grid.resolution_m
-        directions = np.stack([np.cos(angles_rad), np.sin(angles_rad)], 1)
-        parallel = np.abs(directions) < 1e-12
-        safe = np.where(parallel, 1.0, directions)
+        rows, cols = grid.shape
+        # in cell units: the origin's place in the grid, and each ray's direction
+        x0, y0 = (origin_xy[0] - grid.origin_xy[0]) / res, (origin_xy[1] - grid.origin_xy[1]) / res
+        dx, dy = np.cos(angles_rad), np.sin(angles_rad)
+        with np.errstate(divide="ignore"):
+            inv_dx = np.where(np.abs(dx) < 1e-12, np.inf, 1.0 / dx)
+            inv_dy = np.where(np.abs(dy) < 1e-12, np.inf, 1.0 / dy)
+        step_x, step_y = (dx > 0).astype(float), (dy > 0).astype(float)
+        t_max = range_max_m / res
         t = np.zeros(len(angles_rad))
         ranges = np.full(len(angles_rad), np.inf)
-        open_rays = np.arange(len(angles_rad))
-        while open_rays.size:
-            d = directions[open_rays]
-            ij = grid.cell_of(origin_xy + d * (t[open_rays, None] + 1e-9))  # just past a crossed boundary
-            inside = grid.inside(ij) & (t[open_rays] <= range_max_m)
-            clearance = np.zeros(len(open_rays))
-            clearance[inside] = self.clearance_m[ij[inside, 0], ij[inside, 1]]
+        rays = np.arange(len(angles_rad))
+        while rays.size:
+            tr = t[rays]
+            fx, fy = x0 + dx[rays] * (tr + 1e-9), y0 + dy[rays] * (tr + 1e-9)  # just past a crossed boundary
+            j, i = np.floor(fx), np.floor(fy)
+            inside = (j >= 0) & (j < cols) & (i >= 0) & (i < rows) & (tr <= t_max)
+            cell = np.where(inside, i * cols + j, 0).astype(np.int64)
+            clearance = np.where(inside, self._clearance_cells[cell], 0.0)
             hit = inside & (clearance == 0.0)
-            ranges[open_rays[hit]] = t[open_rays[hit]]
+            ranges[rays[hit]] = tr[hit] * res
             # Free within (clearance - half a cell diagonal) of any point of this cell: leap that far
             # when it is worth it, else on to where the ray leaves the cell.
-            leap = clearance - 1.5 * res
-            low = grid.centre_of(ij) - res / 2.0
-            bound = np.where(d > 0, low + res, low)
-            exit_t = np.where(parallel[open_rays], np.inf, (bound - origin_xy) / safe[open_rays]).min(axis=1)
-            t[open_rays] = np.where(leap > res, t[open_rays] + leap, np.maximum(exit_t, t[open_rays]))
-            open_rays = open_rays[inside & ~hit]
+            with np.errstate(invalid="ignore"):  # inf * 0 on a ray parallel to an axis
+                exit_x = np.where(np.isinf(inv_dx[rays]), np.inf, (j + step_x[rays] - x0) * inv_dx[rays])
+                exit_y = np.where(np.isinf(inv_dy[rays]), np.inf, (i + step_y[rays] - y0) * inv_dy[rays])
+            leap = clearance - 1.5
+            t[rays] = np.where(leap > 1.0, tr + leap, np.maximum(np.minimum(exit_x, exit_y), tr))
+            rays = rays[inside & ~hit]
         ranges[ranges > range_max_m] = np.inf
         return ranges

@@ -29,7 +29,7 @@ class MatchSettings:
     loss turns linear; ``prior_sigma_m``/``prior_sigma_rad``: how far odometry may be off between two
     cycles; ``min_inliers``: fewer matched returns keep the odometry prediction; ``iterations``."""
 
-    outlier_m: float = 0.25
+    outlier_m: float = 0.1
     huber_m: float = 0.03
     prior_sigma_m: float = 0.05
     prior_sigma_rad: float = math.radians(2.0)

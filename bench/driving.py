@@ -1,0 +1,136 @@
+"""Benchmark: the simulated Scout 2.0 driven to random reachable goals on real storeys, past random pallets.
+
+For each storey (the duplex's Level 1, feet in the file; the sample flat, millimetres) ``--goals`` drives
+from the storey's BIM map, seeded: a start where the Scout can turn in place and a goal at least 2 m away
+that it can reach (on the map inflated by its route radius, with the pallet in place), a random goal
+heading, and one pallet (1.2 x 0.8 m) the map lacks, dropped on the planned route between them. A drive
+succeeds when the gateway reports it reached and the truth agrees (within 5 cm and 2 degrees).
+
+    python -m bench.driving [--goals 50] [--seed 0] [--storeys duplex,flat]
+
+Prints one JSON line per storey and one for all: success rate, the failures' reasons, and the median and
+worst time, driven length over the planned route, least clearance and final errors; plus the wall time
+per simulated second (the drives run on simulated time as fast as the host goes). The baseline each
+drive's time is read against is the planned route at the Scout's top speed, from the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from app.bim.ifc import read_ifc
+from app.bim.maps import occupancy_grid
+from app.navigation.costmap import inflate, reachable_from
+from app.navigation.grid import OccupancyGrid
+from app.navigation.planner import PlanningMap
+from app.robots.scout.drive import SCOUT_2, Pose2D
+from sim.driving import DriveResult, drive
+from sim.scout import Box, with_boxes
+from workers.gateway.scout import ScoutGatewayConfig
+
+REPO = Path(__file__).resolve().parents[1]
+STOREYS = {
+    "duplex": (REPO.parent / "shared" / "data" / "ifc" / "duplex.ifc", "Level 1"),
+    "flat": (REPO / "examples" / "sample-flat.ifc", "Flat"),
+}
+PALLET_M = (1.2, 0.8)
+MIN_GOAL_DISTANCE_M = 2.0
+
+
+def _free_cell(rng: np.random.Generator, grid: OccupancyGrid, mask: np.ndarray) -> np.ndarray:
+    cells = np.argwhere(mask)
+    return grid.centre_of(cells[rng.integers(len(cells))])
+
+
+def draw_case(rng: np.random.Generator, planning: PlanningMap) -> tuple[Pose2D, Pose2D, Box]:
+    """A start, a goal reachable from it with the pallet in place, and the pallet on the route between."""
+    grid = planning.grid
+    turn_radius_m = SCOUT_2.circumscribed_radius_m + 0.05
+    largest = planning.labels == np.bincount(planning.labels.ravel())[1:].argmax() + 1
+    while True:
+        start_xy = _free_cell(rng, grid, (planning.clearance_m >= turn_radius_m) & largest)
+        goal_xy = _free_cell(rng, grid, largest)
+        if math.dist(start_xy, goal_xy) < MIN_GOAL_DISTANCE_M:
+            continue
+        route = planning.plan(start_xy, goal_xy).points_xy
+        # the pallet: somewhere along the middle of the route, a little off it, turned to either axis
+        k = rng.uniform(0.3, 0.7) * (len(route) - 1)
+        i = int(k)
+        point = route[i] + (k - i) * (route[min(i + 1, len(route) - 1)] - route[i]) + rng.normal(0.0, 0.3, 2)
+        width, depth = PALLET_M if rng.random() < 0.5 else PALLET_M[::-1]
+        pallet = Box(float(point[0]), float(point[1]), width, depth, "pallet")
+        world = with_boxes(grid, [pallet])
+        (si, sj), (gi, gj) = grid.cell_of(start_xy), grid.cell_of(goal_xy)
+        if inflate(world, turn_radius_m).occupied[si, sj]:
+            continue
+        routable = inflate(world, planning.robot_radius_m)
+        if routable.occupied[gi, gj] or not reachable_from(routable, start_xy)[gi, gj]:
+            continue
+        yaw = float(rng.uniform(-math.pi, math.pi))
+        start = Pose2D(float(start_xy[0]), float(start_xy[1]), 0.0)
+        return start, Pose2D(float(goal_xy[0]), float(goal_xy[1]), yaw), pallet
+
+
+def summarise(name: str, results: list[DriveResult], wall_s: float) -> dict:
+    ok = [r for r in results if r.reached and r.final_pose_error_m <= 0.05 and r.final_yaw_error_deg <= 2.0]
+    driven = [r for r in results if r.planned_length_m]
+    ratio = [r.path_length_m / r.planned_length_m for r in ok if r.planned_length_m]
+    over_ideal = [r.time_s / (r.planned_length_m / SCOUT_2.max_linear_speed_m_s) for r in ok if r.planned_length_m]
+    sim_s = sum(r.time_s for r in results)
+
+    def stats(values: list[float]) -> dict:
+        return {"median": round(float(np.median(values)), 3), "worst": round(float(max(values)), 3)} if values else {}
+
+    return {
+        "storey": name,
+        "goals": len(results),
+        "reached": len(ok),
+        "success_rate": round(len(ok) / max(1, len(results)), 3),
+        "failures": dict(Counter(r.reason or "pose error" for r in results if r not in ok)),
+        "time_s": stats([r.time_s for r in ok]),
+        "time_over_top_speed_route": stats(over_ideal),
+        "driven_over_planned": stats(ratio),
+        "planned_length_m": stats([r.planned_length_m for r in driven]),
+        "min_clearance_m": {"least": round(min((r.min_clearance_m for r in results), default=math.nan), 3)},
+        "contacts": sum(r.contacts for r in results),
+        "final_pose_error_m": stats([r.final_pose_error_m for r in ok]),
+        "final_yaw_error_deg": stats([r.final_yaw_error_deg for r in ok]),
+        "wall_s_per_sim_s": round(wall_s / max(sim_s, 1e-9), 3),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--goals", type=int, default=50, help="drives per storey")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--storeys", default=",".join(STOREYS), help="comma-separated: " + ", ".join(STOREYS))
+    args = parser.parse_args()
+    config = ScoutGatewayConfig()
+    everything: list[DriveResult] = []
+    wall_total_s = 0.0
+    for name in args.storeys.split(","):
+        path, storey = STOREYS[name]
+        grid = occupancy_grid(read_ifc(path), storey)
+        planning = PlanningMap(grid, robot_radius_m=config.route_radius_m)
+        rng = np.random.default_rng([args.seed, len(name)])
+        results = []
+        t0 = time.perf_counter()
+        for k in range(args.goals):
+            start, goal, pallet = draw_case(rng, planning)
+            results.append(drive(grid, goal, start, [pallet], seed=args.seed * 1000 + k, config=config))
+        wall_s = time.perf_counter() - t0
+        wall_total_s += wall_s
+        everything += results
+        print(json.dumps(summarise(name, results, wall_s)), flush=True)
+    print(json.dumps(summarise("all", everything, wall_total_s)))
+
+
+if __name__ == "__main__":
+    main()
