@@ -39,6 +39,7 @@ from app.bim.maps import (
     rasterise_band,
     storey_named,
 )
+from app.bim.visibility import FACE_SAMPLES_PER_SIDE
 from app.geometry.transforms import apply, inv
 from app.navigation.grid import OccupancyGrid
 from app.vision.camera import Camera
@@ -47,8 +48,11 @@ from sim.render import Imaging, Renderer, Scene, TexturedQuad
 
 Z = np.array([0.0, 0.0, 1.0])
 SURFACE_CLASSES = frozenset({"IfcWall", "IfcWallStandardCase", "IfcColumn", "IfcCurtainWall"})
-"""Elements drawn face by face (their openings matter); the others are drawn as their bounding boxes."""
-FLOOR_CLASSES = frozenset({"IfcSlab", "IfcCovering", "IfcRoof"})  # replaced by the floor and ceiling quads
+"""Walls and columns, drawn face by face in plaster; other elements (furniture, stairs, railings) show only
+their planar faces of ``_MIN_FURNITURE_FACE_M2`` or more (a table's top, not its curved legs)."""
+_MIN_FURNITURE_FACE_M2 = 0.02
+FLOOR_CLASSES = frozenset({"IfcSlab", "IfcCovering", "IfcRoof", "IfcFooting", "IfcPile"})
+"""Slabs, finishes, roofs and foundations: the floor and ceiling quads stand for them."""
 _EPS_M = 1e-4  # planes and heights closer than this are one
 _MIN_EDGE_M = 0.002  # a trapezoid's side shorter than this (a gable's apex) is widened to it
 _TEXELS_PER_ITEM_M = 400  # component textures: texels per metre of their face
@@ -262,16 +266,18 @@ def bim_world(building: Building, storey: str, truth: SiteTruth | None = None) -
     level = storey_named(building, storey)
     truth = truth or SiteTruth({c.guid: True for c in building.components if c.storey == storey})
     components = {c.guid: c for c in building.components if c.storey == storey}
-    elements = [e for e in _storey_elements(building, storey) if e.guid not in components]
+    elements = [
+        e
+        for e in _storey_elements(building, storey)
+        if e.guid not in components and not any(_part_of(e, c) for c in components.values())
+    ]
     floor_z, ceiling_z = level.elevation_m, _ceiling_m(building, level, elements)
     quads: list[TexturedQuad] = []
     for element in elements:
         if element.ifc_class in SURFACE_CLASSES:
             quads += _surface_quads(element)
         elif element.ifc_class not in FLOOR_CLASSES and element.vertices[:, 2].max() <= ceiling_z + 0.1:
-            lo, hi = element.vertices.min(axis=0), element.vertices.max(axis=0)
-            footprint = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
-            quads += _box_quads(footprint, lo[2], hi[2], surface_texture("furniture", 64, 64), element.guid)
+            quads += _surface_quads(element, "furniture", min_area_m2=_MIN_FURNITURE_FACE_M2)
     extent = np.concatenate([e.vertices[:, :2] for e in elements] or [np.zeros((1, 2))])
     quads += _floor_and_ceiling(extent.min(axis=0) - 0.5, extent.max(axis=0) + 0.5, floor_z, ceiling_z)
     quad_item = [-1] * len(quads)
@@ -324,11 +330,12 @@ def _in_view(world: BimWorld, renderer: Renderer, T_camera_building: np.ndarray)
 
 
 def project_components(
-    world: BimWorld, camera: Camera, T_building_camera: np.ndarray, *, samples: int = 7
+    world: BimWorld, camera: Camera, T_building_camera: np.ndarray, *, samples: int = FACE_SAMPLES_PER_SIDE
 ) -> list[ComponentView]:
     """Every component and distractor the camera sees at ``T_building_camera``: its face's pixel box (the
     image of its outline, distortion included, clipped to the image) and the share of ``samples`` x
-    ``samples`` points on its face that are in the image and not hidden by another quad of the world."""
+    ``samples`` points on its face (cell centres, as goal points sample a face: ``app.bim.visibility``) that
+    are in the image and not hidden by another quad of the world."""
     T_camera_building = inv(T_building_camera)
     eye = T_building_camera[:3, 3]
     occluders = world.corners
@@ -471,13 +478,16 @@ def _widened(left: float, right: float) -> tuple[float, float]:
     return centre - _MIN_EDGE_M / 2, centre + _MIN_EDGE_M / 2
 
 
-def _surface_quads(element: Element) -> list[TexturedQuad]:
+def _surface_quads(element: Element, material: str = "plaster", min_area_m2: float = 0.0) -> list[TexturedQuad]:
+    """The element's planar faces of at least ``min_area_m2``, as trapezoids of the material."""
     quads = []
     for face in _planar_faces(element.vertices, element.faces):
+        if face.area_m2 < min_area_m2:
+            continue
         for trap in _trapezoids(face.uv):
             corners = face.origin + trap[:, :1] * face.right + trap[:, 1:] * face.up
             left, top = trap[:, 0].min(), trap[:, 1].max()
-            texture = surface_patch("plaster", left, top, np.ptp(trap[:, 0]), np.ptp(trap[:, 1]))
+            texture = surface_patch(material, left, top, np.ptp(trap[:, 0]), np.ptp(trap[:, 1]))
             quads.append(TexturedQuad(corners, texture, gain=_gain(face.normal), name=element.guid))
     return quads
 
@@ -621,6 +631,23 @@ def _storey_elements(building: Building, storey: str) -> list[Element]:
         and e.ifc_class not in NON_PHYSICAL_CLASSES
         and (e.storey == storey or (e.storey is None and e.vertices[:, 2].min() < level.elevation_m + 3.0))
     ]
+
+
+def _part_of(element: Element, component: Component, margin_m: float = 0.02) -> bool:
+    """Whether a (non-wall) element lies within a component's box: a part of it, as IfcOpenHouse builds its
+    windows from members and plates; the component's own drawing replaces it."""
+    if element.ifc_class in SURFACE_CLASSES:
+        return False
+    right = np.cross(Z, component.normal)
+    rel = element.vertices - component.position
+    half = np.array([component.width_m / 2, component.depth_m / 2]) + margin_m
+    across, through, up = rel @ right, rel @ component.normal, rel[:, 2]
+    return bool(
+        (np.abs(across) <= half[0]).all()
+        and (np.abs(through) <= half[1]).all()
+        and (up >= -margin_m).all()
+        and (up <= component.height_m + margin_m).all()
+    )
 
 
 def _ceiling_m(building: Building, level: Storey, elements: list[Element]) -> float:
