@@ -111,21 +111,16 @@ class ChecklistItemOut(OrmModel):
     inspect_for: list[InspectFor]
 
 
-class ChecklistOut(OrmModel):
-    id: int
-    site_id: int
-    bim_model_id: int
-    name: str
-    created_at: datetime
-    items: list[ChecklistItemOut]
-
-
 class ChecklistSummary(OrmModel):
     id: int
     site_id: int
     bim_model_id: int
     name: str
     created_at: datetime
+
+
+class ChecklistOut(ChecklistSummary):
+    items: list[ChecklistItemOut]
 
 
 class GoalRequest(ApiModel):

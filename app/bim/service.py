@@ -19,7 +19,14 @@ from sqlalchemy import delete, func, insert, or_, select
 from sqlalchemy.ext.asyncio import AsyncSession
 
 from app.bim.models import BimComponent, BimModel, Checklist, ChecklistItem
-from app.bim.schemas import BimModelOut, ChecklistCreate, ChecklistItemOut, ChecklistOut, ComponentPage
+from app.bim.schemas import (
+    BimModelOut,
+    ChecklistCreate,
+    ChecklistItemOut,
+    ChecklistOut,
+    ChecklistSummary,
+    ComponentPage,
+)
 from app.core.models import utcnow
 from app.core.problems import ConflictError, InputError, InputProblem
 from app.jobs.models import Job
@@ -254,19 +261,9 @@ async def checklist_out(session: AsyncSession, checklist: Checklist) -> Checklis
         ChecklistItemOut(
             id=item.id,
             component_id=component.id,
-            guid=component.guid,
-            ifc_class=component.ifc_class,
-            name=component.name,
-            storey=component.storey,
             inspect_for=item.inspect_for,
+            **{name: getattr(component, name) for name in ("guid", "ifc_class", "name", "storey")},
         )
         for item, component in rows
     ]
-    return ChecklistOut(
-        id=checklist.id,
-        site_id=checklist.site_id,
-        bim_model_id=checklist.bim_model_id,
-        name=checklist.name,
-        created_at=checklist.created_at,
-        items=items,
-    )
+    return ChecklistOut(**ChecklistSummary.model_validate(checklist).model_dump(), items=items)

@@ -376,6 +376,11 @@ async def test_garbage_ifc_fails_cleanly_and_a_retry_imports_after_a_fix(
     assert await component_rows(app, model_id) == 0
     not_yet = await client.get(f"/api/v1/bim/{model_id}/components", headers=tokens.header("viewer"))
     assert not_yet.status_code == 409
+    checklist = {"bim_model_id": model_id, "name": "too early", "items": [{"guid": "0NoSuchGuid0000000000a"}]}
+    refused = await client.post(
+        f"/api/v1/sites/{tokens.site_id}/checklists", json=checklist, headers=tokens.header("supervisor")
+    )
+    assert refused.status_code == 409 and "not imported" in refused.json()["detail"]
 
     # A good file whose first import fails (a worker out of memory), retried once that is fixed.
     good = (await upload(client, tokens, shared_data(OPEN_HOUSE, "the IfcOpenHouse model"))).json()
