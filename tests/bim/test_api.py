@@ -90,15 +90,19 @@ async def all_components(client, tokens, model_id: int, **params) -> list[dict]:
     return page.json()["items"]
 
 
-async def test_sample_flat_upload_imports_with_progress_and_counts(app, client, tokens, tmp_path, monkeypatch) -> None:
+@pytest.mark.parametrize(("length_unit", "unit_scale_m"), [("MILLIMETRE", 0.001), ("FOOT", 0.3048)])
+async def test_sample_flat_upload_imports_with_progress_and_counts(
+    app, client, tokens, tmp_path, monkeypatch, length_unit: str, unit_scale_m: float
+) -> None:
     flat = tmp_path / "sample-flat.ifc"
-    truth = write_sample_flat(flat)
-    assert flat.read_bytes() == SAMPLE_FLAT.read_bytes()  # the shipped file is this one
+    truth = write_sample_flat(flat, length_unit=length_unit)
+    if length_unit == "MILLIMETRE":
+        assert flat.read_bytes() == SAMPLE_FLAT.read_bytes()  # the shipped file is this one
     created = await upload(client, tokens, flat)
     assert created.status_code == 201, created.text
     body = created.json()
     assert body["status"] == "queued" and body["progress"] == 0.0 and body["job_id"] is not None
-    assert body["size_bytes"] == SAMPLE_FLAT.stat().st_size and body["filename"] == "sample-flat.ifc"
+    assert body["size_bytes"] == flat.stat().st_size and body["filename"] == "sample-flat.ifc"
     job = (await client.get(f"/api/v1/jobs/{body['job_id']}", headers=tokens.header("viewer"))).json()
     assert job["kind"] == "bim_import" and job["status"] == "queued"
 
@@ -115,10 +119,10 @@ async def test_sample_flat_upload_imports_with_progress_and_counts(app, client, 
     model = (await client.get(f"/api/v1/bim/{body['id']}", headers=tokens.header("viewer"))).json()
     assert model["status"] == "imported" and model["progress"] == 1.0 and model["error"] is None
     summary = model["summary"]
-    assert model["ifc_schema"] == summary["schema"] == "IFC4" and summary["unit_scale_m"] == pytest.approx(0.001)
+    assert model["ifc_schema"] == summary["schema"] == "IFC4" and summary["unit_scale_m"] == pytest.approx(unit_scale_m)
     assert [s["name"] for s in summary["storeys"]] == ["Flat"]
     assert summary["storeys"][0]["elevation_m"] == pytest.approx(3.0)
-    assert summary["components"] == counts_in_file(SAMPLE_FLAT)
+    assert summary["components"] == counts_in_file(flat)
     assert summary["components"] == {
         "IfcDoor": 4, "IfcElectricDistributionBoard": 1, "IfcOutlet": 3, "IfcSwitchingDevice": 3, "IfcWindow": 3,
     }  # fmt: skip
