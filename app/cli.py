@@ -9,7 +9,11 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from app.core.database import SchemaNotMigratedError
+from pydantic import ValidationError
+from sqlalchemy.exc import ArgumentError
+
+from app.core.database import SchemaNotMigratedError, is_missing_database
+from app.core.errors import unavailable_service
 from app.core.problems import InputError
 
 COMMAND_MODULES = [
@@ -37,15 +41,34 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def known_failure(exc: BaseException) -> str | None:
+    """The one line a command answers a failure it knows with (bad input or setting, a file or the database
+    missing, the database or the broker unreachable); None for a failure of the program itself."""
+    if isinstance(exc, InputError | FileNotFoundError | SchemaNotMigratedError):
+        return str(exc)
+    if isinstance(exc, ValidationError) and exc.title == "Settings":
+        return "; ".join(
+            f"invalid setting INSITU_{'_'.join(map(str, e['loc'])).upper()}: {e['msg']}" for e in exc.errors()
+        )
+    if isinstance(exc, ArgumentError):
+        return f"invalid setting INSITU_DATABASE_URL: {exc}"
+    if is_missing_database(exc):
+        return f"{getattr(exc, 'orig', exc)}: `insitu db upgrade` creates it"
+    service = unavailable_service(exc)
+    if service is not None:
+        return f"the {service} is unreachable: {getattr(exc, 'orig', None) or exc}"
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.handler(args) or 0)
-    except InputError as exc:
-        print(f"insitu: {exc}", file=sys.stderr)
-        return 2
-    except (FileNotFoundError, SchemaNotMigratedError) as exc:
-        print(f"insitu: {exc}", file=sys.stderr)
+    except Exception as exc:
+        message = known_failure(exc)
+        if message is None:
+            raise
+        print(f"insitu: {' '.join(message.split())}", file=sys.stderr)
         return 2
 
 

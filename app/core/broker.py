@@ -17,8 +17,19 @@ from typing import Any, Protocol
 
 import redis.asyncio as aioredis
 
+from app.core.problems import InputError
+
+
+class BrokerUnreachableError(ConnectionError):
+    """The broker did not answer a ping (a process that needs it refuses to start)."""
+
+
 # What the Redis client raises when the broker cannot be reached (refused, timed out, connection lost).
-BROKER_UNREACHABLE: tuple[type[Exception], ...] = (aioredis.ConnectionError, aioredis.TimeoutError)
+BROKER_UNREACHABLE: tuple[type[Exception], ...] = (
+    aioredis.ConnectionError,
+    aioredis.TimeoutError,
+    BrokerUnreachableError,
+)
 
 
 class Broker(Protocol):
@@ -109,4 +120,6 @@ def create_broker(url: str) -> MemoryBroker | RedisBroker:
         return MemoryBroker(url)
     if url.startswith(("redis://", "rediss://", "unix://")):
         return RedisBroker(url)
-    raise ValueError(f"unsupported broker URL {url!r}: use memory:// or redis://host:port/db")
+    raise InputError.at(
+        "Invalid setting", f"unsupported {url!r}: use memory:// or redis://host:port/db", "INSITU_BROKER_URL"
+    )

@@ -6,19 +6,25 @@ import argparse
 import asyncio
 import gc
 import logging
+import socket
+import sys
 from collections.abc import Iterable
 
 from alembic import command
+from sqlalchemy import make_url
 
+from app.core.problems import InputError
 from app.core.settings import get_settings
 
 
 def _db(args: argparse.Namespace) -> int:
-    from app.core.database import alembic_config
+    from app.core.database import alembic_config, reach_database
 
     settings = get_settings()
     if settings.is_sqlite:
         settings.data_dir.mkdir(parents=True, exist_ok=True)
+    elif asyncio.run(reach_database(settings, create_missing=args.action == "upgrade")):
+        print(f"insitu: created database {make_url(settings.resolved_database_url).database}", file=sys.stderr)
     cfg = alembic_config(settings.resolved_database_url)
     if args.action == "upgrade":
         command.upgrade(cfg, args.revision or "head")
@@ -29,7 +35,10 @@ def _db(args: argparse.Namespace) -> int:
     return 0
 
 
-async def _check_migrated() -> None:
+async def _check_services() -> None:
+    """Refuse to start (one line, exit 2: ``app.cli.known_failure``) unless the database is migrated and the
+    broker answers."""
+    from app.core.broker import BrokerUnreachableError
     from app.core.context import ServiceContext
     from app.core.database import ensure_migrated
     from app.streaming.frame_bus import create_frame_bus
@@ -37,8 +46,20 @@ async def _check_migrated() -> None:
     ctx = ServiceContext.open(get_settings(), create_frame_bus)
     try:
         await ensure_migrated(ctx.engine)
+        if not await ctx.broker.ping():
+            raise BrokerUnreachableError(f"the broker at {ctx.broker.url} does not answer")
     finally:
         await ctx.close()
+
+
+def _check_port_free(host: str, port: int) -> None:
+    with socket.socket() as probe:
+        try:
+            probe.bind((host, port))
+        except OSError as exc:
+            raise InputError.at(
+                "Cannot serve", f"{host}:{port} is in use or not ours ({exc.strerror})", "port"
+            ) from None
 
 
 async def _create_token(role: str, robot_id: int | None, name: str) -> str:
@@ -89,7 +110,14 @@ def _serve(args: argparse.Namespace) -> int:
 
     settings = get_settings()
     logging.basicConfig(level=settings.log_level)
-    asyncio.run(_check_migrated())
+    _check_port_free(args.host, args.port)
+    asyncio.run(_check_services())
+    if not args.embedded:
+        print(
+            "insitu: the first admin token: `insitu token create --role admin` with this INSITU_DATABASE_URL"
+            " (it prints the secret once)",
+            flush=True,
+        )
     if args.embedded:
         admin = asyncio.run(_create_token("admin", None, "make run"))
         host = "localhost" if args.host in ("127.0.0.1", "0.0.0.0") else args.host
@@ -115,6 +143,7 @@ def _worker(args: argparse.Namespace) -> int:
     logging.basicConfig(level=settings.log_level)
 
     _freeze_startup_objects(args.names)
+    asyncio.run(_check_services())
 
     async def main() -> None:
         ctx = ServiceContext.open(settings, create_frame_bus)

@@ -15,7 +15,7 @@ from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
 from fastapi import Depends, Request
-from sqlalchemy import event
+from sqlalchemy import event, make_url, text
 from sqlalchemy.engine import Connection
 from sqlalchemy.exc import DBAPIError
 from sqlalchemy.ext.asyncio import AsyncEngine, AsyncSession, async_sessionmaker, create_async_engine
@@ -59,6 +59,46 @@ def create_engine(settings: Settings) -> AsyncEngine:
             raise DatabaseUnreachableError(f"{engine.url.render_as_string(hide_password=True)}: {exc}") from exc
 
     return engine
+
+
+POSTGRES_NO_SUCH_DATABASE = "3D000"  # SQLSTATE invalid_catalog_name
+POSTGRES_DATABASE_EXISTS = "42P04"  # SQLSTATE duplicate_database
+
+
+def _sqlstate(exc: BaseException) -> str | None:
+    orig = getattr(exc, "orig", None)
+    return getattr(orig, "sqlstate", None) or getattr(orig, "pgcode", None)
+
+
+def is_missing_database(exc: BaseException) -> bool:
+    """The server is up but has no database of the URL's name."""
+    return isinstance(exc, DBAPIError) and _sqlstate(exc) == POSTGRES_NO_SUCH_DATABASE
+
+
+async def reach_database(settings: Settings, create_missing: bool = False) -> bool:
+    """Connect to the configured database once; with ``create_missing``, a PostgreSQL server that lacks it gets
+    it (``CREATE DATABASE``, through the server's ``postgres`` database). True when it was created. Raises
+    :class:`DatabaseUnreachableError` when the server cannot be reached, the driver's error when it refuses."""
+    engine = create_engine(settings)
+    try:
+        async with engine.connect():
+            return False
+    except DBAPIError as exc:
+        if settings.is_sqlite or not create_missing or not is_missing_database(exc):
+            raise
+    finally:
+        await engine.dispose()
+    url = make_url(settings.resolved_database_url)
+    server = create_async_engine(url.set(database="postgres"), isolation_level="AUTOCOMMIT")
+    try:
+        async with server.connect() as conn:
+            await conn.execute(text(f"CREATE DATABASE {server.dialect.identifier_preparer.quote(url.database)}"))
+    except DBAPIError as exc:
+        if _sqlstate(exc) != POSTGRES_DATABASE_EXISTS:  # another process created it meanwhile
+            raise
+    finally:
+        await server.dispose()
+    return True
 
 
 def alembic_config(database_url: str) -> Config:

@@ -190,6 +190,7 @@ def install_error_handlers(app: FastAPI, retry_after_s: int) -> None:
     @app.exception_handler(PoolTimeoutError)
     @app.exception_handler(BROKER_UNREACHABLE[0])
     @app.exception_handler(BROKER_UNREACHABLE[1])
+    @app.exception_handler(BROKER_UNREACHABLE[2])
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
         service = unavailable_service(exc)
