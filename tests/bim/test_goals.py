@@ -400,26 +400,24 @@ def test_the_goals_command_prints_the_plan_and_refuses_an_unknown_item(capsys: p
     assert "items.1: no component 'nope'" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("name", ["sample-flat", "duplex"])
-def test_the_simulated_camera_at_each_goal_shows_its_items_whole(name: str) -> None:
-    """`sim.bim_world.project_components` (the simulated site's own projection, distortion included) finds
-    every item of every goal of the storey inside the image; on the sample flat also all but hidden."""
-    path = EXAMPLES / "sample-flat.ifc" if name == "sample-flat" else shared_data(SHARED_IFC / "duplex.ifc", "IFC")
-    building = read_ifc(path)
+def test_the_simulated_camera_at_each_goal_shows_its_items_whole(model) -> None:
+    """`sim.bim_world.project_components` (the simulated site's own projection and ray casts, distortion
+    included) finds every item of every goal inside the image and at least 95 % visible."""
+    name, building = model
     camera = ViewingCamera.from_json((EXAMPLES / "camera.json").read_text())  # with its distortion
-    storey, components = items_to_inspect(building, None, "Flat" if name == "sample-flat" else "Level 1")
-    grid = occupancy_grid(building, storey)
-    start = default_start(grid, camera, components)
-    plan = goal_points(building, components, grid, camera, start_xy=start, storey=storey, travel="straight")
-    world = bim_world(building, storey)
-    floor_z_m = world.storey.elevation_m
     checked = 0
-    for goal in plan.goals:
-        views = {v.guid: v for v in project_components(world, camera.camera, goal.T_building_camera(camera, floor_z_m))}
-        for guid in goal.items:
-            u0, v0, u1, v1 = views[guid].box_px  # clipped to the image: touching its edge means cut off
-            assert 0 < u0 < u1 < camera.camera.width - 1 and 0 < v0 < v1 < camera.camera.height - 1, guid
-            if name == "sample-flat":
-                assert views[guid].visible_share >= 0.95, guid
-            checked += 1
-    assert checked == (14 if name == "sample-flat" else 6)
+    for storey in sorted({c.storey for c in building.components if c.storey}):
+        storey, components = items_to_inspect(building, None, storey)
+        grid = occupancy_grid(building, storey)
+        start = default_start(grid, camera, components)
+        plan = goal_points(building, components, grid, camera, start_xy=start, storey=storey, travel="straight")
+        world = bim_world(building, storey)
+        for goal in plan.goals:
+            T = goal.T_building_camera(camera, world.storey.elevation_m)
+            views = {v.guid: v for v in project_components(world, camera.camera, T)}
+            for guid in goal.items:
+                u0, v0, u1, v1 = views[guid].box_px  # clipped to the image: touching its edge means cut off
+                assert 0 < u0 < u1 < camera.camera.width - 1 and 0 < v0 < v1 < camera.camera.height - 1, guid
+                assert views[guid].visible_share >= 0.95, (guid, views[guid].visible_share)
+                checked += 1
+    assert checked == {"sample-flat": 14, "duplex": 18, "IfcOpenHouse_IFC4": 6}[name]
