@@ -7,7 +7,8 @@ one storey of a :class:`~app.bim.building.Building`, drawn with the project's re
   installed (a seeded share is missing), *distractors* (things on walls that look like components where the
   BIM has none, such as the paper's thermal controller) and *unmapped obstacles* (a pallet) as footprints;
 - :func:`bim_world` turns the storey into textured quads: every wall's (and column's) planar faces split into
-  trapezoids around their openings, other elements as their bounding boxes, a floor and a ceiling, and each
+  trapezoids around their openings, other elements by their larger planar faces (a table's top, not its
+  curved legs), slabs replaced by a floor and a ceiling, the parts of a component left to it, and each
   component as the truth says (a door leaf with handles or an empty dark opening, a framed window or none, a
   switch plate or a bare back box, a grey distribution board or a box with loose cables);
 - :func:`render_view` renders the BGR image of a camera at ``T_building_camera`` (optical frame: x right,

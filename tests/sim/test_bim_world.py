@@ -6,8 +6,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import trimesh
 
-from app.bim.building import Building
+from app.bim.building import Building, Element
 from app.bim.maps import occupancy_grid
 from app.geometry.transforms import make_T
 from app.vision.camera import Camera
@@ -195,3 +196,30 @@ def test_every_goal_point_frames_its_items_fully_in_the_simulated_camera(model: 
                 assert 0 < u0 < u1 < camera.camera.width - 1 and 0 < v0 < v1 < camera.camera.height - 1, guid
                 served += 1
     assert served > 0  # which items a goal can serve is the goal planner's (tests/bim/test_goals.py)
+
+
+def test_walls_are_drawn_exactly_over_their_faces_gables_and_openings_included() -> None:
+    # A gable wall (a pentagon 4 m wide, 2.5 m to the eaves, 3.5 m at the ridge) 0.2 m thick, extruded
+    # along y, fan-triangulated; and the door wall of the synthetic storey (three boxes around an opening).
+    profile = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 2.5], [2.0, 3.5], [0.0, 2.5]])  # (x, z)
+    vertices = np.r_[
+        np.c_[profile[:, 0], np.zeros(5), profile[:, 1]], np.c_[profile[:, 0], np.full(5, 0.2), profile[:, 1]]
+    ]
+    k = np.arange(5)
+    sides = np.r_[np.c_[k, (k + 1) % 5, 5 + (k + 1) % 5], np.c_[k, 5 + (k + 1) % 5, 5 + k]]
+    caps = np.r_[np.c_[np.zeros(3), k[2:], k[1:-1]], np.c_[np.full(3, 5), 5 + k[1:-1], 5 + k[2:]]]
+    gable = Element("gable", "IfcWall", "gable", None, "Ground", vertices, np.r_[sides, caps].astype(np.int32))
+    building = wall_with_door()
+    building.elements.append(gable)
+    site = world(building=building)
+
+    def drawn_area(guids: set[str]) -> float:
+        quads = [q.corners_world for q in site.scene.quads if q.name in guids]
+        return sum(0.5 * np.linalg.norm(np.cross(q[2] - q[0], q[3] - q[1])) for q in quads)
+
+    mesh = trimesh.Trimesh(vertices, gable.faces)
+    # Each gable face's apex strip (1 m high) is widened to 2 mm at its top: 1e-3 m2 more per face.
+    assert drawn_area({"gable"}) == pytest.approx(mesh.area + 2e-3, abs=1e-4)  # heights kept to 0.1 mm
+    door_wall = {"wall-left", "wall-right", "wall-head"}
+    boxes = sum(trimesh.Trimesh(e.vertices, e.faces).area for e in building.elements if e.guid in door_wall)
+    assert drawn_area(door_wall) == pytest.approx(boxes, abs=1e-6)
