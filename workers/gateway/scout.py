@@ -140,7 +140,7 @@ class ScoutGateway:
         self.localizer = MapLocalizer(grid, start)
         self.local = LocalController(drive_limits(body), self.config.local)
         self._points_building: np.ndarray = np.zeros((0, 2))  # the latest ring's returns
-        self._seen = np.zeros((0, 2), dtype=np.int64)  # map cells a return fell in, during this goal
+        self._seen = np.zeros(grid.shape, dtype=bool)  # map cells a return fell in, during this goal
         self.pose = self.localizer.pose
         self.time_s = 0.0
         self.cycles = 0
@@ -162,7 +162,7 @@ class ScoutGateway:
                 self._finish(self._active, GoalStatus.failed, "replaced")
             self._goals[target.id] = target
             self._active = target
-            self._seen = np.zeros((0, 2), dtype=np.int64)
+            self._seen[:] = False
             self.local.reset()
             self._plan(target)
             return target.id
@@ -226,8 +226,9 @@ class ScoutGateway:
         if points_base is not None:
             self._points_building = points_base @ _rotation(self.pose.yaw_rad).T + np.array(self.pose[:2])
             if self._active is not None:
-                cells = np.concatenate([self._seen, self.grid.cell_of(self._points_building)])
-                self._seen = np.unique(cells, axis=0)
+                cells = self.grid.cell_of(self._points_building)
+                cells = cells[self.grid.inside(cells)]
+                self._seen[cells[:, 0], cells[:, 1]] = True
         self.cycles += 1
         self.time_s = self.cycles * cfg.control_period_s
         goal = self._active
@@ -267,13 +268,17 @@ class ScoutGateway:
         """A route from the present pose (on the map with the lidar's returns marked, after an escape);
         a goal without one fails with the planner's reason."""
         planning_map = self.planning_map
-        if with_live_obstacles and len(self._seen):
+        if with_live_obstacles and self._seen.any():
             # what the lidar has seen on the way, less what is right at the base (else the start is blocked)
-            seen_xy = self.grid.centre_of(self._seen)
+            seen_xy = self.grid.centre_of(np.argwhere(self._seen))
             away = np.linalg.norm(seen_xy - np.array(self.pose[:2]), axis=1) > self.config.route_radius_m + 0.1
             planning_map = self._planning_map(with_points(self.grid, seen_xy[away]))
         try:
-            goal.path = planning_map.plan(np.array(self.pose[:2]), np.array(goal.goal[:2]))
+            goal.path = planning_map.plan(
+                np.array(self.pose[:2]),
+                np.array(goal.goal[:2]),
+                start_tolerance_m=self.config.route_radius_m if with_live_obstacles else 0.0,
+            )
         except NoPathError as exc:
             if with_live_obstacles:  # what blocks it may be gone by now: the controller tries on
                 return
