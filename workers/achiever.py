@@ -20,12 +20,17 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import os
+import socket
 import tempfile
+import uuid
 from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import timedelta
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import select, update
+from sqlalchemy import and_, or_, select, update
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
 from app.assembly.achiever import AchieverConfig, Gateway, PlanAchiever, PoseSource, RunStatus, StepRecord
@@ -33,6 +38,7 @@ from app.assembly.models import AssemblyRun, AssemblyStepRecord, Plan, WallDesig
 from app.assembly.progress import Publish, plan_instructions, publish_stored, publisher
 from app.assembly.runs import progress_event, record_row, run_state
 from app.core.context import ServiceContext
+from app.core.models import utcnow
 from app.core.problems import NotFoundError
 from workers.gateway.bus import follow_control
 from workers.gateway.kuka import KukaRsiGateway
@@ -40,9 +46,30 @@ from workers.gateway.kuka import KukaRsiGateway
 log = logging.getLogger(__name__)
 
 
+RUN_STALE_AFTER_S = 10.0  # a running run whose driver's heartbeat is older than this is taken over
+
+
+@dataclass(frozen=True)
+class RunLease:
+    """Who drives a claimed run (``driver``: unique per worker) and after how long without a heartbeat another
+    worker may take it over. The holder beats four times within that time."""
+
+    driver: str
+    stale_after_s: float = RUN_STALE_AFTER_S
+
+    @staticmethod
+    def new_driver() -> str:
+        return f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
+
+
+class LeaseLostError(RuntimeError):
+    """Another worker holds the run now (this one stalled past the lease): stop driving at once."""
+
+
 class RunDriver:
     """Achieves run ``run_id`` with ``poses`` and ``gateway``; ``now_s`` is the robot's clock; ``publish``
-    (None: nobody) gets the run's progress events."""
+    (None: nobody) gets the run's progress events. With a ``lease`` (a claimed run), it beats the run's
+    heartbeat while it drives and stops, sending nothing more, the moment the run has another driver."""
 
     def __init__(
         self,
@@ -53,8 +80,10 @@ class RunDriver:
         now_s: Callable[[], float],
         config: AchieverConfig | None = None,
         publish: Publish | None = None,
+        lease: RunLease | None = None,
     ) -> None:
         self.sessionmaker = sessionmaker
+        self.lease = lease
         self.run_id = run_id
         self.poses = poses
         self.gateway = gateway
@@ -122,6 +151,21 @@ class RunDriver:
         async with self.sessionmaker() as session:
             return RunStatus(await session.scalar(select(AssemblyRun.status).where(AssemblyRun.id == self.run_id)))
 
+    async def _beat(self) -> None:
+        """Renew the lease; :class:`LeaseLostError` when the run has another driver."""
+        if self.lease is None:
+            return
+        async with self.sessionmaker() as session:
+            result = await session.execute(
+                update(AssemblyRun)
+                .where(AssemblyRun.id == self.run_id, AssemblyRun.driver == self.lease.driver)
+                .values(heartbeat_at=utcnow())
+                .execution_options(synchronize_session=False)
+            )
+            await session.commit()
+        if not result.rowcount:
+            raise LeaseLostError(f"run {self.run_id} is driven by another worker now")
+
     @staticmethod
     def _follow(achiever: PlanAchiever, requested: RunStatus) -> None:
         """Apply a status the API set."""
@@ -150,7 +194,12 @@ class RunDriver:
             await self._tell(achiever, "started")
         loop = asyncio.get_running_loop()
         next_poll = loop.time() + poll_s
+        beat_s = None if self.lease is None else self.lease.stale_after_s / 4
+        next_beat = loop.time()
         while not achiever.done:
+            if beat_s is not None and loop.time() >= next_beat:
+                await self._beat()  # before the tick that may send the next command
+                next_beat = loop.time() + beat_s
             before = achiever.run.status
             achiever.tick()
             if self._completed or achiever.run.status != before:
@@ -174,25 +223,41 @@ class RunDriver:
 CLAIM_POLL_S = 1.0
 
 
-async def claim_run(sessionmaker: async_sessionmaker[AsyncSession]) -> tuple[int, Any | None] | None:
-    """The next run to drive and its plan's wall design JSON (None when the plan has none): a run left
-    ``running`` first, else the oldest ``pending`` one, which becomes ``running``."""
+async def claim_run(sessionmaker: async_sessionmaker[AsyncSession], lease: RunLease) -> tuple[int, Any | None] | None:
+    """The next run to drive, claimed for ``lease.driver``, and its plan's wall design JSON (None when the plan
+    has none): a run left ``running`` by a driver whose heartbeat went stale first, else the oldest ``pending``
+    one, which becomes ``running``. One conditional UPDATE per candidate, so of two workers one wins it."""
+    stale = utcnow() - timedelta(seconds=lease.stale_after_s)
+    abandoned = and_(
+        AssemblyRun.status == str(RunStatus.running),
+        or_(AssemblyRun.heartbeat_at.is_(None), AssemblyRun.heartbeat_at < stale),
+    )
     async with sessionmaker() as session:
-        for status in (RunStatus.running, RunStatus.pending):
-            query = select(AssemblyRun).where(AssemblyRun.status == str(status)).order_by(AssemblyRun.id).limit(1)
-            run_row = await session.scalar(query)
-            if run_row is not None:
-                break
-        else:
-            return None
-        run_row.status = str(RunStatus.running)
-        plan = await session.get(Plan, run_row.plan_id)
-        design = None
-        if plan is not None and plan.wall_design_id is not None:
-            design_row = await session.get(WallDesign, plan.wall_design_id)
-            design = None if design_row is None else design_row.design
-        await session.commit()
-        return run_row.id, design
+        for claimable in (abandoned, AssemblyRun.status == str(RunStatus.pending)):
+            candidates = await session.scalars(
+                select(AssemblyRun.id).where(claimable).order_by(AssemblyRun.id).limit(10)
+            )
+            for run_id in list(candidates):
+                claimed = await session.execute(
+                    update(AssemblyRun)
+                    .where(AssemblyRun.id == run_id, claimable)
+                    .values(status=str(RunStatus.running), driver=lease.driver, heartbeat_at=utcnow())
+                    .execution_options(synchronize_session=False)
+                )
+                await session.commit()
+                if claimed.rowcount:
+                    return run_id, await _design_of(session, run_id)
+    return None
+
+
+async def _design_of(session: AsyncSession, run_id: int) -> Any | None:
+    plan = await session.scalar(
+        select(Plan).join(AssemblyRun, AssemblyRun.plan_id == Plan.id).where(AssemblyRun.id == run_id)
+    )
+    if plan is None or plan.wall_design_id is None:
+        return None
+    design_row = await session.get(WallDesign, plan.wall_design_id)
+    return None if design_row is None else design_row.design
 
 
 async def obey_emergency_stop(ctx: ServiceContext, robot_id: int, gateway: KukaRsiGateway) -> asyncio.Task[None]:
@@ -219,6 +284,7 @@ async def drive_on_simulated_site(
     design_json: Any,
     config: Any = None,
     on_start: Callable[[Any], None] | None = None,
+    lease: RunLease | None = None,
 ) -> RunStatus:
     """Drive run ``run_id`` on a fresh simulated site of ``design_json`` (``sim.assembly``). The site's
     gateway obeys the emergency stop of the run's robot (``gateway.<robot_id>.control``) as the gateway
@@ -247,6 +313,7 @@ async def drive_on_simulated_site(
                 simulation.clock.now_s,
                 AchieverConfig(max_pose_age_s=config.max_pose_age_s),
                 publisher(ctx),
+                lease,
             )
             return await driver.drive()
         finally:
@@ -268,8 +335,9 @@ async def _fail(ctx: ServiceContext, run_id: int, error: str) -> None:
 
 async def run(ctx: ServiceContext) -> None:
     """The achiever worker of the embedded default (see the module docstring)."""
+    lease = RunLease(RunLease.new_driver())
     while True:
-        claimed = await claim_run(ctx.sessionmaker)
+        claimed = await claim_run(ctx.sessionmaker, lease)
         if claimed is None:
             await asyncio.sleep(CLAIM_POLL_S)
             continue
@@ -278,7 +346,9 @@ async def run(ctx: ServiceContext) -> None:
             await _fail(ctx, run_id, "the plan has no wall design: the simulated site is built from one")
             continue
         try:
-            await drive_on_simulated_site(ctx, run_id, design_json)
+            await drive_on_simulated_site(ctx, run_id, design_json, lease=lease)
+        except LeaseLostError:
+            log.warning("run %s was taken over by another achiever worker; left to it", run_id)
         except Exception as exc:  # one broken run must not end the worker
             log.exception("run %s failed", run_id)
             await _fail(ctx, run_id, f"achiever worker: {exc}")

@@ -61,6 +61,9 @@ class AssemblyRun(CreatedAt, Base):
     last_completed_step: Mapped[int] = mapped_column(default=-1)
     error: Mapped[str | None] = mapped_column(String(4000))
     updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)
+    # the achiever worker driving it, and its last heartbeat: a stale one (the worker died) may be taken over
+    driver: Mapped[str | None] = mapped_column(String(200))
+    heartbeat_at: Mapped[datetime | None]
 
 
 class AssemblyStepRecord(Base):

@@ -14,7 +14,7 @@ from app.assembly.layout import lay_out
 from app.assembly.plan_format import emit
 from app.assembly.sequence import generate_plan
 from sim.assembly import SimulationConfig, first_blocks_steps
-from workers.achiever import claim_run, run
+from workers.achiever import RunLease, claim_run, run
 
 DESIGN = json.loads((Path(__file__).parents[2] / "examples" / "curved-wall.json").read_text())
 
@@ -33,11 +33,15 @@ async def test_claim_takes_interrupted_runs_first_then_the_oldest_pending(app, c
         (await client.post("/api/v1/runs", json={"plan_id": plan.json()["id"]}, headers=supervisor)).json()["id"]
         for _ in range(3)
     ]
-    assert await claim_run(app.state.sessionmaker) == (ids[0], None)  # pending -> running
-    # The worker "dies": the run it had is taken again before any pending one.
-    assert await claim_run(app.state.sessionmaker) == (ids[0], None)
+    sessions = app.state.sessionmaker
+    assert await claim_run(sessions, RunLease("first")) == (ids[0], None)  # pending -> running
+    # While its driver beats, a second worker gets the next pending run, never the first's.
+    assert await claim_run(sessions, RunLease("second")) == (ids[1], None)
+    # The drivers "die": once their heartbeat is stale, the oldest run they had is taken before any pending one.
+    assert await claim_run(sessions, RunLease("third", stale_after_s=0.0)) == (ids[0], None)
     await client.post(f"/api/v1/runs/{ids[0]}/abort", headers=supervisor)
-    assert await claim_run(app.state.sessionmaker) == (ids[1], None)
+    await client.post(f"/api/v1/runs/{ids[1]}/abort", headers=supervisor)
+    assert await claim_run(sessions, RunLease("third")) == (ids[2], None)
 
 
 async def with_worker_until_over(app, client, headers, run_id: int, wall_s: float) -> dict:

@@ -20,7 +20,7 @@ from app.core.broker import MemoryBroker
 from app.core.problems import ConflictError
 from sim.assembly import first_blocks_steps
 from tests.assembly.test_achiever_runs import live_events
-from workers.achiever import claim_run, drive_on_simulated_site, obey_emergency_stop
+from workers.achiever import RunLease, claim_run, drive_on_simulated_site, obey_emergency_stop
 from workers.gateway.kuka import GatewayConfig, KukaRsiGateway
 
 DESIGN = json.loads((Path(__file__).parents[2] / "examples" / "curved-wall.json").read_text())
@@ -48,10 +48,12 @@ async def test_estop_holds_the_arm_and_pauses_the_run_and_release_lets_it_go_on(
     design_id = (await client.post("/api/v1/designs", json=DESIGN, headers=supervisor)).json()["id"]
     body = {"name": "first block", "text": plan_text, "wall_design_id": design_id}
     plan_id = (await client.post("/api/v1/plans", json=body, headers=supervisor)).json()["id"]
+    arm = {"site_id": tokens.site_id, "name": "kuka", "kind": "kuka"}  # a run needs an arm
+    arm_id = (await client.post("/api/v1/robots", json=arm, headers=supervisor)).json()["id"]
     run_id = (
-        await client.post("/api/v1/runs", json={"plan_id": plan_id, "robot_id": tokens.robot_id}, headers=supervisor)
+        await client.post("/api/v1/runs", json={"plan_id": plan_id, "robot_id": arm_id}, headers=supervisor)
     ).json()["id"]
-    claimed_id, design_json = await claim_run(app.state.sessionmaker)
+    claimed_id, design_json = await claim_run(app.state.sessionmaker, RunLease("estop test"))
     assert claimed_id == run_id
     sites = []
     driver = asyncio.create_task(drive_on_simulated_site(app.state.ctx, run_id, design_json, on_start=sites.append))
@@ -67,7 +69,7 @@ async def test_estop_holds_the_arm_and_pauses_the_run_and_release_lets_it_go_on(
             return (await run_state())["last_completed_step"] == 0 and float(np.linalg.norm(controller.qd)) > 0.05
 
         await wait_for(moving, 30.0, "the first move under way")
-        stop = await client.post(f"/api/v1/robots/{tokens.robot_id}/estop", headers=supervisor)
+        stop = await client.post(f"/api/v1/robots/{arm_id}/estop", headers=supervisor)
         assert stop.status_code == 200, stop.text
         assert stop.json()["paused_runs"] == [run_id]
         assert (await run_state())["status"] == "paused"
@@ -93,7 +95,7 @@ async def test_estop_holds_the_arm_and_pauses_the_run_and_release_lets_it_go_on(
             return state["status"] == "paused" and "emergency stop is active" in (state["error"] or "")
 
         await wait_for(refused, 5.0, "the step refused while the stop holds")
-        release = await client.post(f"/api/v1/robots/{tokens.robot_id}/estop/release", headers=supervisor)
+        release = await client.post(f"/api/v1/robots/{arm_id}/estop/release", headers=supervisor)
         assert release.status_code == 200 and release.json()["action"] == "release"
         await asyncio.sleep(0.5)
         assert (await run_state())["status"] == "paused"  # the release restarts nothing by itself

@@ -91,7 +91,9 @@ async def test_a_run_on_the_simulated_site_is_seen_live_and_on_the_board(deploym
             connect(_ws(server.url, f"/api/v1/live/ws?types=run_progress&token={seeded.viewer}")) as socket,
         ):
             plan_id = await _plan(http, first_block_plan_text(), DESIGN)  # 9 steps: pick, place, retreat
-            run = await http.post("/api/v1/runs", json={"plan_id": plan_id, "robot_id": seeded.robot_ids[0]})
+            arm = {"site_id": seeded.site_id, "name": "kuka", "kind": "kuka"}  # a run needs an arm
+            arm_id = (await http.post("/api/v1/robots", json=arm)).json()["id"]
+            run = await http.post("/api/v1/runs", json={"plan_id": plan_id, "robot_id": arm_id})
             run_id = run.json()["id"]
             seen = await _run_progress(socket, {"completed", "failed"}, 120.0)
             board = (await http.get("/api/v1/live")).json()
@@ -99,7 +101,7 @@ async def test_a_run_on_the_simulated_site_is_seen_live_and_on_the_board(deploym
     assert [e["last_completed_step"] for e in seen] == [-1, *range(9), 8]
     assert seen[-1]["blocks_placed"] == 1 and seen[-1]["status"] == "completed" and seen[-1]["error"] is None
     assert seen[-1]["step"] == {"index": 8, "text": first_block_plan_text().splitlines()[-1]}
-    assert {(e["run_id"], e["robot_id"], e["step_count"]) for e in seen} == {(run_id, seeded.robot_ids[0], 9)}
+    assert {(e["run_id"], e["robot_id"], e["step_count"]) for e in seen} == {(run_id, arm_id, 9)}
     assert board["runs"] == [seen[-1]]
 
 
