@@ -82,10 +82,17 @@ class DetectWorker(FrameWorker):
             return
         mission_id = frame.meta["mission_id"]
         body = {"mission_id": mission_id, "boxes": found["boxes"], "captured_at_s": frame.meta["captured_at_s"]}
-        event = {"type": "detection", "robot_id": frame.robot_id, "mission_id": mission_id, "seq": frame.seq}
         await self.store_and_publish(
-            frame, lambda session: store_detections(session, frame, body, found["boxes"]), body, event | body
+            frame, lambda session: store_detections(session, frame, body, found["boxes"]), body
         )
+
+    def event(self, frame: QueuedFrame, body: dict[str, Any]) -> dict[str, Any]:
+        return {
+            "type": "detection",
+            "robot_id": frame.robot_id,
+            "mission_id": body["mission_id"],
+            "seq": frame.seq,
+        } | body
 
 
 def dedupe_key(frame: QueuedFrame, index: int) -> str:

@@ -1,6 +1,12 @@
 """What the frame workers (pose, detect) share: the executor their model runs in, started and warmed up before
 the first frame, and the loop that takes frames (a dead worker's first), handles each, and acknowledges it
-once its result is stored (or it is rejected).
+once its result is stored and announced (or it is rejected).
+
+A frame redelivered after its worker died (or failed to publish) whose result is stored already is announced
+from the stored result, not computed again: a result is announced at least once, never lost between the
+commit and the publish. A frame whose handling fails for a reason of its own (not the database or the broker
+being away) ``frame_max_attempts`` times is a dead letter: kept in ``dead_letters`` with its error, answered to
+the robot as a ``frame-failed`` error, and acknowledged, so it is never tried again and holds up nothing.
 
 The executor is ``processes`` spawned processes, niced: where they share cores with the API (the embedded
 mode), the API's event loop (acks, results, dashboards) gets a core first and the models take the rest; with
@@ -21,14 +27,16 @@ from datetime import UTC, datetime
 from typing import Any
 
 from prometheus_client import Counter, Gauge, Histogram
+from sqlalchemy import select
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.ext.asyncio import AsyncSession
 
 from app.core.context import ServiceContext
+from app.core.errors import unavailable_service
 from app.core.transport import QueuedFrame
 from app.live.topics import publish_live, robot_topic
-from app.robots.models import FrameResult
+from app.robots.models import DeadLetter, FrameResult
 from app.streaming import protocol
 
 log = logging.getLogger(__name__)
@@ -44,6 +52,7 @@ FRAME_WORKER_READY = Gauge(
     "insitu_frame_worker_ready", "Frame workers of this process whose model processes have started", ["stream"]
 )
 ESTIMATOR_NICE = 5
+MAX_ERROR_CHARS = 2000  # dead_letters.error
 
 
 def estimator_pool(processes: int, name: str) -> Executor:
@@ -96,28 +105,39 @@ class FrameWorker:
     async def handle(self, frame: QueuedFrame) -> None:
         raise NotImplementedError
 
+    def event(self, frame: QueuedFrame, body: dict[str, Any]) -> dict[str, Any]:
+        """The dashboards' live event of the frame's result ``body``."""
+        raise NotImplementedError
+
     async def done(self, frame: QueuedFrame, outcome: str) -> None:
-        """Acknowledge the frame, counted by ``outcome`` (stored, duplicate, rejected)."""
+        """Acknowledge the frame, counted by ``outcome`` (stored, duplicate, announced, rejected, dead-letter)."""
         await self.ctx.frame_bus.ack(frame)
         FRAMES_PROCESSED.labels(self.stream, outcome).inc()
 
+    async def tell_robot(self, frame: QueuedFrame, code: str, detail: str) -> None:
+        """An ``error`` about this frame (its ``seq`` and this stream's ``kind``) down the robot's stream."""
+        error = protocol.ProtocolError(code, detail, frame.seq).to_message() | {"kind": self.stream}
+        await self.ctx.broker.publish(robot_topic(self.ctx.settings.key_prefix, frame.robot_id), error)
+
     async def reject_image(self, frame: QueuedFrame, detail: str) -> None:
         """An image that fails when decoded: a ``corrupt-image`` error to the robot, and the frame is done."""
-        error = protocol.ProtocolError("corrupt-image", detail, frame.seq).to_message()
-        await self.ctx.broker.publish(robot_topic(self.ctx.settings.key_prefix, frame.robot_id), error)
+        await self.tell_robot(frame, "corrupt-image", detail)
         await self.done(frame, "rejected")
 
+    async def announce(self, frame: QueuedFrame, body: dict[str, Any]) -> None:
+        """Send the frame's stored result to the robot (a ``result`` of this stream's kind) and the dashboards."""
+        prefix = self.ctx.settings.key_prefix
+        await self.ctx.broker.publish(
+            robot_topic(prefix, frame.robot_id), protocol.result(frame.seq, self.stream, body)
+        )
+        await publish_live(self.ctx.broker, prefix, self.event(frame, body))
+
     async def store_and_publish(
-        self,
-        frame: QueuedFrame,
-        store: Callable[[AsyncSession], Awaitable[bool]],
-        body: dict[str, Any],
-        event: dict[str, Any],
+        self, frame: QueuedFrame, store: Callable[[AsyncSession], Awaitable[bool]], body: dict[str, Any]
     ) -> None:
-        """Store once (``store`` says whether what it stored was new; this commits it), send what is new to the
-        robot (a ``result`` of this stream's kind) and to the dashboards (``event``), then acknowledge. A store
-        the database refuses (its robot or mission was deleted meanwhile: nothing to store it for) rejects the
-        frame."""
+        """Store once (``store`` says whether what it stored was new; this commits it), announce what is new,
+        then acknowledge. A store the database refuses (its robot or mission was deleted meanwhile: nothing to
+        store it for) rejects the frame."""
         try:
             async with self.ctx.sessionmaker() as session:
                 stored = await store(session)
@@ -126,31 +146,90 @@ class FrameWorker:
             await self.done(frame, "rejected")
             return
         if stored:
-            prefix = self.ctx.settings.key_prefix
-            result = protocol.result(frame.seq, self.stream, body)
-            await self.ctx.broker.publish(robot_topic(prefix, frame.robot_id), result)
-            await publish_live(self.ctx.broker, prefix, event)
+            await self.announce(frame, body)
             FRAME_LATENCY.labels(self.stream).observe(max(0.0, time.time() - float(frame.meta["received_at_s"])))
         await self.done(frame, "stored" if stored else "duplicate")
 
-    async def next_frames(self, reclaim_due: float) -> tuple[list[QueuedFrame], float]:
-        """Frames of dead workers first (checked every half redelivery period), then new ones."""
+    async def stored_body(self, frame: QueuedFrame) -> dict[str, Any] | None:
+        """The frame's stored result body of this stream, if a worker stored it already."""
+        async with self.ctx.sessionmaker() as session:
+            return await session.scalar(
+                select(FrameResult.body).where(
+                    FrameResult.robot_id == frame.robot_id,
+                    FrameResult.frame_seq == frame.seq,
+                    FrameResult.kind == self.stream,
+                )
+            )
+
+    async def redelivered(self, frame: QueuedFrame) -> None:
+        """A frame another worker held: announced from its stored result when there is one (that worker died or
+        failed to publish after the commit), else handled afresh."""
+        body = await self.stored_body(frame)
+        if body is None:
+            await self.handle(frame)
+            return
+        await self.announce(frame, body)
+        await self.done(frame, "announced")
+
+    async def attempt(self, frame: QueuedFrame, redelivered: bool) -> None:
+        """Handle the frame once. The database or the broker being away leaves it for redelivery, uncounted; any
+        other failure counts, and the ``frame_max_attempts``-th makes it a dead letter."""
+        try:
+            await (self.redelivered(frame) if redelivered else self.handle(frame))
+        except asyncio.CancelledError:
+            raise
+        except Exception as exc:
+            if unavailable_service(exc) is not None:
+                raise
+            failures = await self.ctx.frame_bus.fail(frame)
+            attempts = self.ctx.settings.frame_max_attempts
+            log.warning(
+                "%s worker %s: frame %s of robot %s failed (%d of %d attempts)",
+                *(self.stream, self.consumer, frame.seq, frame.robot_id, failures, attempts),
+                exc_info=True,
+            )
+            if failures >= attempts:
+                await self.dead_letter(frame, f"{type(exc).__name__}: {exc}"[:MAX_ERROR_CHARS], failures)
+
+    async def dead_letter(self, frame: QueuedFrame, error: str, attempts: int) -> None:
+        """Keep the frame in ``dead_letters``, tell the robot (``frame-failed``), and acknowledge it."""
+        try:
+            async with self.ctx.sessionmaker() as session:
+                session.add(
+                    DeadLetter(
+                        robot_id=frame.robot_id,
+                        stream=self.stream,
+                        frame_seq=frame.seq,
+                        attempts=attempts,
+                        error=error,
+                        meta=frame.meta,
+                    )
+                )
+                await session.commit()
+        except IntegrityError:  # the robot was deleted meanwhile: nobody to keep it for
+            pass
+        await self.tell_robot(frame, "frame-failed", f"given up after {attempts} attempts: {error}")
+        await self.done(frame, "dead-letter")
+
+    async def next_frames(self, reclaim_due: float) -> tuple[list[QueuedFrame], bool, float]:
+        """Frames of dead (or failed) workers first, checked every half redelivery period, then new ones; and
+        whether they are redelivered."""
         idle_s = self.ctx.settings.frame_redeliver_after_s
         if time.monotonic() >= reclaim_due:
             reclaimed = await self.ctx.frame_bus.reclaim(self.stream, self.consumer, idle_s)
             reclaim_due = time.monotonic() + idle_s / 2
             if reclaimed:
                 log.info("%s worker %s reclaimed %d frames", self.stream, self.consumer, len(reclaimed))
-                return reclaimed, reclaim_due
-        return await self.ctx.frame_bus.take(self.stream, self.consumer, block_s=1.0), reclaim_due
+                return reclaimed, True, reclaim_due
+        return await self.ctx.frame_bus.take(self.stream, self.consumer, block_s=1.0), False, reclaim_due
 
     async def _work(self) -> None:
         reclaim_due = 0.0
         while True:
             try:
-                frames, reclaim_due = await self.next_frames(reclaim_due)
+                frames, redelivered, reclaim_due = await self.next_frames(reclaim_due)
                 for frame in frames:
-                    await self.handle(frame)
+                    await self.attempt(frame, redelivered)
             except asyncio.CancelledError:
                 raise
             except Exception:  # database or broker away: the frames stay unacknowledged; try again soon

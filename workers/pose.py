@@ -138,10 +138,12 @@ class PoseWorker(FrameWorker):
         if "error" in body:
             await self.reject_image(frame, body["error"])
             return
-        event = {"type": "tag_poses", "robot_id": frame.robot_id, "seq": frame.seq, "body": body}
         await self.store_and_publish(
-            frame, lambda session: insert_frame_result(session, frame, body, self.frame_path(frame)), body, event
+            frame, lambda session: insert_frame_result(session, frame, body, self.frame_path(frame)), body
         )
+
+    def event(self, frame: QueuedFrame, body: dict[str, Any]) -> dict[str, Any]:
+        return {"type": "tag_poses", "robot_id": frame.robot_id, "seq": frame.seq, "body": body}
 
     def frame_path(self, frame: QueuedFrame) -> str | None:
         """Keeps the frame as evidence while an inspection mission runs; its path, or None."""

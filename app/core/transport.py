@@ -32,7 +32,7 @@ class QueuedFrame:
 
 class FrameBus(Protocol):
     """``put`` returns how many waiting frames it dropped; ``take`` gives up to ``count`` frames of each
-    robot with frames waiting, waiting up to ``block_s`` for one."""
+    robot with frames waiting, waiting up to ``block_s`` for one; ``ack`` forgets a frame and its failures."""
 
     async def put(self, frame: QueuedFrame) -> int: ...
 
@@ -41,6 +41,10 @@ class FrameBus(Protocol):
     async def ack(self, frame: QueuedFrame) -> None: ...
 
     async def reclaim(self, stream: str, consumer: str, idle_s: float) -> list[QueuedFrame]: ...
+
+    async def fail(self, frame: QueuedFrame) -> int:
+        """Count a failed attempt at a frame still held (it stays for redelivery); its failures so far."""
+        ...
 
     async def last_acked(self, robot_id: int) -> int: ...
 

@@ -53,6 +53,7 @@ class MemoryFrameBus:
         self._pending: dict[str, tuple[QueuedFrame, float]] = {}
         self._next_delivery = itertools.count(1)
         self._acked: dict[int, int] = {}
+        self._failures: dict[str, int] = {}
 
     async def put(self, frame: QueuedFrame) -> int:
         queue = self._queues[frame.stream].setdefault(frame.robot_id, deque())
@@ -91,6 +92,11 @@ class MemoryFrameBus:
 
     async def ack(self, frame: QueuedFrame) -> None:
         self._pending.pop(frame.delivery, None)
+        self._failures.pop(frame.delivery, None)
+
+    async def fail(self, frame: QueuedFrame) -> int:
+        self._failures[frame.delivery] = self._failures.get(frame.delivery, 0) + 1
+        return self._failures[frame.delivery]
 
     async def reclaim(self, stream: str, consumer: str, idle_s: float) -> list[QueuedFrame]:
         now = time.monotonic()
@@ -108,6 +114,7 @@ class MemoryFrameBus:
     async def close(self) -> None:
         self._queues = {s: {} for s in STREAMS}
         self._pending.clear()
+        self._failures.clear()
 
 
 # KEYS: stream key, robots set. ARGV: group, frames waiting at most, robot id, meta JSON, image bytes.
@@ -189,12 +196,21 @@ class RedisFrameBus:
             self._frame(stream, key, entry_id, fields) for key, entries in replies or [] for entry_id, fields in entries
         ]
 
+    def _failures_key(self, stream_key: str) -> str:
+        return f"{stream_key}:failures"
+
     async def ack(self, frame: QueuedFrame) -> None:
         key, entry_id = frame.delivery.split(" ")
         async with self.redis.pipeline(transaction=True) as pipe:
             pipe.xack(key, _GROUP, entry_id)
             pipe.xdel(key, entry_id)
+            pipe.hdel(self._failures_key(key), entry_id)
             await pipe.execute()
+
+    async def fail(self, frame: QueuedFrame) -> int:
+        """Failures are counted per entry in a hash beside the robot's stream, shared by every worker."""
+        key, entry_id = frame.delivery.split(" ")
+        return int(await self.redis.hincrby(self._failures_key(key), entry_id, 1))
 
     async def reclaim(self, stream: str, consumer: str, idle_s: float) -> list[QueuedFrame]:
         """Frames held longer than ``idle_s`` by any consumer (a dead worker), now held by ``consumer``."""

@@ -104,14 +104,25 @@ def _held_by(settings: Settings, robot_id: int, pid: int, stream: str = "pose") 
     return [p["message_id"] for p in pending if f":{pid}:".encode() in p["consumer"]]
 
 
+async def _hear(dashboard, heard: list[int]) -> None:
+    """Keep the sequence number of every live event the dashboard hears (after its snapshot)."""
+    assert json.loads(await dashboard.recv())["type"] == "snapshot"
+    async for raw in dashboard:
+        heard.append(json.loads(raw)["seq"])
+
+
 async def test_a_worker_killed_holding_a_frame_loses_and_duplicates_nothing(distributed, frames) -> None:
     seeded = await seed(distributed)
     robot_id = seeded.robot_ids[0]
     count = 24
     first = _worker(distributed)
     second = None
+    heard: list[int] = []
     try:
         with serve(distributed, workers=False) as server:
+            live = server.url.replace("http", "ws", 1) + f"/api/v1/live/ws?types=tag_poses&token={seeded.viewer}"
+            dashboard = await connect(live)
+            hearing = asyncio.create_task(_hear(dashboard, heard))
             robot = await RobotClient(
                 server.url, robot_id, seeded.robot_tokens[0], CAMERA.to_json(), WALL_TAG_SIZE_M
             ).start()
@@ -126,16 +137,20 @@ async def test_a_worker_killed_holding_a_frame_loses_and_duplicates_nothing(dist
             stored_at_kill = await stored_seqs(distributed, robot_id)
             second = _worker(distributed)
             deadline = time.monotonic() + 60
-            while len(await stored_seqs(distributed, robot_id)) < count:
+            while len(await stored_seqs(distributed, robot_id)) < count or len(robot.record.results) < count:
                 assert time.monotonic() < deadline, "frames were lost"
                 await asyncio.sleep(0.2)
             await asyncio.sleep(1.5)  # a redelivery after this point would show as a duplicate below
             await robot.close()
+            hearing.cancel()
+            await dashboard.close()
     finally:
         _stop(first, second)
     assert held, "the kill did not find the worker holding a frame"
     assert len(stored_at_kill) < count
     assert await stored_seqs(distributed, robot_id) == list(range(count))  # each frame once, none lost
+    assert sorted(robot.record.results) == list(range(count))  # the robot heard every result
+    assert sorted(set(heard)) == list(range(count))  # and so did the dashboard (at least once each)
     assert _held_by(distributed, robot_id, first.pid) == []  # what the dead worker held was taken over
 
 
@@ -162,8 +177,12 @@ async def test_a_detect_worker_killed_mid_work_loses_and_duplicates_no_detection
     robot_id = seeded.robot_ids[0]
     expected = [len(direct_boxes(settings, jpeg)) for jpeg in jpegs]
     first, second = _worker(settings, "detect"), None
+    heard: list[int] = []
     try:
         with serve(settings, workers=False) as server:
+            live = server.url.replace("http", "ws", 1) + f"/api/v1/live/ws?types=detection&token={seeded.viewer}"
+            dashboard = await connect(live)
+            hearing = asyncio.create_task(_hear(dashboard, heard))
             robot = await RobotClient(server.url, robot_id, seeded.robot_tokens[0], PPE_CAMERA).start()
             sent = [await robot.send_frame(jpeg) for jpeg in jpegs]
             deadline = time.monotonic() + 60
@@ -178,15 +197,20 @@ async def test_a_detect_worker_killed_mid_work_loses_and_duplicates_no_detection
             first.wait(10)
             second = _worker(settings, "detect")
             deadline = time.monotonic() + 60
-            while _stream_length(settings, "detect", robot_id) > 0:
+            while _stream_length(settings, "detect", robot_id) > 0 or len(robot.record.results) < len(sent):
                 assert time.monotonic() < deadline, "frames were lost"
                 await asyncio.sleep(0.2)
             await robot.close()
+            hearing.cancel()
+            await dashboard.close()
     finally:
         _stop(first, second)
     assert sum(expected) > 0, "the detector found nothing: the counts below would prove nothing"
     assert held and 2 <= finished < len(sent)  # killed mid-work
     assert await _detections_per_frame(settings, mission_id, robot_id, sent) == expected  # each once, none lost
+    assert sorted(robot.record.results) == sent  # the robot heard every frame's boxes
+    assert [len(robot.record.results[seq]["body"]["boxes"]) for seq in sent] == expected
+    assert sorted(set(heard)) == sent  # and so did the dashboard
     assert _held_by(settings, robot_id, first.pid, "detect") == []  # what the dead worker held was taken over
 
 

@@ -94,3 +94,17 @@ async def test_last_acknowledged_sequence_per_robot(bus) -> None:
     await bus.set_last_acked(5, 41)
     await bus.set_last_acked(6, 3)
     assert (await bus.last_acked(5), await bus.last_acked(6)) == (41, 3)
+
+
+async def test_failures_of_a_frame_are_counted_across_workers_until_it_is_acknowledged(bus) -> None:
+    await bus.put(_frame(1, 0))
+    await bus.put(_frame(2, 0))
+    [first, other] = await bus.take("pose", "w1", block_s=0.5)
+    assert [await bus.fail(first), await bus.fail(first)] == [1, 2]
+    [again] = [f for f in await bus.reclaim("pose", "w2", idle_s=0.0) if f.robot_id == first.robot_id]
+    assert await bus.fail(again) == 3  # the same frame, held by another worker now
+    assert await bus.fail(other) == 1  # counted per frame
+    await bus.ack(again)
+    await bus.put(_frame(1, 1))
+    [later] = [f for f in await bus.take("pose", "w1", block_s=0.5) if f.robot_id == 1]
+    assert await bus.fail(later) == 1
