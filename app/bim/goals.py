@@ -30,7 +30,7 @@ from app.core.problems import InputError, InputProblem
 from app.navigation.costmap import component_labels, inflate, reachable_from
 from app.navigation.grid import OccupancyGrid
 from app.navigation.planner import PlanningMap
-from app.robots.scout.drive import ScoutBody
+from app.robots.scout.drive import Pose2D, ScoutBody
 from app.robots.scout.ptz import PtzMount
 from app.vision.camera import Camera, json_object
 
@@ -38,6 +38,7 @@ from app.vision.camera import Camera, json_object
 SCOUT_CAMERA_HEIGHT_M = PtzMount().camera_height_m  # 1.0 m: d0, the camera above the floor
 SCOUT_CAMERA_FORWARD_M = PtzMount().head_xyz_m[0]  # 0.25 m: the camera ahead of the base's centre
 SCOUT_FOOTPRINT_RADIUS_M = ScoutBody().inscribed_radius_m  # 0.35 m, half its width: the map is inflated by it
+SCOUT_LENGTH_M, SCOUT_WIDTH_M = ScoutBody().length_m, ScoutBody().width_m  # 0.930 x 0.699 m: it must fit there
 PAPER_SCALING_FACTOR = 0.1  # s in eq. 3: a tenth of the item's size as margin in the image
 PAPER_SHARING_RADIUS_M = 1.5  # Tr in Algorithm 1
 COPLANAR_ANGLE_RAD = math.radians(5.0)  # normals this close count as equal (alpha_i = alpha_i+1)
@@ -68,8 +69,10 @@ class ViewingCamera:
 
     `height_m` is d0 (camera above the floor, looking level: pan and tilt 0), `forward_m` how far ahead of
     the robot's centre it sits; `scaling_factor` is s, `sharing_radius_m` is Tr; `footprint_radius_m`
-    inflates the map; an item must appear at least `min_height_px` tall (this bounds how far a goal may move
-    away) and `min_coverage` of its face must be seen. The defaults are the Scout's.
+    inflates the map (where the robot's centre may go), and its `footprint_length_m` x `footprint_width_m`
+    rectangle must be clear of obstacles at the goal's heading; an item must appear at least `min_height_px`
+    tall (this bounds how far a goal may move away) and `min_coverage` of its face must be seen. The defaults
+    are the Scout's.
     """
 
     camera: Camera
@@ -78,6 +81,8 @@ class ViewingCamera:
     scaling_factor: float = PAPER_SCALING_FACTOR
     sharing_radius_m: float = PAPER_SHARING_RADIUS_M
     footprint_radius_m: float = SCOUT_FOOTPRINT_RADIUS_M
+    footprint_length_m: float = SCOUT_LENGTH_M
+    footprint_width_m: float = SCOUT_WIDTH_M
     min_height_px: float = 24.0
     min_coverage: float = 0.95
 
@@ -96,6 +101,8 @@ class ViewingCamera:
                 "scaling_factor",
                 "sharing_radius_m",
                 "footprint_radius_m",
+                "footprint_length_m",
+                "footprint_width_m",
                 "min_height_px",
                 "min_coverage",
             )
@@ -279,7 +286,8 @@ OCCLUDED = "occluded"
 class _Site:
     """What every candidate pose is checked against."""
 
-    grid: OccupancyGrid  # inflated by the robot's footprint
+    grid: OccupancyGrid  # the storey's map
+    inflated: OccupancyGrid  # inflated by the robot's footprint radius
     reachable: np.ndarray  # (rows, cols) bool
     occluders: Occluders
     camera: ViewingCamera
@@ -289,13 +297,24 @@ class _Site:
     def camera_z_m(self) -> float:
         return self.floor_z_m + self.camera.height_m
 
-    def standable(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(free, reachable) for poses (P, 2)."""
-        ij = self.grid.cell_of(xy)
-        inside = self.grid.inside(ij)
-        i, j = np.where(inside, ij[:, 0], 0), np.where(inside, ij[:, 1], 0)
-        free = inside & ~self.grid.occupied[i, j]
-        return free, free & self.reachable[i, j]
+    def standable(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(free, reachable) for robot poses (P, 3): free when the centre is free on the inflated map and
+        the robot's rectangle at that heading covers no occupied cell of the map."""
+        poses = np.asarray(poses, dtype=float).reshape(-1, 3)
+        centre = _cells(self.inflated, poses[:, :2])
+        free = _free(self.inflated, centre)
+        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        outline = self._outline()
+        x = poses[:, None, 0] + c[:, None] * outline[:, 0] - s[:, None] * outline[:, 1]
+        y = poses[:, None, 1] + s[:, None] * outline[:, 0] + c[:, None] * outline[:, 1]
+        free &= _free(self.grid, _cells(self.grid, np.stack([x, y], axis=-1))).all(axis=1)
+        return free, free & self.reachable[centre[:, 0], centre[:, 1]]
+
+    def _outline(self) -> np.ndarray:
+        """Points (K, 2) on the robot's rectangle in its own frame, closer than a cell apart."""
+        body = ScoutBody(length_m=self.camera.footprint_length_m, width_m=self.camera.footprint_width_m)
+        per_side = math.ceil(max(body.length_m, body.width_m) / self.grid.resolution_m) + 1
+        return body.footprint_xy(Pose2D(0.0, 0.0, 0.0), per_side=per_side)
 
     def cameras(self, poses: np.ndarray) -> np.ndarray:
         """T_building_camera (P, 4, 4) of robot poses (P, 3)."""
@@ -311,6 +330,18 @@ class _Site:
             if not ok.any():
                 break
         return ok
+
+
+def _cells(grid: OccupancyGrid, xy: np.ndarray) -> np.ndarray:
+    """Cells (..., 2) of points (..., 2), those off the map as (-1, -1)."""
+    ij = grid.cell_of(xy)
+    return np.where(grid.inside(ij)[..., None], ij, -1)
+
+
+def _free(grid: OccupancyGrid, ij: np.ndarray) -> np.ndarray:
+    """Whether cells (..., 2) from `_cells` are on the map and free."""
+    on_map = ij[..., 0] >= 0
+    return on_map & ~grid.occupied[np.where(on_map, ij[..., 0], 0), np.where(on_map, ij[..., 1], 0)]
 
 
 def _candidates(items: Sequence[Component], site: _Site) -> np.ndarray:
@@ -372,7 +403,7 @@ def _place(items: Sequence[Component], site: _Site) -> tuple[np.ndarray | None, 
     """The nearest passing pose for `items`, or None and why there is none: the poses that would see them
     are unreachable, or none of them is free, or there are none."""
     poses = _candidates(items, site)
-    free, reachable = site.standable(poses[:, :2])
+    free, reachable = site.standable(poses)
     found = _first_seeing(items, poses[reachable], site)
     if found is not None:
         return poses[reachable][found], ""
@@ -385,7 +416,7 @@ def _place(items: Sequence[Component], site: _Site) -> tuple[np.ndarray | None, 
 
 def _check_paper_goal(goal: PaperGoal, components: Sequence[Component], site: _Site) -> PaperGoalCheck:
     pose = np.array([goal.pose])
-    free, reachable = (bool(v[0]) for v in site.standable(pose[:, :2]))
+    free, reachable = (bool(v[0]) for v in site.standable(pose))
     T = site.cameras(pose)
     items = [c for c in components if c.guid in goal.items]
     views = [views_of(c, T, site.camera.camera, site.occluders, site.camera.scaling_factor) for c in items]
@@ -574,7 +605,7 @@ def goal_points(
     inflated = inflate(grid, camera.footprint_radius_m)
     start = np.asarray(start_xy, dtype=float).reshape(2)
     reachable = reachable_from(inflated, start)  # InputError when the start is not free
-    site = _Site(inflated, reachable, Occluders(building.elements), camera, floor_z_m)
+    site = _Site(grid, inflated, reachable, Occluders(building.elements), camera, floor_z_m)
     paper = paper_goal_points(components, camera, floor_z_m)
 
     poses, reasons = [], {}

@@ -176,10 +176,18 @@ def assert_goals_frame_their_items(plan: GoalPlan, building: Building, camera: V
 
 
 def assert_free_on_the_inflated_map(plan: GoalPlan, grid, camera: ViewingCamera) -> None:
+    """Each goal's centre is free on the inflated map and the robot's rectangle there covers no obstacle."""
     inflated = inflate(grid, camera.footprint_radius_m)
+    along, across = np.meshgrid(np.linspace(-0.5, 0.5, 40), np.linspace(-0.5, 0.5, 30))
+    local = np.stack([along.ravel() * camera.footprint_length_m, across.ravel() * camera.footprint_width_m], 1)
     for goal in plan.goals:
-        i, j = inflated.cell_of(np.array(goal.pose[:2]))
+        x, y, yaw = goal.pose
+        i, j = inflated.cell_of(np.array([x, y]))
         assert not inflated.occupied[i, j], goal.pose
+        c, s = math.cos(yaw), math.sin(yaw)
+        body = np.array([x, y]) + local @ np.array([[c, s], [-s, c]])
+        ij = grid.cell_of(body)
+        assert grid.inside(ij).all() and not grid.occupied[ij[:, 0], ij[:, 1]].any(), goal.pose
 
 
 def plan_for(building: Building, guids: list[str], start=(3.0, 0.5), travel="path") -> GoalPlan:
@@ -214,9 +222,20 @@ def test_a_goal_inside_an_obstacle_moves_back_along_the_normal() -> None:
     building.elements.append(box("crate", (2.4, 1.2, 0.0), (2.9, 1.7, 0.4), "IfcFurnishingElement"))
     (goal,) = plan_for(building, ["door"]).goals
     assert goal.pose[0] == pytest.approx(2.45)  # still on the door's normal
-    # Just beyond the crate and the robot's radius (the nearest free pose, in 0.1 m steps).
-    assert 1.2 - CAMERA.footprint_radius_m - 0.15 < goal.pose[1] < 1.2 - CAMERA.footprint_radius_m
+    # The robot's front (half its 0.93 m length ahead of its centre) just short of the crate, in 0.1 m steps.
+    front_m = goal.pose[1] + CAMERA.footprint_length_m / 2
+    assert 1.2 - 0.15 < front_m < 1.2
     assert goal.coverage["door"] == 1.0  # the crate is low: the camera sees the whole door over it
+
+
+def test_a_goal_where_the_robots_rear_would_hit_a_wall_moves_to_where_the_whole_robot_fits() -> None:
+    building = wall_with_door()
+    # A wall behind: the door's own goal (centre y = 1.3375, 0.39 m from it, free on the inflated map) would
+    # put the robot's rear (0.465 m behind its centre) into it.
+    building.elements.append(box("back", (0.0, 0.75, 0.0), (6.0, 0.95, 2.7)))
+    (goal,) = plan_for(building, ["door"], start=(4.5, 2.0)).goals  # asserts the rectangle is clear
+    assert goal.pose[:2] != pytest.approx((2.45, 3.1 - 1.5125 - 0.25))
+    assert goal.coverage["door"] >= 0.95
 
 
 def segment_meets_box(a: np.ndarray, b: np.ndarray, lo, hi) -> bool:
@@ -382,8 +401,8 @@ def test_every_goal_on_the_sample_flat_duplex_and_ifcopenhouse_frames_its_items(
     if name == "sample-flat":
         assert served == total == 14  # the project's own flat: every item can be seen from its hall and rooms
     else:
-        # Measured: duplex 18 of 38 (the others: unreachable from the main floor, their face outside, or
-        # hidden by the sides of its 0.47 m deep opening), IfcOpenHouse 6 of 6.
+        # Measured: duplex 16 of 38 (the others: seen only from the other flat, from nowhere the whole robot
+        # fits, or from nowhere in front), IfcOpenHouse 6 of 6.
         assert served >= min(total, 15), (served, total)
 
 
@@ -420,4 +439,4 @@ def test_the_simulated_camera_at_each_goal_shows_its_items_whole(model) -> None:
                 assert 0 < u0 < u1 < camera.camera.width - 1 and 0 < v0 < v1 < camera.camera.height - 1, guid
                 assert views[guid].visible_share >= 0.95, (guid, views[guid].visible_share)
                 checked += 1
-    assert checked == {"sample-flat": 14, "duplex": 18, "IfcOpenHouse_IFC4": 6}[name]
+    assert checked == {"sample-flat": 14, "duplex": 16, "IfcOpenHouse_IFC4": 6}[name]
