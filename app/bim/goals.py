@@ -600,8 +600,12 @@ def goal_points(
         for i, c in enumerate(components)
         if c.storey != storey
     ]
+    first: dict[str, int] = {}
+    for i, c in enumerate(components):
+        if first.setdefault(c.guid, i) != i:
+            problems.append(InputProblem(f"{c.guid} is listed twice (first at {first[c.guid]})", ("items", i)))
     if problems:
-        raise InputError("Items not on the storey", problems)
+        raise InputError("Invalid items", problems)
     inflated = inflate(grid, camera.footprint_radius_m)
     start = np.asarray(start_xy, dtype=float).reshape(2)
     reachable = reachable_from(inflated, start)  # InputError when the start is not free

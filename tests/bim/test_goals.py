@@ -357,6 +357,10 @@ def test_items_of_another_storey_and_a_start_in_a_wall_are_refused_at_their_fiel
     with pytest.raises(InputError) as error:
         goal_points(building, [building.components[0], other], grid, CAMERA, start_xy=(3, 0.5), storey="Ground")
     assert [tuple(p.loc) for p in error.value.problems] == [("items", 1)]
+    door = building.components[0]
+    with pytest.raises(InputError) as error:
+        goal_points(building, [door, door], grid, CAMERA, start_xy=(3, 0.5), storey="Ground")
+    assert [tuple(p.loc) for p in error.value.problems] == [("items", 1)]
     with pytest.raises(InputError) as error:
         goal_points(building, building.components, grid, CAMERA, start_xy=(1.0, 3.1), storey="Ground")
     with pytest.raises(InputError) as error:
