@@ -1,17 +1,18 @@
 """Benchmark: the simulated Scout 2.0 driven to random reachable goals on real storeys, past random pallets.
 
-For each storey (the duplex's Level 1, feet in the file; the sample flat, millimetres) ``--goals`` drives
-from the storey's BIM map, seeded: a start where the Scout can turn in place and a goal at least 2 m away
-that it can reach (on the map inflated by its route radius, with the pallet in place), a random goal
+For each storey (the sample flat, millimetres in the file; the duplex's Level 1, feet) ``--goals`` drives
+from the storey's BIM map, seeded: a start indoors where the Scout can turn in place and a goal indoors
+at least 2 m away that it can reach (on the map inflated by its route radius, with the pallet in place), a random goal
 heading, and one pallet (1.2 x 0.8 m) the map lacks, dropped on the planned route between them. A drive
 succeeds when the gateway reports it reached and the truth agrees (within 5 cm and 2 degrees).
 
-    python -m bench.driving [--goals 50] [--seed 0] [--storeys duplex,flat]
+    python -m bench.driving [--goals 25] [--seed 0] [--storeys flat,duplex]
 
-Prints one JSON line per storey and one for all: success rate, the failures' reasons, and the median and
-worst time, driven length over the planned route, least clearance and final errors; plus the wall time
-per simulated second (the drives run on simulated time as fast as the host goes). The baseline each
-drive's time is read against is the planned route at the Scout's top speed, from the same run.
+Prints each drive on stderr as it ends, then one JSON line per storey and one for all on stdout: success
+rate, the failures' reasons, and the median and worst time, driven length over the planned route, least
+clearance and final errors; plus the wall time per simulated second (the drives run on simulated time as
+fast as the host goes). The baseline each drive's time is read against is the planned route at the
+Scout's top speed, from the same run.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 from collections import Counter
 from pathlib import Path
@@ -37,8 +39,8 @@ from workers.gateway.scout import ScoutGatewayConfig
 
 REPO = Path(__file__).resolve().parents[1]
 STOREYS = {
-    "duplex": (REPO.parent / "shared" / "data" / "ifc" / "duplex.ifc", "Level 1"),
     "flat": (REPO / "examples" / "sample-flat.ifc", "Flat"),
+    "duplex": (REPO.parent / "shared" / "data" / "ifc" / "duplex.ifc", "Level 1"),
 }
 PALLET_M = (1.2, 0.8)
 MIN_GOAL_DISTANCE_M = 2.0
@@ -49,11 +51,26 @@ def _free_cell(rng: np.random.Generator, grid: OccupancyGrid, mask: np.ndarray) 
     return grid.centre_of(cells[rng.integers(len(cells))])
 
 
+def indoors(grid: OccupancyGrid) -> np.ndarray:
+    """Cells inside the building: walls in at least three of the four axis directions (a cell in line with
+    one door still counts; the strip of the map's margin round the outer walls does not)."""
+    occupied = grid.occupied
+    blocked = [
+        np.maximum.accumulate(occupied, axis=1),  # something at or to the west
+        np.maximum.accumulate(occupied[:, ::-1], axis=1)[:, ::-1],  # to the east
+        np.maximum.accumulate(occupied, axis=0),  # to the south
+        np.maximum.accumulate(occupied[::-1], axis=0)[::-1],  # to the north
+    ]
+    return np.sum(blocked, axis=0) >= 3
+
+
 def draw_case(rng: np.random.Generator, planning: PlanningMap) -> tuple[Pose2D, Pose2D, Box]:
-    """A start, a goal reachable from it with the pallet in place, and the pallet on the route between."""
+    """A start and a goal indoors, the goal reachable from the start with the pallet in place, and the
+    pallet on the route between."""
     grid = planning.grid
     turn_radius_m = SCOUT_2.circumscribed_radius_m + 0.05
     largest = planning.labels == np.bincount(planning.labels.ravel())[1:].argmax() + 1
+    largest &= indoors(grid)
     while True:
         start_xy = _free_cell(rng, grid, (planning.clearance_m >= turn_radius_m) & largest)
         goal_xy = _free_cell(rng, grid, largest)
@@ -108,7 +125,7 @@ def summarise(name: str, results: list[DriveResult], wall_s: float) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--goals", type=int, default=50, help="drives per storey")
+    parser.add_argument("--goals", type=int, default=25, help="drives per storey (50 in all on the two)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--storeys", default=",".join(STOREYS), help="comma-separated: " + ", ".join(STOREYS))
     args = parser.parse_args()
@@ -124,7 +141,9 @@ def main() -> None:
         t0 = time.perf_counter()
         for k in range(args.goals):
             start, goal, pallet = draw_case(rng, planning)
-            results.append(drive(grid, goal, start, [pallet], seed=args.seed * 1000 + k, config=config))
+            result = drive(grid, goal, start, [pallet], seed=args.seed * 1000 + k, config=config)
+            results.append(result)
+            print(json.dumps({"storey": name, "drive": k, **result.summary()}), file=sys.stderr, flush=True)
         wall_s = time.perf_counter() - t0
         wall_total_s += wall_s
         everything += results

@@ -14,8 +14,8 @@ right at the base, which would block its own start). A goal ends
 - ``failed`` with its reason: ``no path: <reason>`` (the planner's: ``goal_in_collision``,
   ``goal_unreachable``, ``outside_map``, ``start_in_collision``), ``stalled`` (no way on after the
   controller's escapes and ``max_replans`` new routes), ``timeout`` (not there after ``timeout_base_s``
-  plus ``timeout_slack`` times the route at half the top speed), ``emergency stop``, or ``replaced`` (a
-  newer goal came).
+  plus ``timeout_slack`` times the route at half the top speed), ``emergency stop``, ``stopped`` (a
+  stop command), or ``replaced`` (a newer goal came).
 
 The emergency stop brakes the base to a standstill at once (at the base's own deceleration limit) and
 fails the goal; until :meth:`ScoutGateway.reset_emergency_stop` the base is held and new goals are
@@ -142,6 +142,7 @@ class ScoutGateway:
         self._points_building: np.ndarray = np.zeros((0, 2))  # the latest ring's returns
         self._seen = np.zeros(grid.shape, dtype=bool)  # map cells a return fell in, during this goal
         self.pose = self.localizer.pose
+        self.ranges: np.ndarray | None = None  # the latest lidar ring (ray 0 ahead: the frontal range D)
         self.time_s = 0.0
         self.cycles = 0
         self._lock = threading.Lock()
@@ -171,6 +172,13 @@ class ScoutGateway:
         """The goal ``goal_id`` (``KeyError`` for an id this gateway never issued)."""
         with self._lock:
             return self._goals[goal_id]
+
+    def stop(self) -> None:
+        """Brake and drop the goal in progress (it fails ``stopped``); new goals are welcome."""
+        with self._lock:
+            if self._active is not None:
+                self._finish(self._active, GoalStatus.failed, "stopped")
+            self.robot.command_velocity(0.0, 0.0)
 
     def emergency_stop(self) -> None:
         """Brake to a standstill now and hold; the goal in progress fails (``emergency stop``)."""
@@ -221,7 +229,8 @@ class ScoutGateway:
         cfg = self.config
         points_base = None
         if self.cycles % cfg.scan_every == 0:
-            points_base = self.robot.lidar.points_xy(Pose2D(0.0, 0.0, 0.0), self.robot.scan())
+            self.ranges = self.robot.scan()
+            points_base = self.robot.lidar.points_xy(Pose2D(0.0, 0.0, 0.0), self.ranges)
         self.pose = self.localizer.update(self.robot.odometry(), points_base)
         if points_base is not None:
             self._points_building = points_base @ _rotation(self.pose.yaw_rad).T + np.array(self.pose[:2])
