@@ -5,12 +5,13 @@ item in the camera's fields of view, enlarged by the scaling factor `s`, facing 
 two consecutive coplanar items closer than `Tr` share one goal. `paper_goal_points` computes exactly that.
 
 `goal_points` does what the paper leaves to chance. It starts every item (and every group of coplanar items
-within `Tr`) as close as its face fits the image, and keeps a pose only if the robot can stand there (free on
-the map inflated by its footprint), can get there (reachable from the start) and sees the face (every corner
-in the image, nearly every face point unoccluded: `app.bim.visibility`). A pose that fails moves back along the
-normal, then around the item on arcs, to the nearest that passes; an item without one is `unreachable` with
-the reason. A greedy set cover then picks the fewest goals that see every reachable item (eq. 5 generalised:
-any goal may serve any items it sees), and the visit order minimises travel (nearest neighbour, then 2-opt).
+within `Tr`) as close as its face fits the image, and keeps a pose only if the robot can stand there (its
+centre free on the map inflated by its footprint, its rectangle clear at the goal's heading), can get there
+(reachable from the start) and sees the face (every corner in the image, nearly every face point unoccluded:
+`app.bim.visibility`). A pose that fails moves back along the normal, then around the item on arcs, to the
+nearest that passes; an item without one is `unreachable` with the reason. A greedy set cover then picks the
+fewest goals that see every reachable item (eq. 5 generalised: any goal may serve any items it sees), and the
+visit order minimises travel (nearest neighbour, then 2-opt).
 """
 
 from __future__ import annotations
@@ -55,7 +56,7 @@ def wrap_rad(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
-def _positive(source: dict[str, Any], name: str, default: float, problems: list[InputProblem]) -> float:
+def _non_negative(source: dict[str, Any], name: str, default: float, problems: list[InputProblem]) -> float:
     value = source.get(name, default)
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
         problems.append(InputProblem("must be a non-negative number", (name,)))
@@ -94,7 +95,7 @@ class ViewingCamera:
         problems: list[InputProblem] = []
         defaults = cls(camera)
         values = {
-            name: _positive(source, name, getattr(defaults, name), problems)
+            name: _non_negative(source, name, getattr(defaults, name), problems)
             for name in (
                 "height_m",
                 "forward_m",
