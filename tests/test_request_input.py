@@ -93,3 +93,15 @@ async def test_a_run_needs_an_arm_not_a_scout(client, tokens) -> None:
     assert loc_of(response) == ["body", "robot_id"]
     assert "scout" in response.json()["detail"]
     assert (await client.get("/api/v1/runs", headers=supervisor)).json() == []
+
+
+async def test_an_image_route_takes_up_to_the_image_limit_and_answers_413_beyond(client, tokens, settings) -> None:
+    admin = tokens.header("admin")
+    url = f"/api/v1/cameras/{await _camera_id(client, tokens)}/calibrations/extrinsics"
+    form = {"marker": json.dumps(building_marker().to_json()), "points": json.dumps({"points": []})}
+    over_json = {"image": ("big.png", b"\0" * (settings.max_json_bytes * 2), "image/png")}
+    response = await client.post(url, data=form, files=over_json, headers=admin)
+    assert response.status_code == 422  # read and refused for what it is, not for its size
+    too_big = {"image": ("huge.png", b"\0" * (settings.max_image_bytes + 1), "image/png")}
+    response = await client.post(url, data=form, files=too_big, headers=admin)
+    assert response.status_code == 413 and response.headers["content-type"] == "application/problem+json"

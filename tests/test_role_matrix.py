@@ -7,10 +7,15 @@ access limited to the robot's own ``robot_id``.
 
 from __future__ import annotations
 
+import asyncio
+import json
 import re
 
 import pytest
 from fastapi.routing import APIRoute, APIWebSocketRoute
+
+from app.core.server_thread import ServerThread
+from app.main import create_app
 
 PUBLIC = "public"
 ADMIN = {"admin"}
@@ -133,3 +138,46 @@ async def test_role_matrix(client, tokens, method: str, path: str, allowed: set[
 @pytest.mark.parametrize("path", [p for (m, p), allowed in POLICY.items() if allowed == PUBLIC])
 async def test_public_routes_need_no_token(client, path: str) -> None:
     assert (await client.get(path)).status_code in (200, 503)
+
+
+WS_POLICY = [(p, allowed) for (m, p), allowed in POLICY.items() if m == "WS"]
+
+
+async def _ws_refusal(url: str, secret: str | None) -> int | None:
+    """The close code a WebSocket opened with ``secret`` gets at once (4401, 4403), None when it was admitted
+    (its first message is no refusal and it stays open)."""
+    from websockets.asyncio.client import connect
+    from websockets.exceptions import ConnectionClosed
+
+    headers = {"Authorization": f"Bearer {secret}"} if secret else {}
+    async with connect(url, additional_headers=headers, open_timeout=10) as socket:
+        try:
+            first = json.loads(await asyncio.wait_for(socket.recv(), 5.0))
+        except TimeoutError:  # the robot stream waits for the robot's hello: admitted
+            return None
+        except ConnectionClosed:
+            return socket.close_code
+        if first.get("code") in ("unauthorized", "forbidden"):
+            await socket.wait_closed()
+            return socket.close_code
+        return None
+
+
+@pytest.mark.parametrize(("path", "allowed"), WS_POLICY, ids=[p for p, _ in WS_POLICY])
+async def test_websocket_role_matrix(client, tokens, settings, path: str, allowed: set[str]) -> None:
+    """No, an unknown or a revoked token closes with 4401; a role the route does not admit (or a robot token
+    for another robot) with 4403; the admitted roles stay connected."""
+    admin = tokens.header("admin")
+    revoked = (await client.post("/api/v1/tokens", json={"role": "admin"}, headers=admin)).json()
+    assert (await client.delete(f"/api/v1/tokens/{revoked['id']}", headers=admin)).status_code == 204
+    with ServerThread(create_app(settings)) as server:
+        base = server.url.replace("http", "ws", 1)
+        url = base + fill(path, tokens, tokens.robot_id)
+        for secret in (None, "ins_not-a-token", revoked["token"]):
+            assert await _ws_refusal(url, secret) == 4401, secret
+        for role in ROLES:
+            admitted = role in allowed or (role == "robot" and OWN in allowed)
+            assert await _ws_refusal(url, tokens[role]) == (None if admitted else 4403), role
+        if OWN in allowed and "{robot_id}" in path:
+            other = base + fill(path, tokens, tokens.other_robot_id)
+            assert await _ws_refusal(other, tokens["robot"]) == 4403, "a robot token reached another robot"
