@@ -185,14 +185,16 @@ async def test_a_driven_run_tells_dashboards_each_step_and_the_end(app, client, 
 
 
 async def test_pause_resume_abort_are_told_to_dashboards(app, client, tokens):
-    run_id = await make_run(client, tokens)
+    run_id, other_id = await make_run(client, tokens), await make_run(client, tokens)
     supervisor = tokens.header("supervisor")
-    async with live_events(app) as seen:
+    async with live_events(app) as heard:
         for action in ("pause", "resume", "abort"):
             assert (await client.post(f"/api/v1/runs/{run_id}/{action}", headers=supervisor)).status_code == 200
         assert (await client.post(f"/api/v1/runs/{run_id}/abort", headers=supervisor)).status_code == 409
-        await until(lambda: len(seen) == 3)
-        await asyncio.sleep(0.05)  # a refused action tells nothing
+        # The feed keeps order: once the other run's pause is heard, whatever the refusal told came before it.
+        assert (await client.post(f"/api/v1/runs/{other_id}/pause", headers=supervisor)).status_code == 200
+        await until(lambda: any(e["run_id"] == other_id for e in heard))
+    seen = [e for e in heard if e["run_id"] == run_id]  # a refused action tells nothing
     assert [(e["change"], e["status"]) for e in seen] == [
         ("paused", "paused"),
         ("resumed", "running"),
@@ -200,7 +202,7 @@ async def test_pause_resume_abort_are_told_to_dashboards(app, client, tokens):
     ]
     assert {(e["run_id"], e["step_count"], e["blocks_placed"], e["step"]) for e in seen} == {(run_id, 8, 0, None)}
     board = (await client.get("/api/v1/live", headers=tokens.header("viewer"))).json()
-    assert board["runs"] == [seen[-1]]
+    assert [run for run in board["runs"] if run["run_id"] == run_id] == [seen[-1]]
 
 
 async def test_worker_follows_pause_and_abort_from_the_api(app, client, tokens):

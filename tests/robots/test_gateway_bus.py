@@ -78,8 +78,7 @@ async def test_commands_over_the_broker_move_the_arm_and_report_completion(arm, 
     actual = controller.T_base_tcp()
     assert np.linalg.norm(actual[:3, 3] - target[:3, 3]) <= 0.0005
     assert math.degrees(rotation_angle_rad(actual[:3, :3], target[:3, :3])) <= 0.1
-    await asyncio.sleep(0.1)  # a heartbeat carries the robot's pose
-    assert np.allclose(client.T_base_tcp, actual, atol=0.002)
+    await wait_until(lambda: np.allclose(client.T_base_tcp, actual, atol=0.002))  # a heartbeat carries the pose
 
     close = client.set_gripper(True)
     assert await until_over(client, close) == "done" and controller.digital_outputs[1] is True
@@ -109,8 +108,7 @@ async def test_emergency_stop_on_the_control_topic_holds_the_arm_until_released(
     assert "emergency stop" in client.errors[refused]
 
     await broker.publish(control_topic(PREFIX, ROBOT_ID), control_message(RELEASE))
-    await asyncio.sleep(0.1)
-    assert not client.estopped
+    await wait_until(lambda: not client.estopped)  # told by the next status
     again = client.move_to(T_START)
     assert await until_over(client, again) == "done"
 
