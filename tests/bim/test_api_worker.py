@@ -34,7 +34,7 @@ async def test_the_jobs_worker_imports_duplex_with_visible_progress(app, client,
         worker.cancel()
         await asyncio.gather(worker, return_exceptions=True)
     statuses = list(dict.fromkeys(status for status, _ in seen))
-    assert statuses[-1] == "imported" and set(statuses) <= {"queued", "importing", "imported"}
+    assert statuses[-1] == "imported" and set(statuses) <= {"queued", "importing", "imported"}, body["error"]
     progress = [p for _, p in seen]
-    assert progress == sorted(progress) and progress[-1] == 1.0
+    assert progress == sorted(progress) and progress[-1] == 1.0, seen
     assert any(0 < p < 1 for status, p in seen if status == "importing"), seen
