@@ -124,9 +124,12 @@ def _serve(args: argparse.Namespace) -> int:
         print(f"insitu: dashboard  http://{host}:{args.port}/", flush=True)
         print(f"insitu: API docs   http://{host}:{args.port}/docs", flush=True)
         print(f"insitu: admin token {admin}", flush=True)
-        from app.assembly.demo import announce_demo  # the demo wall (issue 6): seeded, and how to start it
+        from app.assembly.demo import DEMO_SITE, announce_demo  # the demo wall (issue 6), and how to start it
+        from app.bim.demo import announce_demo_building  # the second paper's building on the same site
 
-        print(asyncio.run(announce_demo(settings, f"http://{host}:{args.port}", admin)), flush=True)
+        base_url = f"http://{host}:{args.port}"
+        print(asyncio.run(announce_demo(settings, base_url, admin)), flush=True)
+        print(asyncio.run(announce_demo_building(settings, DEMO_SITE, base_url)), flush=True)
     app = create_app(settings, in_process_workers=args.embedded)
     _freeze_startup_objects(WORKERS if args.embedded else ())
     uvicorn.run(app, host=args.host, port=args.port, log_level=settings.log_level.lower())
