@@ -1,0 +1,196 @@
+"""The BCF 3.0 export: every file validates against buildingSMART's schemas (../shared/data/bcf-3.0), one topic
+per missing item or defect, the viewpoint at the robot camera's real pose and field of view, the item
+selected, the frame as snapshot."""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import math
+import uuid
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import xmlschema
+
+from app.core.problems import InputError
+from app.inspection.bcf import SNAPSHOT_MAX_PX, perspective_camera, snapshot_png, to_bcfzip
+from tests.conftest import shared_data
+from tests.inspection.sample_report import CAMERA, MISSING_GUIDS, WALL_GUID, sample_report
+
+BCF_SCHEMAS = Path(__file__).resolve().parents[3] / "shared" / "data" / "bcf-3.0"
+SCHEMA_OF = {  # which XSD each file of a BCF 3.0 zip answers to (the schemas' README)
+    "bcf.version": "version.xsd",
+    "extensions.xml": "extensions.xsd",
+    "project.bcfp": "project.xsd",
+    "documents.xml": "documents.xsd",
+    ".bcf": "markup.xsd",
+    ".bcfv": "visinfo.xsd",
+}
+
+
+@pytest.fixture(scope="module")
+def schemas() -> dict[str, xmlschema.XMLSchema]:
+    folder = shared_data(BCF_SCHEMAS, "the buildingSMART BCF 3.0 schemas")
+    return {name: xmlschema.XMLSchema(str(folder / name)) for name in set(SCHEMA_OF.values())}
+
+
+@pytest.fixture(scope="module")
+def bcfzip() -> zipfile.ZipFile:
+    return zipfile.ZipFile(io.BytesIO(to_bcfzip(sample_report())))
+
+
+def schema_name(path: str) -> str | None:
+    name = path.rsplit("/", 1)[-1]
+    return SCHEMA_OF.get(name) or SCHEMA_OF.get("." + name.rsplit(".", 1)[-1])
+
+
+def topics(bcfzip: zipfile.ZipFile) -> dict[str, ET.Element]:
+    """Each topic folder's parsed markup."""
+    return {
+        path.split("/")[0]: ET.fromstring(bcfzip.read(path))
+        for path in bcfzip.namelist()
+        if path.endswith("/markup.bcf")
+    }
+
+
+def test_every_xml_file_validates_against_its_schema(bcfzip, schemas):
+    names = bcfzip.namelist()
+    assert {"bcf.version", "extensions.xml", "project.bcfp"} <= set(names)
+    checked = 0
+    for path in names:
+        if path.endswith(".png"):
+            continue
+        schema = schema_name(path)
+        assert schema is not None, f"{path} has no schema"
+        schemas[schema].validate(bcfzip.read(path))
+        checked += 1
+    assert checked == 3 + 2 * 4  # the top-level files, then a markup and a viewpoint per topic
+    assert ET.fromstring(bcfzip.read("bcf.version")).get("VersionId") == "3.0"
+
+
+def test_the_schemas_refuse_a_broken_viewpoint(bcfzip, schemas):
+    """The validation above can fail: a viewpoint without its camera does not pass."""
+    path = next(p for p in bcfzip.namelist() if p.endswith(".bcfv"))
+    root = ET.fromstring(bcfzip.read(path))
+    root.remove(root.find("PerspectiveCamera"))
+    with pytest.raises(xmlschema.XMLSchemaValidationError):
+        schemas["visinfo.xsd"].validate(ET.tostring(root))
+
+
+def test_one_topic_per_missing_item_and_per_defect(bcfzip):
+    report = sample_report()
+    missing = [item for item in report.items if item.status == "not_installed"]
+    markups = topics(bcfzip)
+    assert len(markups) == len(missing) + len(report.defects) == 4
+    types = sorted(m.find("Topic").get("TopicType") for m in markups.values())
+    assert types == ["Defect", "Defect", "Missing component", "Missing component"]
+    for folder, markup in markups.items():
+        topic = markup.find("Topic")
+        assert topic.get("Guid") == folder and uuid.UUID(folder)
+        assert topic.get("TopicStatus") == "Open"
+        assert markup.find("Header/Files/File/Filename").text == "sample-flat.ifc"
+    titles = {m.find("Topic/Title").text for m in markups.values()}
+    assert 'Not installed: IfcWindow Window "W2" <south>' in titles
+    allowed = ET.fromstring(bcfzip.read("extensions.xml"))
+    assert {t.text for t in allowed.iter("TopicType")} >= set(types)
+    labels = {label.text for m in markups.values() for label in m.iter("Label")}
+    assert labels <= {t.text for t in allowed.iter("TopicLabel")}
+
+
+def test_topics_keep_their_guids_when_exported_again(bcfzip):
+    again = zipfile.ZipFile(io.BytesIO(to_bcfzip(sample_report())))
+    assert sorted(topics(again)) == sorted(topics(bcfzip))
+    other = dataclasses.replace(sample_report(), mission_id=43)
+    assert not set(topics(zipfile.ZipFile(io.BytesIO(to_bcfzip(other))))) & set(topics(bcfzip))
+
+
+def viewpoint_of(bcfzip: zipfile.ZipFile, folder: str, markup: ET.Element) -> ET.Element:
+    entry = markup.find("Topic/Viewpoints/ViewPoint")
+    root = ET.fromstring(bcfzip.read(f"{folder}/{entry.find('Viewpoint').text}"))
+    assert root.get("Guid") == entry.get("Guid")
+    return root
+
+
+def xyz(element: ET.Element) -> np.ndarray:
+    return np.array([float(element.find(axis).text) for axis in "XYZ"])
+
+
+def test_viewpoint_is_the_robot_camera_with_the_item_selected_and_its_frame(bcfzip):
+    report = sample_report()
+    by_selection = {}
+    for folder, markup in topics(bcfzip).items():
+        visinfo = viewpoint_of(bcfzip, folder, markup)
+        selected = [c.get("IfcGuid") for c in visinfo.findall("Components/Selection/Component")]
+        by_selection[tuple(selected)] = (folder, markup, visinfo)
+    expected = {
+        **{(item.guid,): item.sighting for item in report.items if item.status == "not_installed"},
+        (WALL_GUID,): report.defects[0].sighting,
+        (): report.defects[1].sighting,  # a defect on no known element selects nothing
+    }
+    assert set(by_selection) == set(expected) and {(g,) for g in MISSING_GUIDS} < set(by_selection)
+    for key, sighting in expected.items():
+        folder, markup, visinfo = by_selection[key]
+        T = np.array(sighting.view.T_building_camera)
+        camera = visinfo.find("PerspectiveCamera")
+        assert np.abs(xyz(camera.find("CameraViewPoint")) - T[:3, 3]).max() <= 1e-9
+        assert np.abs(xyz(camera.find("CameraDirection")) - T[:3, 2]).max() <= 1e-9
+        assert np.abs(xyz(camera.find("CameraUpVector")) + T[:3, 1]).max() <= 1e-9
+        fov = float(camera.find("FieldOfView").text)
+        assert abs(fov - math.degrees(2 * math.atan(CAMERA.height / (2 * CAMERA.K[1, 1])))) <= 1e-9
+        aspect = float(camera.find("AspectRatio").text)
+        assert aspect == pytest.approx(1280 * 905.0 / (960 * 910.0), abs=1e-12)
+        snapshot = markup.find("Topic/Viewpoints/ViewPoint/Snapshot").text
+        png = bcfzip.read(f"{folder}/{snapshot}")
+        assert png.startswith(b"\x89PNG\r\n\x1a\n")
+        image = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+        frame = cv2.imdecode(np.frombuffer(sighting.frame_jpeg, np.uint8), cv2.IMREAD_COLOR)
+        assert image.shape == frame.shape == (960, 1280, 3)
+        assert np.array_equal(image, frame)  # the frame itself, losslessly
+
+
+def test_camera_direction_is_not_a_fixed_axis():
+    """Turned cameras give turned directions: the camera's z and -y, not the building's axes."""
+    report = sample_report()
+    directions = {
+        tuple(np.round(xyz_of(perspective_camera(i.sighting.view).camera_direction), 6)) for i in report.items[:4]
+    }
+    assert len(directions) == 4
+    view = report.items[1].sighting.view  # yawed 35 degrees, pitched 4 down
+    camera = perspective_camera(view)
+    forward = xyz_of(camera.camera_direction)
+    assert math.degrees(math.atan2(forward[1], forward[0])) == pytest.approx(35.0, abs=1e-9)
+    assert math.degrees(math.asin(-forward[2])) == pytest.approx(4.0, abs=1e-9)
+    assert xyz_of(camera.camera_up_vector)[2] == pytest.approx(math.cos(math.radians(4.0)), abs=1e-12)
+
+
+def xyz_of(vector) -> np.ndarray:
+    return np.array([vector.x, vector.y, vector.z])
+
+
+def test_a_camera_that_is_no_rigid_transform_is_refused():
+    view = sample_report().items[1].sighting.view
+    T = np.array(view.T_building_camera)
+    T[:3, :3] *= 2.0
+    with pytest.raises(InputError, match="rigid"):
+        perspective_camera(dataclasses.replace(view, T_building_camera=tuple(map(tuple, T))))
+
+
+def test_large_frames_are_scaled_to_bcf_snapshot_size():
+    image = np.zeros((2000, 3000, 3), np.uint8)
+    _, jpeg = cv2.imencode(".jpg", image)
+    png = cv2.imdecode(np.frombuffer(snapshot_png(jpeg.tobytes()), np.uint8), cv2.IMREAD_COLOR)
+    assert png.shape == (1000, SNAPSHOT_MAX_PX, 3)
+
+
+def test_a_mission_with_nothing_missing_exports_no_topic(schemas):
+    report = sample_report()
+    report = dataclasses.replace(report, items=report.items[:1], defects=())
+    bcfzip = zipfile.ZipFile(io.BytesIO(to_bcfzip(report)))
+    assert sorted(bcfzip.namelist()) == ["bcf.version", "extensions.xml", "project.bcfp"]
+    for path in bcfzip.namelist():
+        schemas[schema_name(path)].validate(bcfzip.read(path))
