@@ -17,10 +17,15 @@ import numpy as np
 import pytest
 import xmlschema
 
+from app.bim.building import Component
+from app.bim.ifc import read_ifc
 from app.core.problems import InputError
 from app.inspection.bcf import SNAPSHOT_MAX_PX, perspective_camera, snapshot_png, to_bcfzip
+from app.inspection.report import Sighting, item_report
+from app.inspection.verdicts import ItemVerdict
+from app.vision.camera import Camera
 from tests.conftest import shared_data
-from tests.inspection.sample_report import CAMERA, MISSING_GUIDS, WALL_GUID, sample_report
+from tests.inspection.sample_report import CAMERA, MISSING_GUIDS, STARTED_AT, WALL_GUID, sample_report
 
 BCF_SCHEMAS = Path(__file__).resolve().parents[3] / "shared" / "data" / "bcf-3.0"
 SCHEMA_OF = {  # which XSD each file of a BCF 3.0 zip answers to (the schemas' README)
@@ -194,3 +199,64 @@ def test_a_mission_with_nothing_missing_exports_no_topic(schemas):
     assert sorted(bcfzip.namelist()) == ["bcf.version", "extensions.xml", "project.bcfp"]
     for path in bcfzip.namelist():
         schemas[schema_name(path)].validate(bcfzip.read(path))
+
+
+REPO = Path(__file__).resolve().parents[2]
+SMALL_CAMERA = Camera.from_intrinsics(fx=520.0, fy=520.0, cx=319.5, cy=239.5, width=640, height=480)
+
+
+def item_centre(part: Component) -> np.ndarray:
+    """The centre of the item's face: its position is the bottom of its footprint's centre."""
+    return part.position + np.array([0.0, 0.0, part.height_m / 2])
+
+
+def facing_pose(part: Component, distance_m: float) -> np.ndarray:
+    """T_building_camera of a level camera `distance_m` in front of the item, looking at its centre."""
+    centre = item_centre(part)
+    z = -part.normal
+    y = np.array([0.0, 0.0, -1.0])
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([np.cross(y, z), y, z])
+    T[:3, 3] = centre + distance_m * part.normal
+    return T
+
+
+@pytest.fixture(scope="module", params=["sample-flat", "duplex"])
+def model(request) -> tuple[str, list[Component]]:
+    if request.param == "sample-flat":
+        path = REPO / "examples" / "sample-flat.ifc"
+    else:
+        path = shared_data(BCF_SCHEMAS.parent / "ifc" / "duplex.ifc", "the duplex IFC model")
+    return path.name, read_ifc(path, classes=("IfcDoor", "IfcWindow")).components
+
+
+def test_every_door_and_window_of_a_real_model_missing_gives_valid_topics(model, schemas):
+    """Real IfcGuids, names and storeys (duplex: 14 doors and 24 windows) through the whole export."""
+    filename, parts = model
+    assert parts
+    if filename == "duplex.ifc":
+        assert len(parts) == 14 + 24
+    _, frame = cv2.imencode(".jpg", np.full((480, 640, 3), 128, np.uint8))
+    items = []
+    for seq, part in enumerate(parts):
+        verdict = ItemVerdict(part.guid, "not_installed", 0.0, 0.0, None, None, None, None, "nothing at its goal")
+        seen = Sighting.of(seq, STARTED_AT, SMALL_CAMERA, facing_pose(part, 2.0), frame.tobytes())
+        items.append(item_report(part, verdict, STARTED_AT, seen))
+    report = dataclasses.replace(sample_report(), model_name=filename, items=tuple(items), defects=())
+    bcfzip = zipfile.ZipFile(io.BytesIO(to_bcfzip(report)))
+    for path in bcfzip.namelist():
+        if not path.endswith(".png"):
+            schemas[schema_name(path)].validate(bcfzip.read(path))
+    markups = topics(bcfzip)
+    assert len(markups) == len(parts)
+    by_guid = {part.guid: part for part in parts}
+    for folder, markup in markups.items():
+        visinfo = viewpoint_of(bcfzip, folder, markup)
+        (selected,) = [c.get("IfcGuid") for c in visinfo.findall("Components/Selection/Component")]
+        part = by_guid.pop(selected)
+        camera = visinfo.find("PerspectiveCamera")
+        # the view's axis runs through the item's centre, 2 m ahead, and the view is upright
+        ahead = xyz(camera.find("CameraViewPoint")) + 2.0 * xyz(camera.find("CameraDirection"))
+        assert np.abs(ahead - item_centre(part)).max() <= 1e-9
+        assert np.abs(xyz(camera.find("CameraUpVector")) - [0.0, 0.0, 1.0]).max() <= 1e-12
+    assert by_guid == {}
