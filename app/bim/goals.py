@@ -281,6 +281,7 @@ class GoalPlan:
 NO_FREE_POSE = "no free pose in front"
 NOT_REACHABLE = "not reachable from start"
 OCCLUDED = "occluded"
+NO_ROOM = "no room in front to frame it"
 
 
 @dataclass
@@ -412,7 +413,24 @@ def _place(items: Sequence[Component], site: _Site) -> tuple[np.ndarray | None, 
         return None, NOT_REACHABLE
     if _first_seeing(items, poses[~free], site) is not None:
         return None, NO_FREE_POSE
-    return None, OCCLUDED
+    return None, NO_ROOM if _no_room_in_front(items, poses[0], site) else OCCLUDED
+
+
+def _no_room_in_front(items: Sequence[Component], first: np.ndarray, site: _Site) -> bool:
+    """Whether the robot can stand right in front of the item's face, but something stands between the face
+    and the nearest camera position that frames it (the first candidate's): the space in front is too
+    shallow to fit the item in the image (a tall door facing a small room)."""
+    face = face_of(items[0], samples_per_side=1)
+    heading = np.array([math.cos(first[2]), math.sin(first[2])])
+    camera_xy = first[:2] + site.camera.forward_m * heading
+    before_face = np.array([*(face.centre[:2] + 0.01 * face.normal[:2]), site.camera_z_m])
+    camera_at = np.array([*camera_xy, site.camera_z_m])
+    if not site.occluders.blocked(before_face[None], camera_at[None], items[0])[0]:
+        return False
+    nearer = np.arange(STEP_M, float((camera_xy - face.centre[:2]) @ face.normal[:2]), STEP_M)
+    cameras_xy = face.centre[:2] + np.outer(nearer, face.normal[:2])
+    poses = np.column_stack([cameras_xy - site.camera.forward_m * heading, np.full(len(nearer), first[2])])
+    return bool(site.standable(poses)[1].any())
 
 
 def _check_paper_goal(goal: PaperGoal, components: Sequence[Component], site: _Site) -> PaperGoalCheck:

@@ -13,6 +13,7 @@ import pytest
 from app.bim.building import Building, Component, Storey
 from app.bim.goals import (
     NO_FREE_POSE,
+    NO_ROOM,
     NOT_REACHABLE,
     OCCLUDED,
     GoalPlan,
@@ -305,6 +306,15 @@ def test_an_item_behind_a_counter_taller_than_the_camera_is_occluded() -> None:
     assert plan.goals == [] and plan.unreachable == [{"guid": "switch", "reason": OCCLUDED}]
 
 
+def test_a_tall_door_facing_a_shallow_room_has_no_room_in_front_to_frame_it() -> None:
+    building = wall_with_door()
+    # 1.2 m before the door's leaf: the level camera needs 1.5125 m to fit the door's top.
+    building.elements.append(box("front", (0.0, 1.7, 0.0), (6.0, 1.9, 2.7)))
+    plan = plan_for(building, ["door", "switch"], start=(4.5, 2.45))
+    assert plan.unreachable == [{"guid": "door", "reason": NO_ROOM}]
+    assert [g.items for g in plan.goals] == [["switch"]]  # the switch is small enough
+
+
 def test_three_switches_in_a_row_share_one_goal_where_the_paper_needs_two() -> None:
     building = closed_room(door=False)
     building.components = [switch(f"s{k}", 0.01, 2.0 + k, z=1.1) for k in range(3)]
@@ -374,7 +384,7 @@ SHARED_IFC = Path(__file__).resolve().parents[3] / "shared" / "data" / "ifc"
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 # The examples' camera without its distortion, so that the pinhole check below is the truth.
 EXAMPLE_CAMERA = ViewingCamera(Camera.from_json((EXAMPLES / "camera.json").read_text()).ideal())
-REASONS = {NO_FREE_POSE, NOT_REACHABLE, OCCLUDED}
+REASONS = {NO_FREE_POSE, NOT_REACHABLE, OCCLUDED, NO_ROOM}
 
 
 @pytest.fixture(scope="module", params=["sample-flat", "duplex", "IfcOpenHouse_IFC4"])
