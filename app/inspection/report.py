@@ -431,9 +431,9 @@ def _image(sighting: Sighting | None) -> str:
     if sighting is None:
         return '<div class="no-image">not seen</div>'
     image = sighting.crop_jpeg or sighting.frame_jpeg
-    what = "crop" if sighting.crop_jpeg else "frame"
+    what = "crop of frame" if sighting.crop_jpeg else "frame"
     source = "data:image/jpeg;base64," + base64.b64encode(image).decode("ascii")
-    return f'<img src="{source}" alt="{what} of frame {sighting.frame_seq}" />'
+    return f'<img src="{source}" alt="{what} {sighting.frame_seq}" />'
 
 
 def _details(rows: list[tuple[str, Any]]) -> str:
