@@ -1,0 +1,224 @@
+"""BIM-based false detection filtering: localised boxes against the checklist items' rectangles on their walls.
+
+The paper (IV-B, V-B.2): "The component location, dimensions, surface normal are used to calculate the
+overlapping of localized values with ground truth in terms of IoU, and the components having IoU lower
+than a threshold are filtered out" (Table II: the true switches at IoU 0.53-0.62, the false one at 0).
+
+Here each checklist item's BIM rectangle is its face (:func:`app.bim.visibility.face_of`: centre, width,
+height, horizontal normal); a localised box (:class:`~app.inspection.localise.LocalisedBox`) is compared
+with it on the item's wall plane when it lies near that plane (``plane_tolerance_m``), faces the same way
+(``max_normal_angle_deg``) and has the item's class. Stable boxes and items are paired one to one by IoU
+(the Hungarian assignment, SciPy); a pair at IoU of at least ``iou_threshold`` confirms the item
+``installed``. A box matching no item is a ``false_detection`` (kept, listed apart). An item with no
+matching box is ``not_installed`` when the goal's view of it was good, and ``needs_review`` when it was
+poor: its expected box in the image (the BIM face projected from the camera's pose) covers less than
+``min_coverage`` of the image, less than ``min_visible_share`` of its face is seen, or the box closest to it
+is of its class but under ``iou_threshold`` or ``min_confidence``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from app.bim.building import Component
+from app.bim.visibility import face_of, inside_image, pixels_of
+from app.inspection.localise import LocalisedBox
+from app.inspection.verdicts import ItemVerdict
+from app.vision.camera import Camera
+
+IOU_THRESHOLD = 0.5  # the paper's: Table II's true switches overlap their BIM rectangles at 0.53-0.62
+
+
+def item_class(component: Component) -> str:
+    """The detector class that shows ``component``: door, window, outlet, board or switch."""
+    if component.ifc_class.startswith("IfcDoor"):
+        return "door"
+    if component.ifc_class.startswith("IfcWindow"):
+        return "window"
+    return {"IfcOutlet": "outlet", "IfcElectricDistributionBoard": "board"}.get(component.ifc_class, "switch")
+
+
+@dataclass(frozen=True)
+class FilterThresholds:
+    """When a box confirms an item, and when a view is too poor to say an item is missing."""
+
+    iou_threshold: float = IOU_THRESHOLD
+    plane_tolerance_m: float = 0.25  # a box this far in front of or behind the item's face is on its wall
+    max_normal_angle_deg: float = 60.0  # the view's normal and the item's may differ this much
+    min_coverage: float = 0.002  # expected box area over image area (a 57 x 43 px box in 1280 x 960)
+    min_visible_share: float = 0.8  # of the item's face inside the image (and unoccluded, when known)
+    min_confidence: float = 0.25
+
+
+def rectangle_iou(box: LocalisedBox, item: Component) -> float:
+    """IoU of the localised box and the item's face, both as rectangles on the item's wall plane (its
+    right and up axes); 0 when the box is off the plane. Callers check normals and classes."""
+    face = face_of(item, samples_per_side=1)
+    offset = box.centre_building_m - face.centre
+    r, u = float(offset @ face.right), float(offset[2])
+    overlap_w = max(0.0, min(r + box.width_m / 2, item.width_m / 2) - max(r - box.width_m / 2, -item.width_m / 2))
+    overlap_h = max(0.0, min(u + box.height_m / 2, item.height_m / 2) - max(u - box.height_m / 2, -item.height_m / 2))
+    inter = overlap_w * overlap_h
+    union = box.width_m * box.height_m + item.width_m * item.height_m - inter
+    return inter / union if union > 0 else 0.0
+
+
+def _comparable(box: LocalisedBox, item: Component, thresholds: FilterThresholds) -> bool:
+    face = face_of(item, samples_per_side=1)
+    on_plane = abs(float((box.centre_building_m - face.centre) @ face.normal)) <= thresholds.plane_tolerance_m
+    cos_angle = float(np.clip(box.normal_building @ face.normal, -1.0, 1.0))
+    facing = math.degrees(math.acos(cos_angle)) <= thresholds.max_normal_angle_deg
+    return on_plane and facing and box.class_name == item_class(item)
+
+
+@dataclass(frozen=True)
+class ExpectedView:
+    """What the goal's camera should see of an item from the BIM: its face's box in the image (None when
+    behind the camera), the box's area over the image's, and the share of the face in view."""
+
+    box_px: tuple[float, float, float, float] | None
+    coverage: float
+    visible_share: float
+
+
+def expected_view(item: Component, camera: Camera, T_building_camera: np.ndarray) -> ExpectedView:
+    """The item's BIM face projected from ``T_building_camera``: its box clipped to the image and the share
+    of its sample points in the image (occlusion is the caller's, through ``visible_share``)."""
+    face = face_of(item)
+    facing = float((T_building_camera[:3, 3] - face.centre) @ face.normal) > 0
+    uv = pixels_of(np.vstack([face.corners, face.points]), T_building_camera, camera)[0]
+    if not facing or not np.isfinite(uv).all():
+        return ExpectedView(None, 0.0, 0.0)
+    share = float(inside_image(uv[4:], camera).mean())
+    lo = np.clip(uv[:4].min(axis=0), -0.5, [camera.width - 0.5, camera.height - 0.5])
+    hi = np.clip(uv[:4].max(axis=0), -0.5, [camera.width - 0.5, camera.height - 0.5])
+    if (hi <= lo).any():
+        return ExpectedView(None, 0.0, share)
+    area = float(np.prod(hi - lo)) / (camera.width * camera.height)
+    return ExpectedView((float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])), area, share)
+
+
+def box_coverage(box_px: Sequence[float], camera: Camera) -> float:
+    """The paper's coverage (V-C): a detected box's area over the image's."""
+    x1, y1, x2, y2 = box_px
+    return max(0.0, (x2 - x1) * (y2 - y1)) / (camera.width * camera.height)
+
+
+def filter_by_bim(
+    boxes: Sequence[LocalisedBox],
+    items: Sequence[Component],
+    camera: Camera,
+    T_building_camera: np.ndarray,
+    *,
+    visible_share: Mapping[str, float] | None = None,
+    thresholds: FilterThresholds = FilterThresholds(),
+) -> list[ItemVerdict]:
+    """One verdict per checklist item of this goal (in ``items``' order), then one ``false_detection`` per
+    box matching none. ``visible_share``: per item GUID, the share of its face unoccluded from this pose
+    when the caller knows it (goal points do); otherwise only the image's edges count."""
+    iou = np.zeros((len(boxes), len(items)))
+    for i, box in enumerate(boxes):
+        for j, item in enumerate(items):
+            if _comparable(box, item, thresholds):
+                iou[i, j] = rectangle_iou(box, item)
+    rows, cols = linear_sum_assignment(-iou) if iou.size else (np.array([], int), np.array([], int))
+    matched = {int(j): int(i) for i, j in zip(rows, cols, strict=True) if iou[i, j] >= thresholds.iou_threshold}
+    verdicts = []
+    for j, item in enumerate(items):
+        if j in matched and boxes[matched[j]].confidence >= thresholds.min_confidence:
+            verdicts.append(_installed(boxes[matched[j]], item, float(iou[matched[j], j]), camera))
+            continue
+        view = expected_view(item, camera, T_building_camera)
+        share = min(view.visible_share, (visible_share or {}).get(item.guid, 1.0))
+        near = [i for i in range(len(boxes)) if (i not in matched.values() or matched.get(j) == i) and iou[i, j] > 0]
+        verdicts.append(_unmatched(item, view, share, [(boxes[i], float(iou[i, j])) for i in near], thresholds))
+    used = set(matched.values())  # a matched box of too low a confidence is the item's needs_review evidence
+    for n, i in enumerate(i for i in range(len(boxes)) if i not in used):
+        box = boxes[i]
+        verdicts.append(
+            ItemVerdict(
+                f"false:{box.class_name}:{n}",
+                "false_detection",
+                box.confidence,
+                box_coverage(box.box_px, camera),
+                _xyz(box.centre_building_m),
+                None,
+                box.box_px,
+                box.frame_seq,
+                f"{box.class_name} at IoU under {thresholds.iou_threshold} with every checklist item",
+            )
+        )
+    return verdicts
+
+
+def _xyz(v: np.ndarray) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def _installed(box: LocalisedBox, item: Component, iou: float, camera: Camera) -> ItemVerdict:
+    error_m = float(np.linalg.norm(box.centre_building_m - face_of(item, samples_per_side=1).centre))
+    return ItemVerdict(
+        item.guid,
+        "installed",
+        box.confidence,
+        box_coverage(box.box_px, camera),
+        _xyz(box.centre_building_m),
+        error_m,
+        box.box_px,
+        box.frame_seq,
+        f"{box.class_name} at IoU {iou:.2f} with the BIM rectangle",
+    )
+
+
+def _unmatched(
+    item: Component,
+    view: ExpectedView,
+    visible_share: float,
+    near: list[tuple[LocalisedBox, float]],
+    thresholds: FilterThresholds,
+) -> ItemVerdict:
+    """``needs_review`` for a poor view or a doubtful box near the item, else ``not_installed``."""
+    if view.box_px is None or view.coverage < thresholds.min_coverage:
+        reason = f"seen too small: expected coverage {view.coverage:.4f} under {thresholds.min_coverage}"
+    elif visible_share < thresholds.min_visible_share:
+        reason = f"poorly seen: {visible_share:.0%} of its face in view, under {thresholds.min_visible_share:.0%}"
+    elif near:
+        box, iou = max(near, key=lambda pair: pair[1])
+        reason = (
+            f"a {box.class_name} at IoU {iou:.2f}, confidence {box.confidence:.2f}: confirming needs IoU"
+            f" {thresholds.iou_threshold} and confidence {thresholds.min_confidence}"
+        )
+    else:
+        return ItemVerdict(
+            item.guid,
+            "not_installed",
+            0.0,
+            view.coverage,
+            None,
+            None,
+            None,
+            None,
+            "no consistent detection at a good view",
+        )
+    best = max(near, key=lambda pair: pair[1])[0] if near else None
+    return ItemVerdict(
+        item.guid,
+        "needs_review",
+        best.confidence if best else 0.0,
+        view.coverage,
+        _xyz(best.centre_building_m) if best else None,
+        None,
+        best.box_px if best else None,
+        best.frame_seq if best else None,
+        reason,
+    )
+
+
+def unreachable(items: Sequence[Component], reason: str) -> list[ItemVerdict]:
+    """The verdicts of items whose goal the robot never reached (``reason``: why, from navigation)."""
+    return [ItemVerdict(item.guid, "unreachable", 0.0, 0.0, None, None, None, None, reason) for item in items]

@@ -1,0 +1,121 @@
+"""Where a detected box is in the building: the second paper's eqs. 6 and 7, and its size in metres.
+
+The paper (IV-B): "As the robot is facing the target object for inspection, in this application, the
+distance D to the detected object is directly taken from a frontal ray of the lidar sensor, and the 2D
+image points are converted to 3D points in camera frame" (eq. 6):
+
+    x_cam = (b_x - c_x) * D / f,   y_cam = (b_y - c_y) * D / f,   z_cam = D
+
+and then to the BIM frame "through successive homogeneous transformations" (eq. 7):
+
+    X_building = T_building_map @ T_map_base @ T_base_lidar @ T_lidar_camera @ X_camera
+
+(the paper's ``T^BIM_map T^map_robot T^robot_lidar T^lidar_cam``; ``base`` is the robot frame here). Two
+things the paper leaves implicit are made exact: the box centre is undistorted first (the paper rectifies
+the image), and D is the lidar's range, measured from the lidar, while eq. 6 needs the wall's depth along
+the camera's axis: :func:`depth_from_frontal_range_m` moves the lidar's frontal return into the camera
+frame (on the Scout the camera sits 0.25 m ahead of the lidar; taking D itself would put every box 25 cm
+behind the wall). The box's size follows from the same depth: ``width_m = w_px * z / f_x``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.core.problems import InputError
+from app.geometry.transforms import inv, make_T
+from app.robots.scout.drive import SCOUT_2
+from app.robots.scout.lidar import PlanarLidar
+from app.vision.camera import Camera
+
+SCOUT_LIDAR_HEIGHT_M = SCOUT_2.height_m  # the ring sits on the Scout's top plate (its height does not enter D)
+
+
+def T_base_lidar(lidar: PlanarLidar, height_m: float = SCOUT_LIDAR_HEIGHT_M) -> np.ndarray:
+    """The lidar's frame in the base frame: ``mount_x_m`` ahead of the base centre, ``height_m`` up, ray 0
+    along the base's x axis (the frame ``PlanarLidar`` casts its rays in)."""
+    return make_T(None, (lidar.mount_x_m, 0.0, height_m))
+
+
+def T_building_camera(
+    T_building_map: np.ndarray, T_map_base: np.ndarray, T_base_lidar: np.ndarray, T_lidar_camera: np.ndarray
+) -> np.ndarray:
+    """Eq. 7's chain of transforms, from the camera's optical frame to the building (BIM) frame."""
+    return T_building_map @ T_map_base @ T_base_lidar @ T_lidar_camera
+
+
+def depth_from_frontal_range_m(range_m: float | Sequence[float], T_lidar_camera: np.ndarray) -> float:
+    """The depth along the camera's axis of the lidar's frontal return at ``range_m``: the D of eq. 6 for a
+    wall square to the camera, measured from the camera rather than the lidar. Several ranges (one per frame
+    of the stabilisation window) give their median: one ring's +-2 cm noise would be most of the error."""
+    ranges = np.atleast_1d(np.asarray(range_m, dtype=float))
+    ranges = ranges[np.isfinite(ranges) & (ranges > 0)]
+    if not len(ranges):
+        raise InputError.at("Invalid range", "the lidar's frontal range must be a positive, finite number", "range_m")
+    point_camera = inv(T_lidar_camera) @ np.array([float(np.median(ranges)), 0.0, 0.0, 1.0])
+    return float(point_camera[2])
+
+
+@dataclass(frozen=True)
+class LocalisedBox:
+    """A detected box placed in the building: its centre (building frame, metres), its size on the wall,
+    the horizontal direction back toward the camera (the wall's normal as the view sees it), and where it
+    came from (class, confidence, pixel box, frame)."""
+
+    class_name: str
+    confidence: float
+    box_px: tuple[float, float, float, float]
+    centre_building_m: np.ndarray  # (3,)
+    width_m: float
+    height_m: float
+    normal_building: np.ndarray  # (3,), unit, z = 0
+    depth_m: float
+    frame_seq: int | None = None
+
+
+def camera_point_m(centre_px: Sequence[float], depth_m: float, camera: Camera) -> np.ndarray:
+    """Eq. 6: the point in the camera frame (metres) seen at pixel ``centre_px`` at depth ``depth_m``, the
+    pixel undistorted first (``(b - c) / f`` is the normalized image point of an ideal camera)."""
+    xy = camera.undistort_normalized(np.asarray(centre_px, dtype=float).reshape(1, 2))[0]
+    return np.array([xy[0] * depth_m, xy[1] * depth_m, depth_m])
+
+
+def localise(
+    class_name: str,
+    confidence: float,
+    box_px: Sequence[float],
+    depth_m: float,
+    camera: Camera,
+    T_building_camera: np.ndarray,
+    frame_seq: int | None = None,
+) -> LocalisedBox:
+    """The box ``box_px`` (x1, y1, x2, y2) of a detection, its wall at ``depth_m`` along the camera's axis,
+    placed in the building frame by eqs. 6 and 7 (``T_building_camera`` is eq. 7's chain)."""
+    x1, y1, x2, y2 = (float(v) for v in box_px)
+    if not (x2 > x1 and y2 > y1):
+        raise InputError.at("Invalid box", "must be x1, y1, x2, y2 with x2 > x1 and y2 > y1", "box_px")
+    if not np.isfinite(depth_m) or depth_m <= 0:
+        raise InputError.at("Invalid depth", "must be a positive, finite number (metres)", "depth_m")
+    corners = camera.undistort_normalized(np.array([[x1, y1], [x2, y2]])) * depth_m
+    centre_camera = camera_point_m(((x1 + x2) / 2.0, (y1 + y2) / 2.0), depth_m, camera)
+    centre = (T_building_camera @ np.append(centre_camera, 1.0))[:3]
+    toward_camera = -T_building_camera[:3, 2].copy()
+    toward_camera[2] = 0.0
+    norm = float(np.linalg.norm(toward_camera))
+    if norm < 1e-9:
+        raise InputError.at("Invalid camera pose", "the camera looks straight up or down", "T_building_camera")
+    width_m, height_m = (float(v) for v in corners[1] - corners[0])
+    return LocalisedBox(
+        class_name,
+        float(confidence),
+        (x1, y1, x2, y2),
+        centre,
+        width_m,
+        height_m,
+        toward_camera / norm,
+        float(depth_m),
+        frame_seq,
+    )

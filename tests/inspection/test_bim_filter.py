@@ -1,0 +1,94 @@
+"""BIM filtering against a simulated wall: the paper's Table II (five switches and a thermostat taken for one)."""
+
+from __future__ import annotations
+
+import typing
+
+import numpy as np
+
+from app.geometry.transforms import inv
+from app.inspection.bim_filter import FilterThresholds, filter_by_bim, rectangle_iou, unreachable
+from app.inspection.localise import T_base_lidar, depth_from_frontal_range_m, localise
+from app.inspection.verdicts import ITEM_STATUSES, ItemStatus
+from app.robots.scout.drive import Pose2D
+from tests.inspection import wall_site
+from tests.inspection.wall_site import CAMERA, LIDAR, PTZ, box_px, frontal_range_m, on_wall
+
+T_LIDAR_CAMERA = inv(T_base_lidar(LIDAR)) @ PTZ.T_base_camera()
+POSE = Pose2D(3.2, 0.0, 0.0)
+# Table II's switches (x along the wall, z up; cm in the paper), 8.6 cm square, and a 9 x 12 cm thermostat
+SWITCHES = [
+    on_wall(f"sw{k}", y, z, 0.086, 0.086)
+    for k, (y, z) in enumerate([(0.0, 1.42), (-0.04, 1.30), (0.07, 1.30), (0.18, 1.30), (0.29, 1.30)], 1)
+]
+THERMOSTAT = on_wall("thermostat", 0.18, 1.47, 0.09, 0.12)
+
+
+def _observed(item, rng, class_name="switch", confidence=0.9):
+    ranges = [frontal_range_m(POSE, rng) for _ in range(15)]  # one per frame of the window
+    depth = depth_from_frontal_range_m(ranges, T_LIDAR_CAMERA)
+    box = box_px(item, POSE, rng, 1.0)
+    return localise(class_name, confidence, box, depth, CAMERA, wall_site.T_building_camera(POSE), frame_seq=7)
+
+
+def test_status_vocabulary_is_the_reports():
+    assert typing.get_args(ItemStatus) == ITEM_STATUSES
+    assert ITEM_STATUSES == ("installed", "not_installed", "false_detection", "needs_review", "unreachable")
+
+
+def test_table_ii_switches_installed_and_the_thermostat_a_false_detection():
+    rng = np.random.default_rng(2)
+    boxes = [_observed(s, rng) for s in SWITCHES] + [_observed(THERMOSTAT, rng, confidence=0.7)]
+    verdicts = filter_by_bim(boxes, SWITCHES, CAMERA, wall_site.T_building_camera(POSE))
+    assert [v.status for v in verdicts] == ["installed"] * 5 + ["false_detection"]
+    for verdict, switch in zip(verdicts[:5], SWITCHES, strict=True):
+        assert verdict.guid == switch.guid
+        assert verdict.localisation_error_m < 0.03
+        assert verdict.frame_seq == 7
+        assert 0 < verdict.coverage < 0.01
+    assert verdicts[5].guid == "false:switch:0" and verdicts[5].confidence == 0.7
+    # the thermostat overlaps no switch's rectangle: IoU 0, as in Table II
+    assert max(rectangle_iou(boxes[5], s) for s in SWITCHES) == 0.0
+    assert all(rectangle_iou(b, s) > 0.5 for b, s in zip(boxes, SWITCHES, strict=False))
+
+
+def test_missing_item_not_installed_a_poor_view_needs_review_and_unreachable():
+    rng = np.random.default_rng(3)
+    far_left = on_wall("tiny", 2.6, 1.0, 0.086, 0.086)  # mostly outside the image from POSE
+    small = on_wall("small", 0.5, 1.0, 0.02, 0.02)  # 0.02 m square at 1.8 m: ~12 px, under the coverage
+    door = on_wall("door", -0.8, 0.0, 0.9, 2.0, "IfcDoor")
+    boxes = [_observed(SWITCHES[0], rng)]
+    verdicts = filter_by_bim(
+        boxes, [SWITCHES[0], SWITCHES[1], far_left, small, door], CAMERA, wall_site.T_building_camera(POSE)
+    )
+    status = {v.guid: v.status for v in verdicts}
+    assert status == {
+        "sw1": "installed",
+        "sw2": "not_installed",
+        "tiny": "needs_review",
+        "small": "needs_review",
+        "door": "needs_review",  # its top is above the image: under 80 % of its face in view
+    }
+    # the switch seen where a door is expected: the wrong class never confirms an item
+    as_door = filter_by_bim(
+        [_observed(SWITCHES[1], rng, "door")], [SWITCHES[1]], CAMERA, wall_site.T_building_camera(POSE)
+    )
+    assert [v.status for v in as_door] == ["not_installed", "false_detection"]
+    assert [v.status for v in unreachable([door], "not reachable from start")] == ["unreachable"]
+
+
+def test_low_confidence_or_occluded_needs_review_and_threshold_is_a_parameter():
+    rng = np.random.default_rng(4)
+    box = _observed(SWITCHES[0], rng, confidence=0.1)
+    (verdict,) = filter_by_bim([box], SWITCHES[:1], CAMERA, wall_site.T_building_camera(POSE))
+    assert verdict.status == "needs_review" and "confidence 0.10" in verdict.reason
+    occluded = filter_by_bim([], SWITCHES[:1], CAMERA, wall_site.T_building_camera(POSE), visible_share={"sw1": 0.3})
+    assert occluded[0].status == "needs_review"
+    strict = filter_by_bim(
+        [_observed(SWITCHES[0], rng)],
+        SWITCHES[:1],
+        CAMERA,
+        wall_site.T_building_camera(POSE),
+        thresholds=FilterThresholds(iou_threshold=0.99),
+    )
+    assert [v.status for v in strict] == ["needs_review", "false_detection"]

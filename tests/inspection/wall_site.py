@@ -1,0 +1,61 @@
+"""A simulated wall for the inspection tests: a storey whose one wall stands at x = WALL_X_M, the Scout in
+front of it with its real mounts (PTZ camera, lidar ring), components on the wall, and what the robot
+measures of them: each face's pixel box (its outline projected through the camera's distortion) and the
+lidar's frontal range D, ray-cast against the grid."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from app.bim.building import Component
+from app.bim.visibility import face_of, pixels_of
+from app.navigation.grid import OccupancyGrid
+from app.robots.scout.drive import Pose2D, T_from_pose
+from app.robots.scout.lidar import PlanarLidar, RayCaster
+from app.robots.scout.ptz import PtzMount
+from app.vision.camera import Camera
+
+WALL_X_M = 5.0
+CAMERA = Camera.from_json((Path(__file__).resolve().parents[2] / "examples" / "camera.json").read_text())
+LIDAR = PlanarLidar(mount_x_m=0.1)
+PTZ = PtzMount()
+_GRID = np.zeros((200, 200), bool)
+_GRID[:, int(WALL_X_M / 0.05) :] = True  # cells from x = 5 m on: the wall (grid origin at (0, -5))
+GRID = OccupancyGrid(_GRID, 0.05, (0.0, -5.0))
+CASTER = RayCaster(GRID)
+
+
+def on_wall(
+    guid: str, y_m: float, bottom_m: float, width_m: float, height_m: float, ifc_class: str = "IfcSwitchingDevice"
+) -> Component:
+    """A component mounted on the wall's face (facing -x), 1 cm deep."""
+    depth_m = 0.01
+    position = np.array([WALL_X_M - depth_m / 2, y_m, bottom_m])
+    return Component(guid, ifc_class, guid, "Level 1", position, width_m, height_m, depth_m, np.array([-1.0, 0.0, 0.0]))
+
+
+def T_building_camera(pose: Pose2D) -> np.ndarray:
+    return T_from_pose(pose) @ PTZ.T_base_camera()
+
+
+def box_px(
+    component: Component, pose: Pose2D, rng: np.random.Generator | None = None, noise_px: float = 0.0
+) -> tuple[float, ...]:
+    """The component's face as the camera images it (its outline, distortion included), with per-coordinate
+    Gaussian noise of ``noise_px``."""
+    face = face_of(component, samples_per_side=1)
+    t = np.linspace(0.0, 1.0, 33)[:, None]
+    c = face.corners
+    outline = np.vstack([c[k] + t * (c[(k + 1) % 4] - c[k]) for k in range(4)])
+    uv = pixels_of(outline, T_building_camera(pose), CAMERA)[0]
+    box = np.concatenate([uv.min(axis=0), uv.max(axis=0)])
+    if rng is not None:
+        box = box + rng.normal(0.0, noise_px, 4)
+    return tuple(float(v) for v in box)
+
+
+def frontal_range_m(pose: Pose2D, rng: np.random.Generator | None = None) -> float:
+    """The lidar's ray 0 from ``pose``, with the RS-LiDAR-16's range noise when ``rng`` is given."""
+    return float(LIDAR.scan(CASTER, pose, rng)[0])
