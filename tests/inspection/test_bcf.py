@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 import pytest
 import xmlschema
+from bcf.v3.bcfxml import BcfXml
 
 from app.bim.building import Component
 from app.bim.ifc import read_ifc
@@ -112,6 +113,26 @@ def test_topics_keep_their_guids_when_exported_again(bcfzip):
     assert sorted(topics(again)) == sorted(topics(bcfzip))
     other = dataclasses.replace(sample_report(), mission_id=43)
     assert not set(topics(zipfile.ZipFile(io.BytesIO(to_bcfzip(other))))) & set(topics(bcfzip))
+
+
+def test_a_bcf_reader_opens_every_topic_at_its_snapshot(tmp_path):
+    """bcf-client's reader (what BlenderBIM uses) reads the zip back: the topics, titles, selections, snapshots."""
+    report = sample_report()
+    path = tmp_path / "mission.bcfzip"
+    path.write_bytes(to_bcfzip(report))
+    bcf = BcfXml.load(path)
+    assert (bcf.version.version_id, bcf.project.name) == ("3.0", "demo")
+    read = {}
+    for topic in bcf.topics.values():
+        (viewpoint,) = topic.viewpoints.values()
+        selection = viewpoint.visualization_info.components.selection.component
+        read[topic.topic.title] = ([c.ifc_guid for c in selection], viewpoint.snapshot[:8])
+    assert read == {
+        'Not installed: IfcWindow Window "W2" <south>': ([MISSING_GUIDS[0]], b"\x89PNG\r\n\x1a\n"),
+        "Not installed: IfcFlowTerminal Outlet, kitchen": ([MISSING_GUIDS[1]], b"\x89PNG\r\n\x1a\n"),
+        "Defect: crack (crack:1)": ([WALL_GUID], b"\x89PNG\r\n\x1a\n"),
+        "Defect: tile defect (tile:2)": ([], b"\x89PNG\r\n\x1a\n"),
+    }
 
 
 def viewpoint_of(bcfzip: zipfile.ZipFile, folder: str, markup: ET.Element) -> ET.Element:
