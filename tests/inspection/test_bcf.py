@@ -22,6 +22,7 @@ from app.bim.building import Component
 from app.bim.ifc import read_ifc
 from app.core.problems import InputError
 from app.inspection.bcf import SNAPSHOT_MAX_PX, perspective_camera, snapshot_png, to_bcfzip
+from app.inspection.bim_filter import expected_view
 from app.inspection.report import Sighting, item_report
 from app.inspection.verdicts import ItemVerdict
 from app.vision.camera import Camera
@@ -261,7 +262,11 @@ def test_every_door_and_window_of_a_real_model_missing_gives_valid_topics(model,
     items = []
     for seq, part in enumerate(parts):
         verdict = ItemVerdict(part.guid, "not_installed", 0.0, 0.0, None, None, None, None, "nothing at its goal")
-        seen = Sighting.of(seq, STARTED_AT, SMALL_CAMERA, facing_pose(part, 2.0), frame.tobytes())
+        pose = facing_pose(part, 2.0)
+        expected = expected_view(part, SMALL_CAMERA, pose).box_px  # the crop: where the BIM puts the item
+        assert expected is not None
+        seen = Sighting.of(seq, STARTED_AT, SMALL_CAMERA, pose, frame.tobytes(), expected)
+        assert seen.crop_jpeg is not None
         items.append(item_report(part, verdict, STARTED_AT, seen))
     report = dataclasses.replace(sample_report(), model_name=filename, items=tuple(items), defects=())
     bcfzip = zipfile.ZipFile(io.BytesIO(to_bcfzip(report)))
