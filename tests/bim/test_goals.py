@@ -30,6 +30,7 @@ from app.bim.goals import (
 )
 from app.bim.ifc import read_ifc
 from app.bim.maps import occupancy_grid
+from app.bim.sample_flat import write_sample_flat
 from app.cli import main
 from app.core.problems import InputError
 from app.navigation.costmap import inflate, reachable_from
@@ -454,3 +455,19 @@ def test_the_simulated_camera_at_each_goal_shows_its_items_whole(model) -> None:
                 assert views[guid].visible_share >= 0.95, (guid, views[guid].visible_share)
                 checked += 1
     assert checked == {"sample-flat": 14, "duplex": 16, "IfcOpenHouse_IFC4": 6}[name]
+
+
+def test_the_sample_flat_in_feet_gets_the_goals_it_gets_in_millimetres(tmp_path: Path) -> None:
+    plans = []
+    for unit in ("MILLIMETRE", "FOOT"):
+        write_sample_flat(tmp_path / f"{unit}.ifc", length_unit=unit)
+        building = read_ifc(tmp_path / f"{unit}.ifc")
+        storey, components = items_to_inspect(building, None, "Flat")
+        grid = occupancy_grid(building, storey)
+        plan = goal_points(building, components, grid, EXAMPLE_CAMERA, start_xy=(2.0, 4.0), storey=storey)
+        plans.append({frozenset(g.items): g.pose for g in plan.goals})
+    in_mm, in_feet = plans
+    assert in_mm.keys() == in_feet.keys() and sum(len(items) for items in in_mm) == 14
+    for items, pose in in_mm.items():
+        assert in_feet[items][:2] == pytest.approx(pose[:2], abs=0.01)
+        assert angle_error(in_feet[items][2], pose[2]) < math.radians(1)
