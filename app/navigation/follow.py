@@ -24,7 +24,12 @@ from app.navigation.local import (
     footprint_clearance_m,
     wrap_rad,
 )
-from app.navigation.planner import NoPathError, PlanningMap
+from app.navigation.planner import (
+    DEFAULT_CLEARANCE_FALLOFF_M,
+    DEFAULT_CLEARANCE_WEIGHT,
+    NoPathError,
+    PlanningMap,
+)
 
 
 @dataclass(frozen=True)
@@ -45,8 +50,9 @@ class FollowResult:
 
 
 def lidar_points(world: OccupancyGrid, pose_xyyaw: np.ndarray, *, rays: int = 180, range_m: float = 6.0) -> np.ndarray:
-    """Building-frame hits (N, 2) of an ideal planar scanner at the pose: the first occupied cell per ray."""
-    step_m = world.resolution_m
+    """Building-frame hits (N, 2) of an ideal planar scanner at the pose: where each ray meets its first
+    occupied cell, to a quarter of a cell (the first sample inside it, so marking it marks that cell)."""
+    step_m = world.resolution_m / 4
     angles = pose_xyyaw[2] + np.linspace(-np.pi, np.pi, rays, endpoint=False)
     ranges = np.arange(step_m, range_m, step_m)
     xy = pose_xyyaw[:2] + ranges[None, :, None] * np.stack([np.cos(angles), np.sin(angles)], -1)[:, None, :]
@@ -79,14 +85,26 @@ def follow(
     limits: DriveLimits,
     *,
     route_radius_m: float,
+    clearance_weight: float = DEFAULT_CLEARANCE_WEIGHT,
+    clearance_falloff_m: float = DEFAULT_CLEARANCE_FALLOFF_M,
     config: ControllerConfig | None = None,
     max_time_s: float = 120.0,
     max_replans: int = 3,
 ) -> FollowResult:
     """Drive from `start_pose` to `goal_pose` (x, y, yaw): routes on `map_grid`, lidar and collisions in `world`.
 
-    A replan marks every lidar hit seen so far on the map, so the new route avoids what blocked the old one.
+    Routes keep `route_radius_m` from the walls and pay the clearance cost (`PlanningMap`). A replan marks
+    every lidar hit seen so far on the map, so the new route avoids what blocked the old one.
     """
+
+    def planning_map(grid: OccupancyGrid) -> PlanningMap:
+        return PlanningMap(
+            grid,
+            robot_radius_m=route_radius_m,
+            clearance_weight=clearance_weight,
+            clearance_falloff_m=clearance_falloff_m,
+        )
+
     config = config or ControllerConfig()
     controller = LocalController(limits, config)
     pose = np.asarray(start_pose, dtype=float)
@@ -95,7 +113,7 @@ def follow(
     seen = np.zeros((0, 2))
     poses, clearances, replans = [pose], [world_clearance_m(world, pose, limits)], 0
     try:
-        path = PlanningMap(map_grid, robot_radius_m=route_radius_m).plan(pose[:2], goal[:2])
+        path = planning_map(map_grid).plan(pose[:2], goal[:2])
         status = "timeout"
         for _ in range(round(max_time_s / config.period_s)):
             points = lidar_points(world, pose)
@@ -110,7 +128,7 @@ def follow(
                     break
                 replans += 1
                 away = seen[np.linalg.norm(seen - pose[:2], axis=1) > route_radius_m + 0.1]  # not the start's cell
-                replanning = PlanningMap(with_points(map_grid, away), robot_radius_m=route_radius_m)
+                replanning = planning_map(with_points(map_grid, away))
                 path = replanning.plan(pose[:2], goal[:2], start_tolerance_m=route_radius_m)
             velocity = np.array([command.v_mps, command.w_radps])
             pose = arcs(pose, velocity[:1], velocity[1:], np.array([config.period_s]))[0, 0]

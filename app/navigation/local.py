@@ -9,7 +9,8 @@ pose into a velocity command and a status:
   whose rectangular footprint comes closer than `safety_margin_m` to an obstacle point before the robot
   could have stopped on them (one cycle, then braking at the limits) are dropped, and the rest are scored
   by how far along the route the arc's end gets, how far off the route it is, how far its heading is from
-  the way to a carrot `lookahead_m` further on the route, and the arc's clearance over the whole horizon. Speeds are
+  the way to a carrot `lookahead_m` further on the route (or the sharp corner before it, which is driven to
+  and turned at on the spot), and the arc's clearance over the whole horizon. Speeds are
   capped so the robot can stop at the goal. All arcs and points are evaluated at once in NumPy.
 - Near the goal (`approach_m`) a **final approach** faces the goal point, drives onto it (backing onto it
   when it overshot) and turns in place to the goal's yaw; **reached** once within `position_tolerance_m`
@@ -149,6 +150,21 @@ class Route:
         d = self.ends - self.starts
         heading = np.arctan2(d[:, 1], d[:, 0])
         return float(np.abs(wrap_rad(heading[ahead] - heading[k])).max())
+
+    def carrots(self, s: np.ndarray, lookahead_m: float, corner_rad: float) -> np.ndarray:
+        """Per arc length of `s` (P,), the point `lookahead_m` on, or the first corner before it that turns by
+        more than `corner_rad` (so a sharp corner is driven to, not cut: the robot turns on the spot there)."""
+        d = self.ends - self.starts
+        heading = np.arctan2(d[:, 1], d[:, 0])
+        turns = np.abs(wrap_rad(np.diff(heading)))  # at vertex k + 1, between segments k and k + 1
+        sharp = np.flatnonzero((turns > corner_rad) & (self.seg_len[1:] > 1e-9)) + 1
+        ahead = self.point_at(s + lookahead_m)
+        if not len(sharp):
+            return ahead
+        corner_s = self.s_at[sharp]
+        k = np.minimum(np.searchsorted(corner_s, s + 0.05, side="right"), len(sharp) - 1)
+        before = (corner_s[k] > s + 0.05) & (corner_s[k] < s + lookahead_m)
+        return np.where(before[:, None], self.points[sharp[k]], ahead)
 
     def point_at(self, s: np.ndarray | float) -> np.ndarray:
         """The route's point(s) at arc length(s) `s`, clamped to its ends."""
@@ -302,9 +318,9 @@ class LocalController:
         along = poses[:, 1::4, :2]  # the arc's worst distance off the route, not only its end's
         off_route_m = route.nearest(along.reshape(-1, 2), self._s - 0.5, self._s + reach_m)[0]
         off_route_m = off_route_m.reshape(along.shape[:2]).max(axis=1)
-        to_carrot = route.point_at(s_end + cfg.lookahead_m) - end[:, :2]
+        to_carrot = route.carrots(s_end, cfg.lookahead_m, cfg.turn_in_place_rad) - end[:, :2]
         heading_error = np.abs(wrap_rad(np.arctan2(to_carrot[:, 1], to_carrot[:, 0]) - end[:, 2]))
-        near_carrot = np.linalg.norm(to_carrot, axis=1) < 0.1  # at the route's end: no heading to keep
+        near_carrot = np.linalg.norm(to_carrot, axis=1) < 0.1  # on top of it: no heading to keep
         cost = (
             -cfg.weight_progress * (s_end - self._s)
             + cfg.weight_path * off_route_m
@@ -314,12 +330,16 @@ class LocalController:
         best = int(np.argmin(cost))
         return Command(float(v[best]), float(w[best]), "driving")
 
+    def _carrot(self) -> np.ndarray:
+        assert self._route is not None
+        return self._route.carrots(np.array([self._s]), self.config.lookahead_m, self.config.turn_in_place_rad)[0]
+
     def _turn_to_route(self, pose: np.ndarray, velocity: np.ndarray) -> Command | None:
         """Turning in place toward the carrot when the route turns away sharply and turning there is clear:
         a long footprint cannot swing round a sharp corner (or through a door) on an arc."""
         cfg, route = self.config, self._route
         assert route is not None
-        carrot = route.point_at(self._s + cfg.lookahead_m)
+        carrot = self._carrot()
         error = float(wrap_rad(math.atan2(carrot[1] - pose[1], carrot[0] - pose[0]) - pose[2]))
         if abs(error) < cfg.turn_in_place_rad or abs(velocity[0]) > cfg.approach_speed_mps:
             return None
@@ -391,7 +411,7 @@ class LocalController:
             return self._hold(velocity, "replan")
         cfg, lim, route = self.config, self.limits, self._route
         assert route is not None
-        carrot = route.point_at(self._s + cfg.lookahead_m)
+        carrot = self._carrot()
         error = float(wrap_rad(math.atan2(carrot[1] - pose[1], carrot[0] - pose[0]) - pose[2]))
         turn = math.copysign(lim.max_yaw_rate_radps, error if abs(error) > 1e-3 else 1.0)
         candidates = [(0.0, turn), (0.0, -turn), (-cfg.escape_speed_mps, 0.0)]
