@@ -1,0 +1,69 @@
+"""The pipeline at one goal point: stabilise the detector's frames, localise what is stable, filter it by the BIM.
+
+The second paper's Fig. 6 in order: the installation model's detections over the frames taken at a goal
+point are stabilised (moving average, K-means: :mod:`app.inspection.stabilise`), every stable box is placed
+in the building by eqs. 6-7 at the lidar's frontal range (:mod:`app.inspection.localise`), and the placed
+boxes are compared with the goal's checklist items by IoU on their wall planes
+(:mod:`app.inspection.bim_filter`). What comes out is one verdict per item and one per false detection;
+the mission runner then calls :func:`app.inspection.manoeuvre.fine_manoeuvre` on ``stable`` when an item
+needs a closer look, and this again from the fine goal.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.bim.building import Component
+from app.inspection.bim_filter import FilterThresholds, filter_by_bim
+from app.inspection.localise import LocalisedBox, depth_from_frontal_range_m, localise
+from app.inspection.stabilise import (
+    DEFAULT_METHOD,
+    MIN_SUPPORT,
+    DetectedFrame,
+    StabilisationMethod,
+    StableBox,
+    stabilise,
+)
+from app.inspection.verdicts import ItemVerdict
+from app.vision.camera import Camera
+
+
+@dataclass(frozen=True)
+class GoalInspection:
+    """What one goal point found: the verdicts (items in checklist order, then false detections), the
+    stable boxes, their placement in the building, and the depth of the wall in front (metres)."""
+
+    verdicts: list[ItemVerdict]
+    stable: list[StableBox]
+    localised: list[LocalisedBox]
+    depth_m: float
+
+
+def inspect_goal(
+    frames: Sequence[DetectedFrame],
+    frontal_ranges_m: Sequence[float],
+    items: Sequence[Component],
+    camera: Camera,
+    T_building_camera: np.ndarray,
+    T_lidar_camera: np.ndarray,
+    *,
+    visible_share: Mapping[str, float] | None = None,
+    method: StabilisationMethod = DEFAULT_METHOD,
+    min_support: float = MIN_SUPPORT,
+    thresholds: FilterThresholds = FilterThresholds(),
+) -> GoalInspection:
+    """The verdicts on ``items`` from ``frames`` taken standing at one pose, ``frontal_ranges_m`` the lidar's
+    ray 0 at each frame (their median is D), ``T_building_camera`` eq. 7's chain at the goal and
+    ``T_lidar_camera`` the camera in the lidar's frame (the mounts)."""
+    stable = stabilise(frames, method=method, min_support=min_support)
+    depth_m = depth_from_frontal_range_m(frontal_ranges_m, T_lidar_camera)
+    localised = [
+        localise(b.class_name, b.confidence, b.box_px, depth_m, camera, T_building_camera, b.frame_seq) for b in stable
+    ]
+    verdicts = filter_by_bim(
+        localised, items, camera, T_building_camera, visible_share=visible_share, thresholds=thresholds
+    )
+    return GoalInspection(verdicts, stable, localised, depth_m)
