@@ -37,6 +37,7 @@ from enum import StrEnum
 from typing import Protocol
 
 import numpy as np
+from scipy import ndimage
 
 from app.core.problems import ConflictError
 from app.navigation.costmap import with_points
@@ -140,7 +141,10 @@ class ScoutGateway:
         self.localizer = MapLocalizer(grid, start)
         self.local = LocalController(drive_limits(body), self.config.local)
         self._points_building: np.ndarray = np.zeros((0, 2))  # the latest ring's returns
-        self._seen = np.zeros(grid.shape, dtype=bool)  # map cells a return fell in, during this goal
+        # cells where a return fell this goal, away from the map's own walls (returns off a wall's face
+        # land in its cell or the next, noise included): what the map lacks
+        self._unmapped = np.zeros(grid.shape, dtype=bool)
+        self._walls = ndimage.binary_dilation(grid.occupied, iterations=2)
         self.pose = self.localizer.pose
         self.ranges: np.ndarray | None = None  # the latest lidar ring (ray 0 ahead: the frontal range D)
         self.time_s = 0.0
@@ -163,7 +167,7 @@ class ScoutGateway:
                 self._finish(self._active, GoalStatus.failed, "replaced")
             self._goals[target.id] = target
             self._active = target
-            self._seen[:] = False
+            self._unmapped[:] = False
             self.local.reset()
             self._plan(target)
             return target.id
@@ -237,7 +241,8 @@ class ScoutGateway:
             if self._active is not None:
                 cells = self.grid.cell_of(self._points_building)
                 cells = cells[self.grid.inside(cells)]
-                self._seen[cells[:, 0], cells[:, 1]] = True
+                cells = cells[~self._walls[cells[:, 0], cells[:, 1]]]
+                self._unmapped[cells[:, 0], cells[:, 1]] = True
         self.cycles += 1
         self.time_s = self.cycles * cfg.control_period_s
         goal = self._active
@@ -277,11 +282,12 @@ class ScoutGateway:
         """A route from the present pose (on the map with the lidar's returns marked, after an escape);
         a goal without one fails with the planner's reason."""
         planning_map = self.planning_map
-        if with_live_obstacles and self._seen.any():
-            # what the lidar has seen on the way, less what is right at the base (else the start is blocked)
-            seen_xy = self.grid.centre_of(np.argwhere(self._seen))
-            away = np.linalg.norm(seen_xy - np.array(self.pose[:2]), axis=1) > self.config.route_radius_m + 0.1
-            planning_map = self._planning_map(with_points(self.grid, seen_xy[away]))
+        unmapped_xy = self.grid.centre_of(np.argwhere(self._unmapped))
+        if with_live_obstacles and len(unmapped_xy):
+            # what the lidar has seen that the map lacks, less what is right at the base (else the start is
+            # blocked)
+            away = np.linalg.norm(unmapped_xy - np.array(self.pose[:2]), axis=1) > self.config.route_radius_m + 0.1
+            planning_map = self._planning_map(with_points(self.grid, unmapped_xy[away]))
         try:
             goal.path = planning_map.plan(
                 np.array(self.pose[:2]),
