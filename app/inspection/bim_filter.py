@@ -9,7 +9,8 @@ height, horizontal normal); a localised box (:class:`~app.inspection.localise.Lo
 with it on the item's wall plane when it lies near that plane (``plane_tolerance_m``), faces the same way
 (``max_normal_angle_deg``) and has the item's class. Stable boxes and items are paired one to one by IoU
 (the Hungarian assignment, SciPy); a pair at IoU of at least ``iou_threshold`` confirms the item
-``installed``. A box matching no item is a ``false_detection`` (kept, listed apart). An item with no
+``installed``; a door or window is then placed again at the depth of its leaf, midway through its wall
+(:func:`in_its_opening`). A box matching no item is a ``false_detection`` (kept, listed apart). An item with no
 matching box is ``not_installed`` when the goal's view of it was good, and ``needs_review`` when it was
 poor: its expected box in the image (the BIM face projected from the camera's pose) covers less than
 ``min_coverage`` of the image, less than ``min_visible_share`` of its face is seen, or the box closest to it
@@ -26,8 +27,8 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from app.bim.building import Component
-from app.bim.visibility import face_of, inside_image, pixels_of
-from app.inspection.localise import LocalisedBox
+from app.bim.visibility import face_of, fills_opening, inside_image, pixels_of
+from app.inspection.localise import LocalisedBox, localise
 from app.inspection.verdicts import ItemVerdict
 from app.vision.camera import Camera
 
@@ -131,7 +132,8 @@ def filter_by_bim(
     verdicts = []
     for j, item in enumerate(items):
         if j in matched and boxes[matched[j]].confidence >= thresholds.min_confidence:
-            verdicts.append(_installed(boxes[matched[j]], item, float(iou[matched[j], j]), camera))
+            placed = in_its_opening(boxes[matched[j]], item, camera, T_building_camera)
+            verdicts.append(_installed(placed, item, float(iou[matched[j], j]), camera))
             continue
         view = expected_view(item, camera, T_building_camera)
         share = min(view.visible_share, (visible_share or {}).get(item.guid, 1.0))
@@ -158,6 +160,20 @@ def filter_by_bim(
 
 def _xyz(v: np.ndarray) -> tuple[float, float, float]:
     return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def in_its_opening(box: LocalisedBox, item: Component, camera: Camera, T_building_camera: np.ndarray) -> LocalisedBox:
+    """``box`` localised again at its item's depth when the item fills an opening: eq. 6 puts a box at the
+    depth of the wall face the lidar sees, but a door's or window's leaf stands midway through its wall
+    (``depth_m / 2`` behind the face: 10 cm in a 0.2 m wall), which the BIM knows once the box is matched."""
+    if not fills_opening(item):
+        return box
+    axis = T_building_camera[:3, 2]
+    along = float(-axis @ item.normal)  # cosine of the view's angle to the face, > 0 when facing it
+    if along <= 1e-6:
+        return box
+    depth_m = box.depth_m + item.depth_m / 2.0 / along
+    return localise(box.class_name, box.confidence, box.box_px, depth_m, camera, T_building_camera, box.frame_seq)
 
 
 def _installed(box: LocalisedBox, item: Component, iou: float, camera: Camera) -> ItemVerdict:
