@@ -35,7 +35,7 @@ from bcf.xml_parser import XmlParserSerializer
 from xsdata.models.datatype import XmlDateTime
 
 from app.core.problems import InputError
-from app.inspection.report import CameraView, DefectFinding, ItemReport, MissionReport, Sighting
+from app.inspection.report import CameraView, Evidence, FindingReport, ItemReport, MissionReport
 
 BCF_VERSION = "3.0"
 TOPIC_STATUS = "Open"
@@ -59,7 +59,7 @@ class _Issue:
     labels: tuple[str, ...]
     selected_guids: tuple[str, ...]
     created_at: datetime
-    sighting: Sighting | None
+    evidence: Evidence | None
 
 
 def to_bcfzip(report: MissionReport) -> bytes:
@@ -77,11 +77,11 @@ def to_bcfzip(report: MissionReport) -> bytes:
         for issue in issues:
             topic_guid = str(_guid(report, issue.key))
             viewpoints = None
-            if issue.sighting is not None:
+            if issue.evidence is not None:
                 viewpoint_guid = str(_guid(report, issue.key + ":viewpoint"))
-                visinfo = _visualization_info(viewpoint_guid, issue.selected_guids, issue.sighting.view)
+                visinfo = _visualization_info(viewpoint_guid, issue.selected_guids, issue.evidence.view)
                 bcfzip.writestr(f"{topic_guid}/{VIEWPOINT_FILE}", xml.serialize(visinfo))
-                bcfzip.writestr(f"{topic_guid}/{SNAPSHOT_FILE}", snapshot_png(issue.sighting.frame_jpeg))
+                bcfzip.writestr(f"{topic_guid}/{SNAPSHOT_FILE}", snapshot_png(issue.evidence.frame_jpeg))
                 viewpoint = mdl.ViewPoint(viewpoint=VIEWPOINT_FILE, snapshot=SNAPSHOT_FILE, guid=viewpoint_guid)
                 viewpoints = mdl.TopicViewpoints(view_point=[viewpoint])
             markup = mdl.Markup(header=_header(report), topic=_topic(topic_guid, issue, author, viewpoints))
@@ -136,8 +136,8 @@ def _missing_issue(item: ItemReport) -> _Issue:
         f"Reason: {item.reason}",
         f"Detector confidence {item.confidence:.2f}, coverage {item.coverage * 100:.1f} %.",
     ]
-    if item.sighting is not None:
-        lines.append(f"Seen from frame {item.sighting.frame_seq} at {item.sighting.captured_at.isoformat()}.")
+    if item.evidence is not None:
+        lines.append(f"Seen from frame {item.evidence.frame_seq} at {item.evidence.captured_at.isoformat()}.")
     return _Issue(
         key=f"item:{item.guid}",
         title=f"Not installed: {label}",
@@ -146,27 +146,28 @@ def _missing_issue(item: ItemReport) -> _Issue:
         labels=tuple(dict.fromkeys(x for x in ("not_installed", item.ifc_class, item.storey) if x and x.strip())),
         selected_guids=(item.guid,) if selectable else (),
         created_at=item.observed_at,
-        sighting=item.sighting,
+        evidence=item.evidence,
     )
 
 
-def _defect_issue(defect: DefectFinding) -> _Issue:
+def _defect_issue(defect: FindingReport) -> _Issue:
     x, y, z = defect.position_building_m
-    size = "" if defect.size_m is None else f", {defect.size_m[0]:.3f} x {defect.size_m[1]:.3f} m"
     lines = [
-        f"{defect.kind} at ({x:.3f}, {y:.3f}, {z:.3f}) m in the building frame{size}.",
-        f"Detector confidence {defect.confidence:.2f}, merged from {defect.frames} frame(s) seen between "
+        f"{defect.class_name} at ({x:.3f}, {y:.3f}, {z:.3f}) m in the building frame, "
+        f"{defect.width_m:.3f} x {defect.height_m:.3f} m.",
+        f"Detector confidence {defect.confidence:.2f}, merged from {defect.sightings} sighting(s) between "
         f"{defect.first_seen_at.isoformat()} and {defect.last_seen_at.isoformat()}.",
     ]
+    host = defect.host_guid
     return _Issue(
         key=f"defect:{defect.key}",
-        title=f"Defect: {defect.kind} ({defect.key})",
+        title=f"Defect: {defect.class_name} ({defect.key})",
         description="\n".join(lines),
         topic_type=DEFECT_TOPIC,
-        labels=("defect", defect.kind),
-        selected_guids=(defect.host_guid,) if defect.host_guid and _IFC_GUID.fullmatch(defect.host_guid) else (),
+        labels=("defect", defect.class_name),
+        selected_guids=(host,) if host and _IFC_GUID.fullmatch(host) else (),
         created_at=defect.first_seen_at,
-        sighting=defect.sighting,
+        evidence=defect.evidence,
     )
 
 

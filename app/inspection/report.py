@@ -2,11 +2,13 @@
 
 The second paper's supervisor gets, per BIM item, whether it is installed, with the detector's confidence, how
 much of the image the item filled (coverage), where the robot localised it and how far that is from the BIM,
-when, and the frame it was judged from; false detections are listed apart, and defects and PPE findings (which
-the BIM does not hold) come with their positions. :class:`MissionReport` holds all of it as plain immutable
-values; the mission runner builds it (:func:`item_report`, :func:`crop_jpeg`, :meth:`CameraView.of`) and the
-routes serve it as JSON (:meth:`MissionReport.to_json`, stored as the ``reports`` row's body), CSV, printable
-HTML, and BCF 3.0 (:func:`app.inspection.bcf.to_bcfzip`).
+when, and the frame it was judged from (its :class:`Evidence`); false detections are listed apart, and
+defects, materials and workers' PPE (which the BIM does not hold) come with their positions.
+:class:`MissionReport` holds all of it as plain immutable values; the mission runner builds it from the
+pipeline's results (:func:`item_report` of an ``ItemVerdict``, :func:`finding_report` of a ``Finding``,
+:func:`worker_report` of a ``WorkerPpe``, :meth:`Evidence.of` for the frame and its crop) and the routes serve
+it as JSON (:meth:`MissionReport.to_json`, stored as the ``reports`` row's body), CSV, printable HTML, and
+BCF 3.0 (:func:`app.inspection.bcf.to_bcfzip`).
 
 JSON keeps every image inline, as standard base64 (RFC 4648 section 4, with padding) of the JPEG bytes, so a
 report is one self-contained document that reads back equal (:meth:`MissionReport.from_json`); lengths are in
@@ -23,8 +25,8 @@ import io
 import math
 from collections import Counter
 from dataclasses import dataclass
-from datetime import datetime
-from typing import Annotated, Any
+from datetime import UTC, datetime
+from typing import TYPE_CHECKING, Annotated, Any
 
 import cv2
 import numpy as np
@@ -43,6 +45,10 @@ from app.bim.building import Component
 from app.core.problems import InputError, InputProblem
 from app.inspection.verdicts import ITEM_STATUSES, ItemStatus, ItemVerdict
 from app.vision.camera import Camera, json_object
+
+if TYPE_CHECKING:
+    from app.inspection.findings import Finding
+    from app.inspection.ppe import WorkerPpe
 
 _JPEG_START = b"\xff\xd8"
 
@@ -115,7 +121,7 @@ class CameraView:
 
 
 @dataclass(frozen=True)
-class Sighting:
+class Evidence:
     """The frame a finding was judged from: its sequence number and capture time, the camera view, the whole
     frame, and, where the detector drew one, the box (pixels) and the crop around it (JPEG)."""
 
@@ -137,7 +143,7 @@ class Sighting:
         T_building_camera: np.ndarray,
         frame_jpeg: bytes,
         box_px: BoxPx | None = None,
-    ) -> Sighting:
+    ) -> Evidence:
         """A frame taken by `camera` at `T_building_camera`, with its crop around `box_px` when there is one."""
         crop = crop_jpeg(frame_jpeg, box_px) if box_px is not None else None
         return cls(frame_seq, captured_at, CameraView.of(camera, T_building_camera), frame_jpeg, box_px, crop)
@@ -150,7 +156,7 @@ class ItemReport:
 
     `coverage` is the box area over the image area; `position_building_m` the localised box centre and
     `localisation_error_m` its distance to the item's BIM rectangle centre, both None without a detection;
-    `observed_at` when the verdict was reached (its frame's capture time when it has one); `sighting` the
+    `observed_at` when the verdict was reached (its frame's capture time when it has one); `evidence` the
     frame, None when the robot never saw the item (unreachable).
     """
 
@@ -167,44 +173,45 @@ class ItemReport:
     localisation_error_m: Annotated[float, Field(ge=0.0)] | None
     reason: str
     observed_at: AwareDatetime
-    sighting: Sighting | None = None
+    evidence: Evidence | None = None
 
 
 @dataclass(frozen=True)
-class DefectFinding:
-    """A defect the BIM does not hold (a wall crack, a damaged tile), merged across frames and visits.
-
-    `key` names it stably within the mission (e.g. ``"crack:3"``); `size_m` is its width and height on the
-    surface; `host_guid` the element it lies on, when known; `frames` how many detections were merged.
-    """
+class FindingReport:
+    """A defect or material the BIM does not hold (a wall crack, a cement bag), merged across frames and
+    visits (:class:`app.inspection.findings.Finding`): its class, mean position and size on the surface, best
+    confidence, first and last seen, how many sightings were merged. `key` names it stably within the mission
+    (e.g. ``"crack:3"``); `host_guid` is the element it lies on, when known."""
 
     __pydantic_config__ = _CONFIG
 
     key: str
-    kind: str
+    class_name: str
     confidence: Share
     position_building_m: Vec3
-    size_m: tuple[float, float] | None
+    width_m: Annotated[float, Field(ge=0.0)]
+    height_m: Annotated[float, Field(ge=0.0)]
     host_guid: str | None
     first_seen_at: AwareDatetime
     last_seen_at: AwareDatetime
-    frames: Annotated[int, Field(ge=1)]
-    sighting: Sighting | None = None
+    sightings: Annotated[int, Field(ge=1)]
+    evidence: Evidence | None = None
 
 
 @dataclass(frozen=True)
-class PpeFinding:
-    """One worker seen on site: whether a helmet and a vest were seen (None: could not tell), where, when."""
+class WorkerPpeReport:
+    """One worker seen on site (:class:`app.inspection.ppe.WorkerPpe`): whether a helmet and a vest were seen
+    (None: that part of them was not detected), the confidence, where (None: not located) and when."""
 
     __pydantic_config__ = _CONFIG
 
     person: int
-    position_building_m: Vec3
     helmet: bool | None
     vest: bool | None
     confidence: Share
+    position_building_m: Vec3 | None
     observed_at: AwareDatetime
-    sighting: Sighting | None = None
+    evidence: Evidence | None = None
 
 
 @dataclass(frozen=True)
@@ -225,8 +232,9 @@ class MissionReport:
     ended_at: AwareDatetime | None
     items: tuple[ItemReport, ...]
     false_detections: tuple[ItemReport, ...] = ()
-    defects: tuple[DefectFinding, ...] = ()
-    ppe: tuple[PpeFinding, ...] = ()
+    defects: tuple[FindingReport, ...] = ()
+    materials: tuple[FindingReport, ...] = ()
+    workers: tuple[WorkerPpeReport, ...] = ()
 
     def counts_by_status(self) -> dict[ItemStatus, int]:
         """How many items (false detections included) have each status, every status listed."""
@@ -285,7 +293,7 @@ CSV_COLUMNS = (
 
 
 def item_report(
-    component: Component, verdict: ItemVerdict, observed_at: datetime, sighting: Sighting | None = None
+    component: Component, verdict: ItemVerdict, observed_at: datetime, evidence: Evidence | None = None
 ) -> ItemReport:
     """The report line of one checklist item: the BIM's name for it with the pipeline's verdict on it."""
     if verdict.guid != component.guid:
@@ -302,7 +310,41 @@ def item_report(
         localisation_error_m=verdict.localisation_error_m,
         reason=verdict.reason,
         observed_at=observed_at,
-        sighting=sighting,
+        evidence=evidence,
+    )
+
+
+def finding_report(
+    finding: Finding, key: str, evidence: Evidence | None = None, host_guid: str | None = None
+) -> FindingReport:
+    """The report line of one merged defect or material (its times from UNIX seconds to UTC)."""
+    return FindingReport(
+        key=key,
+        class_name=finding.class_name,
+        confidence=finding.confidence,
+        position_building_m=finding.position_building_m,
+        width_m=finding.width_m,
+        height_m=finding.height_m,
+        host_guid=host_guid,
+        first_seen_at=datetime.fromtimestamp(finding.first_seen_s, UTC),
+        last_seen_at=datetime.fromtimestamp(finding.last_seen_s, UTC),
+        sightings=finding.sightings,
+        evidence=evidence,
+    )
+
+
+def worker_report(
+    person: int, worker: WorkerPpe, observed_at: datetime, evidence: Evidence | None = None
+) -> WorkerPpeReport:
+    """The report line of one worker's PPE; `person` numbers the workers of the mission."""
+    return WorkerPpeReport(
+        person=person,
+        helmet=worker.helmet,
+        vest=worker.vest,
+        confidence=worker.confidence,
+        position_building_m=worker.position_building_m,
+        observed_at=observed_at,
+        evidence=evidence,
     )
 
 
@@ -354,7 +396,7 @@ def _csv_row(item: ItemReport) -> list[str]:
         *position,
         item.localisation_error_m,
         item.observed_at.isoformat(),
-        item.sighting.frame_seq if item.sighting else None,
+        item.evidence.frame_seq if item.evidence else None,
         item.reason,
     )
     return ["" if value is None else str(value) for value in values]
@@ -391,8 +433,8 @@ def _html_report(report: MissionReport) -> str:
         f'<tr><td class="status {status}">{_STATUS_WORDS[status]}</td><td class="number">{count}</td></tr>'
         for status, count in counts.items()
     )
-    summary += f'<tr><td>Defects</td><td class="number">{len(report.defects)}</td></tr>'
-    summary += f'<tr><td>Workers (PPE)</td><td class="number">{len(report.ppe)}</td></tr>'
+    for what, found in (("Defects", report.defects), ("Materials", report.materials), ("Workers", report.workers)):
+        summary += f'<tr><td>{what}</td><td class="number">{len(found)}</td></tr>'
     parts = [
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8" />',
@@ -411,12 +453,15 @@ def _html_report(report: MissionReport) -> str:
         "<h2>Checklist items</h2>",
         *(_item_section(item) for item in report.items),
     ]
-    if report.false_detections:
-        parts += ["<h2>False detections</h2>", *(_item_section(item) for item in report.false_detections)]
-    if report.defects:
-        parts += ["<h2>Defects</h2>", *(_defect_section(defect) for defect in report.defects)]
-    if report.ppe:
-        parts += ["<h2>Workers' PPE</h2>", *(_ppe_section(person) for person in report.ppe)]
+    sections = (
+        ("False detections", [_item_section(item) for item in report.false_detections]),
+        ("Defects", [_finding_section(finding) for finding in report.defects]),
+        ("Materials", [_finding_section(finding) for finding in report.materials]),
+        ("Workers' PPE", [_worker_section(worker) for worker in report.workers]),
+    )
+    for title, found in sections:
+        if found:
+            parts += [f"<h2>{title}</h2>", *found]
     parts.append("</body></html>")
     return "\n".join(parts)
 
@@ -427,26 +472,24 @@ def _named(name: str | None, row_id: int | None) -> str:
     return html.escape(name or "") + (f" (#{row_id})" if row_id is not None else "")
 
 
-def _image(sighting: Sighting | None) -> str:
-    if sighting is None:
-        return '<div class="no-image">not seen</div>'
-    image = sighting.crop_jpeg or sighting.frame_jpeg
-    what = "crop of frame" if sighting.crop_jpeg else "frame"
-    source = "data:image/jpeg;base64," + base64.b64encode(image).decode("ascii")
-    return f'<img src="{source}" alt="{what} {sighting.frame_seq}" />'
-
-
-def _details(rows: list[tuple[str, Any]]) -> str:
+def _section(anchor: str, title: str, rows: list[tuple[str, Any]], evidence: Evidence | None) -> str:
+    """One finding: its image (the crop, else the whole frame) beside a table of its values."""
+    if evidence is None:
+        image = '<div class="no-image">not seen</div>'
+    else:
+        what = "crop of frame" if evidence.crop_jpeg else "frame"
+        source = base64.b64encode(evidence.crop_jpeg or evidence.frame_jpeg).decode("ascii")
+        image = f'<img src="data:image/jpeg;base64,{source}" alt="{what} {evidence.frame_seq}" />'
+        rows = [*rows, ("Frame", evidence.frame_seq)]
     cells = "".join(f"<tr><th>{key}</th><td>{html.escape(str(value))}</td></tr>" for key, value in rows)
-    return f"<table><tbody>{cells}</tbody></table>"
+    return (
+        f'<section class="finding" id="{html.escape(anchor)}">{image}<div><h3>{title}</h3>'
+        f"<table><tbody>{cells}</tbody></table></div></section>"
+    )
 
 
 def _position(position: Vec3 | None) -> str:
     return "not localised" if position is None else "(" + ", ".join(f"{v:.3f}" for v in position) + ") m"
-
-
-def _frame_row(sighting: Sighting | None) -> list[tuple[str, Any]]:
-    return [("Frame", sighting.frame_seq)] if sighting else []
 
 
 def _item_section(item: ItemReport) -> str:
@@ -460,50 +503,36 @@ def _item_section(item: ItemReport) -> str:
         ("Position", _position(item.position_building_m)),
         ("Error against the BIM", error),
         ("Time", item.observed_at.isoformat()),
-        *_frame_row(item.sighting),
         ("Reason", item.reason),
     ]
-    title = html.escape(item.name or item.ifc_class)
-    return (
-        f'<section class="finding" id="item-{html.escape(item.guid)}">{_image(item.sighting)}<div>'
-        f'<h3>{title}: <span class="status {item.status}">{_STATUS_WORDS[item.status]}</span></h3>'
-        f"{_details(rows)}</div></section>"
-    )
+    status = f'<span class="status {item.status}">{_STATUS_WORDS[item.status]}</span>'
+    return _section(f"item-{item.guid}", f"{html.escape(item.name or item.ifc_class)}: {status}", rows, item.evidence)
 
 
-def _defect_section(defect: DefectFinding) -> str:
-    size = "unknown" if defect.size_m is None else f"{defect.size_m[0]:.3f} x {defect.size_m[1]:.3f} m"
+def _finding_section(finding: FindingReport) -> str:
     rows: list[tuple[str, Any]] = [
-        ("Key", defect.key),
-        ("Confidence", f"{defect.confidence:.2f}"),
-        ("Position", _position(defect.position_building_m)),
-        ("Size", size),
-        ("On element", defect.host_guid or "unknown"),
-        ("First seen", defect.first_seen_at.isoformat()),
-        ("Last seen", defect.last_seen_at.isoformat()),
-        ("Frames merged", defect.frames),
-        *_frame_row(defect.sighting),
+        ("Key", finding.key),
+        ("Confidence", f"{finding.confidence:.2f}"),
+        ("Position", _position(finding.position_building_m)),
+        ("Size", f"{finding.width_m:.3f} x {finding.height_m:.3f} m"),
+        ("On element", finding.host_guid or "unknown"),
+        ("First seen", finding.first_seen_at.isoformat()),
+        ("Last seen", finding.last_seen_at.isoformat()),
+        ("Sightings merged", finding.sightings),
     ]
-    return (
-        f'<section class="finding" id="defect-{html.escape(defect.key)}">{_image(defect.sighting)}<div>'
-        f"<h3>{html.escape(defect.kind)}</h3>{_details(rows)}</div></section>"
-    )
+    return _section(f"finding-{finding.key}", html.escape(finding.class_name), rows, finding.evidence)
 
 
 def _worn(value: bool | None) -> str:
     return "unknown" if value is None else ("present" if value else "missing")
 
 
-def _ppe_section(person: PpeFinding) -> str:
+def _worker_section(worker: WorkerPpeReport) -> str:
     rows: list[tuple[str, Any]] = [
-        ("Helmet", _worn(person.helmet)),
-        ("Vest", _worn(person.vest)),
-        ("Confidence", f"{person.confidence:.2f}"),
-        ("Position", _position(person.position_building_m)),
-        ("Time", person.observed_at.isoformat()),
-        *_frame_row(person.sighting),
+        ("Helmet", _worn(worker.helmet)),
+        ("Vest", _worn(worker.vest)),
+        ("Confidence", f"{worker.confidence:.2f}"),
+        ("Position", _position(worker.position_building_m)),
+        ("Time", worker.observed_at.isoformat()),
     ]
-    return (
-        f'<section class="finding" id="person-{person.person}">{_image(person.sighting)}<div>'
-        f"<h3>Worker {person.person}</h3>{_details(rows)}</div></section>"
-    )
+    return _section(f"worker-{worker.person}", f"Worker {worker.person}", rows, worker.evidence)

@@ -1,8 +1,9 @@
 """A mission report with every kind of finding, built the way the mission runner builds one.
 
 Five checklist items (one per status but false_detection, two of them not installed), a false detection, two
-defects (one on a known wall) and a worker; frames are drawn JPEGs, the camera looks at the items from a
-yawed, slightly tilted pose, so every number a test reads back is known.
+defects (one on a known wall), a material and a worker, from the pipeline's own types; frames are drawn
+JPEGs, the camera looks at the items from a yawed, slightly tilted pose, so every number a test reads back is
+known.
 """
 
 from __future__ import annotations
@@ -14,14 +15,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from app.bim.building import Component
-from app.inspection.report import (
-    DefectFinding,
-    ItemReport,
-    MissionReport,
-    PpeFinding,
-    Sighting,
-    item_report,
-)
+from app.inspection.findings import Finding
+from app.inspection.ppe import WorkerPpe
+from app.inspection.report import Evidence, ItemReport, MissionReport, finding_report, item_report, worker_report
 from app.inspection.verdicts import ItemVerdict
 from app.vision.camera import Camera
 
@@ -52,9 +48,9 @@ def frame_jpeg(seed: int) -> bytes:
     return encoded.tobytes()
 
 
-def sighting(seq: int, box_px: tuple[float, float, float, float] | None, yaw_deg: float) -> Sighting:
+def evidence(seq: int, box_px: tuple[float, float, float, float] | None, yaw_deg: float) -> Evidence:
     pose = camera_pose((2.0 + 0.1 * seq, 1.5, 1.2), yaw_deg)
-    return Sighting.of(seq, STARTED_AT + timedelta(seconds=seq), CAMERA, pose, frame_jpeg(seq), box_px)
+    return Evidence.of(seq, STARTED_AT + timedelta(seconds=seq), CAMERA, pose, frame_jpeg(seq), box_px)
 
 
 def component(guid: str, ifc_class: str, name: str) -> Component:
@@ -63,7 +59,7 @@ def component(guid: str, ifc_class: str, name: str) -> Component:
 
 def sample_report() -> MissionReport:
     """The report of a finished mission on the demo site."""
-    cases = [  # (component, status, box, yaw, reason)
+    cases = [  # (component, status, box, camera yaw in degrees)
         (component("2O2Fr$t4X7Zf8NOew3FLOH", "IfcDoor", "Door D1"), "installed", (500.0, 300.0, 780.0, 760.0), 10.0),
         (component(MISSING_GUIDS[0], "IfcWindow", 'Window "W2" <south>'), "not_installed", None, 35.0),
         (component(MISSING_GUIDS[1], "IfcFlowTerminal", "Outlet, kitchen"), "not_installed", None, -20.0),
@@ -84,7 +80,7 @@ def sample_report() -> MissionReport:
             frame_seq=seq if status != "unreachable" else None,
             reason=f"{status} at its goal point",
         )
-        seen = sighting(seq, box, yaw) if status != "unreachable" else None
+        seen = evidence(seq, box, yaw) if status != "unreachable" else None
         observed_at = seen.captured_at if seen else STARTED_AT + timedelta(minutes=9)
         items.append(item_report(part, verdict, observed_at, seen))
     false_detection = ItemReport(
@@ -99,43 +95,25 @@ def sample_report() -> MissionReport:
         localisation_error_m=None,
         reason="a stable box matching no checklist item",
         observed_at=STARTED_AT + timedelta(seconds=7),
-        sighting=sighting(7, (100.0, 200.0, 300.0, 500.0), 60.0),
+        evidence=evidence(7, (100.0, 200.0, 300.0, 500.0), 60.0),
     )
+
+    def seconds(delta_s: float) -> float:
+        return (STARTED_AT + timedelta(seconds=delta_s)).timestamp()
+
+    crack = Finding("crack", (5.5, 0.0, 1.4), 0.02, 0.45, 0.74, 8, seconds(8), seconds(30), 6)
+    tile = Finding("tile defect", (7.0, 2.0, 0.0), 0.3, 0.3, 0.55, 9, seconds(40), seconds(40), 1)
+    bag = Finding("cement bag", (1.0, 4.0, 0.2), 0.5, 0.4, 0.9, 11, seconds(50), seconds(55), 3)
     defects = (
-        DefectFinding(
-            key="crack:1",
-            kind="crack",
-            confidence=0.74,
-            position_building_m=(5.5, 0.0, 1.4),
-            size_m=(0.02, 0.45),
-            host_guid=WALL_GUID,
-            first_seen_at=STARTED_AT + timedelta(seconds=8),
-            last_seen_at=STARTED_AT + timedelta(seconds=30),
-            frames=6,
-            sighting=sighting(8, (600.0, 100.0, 640.0, 600.0), -45.0),
-        ),
-        DefectFinding(
-            key="tile:2",
-            kind="tile defect",
-            confidence=0.55,
-            position_building_m=(7.0, 2.0, 0.0),
-            size_m=None,
-            host_guid=None,
-            first_seen_at=STARTED_AT + timedelta(seconds=40),
-            last_seen_at=STARTED_AT + timedelta(seconds=40),
-            frames=1,
-            sighting=sighting(9, (300.0, 700.0, 500.0, 900.0), 90.0),
-        ),
+        finding_report(crack, "crack:1", evidence(8, (600.0, 100.0, 640.0, 600.0), -45.0), host_guid=WALL_GUID),
+        finding_report(tile, "tile defect:2", evidence(9, (300.0, 700.0, 500.0, 900.0), 90.0)),
     )
-    worker = PpeFinding(
-        person=1,
-        position_building_m=(3.0, 3.0, 0.0),
-        helmet=True,
-        vest=False,
-        confidence=0.8,
-        observed_at=STARTED_AT + timedelta(seconds=12),
-        sighting=sighting(10, (800.0, 200.0, 1000.0, 900.0), 0.0),
+    materials = (finding_report(bag, "cement bag:1", evidence(11, (100.0, 600.0, 400.0, 900.0), 180.0)),)
+    worker = WorkerPpe(
+        (800.0, 200.0, 1000.0, 900.0), helmet=True, vest=False, confidence=0.8, position_building_m=(3.0, 3.0, 0.0)
     )
+    seen = evidence(10, worker.box_px, 0.0)
+    workers = (worker_report(1, worker, seen.captured_at, seen),)
     return MissionReport(
         mission_id=42,
         mission_name="Level 1 & doors",
@@ -150,5 +128,6 @@ def sample_report() -> MissionReport:
         items=tuple(items),
         false_detections=(false_detection,),
         defects=defects,
-        ppe=(worker,),
+        materials=materials,
+        workers=workers,
     )

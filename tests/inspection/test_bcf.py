@@ -23,7 +23,7 @@ from app.bim.ifc import read_ifc
 from app.core.problems import InputError
 from app.inspection.bcf import SNAPSHOT_MAX_PX, perspective_camera, snapshot_png, to_bcfzip
 from app.inspection.bim_filter import expected_view
-from app.inspection.report import Sighting, item_report
+from app.inspection.report import Evidence, item_report
 from app.inspection.verdicts import ItemVerdict
 from app.vision.camera import Camera
 from tests.conftest import shared_data
@@ -93,7 +93,7 @@ def test_one_topic_per_missing_item_and_per_defect(bcfzip):
     report = sample_report()
     missing = [item for item in report.items if item.status == "not_installed"]
     markups = topics(bcfzip)
-    assert len(markups) == len(missing) + len(report.defects) == 4
+    assert len(markups) == len(missing) + len(report.defects) == 4  # materials are no topics
     types = sorted(m.find("Topic").get("TopicType") for m in markups.values())
     assert types == ["Defect", "Defect", "Missing component", "Missing component"]
     for folder, markup in markups.items():
@@ -132,7 +132,7 @@ def test_a_bcf_reader_opens_every_topic_at_its_snapshot(tmp_path):
         'Not installed: IfcWindow Window "W2" <south>': ([MISSING_GUIDS[0]], b"\x89PNG\r\n\x1a\n"),
         "Not installed: IfcFlowTerminal Outlet, kitchen": ([MISSING_GUIDS[1]], b"\x89PNG\r\n\x1a\n"),
         "Defect: crack (crack:1)": ([WALL_GUID], b"\x89PNG\r\n\x1a\n"),
-        "Defect: tile defect (tile:2)": ([], b"\x89PNG\r\n\x1a\n"),
+        "Defect: tile defect (tile defect:2)": ([], b"\x89PNG\r\n\x1a\n"),
     }
 
 
@@ -155,14 +155,14 @@ def test_viewpoint_is_the_robot_camera_with_the_item_selected_and_its_frame(bcfz
         selected = [c.get("IfcGuid") for c in visinfo.findall("Components/Selection/Component")]
         by_selection[tuple(selected)] = (folder, markup, visinfo)
     expected = {
-        **{(item.guid,): item.sighting for item in report.items if item.status == "not_installed"},
-        (WALL_GUID,): report.defects[0].sighting,
-        (): report.defects[1].sighting,  # a defect on no known element selects nothing
+        **{(item.guid,): item.evidence for item in report.items if item.status == "not_installed"},
+        (WALL_GUID,): report.defects[0].evidence,
+        (): report.defects[1].evidence,  # a defect on no known element selects nothing
     }
     assert set(by_selection) == set(expected) and {(g,) for g in MISSING_GUIDS} < set(by_selection)
-    for key, sighting in expected.items():
+    for key, evidence in expected.items():
         folder, markup, visinfo = by_selection[key]
-        T = np.array(sighting.view.T_building_camera)
+        T = np.array(evidence.view.T_building_camera)
         camera = visinfo.find("PerspectiveCamera")
         assert np.abs(xyz(camera.find("CameraViewPoint")) - T[:3, 3]).max() <= 1e-9
         assert np.abs(xyz(camera.find("CameraDirection")) - T[:3, 2]).max() <= 1e-9
@@ -175,7 +175,7 @@ def test_viewpoint_is_the_robot_camera_with_the_item_selected_and_its_frame(bcfz
         png = bcfzip.read(f"{folder}/{snapshot}")
         assert png.startswith(b"\x89PNG\r\n\x1a\n")
         image = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
-        frame = cv2.imdecode(np.frombuffer(sighting.frame_jpeg, np.uint8), cv2.IMREAD_COLOR)
+        frame = cv2.imdecode(np.frombuffer(evidence.frame_jpeg, np.uint8), cv2.IMREAD_COLOR)
         assert image.shape == frame.shape == (960, 1280, 3)
         assert np.array_equal(image, frame)  # the frame itself, losslessly
 
@@ -184,10 +184,10 @@ def test_camera_direction_is_not_a_fixed_axis():
     """Turned cameras give turned directions: the camera's z and -y, not the building's axes."""
     report = sample_report()
     directions = {
-        tuple(np.round(xyz_of(perspective_camera(i.sighting.view).camera_direction), 6)) for i in report.items[:4]
+        tuple(np.round(xyz_of(perspective_camera(i.evidence.view).camera_direction), 6)) for i in report.items[:4]
     }
     assert len(directions) == 4
-    view = report.items[1].sighting.view  # yawed 35 degrees, pitched 4 down
+    view = report.items[1].evidence.view  # yawed 35 degrees, pitched 4 down
     camera = perspective_camera(view)
     forward = xyz_of(camera.camera_direction)
     assert math.degrees(math.atan2(forward[1], forward[0])) == pytest.approx(35.0, abs=1e-9)
@@ -200,7 +200,7 @@ def xyz_of(vector) -> np.ndarray:
 
 
 def test_a_camera_that_is_no_rigid_transform_is_refused():
-    view = sample_report().items[1].sighting.view
+    view = sample_report().items[1].evidence.view
     T = np.array(view.T_building_camera)
     T[:3, :3] *= 2.0
     with pytest.raises(InputError, match="rigid"):
@@ -265,7 +265,7 @@ def test_every_door_and_window_of_a_real_model_missing_gives_valid_topics(model,
         pose = facing_pose(part, 2.0)
         expected = expected_view(part, SMALL_CAMERA, pose).box_px  # the crop: where the BIM puts the item
         assert expected is not None
-        seen = Sighting.of(seq, STARTED_AT, SMALL_CAMERA, pose, frame.tobytes(), expected)
+        seen = Evidence.of(seq, STARTED_AT, SMALL_CAMERA, pose, frame.tobytes(), expected)
         assert seen.crop_jpeg is not None
         items.append(item_report(part, verdict, STARTED_AT, seen))
     report = dataclasses.replace(sample_report(), model_name=filename, items=tuple(items), defects=())

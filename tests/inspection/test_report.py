@@ -10,7 +10,7 @@ import json
 import math
 import re
 import xml.etree.ElementTree as ET
-from datetime import datetime
+from datetime import datetime, timedelta
 from html.parser import HTMLParser
 
 import cv2
@@ -20,7 +20,7 @@ import pytest
 from app.core.problems import InputError
 from app.inspection.report import CSV_COLUMNS, CameraView, MissionReport, crop_jpeg, item_report
 from app.inspection.verdicts import ItemVerdict
-from tests.inspection.sample_report import CAMERA, component, frame_jpeg, sample_report
+from tests.inspection.sample_report import CAMERA, STARTED_AT, WALL_GUID, component, frame_jpeg, sample_report
 
 
 def decode(jpeg: bytes) -> np.ndarray:
@@ -36,10 +36,10 @@ def test_json_round_trip_is_equal_through_text_and_object():
     assert MissionReport.from_json(text) == report
     assert MissionReport.from_json(json.loads(text)) == report
     item = body["items"][0]
-    assert base64.b64decode(item["sighting"]["frame_jpeg"]) == report.items[0].sighting.frame_jpeg
+    assert base64.b64decode(item["evidence"]["frame_jpeg"]) == report.items[0].evidence.frame_jpeg
     assert item["observed_at"] == "2026-12-17T09:00:01Z"
-    assert item["sighting"]["view"]["T_building_camera"] == [
-        list(r) for r in report.items[0].sighting.view.T_building_camera
+    assert item["evidence"]["view"]["T_building_camera"] == [
+        list(r) for r in report.items[0].evidence.view.T_building_camera
     ]
 
 
@@ -47,7 +47,7 @@ def test_from_json_names_every_bad_field():
     body = sample_report().to_json()
     body["items"][0]["confidence"] = 1.5
     body["items"][1]["observed_at"] = "2026-12-17T09:00:00"  # no UTC offset
-    body["items"][2]["sighting"]["frame_jpeg"] = base64.b64encode(b"\x89PNG not a jpeg").decode()
+    body["items"][2]["evidence"]["frame_jpeg"] = base64.b64encode(b"\x89PNG not a jpeg").decode()
     body["items"][3]["status"] = "maybe"
     body["defects"][0]["unknown_field"] = 1
     with pytest.raises(InputError) as caught:
@@ -55,7 +55,7 @@ def test_from_json_names_every_bad_field():
     locs = {problem.loc for problem in caught.value.problems}
     assert ("items", 0, "confidence") in locs
     assert ("items", 1, "observed_at") in locs
-    assert ("items", 2, "sighting", "frame_jpeg") in locs
+    assert ("items", 2, "evidence", "frame_jpeg") in locs
     assert ("items", 3, "status") in locs
     assert ("defects", 0, "unknown_field") in locs
     with pytest.raises(InputError, match="not JSON"):
@@ -98,7 +98,7 @@ def test_csv_parses_back_to_one_row_per_item_then_false_detections():
         assert position == (item.position_building_m or (None, None, None))
         assert number(row["localisation_error_m"]) == item.localisation_error_m
         assert datetime.fromisoformat(row["observed_at"]) == item.observed_at
-        assert row["frame_seq"] == (str(item.sighting.frame_seq) if item.sighting else "")
+        assert row["frame_seq"] == (str(item.evidence.frame_seq) if item.evidence else "")
     assert parsed[1]["name"] == 'Window "W2" <south>' and parsed[2]["name"] == "Outlet, kitchen"
 
 
@@ -153,7 +153,9 @@ def test_html_is_well_formed_and_shows_every_item_with_its_status_and_crop():
         section = page[page.index(f'id="item-{item.guid}"') :].split("</section>")[0]
         assert f'class="status {item.status}"' in section
     assert 'Window "W2" <south>' in text  # escaped in the page, text again once parsed
-    assert {f"defect-{d.key}" for d in report.defects} | {"person-1"} <= set(parser.ids)
+    found = (*report.defects, *report.materials)
+    assert {f"finding-{f.key}" for f in found} | {"worker-1"} <= set(parser.ids)
+    assert "cement bag" in text and "Worker 1 Helmet present Vest missing" in text
     # the summary counts each status
     counts = report.counts_by_status()
     assert counts == {"installed": 1, "not_installed": 2, "false_detection": 1, "needs_review": 1, "unreachable": 1}
@@ -161,11 +163,15 @@ def test_html_is_well_formed_and_shows_every_item_with_its_status_and_crop():
     rows = re.findall(r'<td class="status (\w+)">[^<]+</td><td class="number">(\d+)</td>', summary)
     assert {status: int(count) for status, count in rows} == counts
     assert '<td>Defects</td><td class="number">2</td>' in summary
+    assert '<td>Materials</td><td class="number">1</td>' in summary
+    assert '<td>Workers</td><td class="number">1</td>' in summary
     # crops are inline JPEGs, nothing is fetched
     sources = [s for s in parser.images if s.startswith("data:image/jpeg;base64,")]
-    assert len(sources) == len(parser.images) == 4 + 1 + 2 + 1  # seen items, false detection, defects, worker
     assert (
-        decode(base64.b64decode(sources[0].split(",", 1)[1])).shape == decode(report.items[0].sighting.crop_jpeg).shape
+        len(sources) == len(parser.images) == 4 + 1 + 2 + 1 + 1
+    )  # seen items, false detection, defects, material, worker
+    assert (
+        decode(base64.b64decode(sources[0].split(",", 1)[1])).shape == decode(report.items[0].evidence.crop_jpeg).shape
     )
     assert "http://" not in page and "https://" not in page
     assert "@media print" in page
@@ -199,6 +205,19 @@ def test_item_report_takes_the_bim_names_and_the_verdict():
     line = item_report(part, verdict, observed)
     assert (line.guid, line.ifc_class, line.name, line.storey) == (part.guid, "IfcDoor", "Door D1", "Level 1")
     assert (line.status, line.confidence, line.coverage, line.localisation_error_m) == ("installed", 0.9, 0.1, 0.02)
-    assert line.position_building_m == (1.0, 2.0, 3.0) and line.sighting is None
+    assert line.position_building_m == (1.0, 2.0, 3.0) and line.evidence is None
     with pytest.raises(InputError, match="another item"):
         item_report(part, dataclasses.replace(verdict, guid="0Fm$7Vq9T3XBw5kz6RzB1c"), observed)
+
+
+def test_findings_and_workers_come_from_the_pipeline_types():
+    report = sample_report()
+    crack = report.defects[0]
+    assert (crack.key, crack.class_name, crack.host_guid, crack.sightings) == ("crack:1", "crack", WALL_GUID, 6)
+    assert (crack.width_m, crack.height_m, crack.position_building_m) == (0.02, 0.45, (5.5, 0.0, 1.4))
+    assert crack.first_seen_at == STARTED_AT + timedelta(seconds=8)
+    assert crack.last_seen_at == STARTED_AT + timedelta(seconds=30)
+    assert crack.first_seen_at.utcoffset() == timedelta(0)
+    (worker,) = report.workers
+    assert (worker.person, worker.helmet, worker.vest, worker.confidence) == (1, True, False, 0.8)
+    assert worker.position_building_m == (3.0, 3.0, 0.0) and worker.evidence.box_px == (800.0, 200.0, 1000.0, 900.0)
