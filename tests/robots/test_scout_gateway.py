@@ -212,8 +212,8 @@ def test_insitu_sim_drive_prints_the_drive_as_json(capsys) -> None:
     from app.cli import main
 
     path = shared_data(SHARED_IFC / "IfcOpenHouse_IFC4.ifc", "the IfcOpenHouse model")
-    argv = ["sim", "drive", "--ifc", str(path), "--storey", STOREY_HOUSE, "--to", "3.5", "2.5", "45", "--json"]
-    assert main([*argv, "--obstacle", "1.8", "2.5", "1.2", "0.8", "--seed", "3"]) == 0
+    argv = ["sim", "drive", "--ifc", str(path), "--storey", STOREY_HOUSE, "--to", "-3.5", "3.0", "90", "--json"]
+    assert main([*argv, "--obstacle", "-1.8", "2.7", "1.2", "0.8", "--seed", "3"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert set(out) >= {"reached", "reason", "path_length_m", "time_s", "min_clearance_m", "final_pose_error_m"}
     assert out["reached"] and out["final_pose_error_m"] <= 0.05 and out["final_yaw_error_deg"] <= 2.0
