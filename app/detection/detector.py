@@ -9,6 +9,7 @@ is not thread-safe: keep one per thread (or process).
 from __future__ import annotations
 
 import os
+from collections.abc import Collection
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,10 +37,15 @@ class Box:
 
 
 class Detector:
-    """A YOLO model from ``weights`` (default: the shipped PPE model) with its confidence threshold."""
+    """A YOLO model from ``weights`` (default: the shipped PPE model; a ``.pt`` or its ONNX export) with its
+    confidence threshold, reporting only ``classes`` when given."""
 
     def __init__(
-        self, weights: Path | None = None, min_confidence: float = MIN_CONFIDENCE, image_size_px: int = IMAGE_SIZE_PX
+        self,
+        weights: Path | None = None,
+        min_confidence: float = MIN_CONFIDENCE,
+        image_size_px: int = IMAGE_SIZE_PX,
+        classes: Collection[str] | None = None,
     ) -> None:
         weights = weights or SHIPPED_WEIGHTS
         if not weights.is_file():
@@ -49,8 +55,15 @@ class Detector:
         os.environ.setdefault("YOLO_OFFLINE", "1")
         from ultralytics import YOLO
 
-        self.model = YOLO(str(weights), task="detect")
-        self.names: dict[int, str] = dict(self.model.names)
+        try:
+            self.model = YOLO(str(weights), task="detect")
+            self.names: dict[int, str] = dict(self.model.names)
+        except Exception as exc:  # torch's unpickling or ONNX's parsing: each raises its own kind
+            raise InputError.at(
+                "Invalid detector", f"{weights} is not a readable YOLO model: {exc}", "weights"
+            ) from exc
+        # Only these classes are reported (a task of a model shared by several reports some of its classes).
+        self.class_ids = None if classes is None else [i for i, name in self.names.items() if name in set(classes)]
         self.min_confidence = min_confidence
         self.image_size_px = image_size_px
 
@@ -58,7 +71,7 @@ class Detector:
         """Every object found in ``image`` at or above the confidence threshold, most confident first."""
         bgr = decode_image(image, gray=False)
         (result,) = self.model.predict(
-            bgr, imgsz=self.image_size_px, conf=self.min_confidence, device="cpu", verbose=False
+            bgr, imgsz=self.image_size_px, conf=self.min_confidence, classes=self.class_ids, device="cpu", verbose=False
         )
         boxes = result.boxes
         found = [
@@ -66,3 +79,32 @@ class Detector:
             for xyxy, p, c in zip(boxes.xyxy.tolist(), boxes.conf.tolist(), boxes.cls.tolist(), strict=True)
         ]
         return sorted(found, key=lambda b: -b.confidence)
+
+    def evaluate(self, data_yaml: Path, batch: int = 16) -> dict[str, Any]:
+        """Ultralytics' box metrics of this model on the ``val`` images of a YOLO ``data_yaml`` (plots off):
+        mAP at IoU 0.5 and 0.5:0.95, per class and over all classes, and how many images were scored."""
+        if not data_yaml.is_file():
+            raise InputError.at("Invalid dataset", f"{data_yaml}: no such file", "data")
+        scored: list[int] = []
+        self.model.add_callback("on_val_end", lambda validator: scored.append(validator.seen))
+        metrics = self.model.val(
+            data=str(data_yaml),
+            split="val",
+            imgsz=self.image_size_px,
+            batch=batch,
+            device="cpu",
+            plots=False,
+            verbose=False,
+        )
+        self.model.callbacks["on_val_end"].pop()
+        box = metrics.box
+        per_class = {
+            self.names[int(c)]: {"AP50": round(float(ap50), 4), "AP50_95": round(float(ap), 4)}
+            for c, ap50, ap in zip(box.ap_class_index, box.ap50, box.ap, strict=True)
+        }
+        return {
+            "mAP50": round(float(box.map50), 4),
+            "mAP50_95": round(float(box.map), 4),
+            "per_class": per_class,
+            "images": scored[-1],
+        }

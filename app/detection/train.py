@@ -1,9 +1,12 @@
-"""Training the worker-PPE detector from scratch (no downloaded weights), resumable.
+"""Training a task's detector from scratch (no downloaded weights), resumable.
 
 Reproduce the shipped ``models/ppe-yolov8n.pt`` with ``insitu detect train`` (about 40 minutes on two
 CPU cores; run it under ``nohup``): the seeded split of ``app.detection.dataset``, YOLOv8n built from its
-architecture file, images at 320 px, a time budget instead of an epoch count. A run that was stopped
-resumes from its ``last.pt`` checkpoint when started again with the same output folder.
+architecture file, images at 320 px, a time budget instead of an epoch count. ``insitu detect train --task
+TASK`` trains the registry's model of another task the same way, by default in the YOLOv3 family
+(``yolov3-tinyu``, from the architecture file Ultralytics ships), on a YOLO ``data.yaml`` that is already
+split (the synthetic data of ``sim.inspection_data``). A run that was stopped resumes from its ``last.pt``
+checkpoint when started again with the same output folder.
 """
 
 from __future__ import annotations
@@ -14,29 +17,40 @@ from pathlib import Path
 from app.detection.dataset import split, write_split
 from app.detection.detector import IMAGE_SIZE_PX
 
-ARCHITECTURE = "yolov8n.yaml"
+ARCHITECTURE = "yolov8n"
 
 
-def train(dataset_dir: Path, out_dir: Path, hours: float, epochs: int = 300, batch: int = 32) -> Path:
-    """Train (or resume) under ``out_dir``; the best checkpoint's path."""
+def train(
+    data: Path,
+    out_dir: Path,
+    hours: float,
+    *,
+    architecture: str = ARCHITECTURE,
+    name: str = "ppe",
+    image_size_px: int = IMAGE_SIZE_PX,
+    epochs: int = 300,
+    batch: int = 32,
+) -> Path:
+    """Train (or resume) ``architecture`` under ``out_dir / name``; the best checkpoint's path. ``data`` is a
+    split YOLO ``data.yaml``, or a dataset folder (``data.yaml``, ``images``, ``labels``) split here, seeded."""
     os.environ.setdefault("YOLO_OFFLINE", "1")
     from ultralytics import YOLO
 
-    last = out_dir / "ppe" / "weights" / "last.pt"
+    last = out_dir / name / "weights" / "last.pt"
     if last.is_file():
         YOLO(str(last)).train(resume=True)
     else:
-        data = write_split(split(dataset_dir), out_dir / "split")
-        YOLO(ARCHITECTURE).train(
-            data=str(data),
+        data_yaml = data if data.is_file() else write_split(split(data), out_dir / "split")
+        YOLO(f"{architecture}.yaml").train(
+            data=str(data_yaml.resolve()),
             epochs=epochs,
             time=hours,
-            imgsz=IMAGE_SIZE_PX,
+            imgsz=image_size_px,
             batch=batch,
             workers=2,
             device="cpu",
             project=str(out_dir.resolve()),  # a relative project goes under Ultralytics' runs folder
-            name="ppe",
+            name=name,
             exist_ok=True,
             pretrained=False,
             amp=False,
@@ -45,4 +59,4 @@ def train(dataset_dir: Path, out_dir: Path, hours: float, epochs: int = 300, bat
             deterministic=True,
             patience=1000,
         )
-    return out_dir / "ppe" / "weights" / "best.pt"
+    return out_dir / name / "weights" / "best.pt"

@@ -1,0 +1,71 @@
+# The inspection tasks of the second paper (Ilyas et al., 2021) and the detector each one runs.
+#
+# `models`: trained (or to be trained) detectors. `checkpoint` is an Ultralytics `.pt` or its ONNX export,
+# relative to this folder (or absolute); null while the model has no trained weights. `classes` are the
+# checkpoint's class names in id order (a checkpoint whose names differ is refused at load). `card` tells how
+# the weights were made and what they reached on their validation split (null when untrained).
+# `tasks`: each of the paper's six tasks, the model it runs (several tasks may share one), the model classes
+# it reports (all of them when left out) and its confidence threshold.
+#
+# Drop in your own Ultralytics checkpoint: add a model with its `checkpoint`, `architecture`, `classes`,
+# `image_size_px`, and point a task's `model` at it (`insitu detect tasks` shows whether it loads).
+models:
+  ppe-yolov8n:
+    checkpoint: ppe-yolov8n.pt
+    architecture: yolov8n
+    image_size_px: 320
+    classes: [helmet, no_helmet, no_wear, wear]
+    card:
+      data: ../shared/data/ppe-hardhat-workwear (1634 images, 15 % held out by file)
+      split_seed: 0
+      epochs: 21
+      training_hours: 0.9
+      machine: 2 CPU cores, no GPU
+      mAP50: 0.429
+      mAP50_95: 0.214
+  installation-yolov3-tinyu:
+    checkpoint: null
+    architecture: yolov3-tinyu
+    image_size_px: 416
+    classes: [door, window, switch, outlet, board]
+    card: null
+  materials-yolov3-tinyu:
+    checkpoint: null
+    architecture: yolov3-tinyu
+    image_size_px: 416
+    classes: [block, brick, tile, plasterboard, pipe]
+    card: null
+  module-gap-yolov3-tinyu:
+    checkpoint: null
+    architecture: yolov3-tinyu
+    image_size_px: 416
+    classes: [module_gap]
+    card: null
+  defects-yolov3-tinyu:
+    checkpoint: null
+    architecture: yolov3-tinyu
+    image_size_px: 416
+    classes: [wall_crack, tile_crack, tile_missing]
+    card: null
+
+tasks:
+  installation:
+    model: installation-yolov3-tinyu
+    min_confidence: 0.25
+  materials:
+    model: materials-yolov3-tinyu
+    min_confidence: 0.25
+  module_gap:
+    model: module-gap-yolov3-tinyu
+    min_confidence: 0.25
+  wall_defects:
+    model: defects-yolov3-tinyu
+    classes: [wall_crack]
+    min_confidence: 0.25
+  tile_defects:
+    model: defects-yolov3-tinyu
+    classes: [tile_crack, tile_missing]
+    min_confidence: 0.25
+  ppe:
+    model: ppe-yolov8n
+    min_confidence: 0.25
