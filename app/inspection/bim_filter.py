@@ -9,12 +9,13 @@ height, horizontal normal); a localised box (:class:`~app.inspection.localise.Lo
 with it on the item's wall plane when it lies near that plane (``plane_tolerance_m``), faces the same way
 (``max_normal_angle_deg``) and has the item's class. Stable boxes and items are paired one to one by IoU
 (the Hungarian assignment, SciPy); a pair at IoU of at least ``iou_threshold`` confirms the item
-``installed``; a door or window is then placed again at the depth of its leaf, midway through its wall
-(:func:`in_its_opening`). A box matching no item is a ``false_detection`` (kept, listed apart). An item with no
-matching box is ``not_installed`` when the goal's view of it was good, and ``needs_review`` when it was
-poor: its expected box in the image (the BIM face projected from the camera's pose) covers less than
-``min_coverage`` of the image, less than ``min_visible_share`` of its face is seen, or the box closest to it
-is of its class but under ``iou_threshold`` or ``min_confidence``.
+``installed``, and the box is placed again at the depth of the item's face rather than its wall's
+(:func:`at_its_face`: a door's leaf midway through the wall, a switch's front before it). A box matching no
+item is a ``false_detection`` (kept, listed apart). An item with no matching box is ``not_installed`` when
+the goal's view of it was good, and ``needs_review`` when it was poor: its expected box in the image (the
+BIM face projected from the camera's pose) covers less than ``min_coverage`` of the image, less than
+``min_visible_share`` of its face is seen, or the box closest to it is of its class but under
+``iou_threshold`` or ``min_confidence``.
 """
 
 from __future__ import annotations
@@ -132,7 +133,7 @@ def filter_by_bim(
     verdicts = []
     for j, item in enumerate(items):
         if j in matched and boxes[matched[j]].confidence >= thresholds.min_confidence:
-            placed = in_its_opening(boxes[matched[j]], item, camera, T_building_camera)
+            placed = at_its_face(boxes[matched[j]], item, camera, T_building_camera)
             verdicts.append(_installed(placed, item, float(iou[matched[j], j]), camera))
             continue
         view = expected_view(item, camera, T_building_camera)
@@ -162,17 +163,17 @@ def _xyz(v: np.ndarray) -> tuple[float, float, float]:
     return (float(v[0]), float(v[1]), float(v[2]))
 
 
-def in_its_opening(box: LocalisedBox, item: Component, camera: Camera, T_building_camera: np.ndarray) -> LocalisedBox:
-    """``box`` localised again at its item's depth when the item fills an opening: eq. 6 puts a box at the
-    depth of the wall face the lidar sees, but a door's or window's leaf stands midway through its wall
-    (``depth_m / 2`` behind the face: 10 cm in a 0.2 m wall), which the BIM knows once the box is matched."""
-    if not fills_opening(item):
-        return box
+def at_its_face(box: LocalisedBox, item: Component, camera: Camera, T_building_camera: np.ndarray) -> LocalisedBox:
+    """``box`` localised again at the depth of its item's face. Eq. 6 puts a box at the depth of the wall
+    face the lidar sees; the BIM knows, once the box is matched, that a door's or window's leaf stands
+    midway through its wall (``depth_m / 2`` behind the face: 10 cm in a 0.2 m wall) and that a wall-mounted
+    item's front stands its ``depth_m`` before it."""
     axis = T_building_camera[:3, 2]
     along = float(-axis @ item.normal)  # cosine of the view's angle to the face, > 0 when facing it
     if along <= 1e-6:
         return box
-    depth_m = box.depth_m + item.depth_m / 2.0 / along
+    behind_m = item.depth_m / 2.0 if fills_opening(item) else -item.depth_m
+    depth_m = box.depth_m + behind_m / along
     return localise(box.class_name, box.confidence, box.box_px, depth_m, camera, T_building_camera, box.frame_seq)
 
 

@@ -11,11 +11,12 @@ and then to the BIM frame "through successive homogeneous transformations" (eq. 
     X_building = T_building_map @ T_map_base @ T_base_lidar @ T_lidar_camera @ X_camera
 
 (the paper's ``T^BIM_map T^map_robot T^robot_lidar T^lidar_cam``; ``base`` is the robot frame here). Two
-things the paper leaves implicit are made exact: the box centre is undistorted first (the paper rectifies
-the image), and D is the lidar's range, measured from the lidar, while eq. 6 needs the wall's depth along
-the camera's axis: :func:`depth_from_frontal_range_m` moves the lidar's frontal return into the camera
-frame (on the Scout the camera sits 0.25 m ahead of the lidar; taking D itself would put every box 25 cm
-behind the wall). The box's size follows from the same depth: ``width_m = w_px * z / f_x``.
+things the paper leaves implicit are made exact: the box is undistorted first (the paper rectifies the
+image; :func:`undistorted_box` finds the face's rectangle behind a box drawn round a distorted outline),
+and D is the lidar's range, measured from the lidar, while eq. 6 needs the wall's depth along the camera's
+axis: :func:`depth_from_frontal_range_m` moves the lidar's frontal return into the camera frame (on the
+Scout the camera sits 0.25 m ahead of the base centre, the lidar ``mount_x_m``; taking D itself would put
+every box that much behind the wall). The box's size follows from the same depth: ``width_m = w_px z / f_x``.
 """
 
 from __future__ import annotations
@@ -83,6 +84,26 @@ def camera_point_m(centre_px: Sequence[float], depth_m: float, camera: Camera) -
     return np.array([xy[0] * depth_m, xy[1] * depth_m, depth_m])
 
 
+def undistorted_box(box_px: Sequence[float], camera: Camera) -> np.ndarray:
+    """The normalized image rectangle ``(x1, y1, x2, y2)`` of a face square to the camera whose distorted
+    image has the pixel box ``box_px``. Distortion bends the face's straight edges, and the box touches each
+    bent edge where it reaches farthest out: at the point of the box's side nearest the principal point
+    under barrel distortion, at its corners under pincushion. Of those three points per side, the one
+    undistorting farthest in lies on the straight edge."""
+    x1, y1, x2, y2 = (float(v) for v in box_px)
+    um, vm = float(np.clip(camera.cx, x1, x2)), float(np.clip(camera.cy, y1, y2))
+    sides = np.array(
+        [
+            [(x1, vm), (x1, y1), (x1, y2)],
+            [(um, y1), (x1, y1), (x2, y1)],
+            [(x2, vm), (x2, y1), (x2, y2)],
+            [(um, y2), (x1, y2), (x2, y2)],
+        ]
+    )
+    xy = camera.undistort_normalized(sides.reshape(-1, 2)).reshape(4, 3, 2)
+    return np.array([xy[0, :, 0].max(), xy[1, :, 1].max(), xy[2, :, 0].min(), xy[3, :, 1].min()])
+
+
 def localise(
     class_name: str,
     confidence: float,
@@ -99,15 +120,15 @@ def localise(
         raise InputError.at("Invalid box", "must be x1, y1, x2, y2 with x2 > x1 and y2 > y1", "box_px")
     if not np.isfinite(depth_m) or depth_m <= 0:
         raise InputError.at("Invalid depth", "must be a positive, finite number (metres)", "depth_m")
-    corners = camera.undistort_normalized(np.array([[x1, y1], [x2, y2]])) * depth_m
-    centre_camera = camera_point_m(((x1 + x2) / 2.0, (y1 + y2) / 2.0), depth_m, camera)
+    rectangle = undistorted_box((x1, y1, x2, y2), camera) * depth_m
+    centre_camera = np.array([(rectangle[0] + rectangle[2]) / 2.0, (rectangle[1] + rectangle[3]) / 2.0, depth_m])
     centre = (T_building_camera @ np.append(centre_camera, 1.0))[:3]
     toward_camera = -T_building_camera[:3, 2].copy()
     toward_camera[2] = 0.0
     norm = float(np.linalg.norm(toward_camera))
     if norm < 1e-9:
         raise InputError.at("Invalid camera pose", "the camera looks straight up or down", "T_building_camera")
-    width_m, height_m = (float(v) for v in corners[1] - corners[0])
+    width_m, height_m = float(rectangle[2] - rectangle[0]), float(rectangle[3] - rectangle[1])
     return LocalisedBox(
         class_name,
         float(confidence),

@@ -66,9 +66,10 @@ def test_installed_items_confirmed_the_look_alike_a_false_detection(seed):
     ]
     assert result.depth_m == pytest.approx(3.0 - 0.55, abs=0.02)  # the wall's face, from the camera
     door, switch = result.verdicts[:2]
-    assert switch.localisation_error_m < 0.03
-    # the door's leaf stands 0.1 m behind the wall's face the lidar sees: placed again at it once matched
-    assert door.localisation_error_m < 0.03
+    # the door's leaf stands 0.1 m behind the wall's face the lidar sees, the switch's front 2 cm before
+    # it: each placed again at its face once matched
+    assert switch.localisation_error_m < 0.02
+    assert door.localisation_error_m < 0.02
     (on_the_face,) = [b for b in result.localised if b.class_name == "door"]
     assert np.linalg.norm(np.subtract(door.position_building_m, on_the_face.centre_building_m)) > 0.09
     assert door.coverage > 0.1 and switch.coverage < 0.01

@@ -10,7 +10,13 @@ import pytest
 from app.bim.visibility import face_of
 from app.core.problems import InputError
 from app.geometry.transforms import inv
-from app.inspection.localise import T_base_lidar, T_building_camera, depth_from_frontal_range_m, localise
+from app.inspection.localise import (
+    T_base_lidar,
+    T_building_camera,
+    depth_from_frontal_range_m,
+    localise,
+    undistorted_box,
+)
 from app.robots.scout.drive import Pose2D, T_from_pose
 from tests.inspection import wall_site
 from tests.inspection.wall_site import CAMERA, LIDAR, PTZ, WALL_X_M, box_px, frontal_range_m, on_wall
@@ -67,3 +73,19 @@ def test_bad_boxes_and_ranges_are_refused():
         localise("switch", 0.9, (10, 10, 5, 20), 2.0, CAMERA, np.eye(4))
     with pytest.raises(InputError):
         depth_from_frontal_range_m(math.inf, T_LIDAR_CAMERA)
+
+
+def test_undistorted_box_recovers_the_face_behind_a_box_round_a_distorted_outline():
+    """A 1 x 2 m face 2 m ahead reaching into the image's corner, where the camera's barrel distortion bends
+    its edges most: the face's normalized rectangle within 1e-4 (a fifth of a millimetre at 2 m)."""
+    x1, y1, x2, y2 = -0.1, -0.9, 0.9, 1.1  # metres at depth 2 m
+    t = np.linspace(0.0, 1.0, 201)
+    outline = np.vstack(
+        [np.column_stack([x1 + (x2 - x1) * t, np.full_like(t, y)]) for y in (y1, y2)]
+        + [np.column_stack([np.full_like(t, x), y1 + (y2 - y1) * t]) for x in (x1, x2)]
+    )
+    uv = CAMERA.project(np.column_stack([outline, np.full(len(outline), 2.0)]))
+    box = (*uv.min(axis=0), *uv.max(axis=0))
+    np.testing.assert_allclose(undistorted_box(box, CAMERA), np.array([x1, y1, x2, y2]) / 2.0, atol=1e-4)
+    corners_only = CAMERA.undistort_normalized(np.array([box[:2], box[2:]])).ravel()
+    assert np.abs(corners_only - np.array([x1, y1, x2, y2]) / 2.0).max() > 5e-3  # what undistorting corners gives
