@@ -37,7 +37,7 @@ CLASSES = ("door", "window", "switch", "outlet", "board")
 
 
 @dataclass(frozen=True)
-class Sequence:
+class GoalSequence:
     """One simulated goal point: the true boxes (still) and what the detector reported per frame."""
 
     truth: list[tuple[str, np.ndarray]]
@@ -56,7 +56,7 @@ def _true_objects(rng: np.random.Generator) -> list[tuple[str, np.ndarray]]:
     return objects
 
 
-def simulated_sequence(seed: int, frame_count: int = 120) -> Sequence:
+def simulated_sequence(seed: int, frame_count: int = 120) -> GoalSequence:
     """A seeded goal-point sequence with the detector noise the module docstring describes."""
     rng = np.random.default_rng(seed)
     truth = _true_objects(rng)
@@ -88,7 +88,7 @@ def simulated_sequence(seed: int, frame_count: int = 120) -> Sequence:
             if start <= t < start + length:
                 boxes.append(Box(name, conf, tuple(float(v) for v in box + rng.normal(0.0, 2.0, 4))))
         frames.append(DetectedFrame(t, boxes))
-    return Sequence(truth, frames)
+    return GoalSequence(truth, frames)
 
 
 @dataclass
@@ -114,7 +114,7 @@ class Measures:
         }
 
 
-def measure(sequence: Sequence, outputs: list[list[tuple[str, np.ndarray]]], into: Measures) -> None:
+def measure(sequence: GoalSequence, outputs: list[list[tuple[str, np.ndarray]]], into: Measures) -> None:
     """Add one method's per-frame output (class, box) on ``sequence`` to ``into``."""
     into.false_runs = into.false_runs or []
     last_centre: dict[int, np.ndarray] = {}
@@ -149,7 +149,7 @@ def measure(sequence: Sequence, outputs: list[list[tuple[str, np.ndarray]]], int
     into.false_runs += [run for _, _, run in open_false]
 
 
-def sliding_output(sequence: Sequence, method: StabilisationMethod | None) -> list[list[tuple[str, np.ndarray]]]:
+def sliding_output(sequence: GoalSequence, method: StabilisationMethod | None) -> list[list[tuple[str, np.ndarray]]]:
     """Per frame from the window's end on: what ``method`` keeps of the window ending there (None: the raw
     detector)."""
     out = []
