@@ -46,9 +46,9 @@ class Settings(BaseSettings):
         3, ge=1, description="A frame whose handling fails this many times goes to dead_letters, with its error."
     )
     robot_messages_per_s: float = Field(
-        100.0, gt=0, description="Messages (frames, telemetry, pings, ...) a second a robot may send on average."
+        50.0, gt=0, description="Messages (frames, telemetry, pings, ...) a second a robot may send on average."
     )
-    robot_message_burst: int = Field(200, ge=1, description="Messages a robot may send at once above that rate.")
+    robot_message_burst: int = Field(100, ge=1, description="Messages a robot may send at once above that rate.")
     pose_processes: int = Field(
         1, description="Estimator processes of a pose worker (0: a thread of the worker's own process)."
     )

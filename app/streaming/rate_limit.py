@@ -1,9 +1,11 @@
 """How many messages a robot may send: a token bucket per robot, shared by its connections to one API process.
 
 A robot may send ``rate_per_s`` messages a second on average and ``burst`` at once (frames, telemetry, pings and
-command acks alike; its hello is not counted). A message over the limit is dropped before it is parsed, so a
-flooding robot costs the server little and the other robots' frames go on; the robot hears a ``rate-limited``
-error at most once a second, with how many were dropped since the last one.
+command acks alike; its hello is not counted). A message over the limit is dropped before it is parsed, and
+the robot's next message is read only once the rate allows one: the socket is not read meanwhile, so TCP slows
+a flooding robot down to its rate and it costs the server what a robot at that rate costs, and the other
+robots' frames go on. The robot hears a ``rate-limited`` error at most once a second, with how many were
+dropped since the last one.
 """
 
 from __future__ import annotations
@@ -34,6 +36,10 @@ class TokenBucket:
             return True
         self.dropped += 1
         return False
+
+    def wait_s(self) -> float:
+        """How long until the next message may be admitted (0 when one may be now)."""
+        return max(0.0, (1.0 - self.tokens) / self.rate_per_s)
 
     def notice(self, now_s: float) -> int | None:
         """How many messages were dropped since the robot was last told, when it is time to tell it again."""

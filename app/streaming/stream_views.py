@@ -250,7 +250,8 @@ async def _on_text(stream: RobotSession, text: str) -> None:
 
 
 async def _over_rate(stream: RobotSession) -> bool:
-    """Whether this message is over the robot's rate (then it is dropped; the robot is told once a second)."""
+    """Whether this message is over the robot's rate: then it is dropped, the robot is told (once a second),
+    and its socket is not read until the rate allows the next message."""
     now = time.monotonic()
     if stream.rate.admit(now):
         return False
@@ -258,6 +259,7 @@ async def _over_rate(stream: RobotSession) -> bool:
     if dropped is not None:
         detail = f"over {stream.rate.rate_per_s:g} messages a second: {dropped} dropped unread since the last notice"
         await stream.send(protocol.ProtocolError("rate-limited", detail).to_message())
+    await asyncio.sleep(stream.rate.wait_s())
     return True
 
 

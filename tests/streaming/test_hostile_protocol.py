@@ -292,8 +292,10 @@ async def test_a_flooding_robot_is_rate_limited_and_told(deployment) -> None:
                 except TimeoutError:
                     break
     pongs = [m["t"] for m in heard if m["type"] == "pong"]
-    [notice] = [m for m in heard if m["type"] == "error"]  # told once: the flood lasted less than a second
+    notices = [m for m in heard if m["type"] == "error"]  # once a second while the flood is read
     assert welcome["max_messages_per_s"] == 20.0
-    assert notice["code"] == "rate-limited" and "dropped" in notice["detail"]
-    assert 10 <= len(pongs) < 200
+    assert notices and {n["code"] for n in notices} == {"rate-limited"}
+    dropped = sum(int(n["detail"].split(": ")[1].split(" ")[0]) for n in notices)
+    assert len(pongs) + dropped <= 200 and len(pongs) < 200  # some were dropped, and each is counted
     assert pongs[:10] == [float(i) for i in range(10)]  # the burst, in order
+    assert pongs == sorted(pongs)
