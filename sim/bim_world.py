@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from app.bim.building import Building, Component, Element, Storey
+from app.bim.building import Building, Component, Element, Storey, component_kind
 from app.bim.maps import (
     FLOOR_CLEARANCE_M,
     NON_PHYSICAL_CLASSES,
@@ -57,15 +57,6 @@ FLOOR_CLASSES = frozenset({"IfcSlab", "IfcCovering", "IfcRoof", "IfcFooting", "I
 _EPS_M = 1e-4  # planes and heights closer than this are one
 _MIN_EDGE_M = 0.002  # a trapezoid's side shorter than this (a gable's apex) is widened to it
 _TEXELS_PER_ITEM_M = 400  # component textures: texels per metre of their face
-
-
-def component_kind(ifc_class: str) -> str:
-    """How a component of ``ifc_class`` is drawn: door, window, switch, outlet or board."""
-    if ifc_class.startswith("IfcDoor"):
-        return "door"
-    if ifc_class.startswith("IfcWindow"):
-        return "window"
-    return {"IfcOutlet": "outlet", "IfcElectricDistributionBoard": "board"}.get(ifc_class, "switch")
 
 
 @dataclass(frozen=True)

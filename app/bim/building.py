@@ -56,6 +56,16 @@ class Component:
     host_guid: str | None = None  # the wall it sits in or on, when known
 
 
+def component_kind(ifc_class: str) -> str:
+    """What a component of ``ifc_class`` is to a detector and to the simulated site: door, window, switch,
+    outlet or board (every other wall-mounted device looks like a switch)."""
+    if ifc_class.startswith("IfcDoor"):
+        return "door"
+    if ifc_class.startswith("IfcWindow"):
+        return "window"
+    return {"IfcOutlet": "outlet", "IfcElectricDistributionBoard": "board"}.get(ifc_class, "switch")
+
+
 @dataclass
 class Building:
     """Everything one import pass caches of an IFC model."""

@@ -27,22 +27,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from app.bim.building import Component
+from app.bim.building import Component, component_kind
 from app.bim.visibility import face_of, fills_opening, inside_image, pixels_of
 from app.inspection.localise import LocalisedBox, localise
 from app.inspection.verdicts import ItemVerdict
 from app.vision.camera import Camera
 
 IOU_THRESHOLD = 0.5  # the paper's: Table II's true switches overlap their BIM rectangles at 0.53-0.62
-
-
-def item_class(component: Component) -> str:
-    """The detector class that shows ``component``: door, window, outlet, board or switch."""
-    if component.ifc_class.startswith("IfcDoor"):
-        return "door"
-    if component.ifc_class.startswith("IfcWindow"):
-        return "window"
-    return {"IfcOutlet": "outlet", "IfcElectricDistributionBoard": "board"}.get(component.ifc_class, "switch")
 
 
 @dataclass(frozen=True)
@@ -75,7 +66,7 @@ def _comparable(box: LocalisedBox, item: Component, thresholds: FilterThresholds
     on_plane = abs(float((box.centre_building_m - face.centre) @ face.normal)) <= thresholds.plane_tolerance_m
     cos_angle = float(np.clip(box.normal_building @ face.normal, -1.0, 1.0))
     facing = math.degrees(math.acos(cos_angle)) <= thresholds.max_normal_angle_deg
-    return on_plane and facing and box.class_name == item_class(item)
+    return on_plane and facing and box.class_name == component_kind(item.ifc_class)
 
 
 @dataclass(frozen=True)
