@@ -1,0 +1,266 @@
+"""Synthetic training data for the installation task: the Scout camera's views of the simulated site, labelled.
+
+The second paper trains YOLOv3 on photographs of the site's components; here the project's renderer
+(``sim.bim_world``) stands in for the camera. A dataset is a sequence of *sites*, each the BIM's storey as a
+seeded :func:`~sim.bim_world.site_truth` holds it (a share of the components not installed, thermostats on
+the walls as the paper's look-alike distractors), each seen from ``views_per_site`` poses: a goal point of
+``app.bim.goals`` (where the robot stands to frame components) moved back or forth, aside, turned, the camera
+raised or lowered and tilted, under varied exposure, vignetting, defocus, motion blur and noise.
+
+Labels come from :func:`~sim.bim_world.project_components`: a component's pixel box when it is installed and
+at least ``MIN_VISIBLE_SHARE`` of its face is seen. What is not installed (an empty opening, a bare back box,
+a board's recess with loose cables) and the distractors are left unlabelled: they are what the detector must
+learn *not* to report. A distractor is no class of its own because the installation task has no use for it:
+a thermostat the detector still takes for a switch is the false detection the BIM filter removes (the paper's
+Table III), and learning it apart from every component adds a class the mission would only drop.
+
+Every image is a function of the seed and its index, so a dataset is the same for a seed, whatever size it
+is cut to. A site's views are all train or all val (every fifth site is val), so no val image shares its
+site with a train image. ``python -m sim.inspection_data --out DIR --images N --seed S`` (or ``insitu detect
+synth --task installation``) writes one as Ultralytics reads it: ``images/{train,val}``, ``labels/...``,
+``data.yaml``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+
+from app.bim.building import Building
+from app.bim.goals import ViewingCamera, default_start, goal_points
+from app.bim.ifc import read_ifc
+from app.bim.maps import occupancy_grid
+from app.core.problems import InputError
+from app.detection.registry import load_registry
+from app.geometry.transforms import make_T
+from app.navigation.grid import OccupancyGrid
+from app.vision.camera import Camera
+from sim.bim_world import BimWorld, ComponentView, bim_world, project_components, render_view, site_truth
+from sim.render import Imaging
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE_FLAT = ROOT / "examples" / "sample-flat.ifc"
+SCOUT_CAMERA = ROOT / "examples" / "camera.json"
+KINDS = ("door", "window", "switch", "outlet", "board")
+"""What the simulated site draws as components (``app.bim.building.component_kind``): the classes it can label."""
+MIN_VISIBLE_SHARE = 0.6  # a component less seen than this is not labelled (nor is it in the image, mostly)
+MIN_BOX_PX = 4.0  # nor is one whose box is narrower or lower than this
+IMAGE_SCALE = 0.5  # the Scout camera's 1280 x 960 at half its resolution: the detector sees 416 px anyway
+VAL_EVERY_SITE = 5  # every fifth site is val
+
+
+@dataclass(frozen=True)
+class SyntheticView:
+    """One labelled image: the camera's pose and exposure, what it saw, and the labels as ``(class_id, box_px)``
+    (box ``u_min, v_min, u_max, v_max``)."""
+
+    image: np.ndarray
+    T_building_camera: np.ndarray
+    imaging: Imaging
+    views: list[ComponentView]
+    labels: list[tuple[int, tuple[float, float, float, float]]]
+
+
+@dataclass
+class SyntheticSite:
+    """The BIM storey the views are taken of, its map and the goal points that frame its components."""
+
+    building: Building
+    storey: str
+    grid: OccupancyGrid
+    goal_poses: np.ndarray  # (G, 3): x, y, yaw of the robot at each goal
+    viewing: ViewingCamera
+    camera: Camera  # the camera the images are rendered with (the Scout's, scaled)
+
+    @property
+    def floor_z_m(self) -> float:
+        return next(s.elevation_m for s in self.building.storeys if s.name == self.storey)
+
+
+def scout_camera(scale: float = IMAGE_SCALE) -> Camera:
+    """The Scout's camera (``examples/camera.json``) at ``scale`` of its resolution."""
+    source = json.loads(SCOUT_CAMERA.read_text())
+    K = np.array(source["K"], float)
+    K[:2] *= scale
+    width, height = round(source["width"] * scale), round(source["height"] * scale)
+    return Camera.from_json({**source, "K": K.tolist(), "width": width, "height": height})
+
+
+def synthetic_site(building: Building, storey: str, camera: Camera | None = None) -> SyntheticSite:
+    """The storey's goal points for every component on it, seen by the Scout's camera (or ``camera``)."""
+    viewing = ViewingCamera.from_json(SCOUT_CAMERA.read_text())
+    components = [c for c in building.components if c.storey == storey]
+    if not components:
+        raise InputError.at("Invalid site", f"storey {storey!r} has no components to view", "storey")
+    grid = occupancy_grid(building, storey)
+    start = default_start(grid, viewing, components)
+    plan = goal_points(building, components, grid, viewing, start_xy=start, storey=storey, travel="straight")
+    poses = np.array([g.pose for g in plan.goals], float).reshape(-1, 3)
+    return SyntheticSite(building, storey, grid, poses, viewing, camera or scout_camera())
+
+
+def _rotation_x(angle_rad: float) -> np.ndarray:
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _jittered_camera(site: SyntheticSite, rng: np.random.Generator) -> np.ndarray:
+    """``T_building_camera`` near a random goal: the robot 0.3 m nearer to 1.2 m further back, up to 0.6 m
+    aside (on free floor; the goal itself after 20 tries), turned up to 20 degrees, the camera 0.15 m up or
+    down and tilted up to 10 degrees."""
+    goal = site.goal_poses[rng.integers(len(site.goal_poses))]
+    pose = goal
+    for _ in range(20):
+        back, aside = rng.uniform(-0.3, 1.2), rng.uniform(-0.6, 0.6)
+        yaw = goal[2]
+        xy = (
+            goal[:2]
+            - back * np.array([math.cos(yaw), math.sin(yaw)])
+            + aside * np.array([-math.sin(yaw), math.cos(yaw)])
+        )
+        cell = site.grid.cell_of(xy)
+        if site.grid.inside(cell) and not site.grid.occupied[tuple(cell)]:
+            pose = np.array([*xy, yaw + math.radians(rng.uniform(-20.0, 20.0))])
+            break
+    T = site.viewing.T_building_camera(pose, site.floor_z_m + rng.uniform(-0.15, 0.15))
+    return T @ make_T(_rotation_x(math.radians(rng.uniform(-10.0, 10.0))))
+
+
+def _imaging(rng: np.random.Generator) -> Imaging:
+    """Lighting and optics of one exposure: dim to bright, some vignetting, often a little blur, always noise."""
+    return Imaging(
+        exposure=rng.uniform(0.6, 1.3),
+        vignetting=rng.uniform(0.0, 0.4),
+        defocus_sigma_px=rng.uniform(0.0, 1.2) if rng.random() < 0.5 else 0.0,
+        motion_blur_px=rng.uniform(0.0, 4.0) if rng.random() < 0.3 else 0.0,
+        motion_blur_deg=rng.uniform(0.0, 180.0),
+        noise_sigma=rng.uniform(1.0, 6.0),
+    )
+
+
+def labels_of(views: Sequence[ComponentView], classes: Sequence[str]) -> list[tuple[int, tuple[float, ...]]]:
+    """The labels of a view: installed BIM components of one of ``classes``, seen enough and large enough."""
+    return [
+        (classes.index(v.kind), v.box_px)
+        for v in views
+        if v.in_bim
+        and v.installed
+        and v.kind in classes
+        and v.visible_share >= MIN_VISIBLE_SHARE
+        and min(v.box_px[2] - v.box_px[0], v.box_px[3] - v.box_px[1]) >= MIN_BOX_PX
+    ]
+
+
+class SyntheticViews:
+    """The labelled views of a site for ``seed``: ``view(index)`` is the same image for the same seed and
+    index. Site ``index // views_per_site``'s truth is drawn from the seed and that number."""
+
+    def __init__(self, site: SyntheticSite, classes: Sequence[str], seed: int, views_per_site: int = 10) -> None:
+        unknown = [c for c in classes if c not in KINDS]
+        if unknown:
+            raise InputError.at("Invalid classes", f"the simulated site draws no {', '.join(unknown)}", "classes")
+        self.site, self.classes, self.seed, self.views_per_site = site, tuple(classes), seed, views_per_site
+        self._world: tuple[int, BimWorld] | None = None  # views are asked for site by site: keep the last
+
+    def site_of(self, index: int) -> int:
+        return index // self.views_per_site
+
+    def is_val(self, index: int) -> bool:
+        return self.site_of(index) % VAL_EVERY_SITE == VAL_EVERY_SITE - 1
+
+    def world(self, site_index: int) -> BimWorld:
+        """Site ``site_index``'s world: 20 to 50 % of the components not installed, three distractors."""
+        if self._world is not None and self._world[0] == site_index:
+            return self._world[1]
+        rng = np.random.default_rng([self.seed, site_index, 0])
+        truth = site_truth(
+            self.site.building,
+            self.site.storey,
+            missing_share=rng.uniform(0.2, 0.5),
+            distractors=3,
+            obstacles=0,
+            seed=int(rng.integers(2**31)),
+        )
+        self._world = (site_index, bim_world(self.site.building, self.site.storey, truth))
+        return self._world[1]
+
+    def view(self, index: int) -> SyntheticView:
+        rng = np.random.default_rng([self.seed, index, 1])
+        world = self.world(self.site_of(index))
+        T_building_camera = _jittered_camera(self.site, rng)
+        imaging = _imaging(rng)
+        image = render_view(world, self.site.camera, T_building_camera, imaging=imaging, seed=int(rng.integers(2**31)))
+        views = project_components(world, self.site.camera, T_building_camera)
+        return SyntheticView(image, T_building_camera, imaging, views, labels_of(views, self.classes))
+
+
+def yolo_label_lines(labels: Sequence[tuple[int, tuple[float, ...]]], width: int, height: int) -> list[str]:
+    """YOLO label rows: class, box centre and size over the image's width and height."""
+    rows = []
+    for class_id, (u0, v0, u1, v1) in labels:
+        x, y, w, h = (u0 + u1) / 2 / width, (v0 + v1) / 2 / height, (u1 - u0) / width, (v1 - v0) / height
+        rows.append(f"{class_id} {x:.6f} {y:.6f} {w:.6f} {h:.6f}")
+    return rows
+
+
+def write_dataset(
+    out_dir: Path,
+    classes: Sequence[str],
+    images: int,
+    *,
+    seed: int = 0,
+    ifc: Path = SAMPLE_FLAT,
+    storey: str | None = None,
+    views_per_site: int = 10,
+) -> Path:
+    """``images`` labelled views of ``ifc``'s storey (default: its first with components) as a YOLO dataset
+    under ``out_dir``; the path of its ``data.yaml``. JPEG images (quality 90), deterministic per seed."""
+    if images < 1:
+        raise InputError.at("Invalid dataset", "must be at least 1", "images")
+    building = read_ifc(ifc, threads=1)  # with threads the elements' order varies, and the drawing with it
+    storey = storey or next(s.name for s in building.storeys if any(c.storey == s.name for c in building.components))
+    views = SyntheticViews(synthetic_site(building, storey), classes, seed, views_per_site)
+    for split in ("train", "val"):
+        (out_dir / "images" / split).mkdir(parents=True, exist_ok=True)
+        (out_dir / "labels" / split).mkdir(parents=True, exist_ok=True)
+    for index in range(images):
+        view = views.view(index)
+        split = "val" if views.is_val(index) else "train"
+        name = f"{seed:04d}-{index:06d}"
+        cv2.imwrite(str(out_dir / "images" / split / f"{name}.jpg"), view.image, [cv2.IMWRITE_JPEG_QUALITY, 90])
+        height, width = view.image.shape[:2]
+        rows = yolo_label_lines(view.labels, width, height)
+        (out_dir / "labels" / split / f"{name}.txt").write_text("".join(f"{r}\n" for r in rows))
+    config = {
+        "path": str(out_dir.resolve()),
+        "train": "images/train",
+        "val": "images/val",
+        "names": dict(enumerate(classes)),
+        "source": {"ifc": str(ifc), "storey": storey, "seed": seed, "images": images},
+    }
+    data_yaml = out_dir / "data.yaml"
+    data_yaml.write_text(yaml.safe_dump(config, sort_keys=False))
+    return data_yaml
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--images", type=int, default=300)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--ifc", default=str(SAMPLE_FLAT))
+    args = parser.parse_args(argv)
+    classes = load_registry().task("installation").classes
+    print(write_dataset(Path(args.out), classes, args.images, seed=args.seed, ifc=Path(args.ifc)))
+
+
+if __name__ == "__main__":
+    main()

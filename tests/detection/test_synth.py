@@ -1,0 +1,100 @@
+"""Synthetic installation data: the same for a seed, labelled where the components really are in the image,
+with the registry's class ids, and with what is not installed and the distractors left unlabelled."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from app.bim.ifc import read_ifc
+from app.core.problems import InputError
+from app.detection.registry import load_registry
+from sim.bim_world import bim_world, render_view
+from sim.inspection_data import (
+    MIN_VISIBLE_SHARE,
+    SAMPLE_FLAT,
+    SyntheticViews,
+    synthetic_site,
+    write_dataset,
+    yolo_label_lines,
+)
+
+CLASSES = load_registry().task("installation").classes
+
+
+@pytest.fixture(scope="module")
+def views() -> SyntheticViews:
+    return SyntheticViews(synthetic_site(read_ifc(SAMPLE_FLAT, threads=1), "Flat"), CLASSES, seed=3, views_per_site=4)
+
+
+def test_a_dataset_is_the_same_for_a_seed_and_split_by_site(tmp_path: Path) -> None:
+    first = write_dataset(tmp_path / "a", CLASSES, 5, seed=7, views_per_site=1)
+    again = write_dataset(tmp_path / "b", CLASSES, 5, seed=7, views_per_site=1)
+    files = sorted(p.relative_to(tmp_path / "a") for p in (tmp_path / "a").rglob("*") if p.is_file())
+    assert len([f for f in files if f.suffix == ".jpg"]) == 5
+    differing = [f for f in files if (tmp_path / "a" / f).read_bytes() != (tmp_path / "b" / f).read_bytes()]
+    assert differing == [Path("data.yaml")]  # its path: the folder's own
+    # Site 4 of 0-4 is val (every fifth site); the data.yaml is what Ultralytics reads, names the registry's.
+    assert [p.name for p in (tmp_path / "a" / "images" / "val").iterdir()] == ["0007-000004.jpg"]
+    config = yaml.safe_load(first.read_text())
+    assert config["names"] == dict(enumerate(CLASSES)) and config["train"] == "images/train"
+    assert again.parent == tmp_path / "b"
+    with pytest.raises(InputError, match="draws no helmet"):
+        SyntheticViews(synthetic_site(read_ifc(SAMPLE_FLAT, threads=1), "Flat"), ["helmet"], seed=0)
+
+
+def test_another_seed_gives_other_images(views: SyntheticViews) -> None:
+    other = SyntheticViews(views.site, CLASSES, seed=4, views_per_site=4)
+    assert not np.array_equal(views.view(0).image, other.view(0).image)
+    assert np.array_equal(views.view(1).image, views.view(1).image)
+
+
+def test_labels_are_the_installed_components_seen_with_the_registry_class_ids(views: SyntheticViews) -> None:
+    """Over 8 views: every label is an installed BIM component seen enough, of its kind's class id; neither a
+    distractor nor a component not installed is labelled, though both are in view."""
+    seen_unlabelled = {"distractor": 0, "not_installed": 0}
+    labelled = 0
+    for index in range(8):
+        view = views.view(index)
+        expected = [
+            (CLASSES.index(v.kind), v.box_px)
+            for v in view.views
+            if v.in_bim and v.installed and v.visible_share >= MIN_VISIBLE_SHARE
+        ]
+        assert view.labels == [(c, box) for c, box in expected if min(box[2] - box[0], box[3] - box[1]) >= 4]
+        seen_unlabelled["distractor"] += sum(not v.in_bim for v in view.views)
+        seen_unlabelled["not_installed"] += sum(v.in_bim and not v.installed for v in view.views)
+        labelled += len(view.labels)
+    assert labelled >= 5 and min(seen_unlabelled.values()) >= 1
+    # A label row is the box's centre and size over the image's size.
+    row = yolo_label_lines([(2, (100.0, 50.0, 140.0, 70.0))], 640, 480)
+    assert row == ["2 0.187500 0.125000 0.062500 0.041667"]
+
+
+def test_each_label_box_is_where_the_component_is_drawn(views: SyntheticViews) -> None:
+    """The independent check: rendering the same view with one labelled component not installed changes the
+    image only inside its label box (a blur's few pixels aside), and over most of the box."""
+    site = views.site
+    checked = 0
+    for index in (0, 1, 2, 3):
+        view = views.view(index)
+        world = views.world(views.site_of(index))
+        for view_of in [v for v in view.views if v.in_bim and v.installed and v.visible_share >= 0.95][:2]:
+            truth = dataclasses.replace(world.truth, installed={**world.truth.installed, view_of.guid: False})
+            without = bim_world(site.building, site.storey, truth)
+            imaging = dataclasses.replace(view.imaging, noise_sigma=0.0)
+            a = render_view(world, site.camera, view.T_building_camera, imaging=imaging, seed=11)
+            b = render_view(without, site.camera, view.T_building_camera, imaging=imaging, seed=11)
+            ys, xs = np.nonzero(np.abs(a.astype(int) - b.astype(int)).max(axis=2) > 12)
+            u0, v0, u1, v1 = view_of.box_px
+            margin = 4 + 3 * (imaging.defocus_sigma_px + imaging.motion_blur_px)  # edges: 1-2 px of smoothing
+            assert xs.min() >= u0 - margin and xs.max() <= u1 + margin
+            assert ys.min() >= v0 - margin and ys.max() <= v1 + margin
+            assert xs.max() - xs.min() >= 0.5 * (u1 - u0) and ys.max() - ys.min() >= 0.5 * (v1 - v0)
+            assert (CLASSES.index(view_of.kind), view_of.box_px) in view.labels
+            checked += 1
+    assert checked >= 3
