@@ -57,7 +57,7 @@ class ControllerConfig:
     rollout_steps: int = 20
     speed_samples: int = 6
     yaw_rate_samples: int = 13
-    safety_margin_m: float = 0.05  # least distance from the footprint to an obstacle point on an arc
+    safety_margin_m: float = 0.03  # least distance from the footprint to an obstacle point on an arc (0.8 m doors)
     comfortable_m: float = 0.2  # clearance below which arcs are penalised
     lookahead_m: float = 0.6
     approach_m: float = 0.5
@@ -151,9 +151,10 @@ class Route:
         heading = np.arctan2(d[:, 1], d[:, 0])
         return float(np.abs(wrap_rad(heading[ahead] - heading[k])).max())
 
-    def carrots(self, s: np.ndarray, lookahead_m: float, corner_rad: float) -> np.ndarray:
-        """Per arc length of `s` (P,), the point `lookahead_m` on, or the first corner before it that turns by
-        more than `corner_rad` (so a sharp corner is driven to, not cut: the robot turns on the spot there)."""
+    def carrots(self, s_now: float, s: np.ndarray, lookahead_m: float, corner_rad: float) -> np.ndarray:
+        """Per arc length of `s` (P,), the point `lookahead_m` on, unless the route turns by more than
+        `corner_rad` at a corner between `s_now` and there: then that corner (so a sharp corner is driven
+        to, not cut, by every arc: the robot turns on the spot there)."""
         d = self.ends - self.starts
         heading = np.arctan2(d[:, 1], d[:, 0])
         turns = np.abs(wrap_rad(np.diff(heading)))  # at vertex k + 1, between segments k and k + 1
@@ -162,8 +163,8 @@ class Route:
         if not len(sharp):
             return ahead
         corner_s = self.s_at[sharp]
-        k = np.minimum(np.searchsorted(corner_s, s + 0.05, side="right"), len(sharp) - 1)
-        before = (corner_s[k] > s + 0.05) & (corner_s[k] < s + lookahead_m)
+        k = min(int(np.searchsorted(corner_s, s_now + 0.05, side="right")), len(sharp) - 1)
+        before = (corner_s[k] > s_now + 0.05) & (corner_s[k] < s + lookahead_m)
         return np.where(before[:, None], self.points[sharp[k]], ahead)
 
     def point_at(self, s: np.ndarray | float) -> np.ndarray:
@@ -318,7 +319,7 @@ class LocalController:
         along = poses[:, 1::4, :2]  # the arc's worst distance off the route, not only its end's
         off_route_m = route.nearest(along.reshape(-1, 2), self._s - 0.5, self._s + reach_m)[0]
         off_route_m = off_route_m.reshape(along.shape[:2]).max(axis=1)
-        to_carrot = route.carrots(s_end, cfg.lookahead_m, cfg.turn_in_place_rad) - end[:, :2]
+        to_carrot = route.carrots(self._s, s_end, cfg.lookahead_m, cfg.turn_in_place_rad) - end[:, :2]
         heading_error = np.abs(wrap_rad(np.arctan2(to_carrot[:, 1], to_carrot[:, 0]) - end[:, 2]))
         near_carrot = np.linalg.norm(to_carrot, axis=1) < 0.1  # on top of it: no heading to keep
         cost = (
@@ -332,7 +333,8 @@ class LocalController:
 
     def _carrot(self) -> np.ndarray:
         assert self._route is not None
-        return self._route.carrots(np.array([self._s]), self.config.lookahead_m, self.config.turn_in_place_rad)[0]
+        cfg = self.config
+        return self._route.carrots(self._s, np.array([self._s]), cfg.lookahead_m, cfg.turn_in_place_rad)[0]
 
     def _turn_to_route(self, pose: np.ndarray, velocity: np.ndarray) -> Command | None:
         """Turning in place toward the carrot when the route turns away sharply and turning there is clear:
