@@ -40,7 +40,8 @@ def _train(args: argparse.Namespace) -> int:
             "Invalid training", f"the {task.name} task needs --data DATA.yaml (insitu detect synth makes one)", "data"
         )
     data = Path(args.data or SHARED_DATASET)
-    out = Path(args.out or f"var/train-{task.name}-{architecture}")
+    suffix = "" if architecture == task.model.architecture else f"-{architecture}"
+    out = Path(args.out or f"var/train-{task.name}{suffix}")
     size = args.image_size or task.model.image_size_px
     best = train(data, out, args.hours, architecture=architecture, name=task.name, image_size_px=size)
     print(f"best weights: {best} (copy them under models/ and set {task.model.name}'s checkpoint and card)")
@@ -138,7 +139,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     train.add_argument("--arch", help="Ultralytics architecture (default: the registry's, e.g. yolov3-tinyu)")
     train.add_argument("--data", help="a split YOLO data.yaml, or a dataset folder to split (ppe: the shared one)")
-    train.add_argument("--out", help="output folder; a stopped run here resumes (default: var/train-TASK-ARCH)")
+    train.add_argument("--out", help="output folder; a stopped run here resumes (default: var/train-TASK[-ARCH])")
     train.add_argument("--hours", type=float, default=0.9, help="training time budget")
     train.add_argument("--image-size", type=int, help="training image size in pixels (default: the registry's)")
     train.set_defaults(handler=_train)

@@ -213,6 +213,35 @@ def test_training_a_task_without_data_is_refused(capsys: pytest.CaptureFixture[s
     assert "the installation task needs --data" in capsys.readouterr().err
 
 
+def test_train_runs_the_registry_s_architecture_and_plain_train_is_still_the_ppe_model(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    import app.detection.train
+
+    runs: list[tuple] = []
+    monkeypatch.setattr(app.detection.train, "train", lambda *args, **kwargs: runs.append((*args, kwargs)) or tmp_path)
+    data = str(tmp_path / "data.yaml")
+    assert main(["detect", "train"]) == 0
+    assert main(["detect", "train", "--task", "installation", "--data", data, "--hours", "0.1"]) == 0
+    assert main(["detect", "train", "--task", "installation", "--data", data, "--arch", "yolov3u"]) == 0
+    plain = {"architecture": "yolov8n", "name": "ppe", "image_size_px": 320}
+    assert runs == [
+        (DATASET, Path("var/train-ppe"), 0.9, plain),
+        (
+            Path(data),
+            Path("var/train-installation"),
+            0.1,
+            {**plain, "architecture": "yolov3-tinyu", "name": "installation", "image_size_px": 416},
+        ),
+        (
+            Path(data),
+            Path("var/train-installation-yolov3u"),
+            0.9,
+            {**plain, "architecture": "yolov3u", "name": "installation", "image_size_px": 416},
+        ),
+    ]
+
+
 @needs_dataset
 def test_eval_prints_the_task_s_map_on_a_val_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """The PPE detector on 12 held-out images laid out as a YOLO data.yaml with a val folder."""
