@@ -92,7 +92,10 @@ class RobotSession:
 
     async def send(self, message: dict[str, Any]) -> None:
         async with self.send_lock:
-            await self.websocket.send_json(message)
+            try:
+                await self.websocket.send_json(message)
+            except RuntimeError as exc:  # closed by the server meanwhile (uvicorn closes on invalid UTF-8: 1007)
+                raise WebSocketDisconnect(1006) from exc
 
 
 async def _resolve_camera(session: AsyncSession, robot_id: int, hello: protocol.Hello) -> dict[str, Any]:

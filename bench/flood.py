@@ -1,0 +1,198 @@
+"""Protocol flood benchmark: a good robot streaming beside a robot that floods the API with messages.
+
+    python -m bench.flood --seconds 30 --fps 5 --flood-rate 1000 [--unlimited] --json
+
+Starts ``insitu serve --embedded`` (``bench.load.embedded_server``) and runs three phases of ``seconds`` each
+on it: the good robot alone (1280 x 960 tag-wall JPEGs at ``fps`` through the real protocol), the good robot
+while a second robot, from a process of its own, sends ``flood-rate`` messages a second (pings, telemetry and
+small frames in turn), and the good robot alone again. The good robot's frame-to-result latency (p50, p95)
+of the flooded phase is compared with the two unflooded ones around it (so a change of the host's load
+during the run shows). ``--unlimited`` runs the same on a second server whose rate limit is out of reach
+(``INSITU_ROBOT_MESSAGES_PER_S`` 1e9): what the limit buys. Prints one JSON object (``--json``) or a line per
+server.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import multiprocessing
+import os
+import resource
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+import cv2
+import httpx
+import numpy as np
+from websockets.asyncio.client import connect
+from websockets.exceptions import ConnectionClosed
+
+from app.streaming import protocol
+from bench.load import CAMERA, FRAMES_PER_ROBOT, Target, _cpu_s, _make_robots, _percentile_ms, embedded_server
+from sim.robot_client import WALL_TAG_SIZE_M, RobotClient, tag_wall_frames
+
+FLOOD_CAMERA = {"K": [[50.0, 0.0, 32.0], [0.0, 50.0, 24.0], [0.0, 0.0, 1.0]], "width": 64, "height": 48}
+UNLIMITED_PER_S = 1e9
+FLOODER_NICE = 19
+
+
+async def _flood(
+    url: str, robot_id: int, token: str, rate_per_s: float, seconds: float, kinds: tuple[str, ...]
+) -> dict[str, int]:
+    """Send ``rate_per_s`` messages a second for ``seconds``, of ``kinds`` (ping, telemetry, frame: small
+    frames) in turn; count what came back."""
+    tiny = cv2.imencode(".jpg", np.full((48, 64), 128, np.uint8))[1].tobytes()
+    heard: dict[str, int] = {}
+    sent = 0
+    ws_url = url.replace("http", "ws", 1) + f"/api/v1/robots/{robot_id}/stream"
+    async with connect(ws_url, additional_headers={"Authorization": f"Bearer {token}"}, max_size=None) as socket:
+        await socket.send(json.dumps({"type": "hello", "v": 1, "robot_id": robot_id, "camera": FLOOD_CAMERA}))
+
+        async def listen() -> None:
+            with contextlib.suppress(ConnectionClosed):
+                async for raw in socket:
+                    message = json.loads(raw)
+                    kind = message.get("code", message["type"])
+                    heard[kind] = heard.get(kind, 0) + 1
+
+        listening = asyncio.create_task(listen())
+        start = time.monotonic()
+        while (elapsed := time.monotonic() - start) < seconds:
+            for _ in range(max(0, int(elapsed * rate_per_s) - sent)):  # catch up to the rate, in bursts
+                kind = kinds[sent % len(kinds)]
+                if kind == "ping":
+                    await socket.send(json.dumps({"type": "ping", "t": time.time()}))
+                elif kind == "telemetry":
+                    telemetry = {"type": "telemetry", "battery_pct": 50.0, "state": {"flood": sent}}
+                    await socket.send(json.dumps(telemetry))
+                else:
+                    await socket.send(protocol.encode_frame(sent, time.time(), tiny))
+                sent += 1
+            await asyncio.sleep(0.01)
+        await asyncio.sleep(1.0)  # the answers in flight
+        listening.cancel()
+    return {"sent": sent, **heard}
+
+
+def flood_process(
+    url: str, robot_id: int, token: str, rate_per_s: float, seconds: float, kinds: tuple[str, ...]
+) -> dict[str, int]:
+    """The flooding robot, in a process of its own at the lowest priority: it stands for a robot on another
+    machine, so that what it costs the server shows, not what its own sending takes from this host's cores
+    (the CPU it used is reported)."""
+    os.nice(FLOODER_NICE)
+    counts = asyncio.run(_flood(url, robot_id, token, rate_per_s, seconds, kinds))
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return {**counts, "flooder_cpu_ms": round((usage.ru_utime + usage.ru_stime) * 1e3)}
+
+
+async def _good_phase(
+    client: RobotClient, frames: list[bytes], fps: float, seconds: float, server_pid: int | None
+) -> dict[str, Any]:
+    """The good robot streams for ``seconds``: its result latencies (p50, p95 in ms), counts, and the CPU the
+    server (API process, estimator processes) spent meanwhile."""
+    client.record.results.clear()
+    cpu_before = _cpu_s(server_pid)
+    await client.stream(frames, fps, seconds)
+    await asyncio.sleep(1.0)  # the last results in flight
+    cpu = {name: round((spent - cpu_before[name]) * 1e3) for name, spent in _cpu_s(server_pid).items()}
+    latencies_s = [r["latency_s"] for r in client.record.results.values() if r["latency_s"] is not None]
+    return {
+        "results": len(latencies_s),
+        "latency_ms": {"p50": _percentile_ms(latencies_s, 50), "p95": _percentile_ms(latencies_s, 95)},
+        "server_cpu_ms": cpu,
+    }
+
+
+async def _phases(
+    target: Target, fps: float, flood_rate: float, seconds: float, kinds: tuple[str, ...]
+) -> dict[str, Any]:
+    url = target.url
+    async with httpx.AsyncClient(base_url=url, headers={"Authorization": f"Bearer {target.admin_token}"}) as http:
+        (good_robot, flooder), _ = await _make_robots(http, 2)
+    frames = [jpeg for jpeg, _ in tag_wall_frames(CAMERA, FRAMES_PER_ROBOT, seed=0)]
+    client = await RobotClient(url, good_robot[0], good_robot[1], CAMERA.to_json(), WALL_TAG_SIZE_M).start()
+    await _good_phase(client, frames, fps, 3.0, target.pid)  # warm-up: the estimator's first frames
+    before = await _good_phase(client, frames, fps, seconds, target.pid)
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        flooding = asyncio.get_running_loop().run_in_executor(
+            pool, flood_process, url, flooder[0], flooder[1], flood_rate, seconds + 1.0, kinds
+        )
+        await asyncio.sleep(1.0)  # the flooder's process started and flooding
+        flooded = await _good_phase(client, frames, fps, seconds, target.pid)
+        flood = await flooding
+    after = await _good_phase(client, frames, fps, seconds, target.pid)
+    await client.close()
+    unflooded_p95 = (before["latency_ms"]["p95"] + after["latency_ms"]["p95"]) / 2
+    return {
+        "unflooded_before": before,
+        "flooded": flooded,
+        "unflooded_after": after,
+        "flood": flood,
+        "p95_flooded_over_unflooded": round(flooded["latency_ms"]["p95"] / unflooded_p95, 3),
+    }
+
+
+def _served(
+    limit_per_s: float | None, fps: float, flood_rate: float, seconds: float, kinds: tuple[str, ...]
+) -> dict[str, Any]:
+    """The phases on a fresh embedded server, with its rate limit at ``limit_per_s`` (None: the default)."""
+    saved = os.environ.get("INSITU_ROBOT_MESSAGES_PER_S")
+    if limit_per_s is not None:
+        os.environ["INSITU_ROBOT_MESSAGES_PER_S"] = str(limit_per_s)
+    try:
+        with embedded_server() as target:
+            return asyncio.run(_phases(target, fps, flood_rate, seconds, kinds))
+    finally:
+        if saved is None:
+            os.environ.pop("INSITU_ROBOT_MESSAGES_PER_S", None)
+        else:
+            os.environ["INSITU_ROBOT_MESSAGES_PER_S"] = saved
+
+
+def run(seconds: float, fps: float, flood_rate: float, unlimited: bool, kinds: tuple[str, ...]) -> dict[str, Any]:
+    result: dict[str, Any] = {"seconds": seconds, "fps": fps, "flood_rate": flood_rate, "kinds": kinds}
+    result["limited"] = _served(None, fps, flood_rate, seconds, kinds)
+    if unlimited:
+        result["unlimited"] = _served(UNLIMITED_PER_S, fps, flood_rate, seconds, kinds)
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m bench.flood", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seconds", type=float, default=30.0, help="length of each phase")
+    parser.add_argument("--fps", type=float, default=5.0, help="frames a second of the good robot")
+    parser.add_argument("--flood-rate", type=float, default=1000.0, help="messages a second of the flooder")
+    parser.add_argument("--kinds", default="ping,telemetry,frame", help="what the flooder sends, in turn")
+    parser.add_argument("--unlimited", action="store_true", help="also run on a server without a usable limit")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+    if not (args.seconds > 0 and args.fps > 0 and args.flood_rate > 0):
+        print("bench.flood: --seconds, --fps and --flood-rate must be positive", file=sys.stderr)
+        return 2
+    kinds = tuple(args.kinds.split(","))
+    if set(kinds) - {"ping", "telemetry", "frame"}:
+        print("bench.flood: --kinds takes ping, telemetry, frame", file=sys.stderr)
+        return 2
+    result = run(args.seconds, args.fps, args.flood_rate, args.unlimited, kinds)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        for name in ("limited", "unlimited"):
+            if name in result:
+                r = result[name]
+                p95 = [r[p]["latency_ms"]["p95"] for p in ("unflooded_before", "flooded", "unflooded_after")]
+                print(
+                    f"{name}: good robot p95 {p95[0]} / {p95[1]} / {p95[2]} ms (before / flooded / after), "
+                    f"flooded/unflooded {r['p95_flooded_over_unflooded']}, flood {r['flood']}"
+                )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
