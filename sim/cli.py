@@ -21,6 +21,12 @@ pallet: centre, width along x, depth along y, metres) in the simulated site, and
 "reason", "path_length_m", "time_s", "min_clearance_m", "final_pose_error_m", "final_yaw_error_deg",
 ...}`` measured in the simulation's truth (``sim/driving.py``). Without ``--from`` it starts near the
 storey's middle where it can turn in place. Exit 0 when it reached the goal, 1 otherwise.
+
+``insitu sim inspect --ifc FILE.ifc [--items GUID,...] [--missing-share 0.3] [--distractors N] [--seed N]
+[--detector simulated|yolo] [--navigation gateway|placed] --json`` runs a whole inspection mission headless
+(``sim/inspection_mission.py``) and prints each item's status against the site's truth with Table III's
+numbers, the detector alone (``simulated_only``; ``yolo_only`` for trained weights) against the pipeline.
+Exit 0 when every item's status is right, 1 otherwise.
 """
 
 from __future__ import annotations
@@ -141,6 +147,41 @@ def _drive(args: argparse.Namespace) -> int:
     return 0 if result.reached else 1
 
 
+def _inspect(args: argparse.Namespace) -> int:
+    from app.bim.ifc import read_ifc
+    from app.cli import emit_json
+    from sim.inspection_mission import inspect_mission
+
+    if args.detector == "yolo":
+        from app.detection.registry import load_task_detector
+
+        load_task_detector("installation")  # refused with the registry's error until trained weights exist
+        raise InputError.at("Invalid inspection", "the YOLO installation detector is not wired in yet", "detector")
+    if not 0.0 <= args.missing_share <= 1.0:
+        raise InputError.at("Invalid inspection", "must be within 0 .. 1", "missing_share")
+    if args.distractors < 0:
+        raise InputError.at("Invalid inspection", "must be at least 0", "distractors")
+    guids = [g for g in (args.items or "").split(",") if g] or None
+    result = inspect_mission(
+        read_ifc(args.ifc),
+        guids,
+        storey=args.storey,
+        missing_share=args.missing_share,
+        distractors=args.distractors,
+        seed=args.seed,
+        navigation=args.navigation,
+    )
+    if args.json:
+        emit_json(result)
+    else:
+        print(
+            f"{result['status_accuracy']:.0%} of {len(result['items'])} items right ({result['detector']} detector, "
+            f"{result['navigation']} navigation); {result['false_detections_after_filter']} false detections, "
+            f"{result['misdetections']} misdetections; mean localisation error {result['mean_localisation_error_m']} m"
+        )
+    return 0 if result["status_accuracy"] == 1.0 else 1
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     """Add ``insitu sim assemble``, ``insitu sim kuka`` and ``insitu sim drive``."""
     sim = sub.add_parser("sim", help="simulations of the robots at work")
@@ -193,3 +234,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     scout.add_argument("--resolution", type=float, default=0.05, help="map cell size, metres")
     scout.add_argument("--json", action="store_true", help="print the result as JSON")
     scout.set_defaults(handler=_drive)
+    inspect = sim_sub.add_parser("inspect", help="a whole inspection mission headless on a simulated storey")
+    inspect.add_argument("--ifc", required=True, help="the IFC model")
+    inspect.add_argument("--items", help="checklist: comma-separated IfcGuids (default: every component of the storey)")
+    inspect.add_argument("--storey", help="the storey (default: the one storey with components)")
+    inspect.add_argument("--missing-share", type=float, default=0.3, help="share of components not installed")
+    inspect.add_argument("--distractors", type=int, default=3, help="thermostats on walls the BIM does not list")
+    inspect.add_argument("--seed", type=int, default=0, help="site, detector and robot noise seed")
+    inspect.add_argument(
+        "--detector", choices=("simulated", "yolo"), default="simulated",
+        help="simulated: a seeded noise model, not a trained detector; yolo: the installation task's weights",
+    )  # fmt: skip
+    inspect.add_argument(
+        "--navigation", choices=("gateway", "placed"), default="gateway",
+        help="gateway: drive through the Scout gateway; placed: set the Scout at each goal (the pipeline alone)",
+    )  # fmt: skip
+    inspect.add_argument("--json", action="store_true", help="print the result as JSON")
+    inspect.set_defaults(handler=_inspect)

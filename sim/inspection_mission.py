@@ -1,0 +1,274 @@
+"""A whole inspection mission headless on the simulated site: the Scout, its gateway, a detector, the pipeline.
+
+:class:`SimulatedInspectionSite` is the :class:`~app.inspection.mission.InspectionSite` of the simulated
+storey (``sim.bim_world``: a seeded share of components missing, thermostats as distractors, pallets the
+map lacks): the simulated Scout drives through its :class:`~workers.gateway.scout.ScoutGateway`; at a goal it
+takes a window of frames, the lidar's frontal range at each and the detector's boxes, and one frame rendered
+by ``sim.bim_world.render_view`` as evidence (at a quarter of the camera's resolution, which keeps its field of
+view: rendering the full 1280 x 960 frame takes seconds).
+
+:class:`SimulatedDetector` is NOT a trained model: a seeded, documented noise model of an installation
+detector working on what the camera sees (``project_components``), used until trained weights exist and
+labelled ``simulated`` in everything it produces. Per frame, every installed component seen at least
+``min_visible_share`` gets its class's box with Gaussian jitter on each edge (``jitter_px``), dropped with
+``dropout``; confidences are uniform in ``confidence``; a distractor (the thermostat, a look-alike of a
+switch) is taken for a switch with ``lookalike_rate``; and with ``false_box_rate`` a frame gets one false
+box of a random class at a random place, confidence in ``false_confidence`` (transient: stabilisation
+drops it).
+
+:func:`inspect_mission` runs the mission (``app.inspection.mission``) and measures it against the site's
+truth: each item's status, the localisation error, and the paper's Table III numbers for the detector's
+frames alone (``yolo_only``, the middle frame of each goal's window) against the pipeline.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime, timedelta
+from typing import Any, Literal
+
+import cv2
+import numpy as np
+
+from app.bim.building import Building
+from app.bim.goals import ViewingCamera, goal_points, items_to_inspect
+from app.bim.goals import default_start as goals_start
+from app.bim.maps import occupancy_grid
+from app.detection.detector import Box
+from app.geometry.transforms import inv
+from app.inspection.bim_filter import FilterThresholds
+from app.inspection.localise import T_base_lidar
+from app.inspection.mission import FrameWindow, GoalOutcome, visit_goal
+from app.inspection.stabilise import DetectedFrame, iou_matrix
+from app.robots.scout.drive import Pose2D, T_from_pose
+from app.vision.camera import Camera
+from sim.bim_world import (
+    BimWorld,
+    ComponentView,
+    bim_world,
+    obstacles_grid,
+    project_components,
+    render_view,
+    site_truth,
+)
+from sim.inspection_data import scout_camera
+from sim.scout import SimulatedScout
+from workers.gateway.scout import GoalStatus, ScoutGateway
+
+DETECTOR_CLASSES = ("door", "window", "switch", "outlet", "board")
+EVIDENCE_SCALE = 0.25
+Navigation = Literal["gateway", "placed"]
+
+
+@dataclass(frozen=True)
+class SimulatedDetector:
+    """The noise model above (not a trained detector: ``kind`` is always ``"simulated"``)."""
+
+    jitter_px: float = 1.5
+    dropout: float = 0.1
+    confidence: tuple[float, float] = (0.55, 0.95)
+    lookalike_rate: float = 0.9
+    false_box_rate: float = 0.1
+    false_confidence: tuple[float, float] = (0.25, 0.5)
+    min_visible_share: float = 0.5
+    kind: str = "simulated"
+
+    def detect(self, views: Sequence[ComponentView], camera: Camera, rng: np.random.Generator) -> list[Box]:
+        """One frame's boxes for the components and distractors ``views`` shows."""
+        boxes = []
+        for view in views:
+            if not view.installed or view.visible_share < self.min_visible_share:
+                continue
+            rate = 1.0 - self.dropout if view.in_bim else self.lookalike_rate
+            if rng.random() >= rate:
+                continue
+            kind = view.kind if view.in_bim else "switch"
+            xyxy = np.add(view.box_px, rng.normal(0.0, self.jitter_px, 4))
+            boxes.append(Box(kind, float(rng.uniform(*self.confidence)), tuple(float(v) for v in xyxy)))
+        if rng.random() < self.false_box_rate:
+            w, h = rng.uniform(40, 200, 2)
+            x, y = rng.uniform(0, camera.width - w), rng.uniform(0, camera.height - h)
+            kind = str(rng.choice(DETECTOR_CLASSES))
+            boxes.append(Box(kind, float(rng.uniform(*self.false_confidence)), (x, y, x + w, y + h)))
+        return boxes
+
+
+def frontal_range_m(ranges: np.ndarray, angles_rad: np.ndarray, half_width_rad: float = np.radians(25.0)) -> float:
+    """The range D to the wall ahead, from the rays within ``half_width_rad`` of ahead: each return's depth
+    along the axis (``r cos(angle)``) in 0.1 m bins, the median of the fullest bin (the wall's plane, which
+    most of them hit). Ray 0 alone passes through an open doorway, which is what a door's goal faces."""
+    ahead = np.abs(np.angle(np.exp(1j * angles_rad))) <= half_width_rad
+    depth = ranges[ahead] * np.cos(angles_rad[ahead])
+    depth = depth[np.isfinite(depth)]
+    if not len(depth):
+        return float("inf")
+    bins = np.floor(depth / 0.1)
+    values, counts = np.unique(bins, return_counts=True)
+    fullest = values[np.argmax(counts)]
+    return float(np.median(depth[np.abs(bins - fullest) <= 1]))
+
+
+class SimulatedInspectionSite:
+    """The simulated storey with the Scout in it (see the module docstring). ``navigation="placed"`` sets the
+    Scout at each goal instead of driving it there: it judges the pipeline alone where the gateway cannot yet
+    drive a storey; every result says which was used."""
+
+    def __init__(
+        self,
+        world: BimWorld,
+        start: Pose2D,
+        camera: Camera,
+        detector: SimulatedDetector,
+        seed: int = 0,
+        navigation: Navigation = "gateway",
+        started_at: datetime | None = None,
+    ) -> None:
+        self.world, self.camera, self.detector, self.navigation = world, camera, detector, navigation
+        self.map = occupancy_grid(world.building, world.storey.name)
+        self.scout = SimulatedScout(obstacles_grid(world, self.map), start, seed=seed)
+        self.gateway = ScoutGateway(self.scout, self.map, start)
+        self.rng = np.random.default_rng(seed)
+        self.seq = 0
+        self.started_at = started_at or datetime.now(UTC)
+        self.evidence_camera = scout_camera(EVIDENCE_SCALE * camera.width / scout_camera(1.0).width)
+        self.T_lidar_camera = inv(T_base_lidar(self.scout.lidar)) @ self.scout.ptz.T_base_camera()
+        self.last_views: list[ComponentView] = []
+        self.T_building_map = np.eye(4)  # the navigation map lies on the storey's floor
+        self.T_building_map[2, 3] = world.storey.elevation_m
+
+    def drive_to(self, pose: Pose2D) -> str | None:
+        if self.navigation == "placed":
+            self.scout = SimulatedScout(self.scout.world, pose, seed=int(self.rng.integers(2**31)))
+            self.gateway = ScoutGateway(self.scout, self.map, pose)
+            return None
+        outcome = self.gateway.run_goal(pose, self.scout.advance)
+        return None if outcome.status is GoalStatus.reached else (outcome.reason or str(outcome.status))
+
+    def take_window(self, count: int) -> FrameWindow:
+        T_true = self.T_building_map @ self.scout.T_building_camera()
+        T_believed = self.T_building_map @ T_from_pose(self.gateway.pose) @ self.scout.ptz.T_base_camera()
+        views = project_components(self.world, self.camera, T_true)
+        self.last_views = views
+        frames, ranges = [], []
+        for _ in range(count):
+            frames.append(DetectedFrame(self.seq, self.detector.detect(views, self.camera, self.rng)))
+            ranges.append(frontal_range_m(self.scout.scan(), self.scout.lidar.angles_rad))
+            self.seq += 1
+        image = render_view(self.world, self.evidence_camera, T_true, seed=self.seq)
+        ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 85])
+        assert ok
+        captured = self.started_at + timedelta(seconds=self.gateway.time_s)
+        return FrameWindow(
+            frames, ranges, self.camera, T_believed, self.T_lidar_camera, self.evidence_camera, jpeg.tobytes(), captured
+        )
+
+
+@dataclass
+class _Tally:
+    """Table III's counts for one detector: false detections, misdetections, confidences and coverages."""
+
+    false_detections: int = 0
+    misdetections: int = 0
+    confidences: list[float] | None = None
+    coverages: list[float] | None = None
+
+    def summary(self) -> dict[str, Any]:
+        conf, cov = self.confidences or [], self.coverages or []
+        return {
+            "false_detections": self.false_detections,
+            "misdetections": self.misdetections,
+            "mean_confidence": round(float(np.mean(conf)), 4) if conf else None,
+            "coverage": round(float(np.mean(cov)), 5) if cov else None,
+        }
+
+
+def min_height_px(camera: Camera, thresholds: FilterThresholds = FilterThresholds()) -> float:
+    """The least height in pixels a goal may see an item at for the BIM filter to judge it: a square face
+    that tall covers the filter's ``min_coverage`` of the image (a smaller view is ``needs_review``)."""
+    return float(np.ceil(np.sqrt(thresholds.min_coverage * camera.width * camera.height)))
+
+
+def _tally_frame(tally: _Tally, boxes: Sequence[Box], views: Sequence[ComponentView], items: set[str], image_px: float):
+    """The detector alone on one frame: a box is right when it overlaps (IoU >= 0.5) an installed checklist
+    item of its class that the frame shows; an item shown without such a box is a misdetection."""
+    truth = [v for v in views if v.in_bim and v.installed and v.guid in items and v.visible_share >= 0.5]
+    hit: set[str] = set()
+    for box in boxes:
+        same = [v for v in truth if v.kind == box.class_name and v.guid not in hit]
+        ious = iou_matrix([box.box_px], [v.box_px for v in same])[0] if same else np.zeros(0)
+        if len(ious) and ious.max() >= 0.5:
+            hit.add(same[int(np.argmax(ious))].guid)
+            tally.confidences.append(box.confidence)
+            x1, y1, x2, y2 = box.box_px
+            tally.coverages.append((x2 - x1) * (y2 - y1) / image_px)
+        else:
+            tally.false_detections += 1
+    tally.misdetections += len({v.guid for v in truth} - hit)
+
+
+def inspect_mission(
+    building: Building,
+    guids: Sequence[str] | None = None,
+    *,
+    storey: str | None = None,
+    missing_share: float = 0.3,
+    distractors: int = 3,
+    obstacles: int = 0,
+    seed: int = 0,
+    detector: SimulatedDetector | None = None,
+    navigation: Navigation = "gateway",
+) -> dict[str, Any]:
+    """Run a whole mission on a seeded simulated site of ``building`` and measure it against the truth."""
+    detector = detector or SimulatedDetector()
+    storey, components = items_to_inspect(building, guids, storey)
+    grid = occupancy_grid(building, storey)
+    camera = scout_camera(1.0)
+    viewing = ViewingCamera(camera, min_height_px=min_height_px(camera))
+    start_xy = goals_start(grid, viewing, components)
+    plan = goal_points(building, components, grid, viewing, start_xy=start_xy, storey=storey)
+    truth = site_truth(building, storey, missing_share=missing_share, distractors=distractors,
+                       obstacles=obstacles, seed=seed)  # fmt: skip
+    site = SimulatedInspectionSite(
+        bim_world(building, storey, truth), Pose2D(*start_xy, 0.0), camera, detector, seed, navigation
+    )
+    by_guid = {c.guid: c for c in components}
+    verdicts = {u["guid"]: ("unreachable", None) for u in plan.unreachable}
+    yolo, pipeline = _Tally(confidences=[], coverages=[]), _Tally(confidences=[], coverages=[])
+    image_px = float(camera.width * camera.height)
+    for index, goal in enumerate(plan.goals):
+        outcome: GoalOutcome = visit_goal(site, index, goal, [by_guid[g] for g in goal.items])
+        for v in outcome.verdicts:
+            verdicts[v.guid] = (v.status, v.localisation_error_m)
+            if v.status == "installed":
+                pipeline.confidences.append(v.confidence)
+                pipeline.coverages.append(v.coverage)
+        pipeline.false_detections += len(outcome.false_detections)
+        if outcome.window is not None:
+            middle = outcome.window.frames[len(outcome.window.frames) // 2]
+            _tally_frame(yolo, middle.boxes, site.last_views, set(goal.items), image_px)
+    rows = []
+    for c in components:
+        status, error = verdicts.get(c.guid, ("unreachable", None))
+        expected = "installed" if truth.installed.get(c.guid, True) else "not_installed"
+        rows.append({"guid": c.guid, "truth": expected, "status": status,
+                     "localisation_error_m": None if error is None else round(error, 4)})  # fmt: skip
+        if status == "installed" and expected == "not_installed":
+            pipeline.false_detections += 1
+        if status != "installed" and expected == "installed":
+            pipeline.misdetections += 1
+    errors = [r["localisation_error_m"] for r in rows if r["localisation_error_m"] is not None]
+    right = sum(r["status"] == r["truth"] for r in rows)
+    return {
+        "detector": detector.kind,
+        "navigation": navigation,
+        "storey": storey,
+        "seed": seed,
+        "items": rows,
+        "status_accuracy": round(right / len(rows), 4),
+        "false_detections_after_filter": pipeline.false_detections,
+        "misdetections": pipeline.misdetections,
+        "mean_localisation_error_m": round(float(np.mean(errors)), 4) if errors else None,
+        f"{detector.kind}_only": yolo.summary(),
+        "pipeline": pipeline.summary(),
+    }
