@@ -6,7 +6,7 @@ at least 2 m away that it can reach (on the map inflated by its route radius, wi
 heading, and one pallet (1.2 x 0.8 m) the map lacks, dropped on the planned route between them. A drive
 succeeds when the gateway reports it reached and the truth agrees (within 5 cm and 2 degrees).
 
-    python -m bench.driving [--goals 25] [--seed 0] [--storeys flat,duplex]
+    python -m bench.driving [--goals 25] [--seed 0] [--storeys flat,duplex] [--route-radius M]
 
 Prints each drive on stderr as it ends, then one JSON line per storey and one for all on stdout: success
 rate, the failures' reasons, and the median and worst time, driven length over the planned route, least
@@ -128,8 +128,9 @@ def main() -> None:
     parser.add_argument("--goals", type=int, default=25, help="drives per storey (50 in all on the two)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--storeys", default=",".join(STOREYS), help="comma-separated: " + ", ".join(STOREYS))
+    parser.add_argument("--route-radius", type=float, help="the gateway's route radius, m (default: its own)")
     args = parser.parse_args()
-    config = ScoutGatewayConfig()
+    config = ScoutGatewayConfig() if args.route_radius is None else ScoutGatewayConfig(route_radius_m=args.route_radius)
     everything: list[DriveResult] = []
     wall_total_s = 0.0
     for name in args.storeys.split(","):
