@@ -6,7 +6,8 @@ architecture file, images at 320 px, a time budget instead of an epoch count. ``
 TASK`` trains the registry's model of another task the same way, by default in the YOLOv3 family
 (``yolov3-tinyu``, from the architecture file Ultralytics ships), on a YOLO ``data.yaml`` that is already
 split (the synthetic data of ``sim.inspection_data``). A run that was stopped resumes from its ``last.pt``
-checkpoint when started again with the same output folder.
+checkpoint when started again with the same output folder; a finished one goes on from its last weights
+for another time budget.
 """
 
 from __future__ import annotations
@@ -37,26 +38,35 @@ def train(
     from ultralytics import YOLO
 
     last = out_dir / name / "weights" / "last.pt"
-    if last.is_file():
+    if last.is_file() and not _finished(last):
         YOLO(str(last)).train(resume=True)
-    else:
-        data_yaml = data if data.is_file() else write_split(split(data), out_dir / "split")
-        YOLO(f"{architecture}.yaml").train(
-            data=str(data_yaml.resolve()),
-            epochs=epochs,
-            time=hours,
-            imgsz=image_size_px,
-            batch=batch,
-            workers=2,
-            device="cpu",
-            project=str(out_dir.resolve()),  # a relative project goes under Ultralytics' runs folder
-            name=name,
-            exist_ok=True,
-            pretrained=False,
-            amp=False,
-            plots=False,
-            seed=0,
-            deterministic=True,
-            patience=1000,
-        )
+        return out_dir / name / "weights" / "best.pt"
+    data_yaml = data if data.is_file() else write_split(split(data), out_dir / "split")
+    # A finished run (its time budget spent) goes on from its last weights for another ``hours``.
+    model = YOLO(str(last)) if last.is_file() else YOLO(f"{architecture}.yaml")
+    model.train(
+        data=str(data_yaml.resolve()),
+        epochs=epochs,
+        time=hours,
+        imgsz=image_size_px,
+        batch=batch,
+        workers=2,
+        device="cpu",
+        project=str(out_dir.resolve()),  # a relative project goes under Ultralytics' runs folder
+        name=name,
+        exist_ok=True,
+        pretrained=last.is_file(),
+        amp=False,
+        plots=False,
+        seed=0,
+        deterministic=True,
+        patience=1000,
+    )
     return out_dir / name / "weights" / "best.pt"
+
+
+def _finished(checkpoint: Path) -> bool:
+    """Whether a run's ``last.pt`` is final: Ultralytics strips the optimizer when a run ends."""
+    import torch
+
+    return torch.load(checkpoint, map_location="cpu", weights_only=False).get("optimizer") is None
