@@ -24,22 +24,22 @@ frames alone (``yolo_only``, the middle frame of each goal's window) against the
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import UTC, datetime, timedelta
 from typing import Any, Literal
 
 import cv2
 import numpy as np
 
-from app.bim.building import Building
-from app.bim.goals import ViewingCamera, goal_points, items_to_inspect
+from app.bim.building import Building, Component
+from app.bim.goals import Goal, ViewingCamera, goal_points, items_to_inspect
 from app.bim.goals import default_start as goals_start
 from app.bim.maps import occupancy_grid
 from app.detection.detector import Box
 from app.geometry.transforms import inv
 from app.inspection.bim_filter import FilterThresholds
 from app.inspection.localise import T_base_lidar
-from app.inspection.mission import FrameWindow, GoalOutcome, visit_goal
+from app.inspection.mission import MISSION_THRESHOLDS, FrameWindow, GoalOutcome, visit_goal
 from app.inspection.stabilise import DetectedFrame, iou_matrix
 from app.robots.scout.drive import Pose2D, T_from_pose
 from app.vision.camera import Camera
@@ -183,7 +183,7 @@ class _Tally:
         }
 
 
-def min_height_px(camera: Camera, thresholds: FilterThresholds = FilterThresholds()) -> float:
+def min_height_px(camera: Camera, thresholds: FilterThresholds = MISSION_THRESHOLDS) -> float:
     """The least height in pixels a goal may see an item at for the BIM filter to judge it: a square face
     that tall covers the filter's ``min_coverage`` of the image (a smaller view is ``needs_review``)."""
     return float(np.ceil(np.sqrt(thresholds.min_coverage * camera.width * camera.height)))
@@ -233,17 +233,24 @@ def inspect_mission(
         bim_world(building, storey, truth), Pose2D(*start_xy, 0.0), camera, detector, seed, navigation
     )
     by_guid = {c.guid: c for c in components}
+
+    def closer(items: Sequence[Component]) -> list[Goal]:
+        alone = replace(viewing, sharing_radius_m=0.0)
+        here = site.gateway.pose
+        return goal_points(building, items, grid, alone, start_xy=here[:2], storey=storey, travel="straight").goals
+
     verdicts = {u["guid"]: ("unreachable", None) for u in plan.unreachable}
     yolo, pipeline = _Tally(confidences=[], coverages=[]), _Tally(confidences=[], coverages=[])
     image_px = float(camera.width * camera.height)
+    rejected = 0
     for index, goal in enumerate(plan.goals):
-        outcome: GoalOutcome = visit_goal(site, index, goal, [by_guid[g] for g in goal.items])
+        outcome: GoalOutcome = visit_goal(site, index, goal, [by_guid[g] for g in goal.items], closer)
         for v in outcome.verdicts:
             verdicts[v.guid] = (v.status, v.localisation_error_m)
             if v.status == "installed":
                 pipeline.confidences.append(v.confidence)
                 pipeline.coverages.append(v.coverage)
-        pipeline.false_detections += len(outcome.false_detections)
+        rejected += len(outcome.false_detections)
         if outcome.window is not None:
             middle = outcome.window.frames[len(outcome.window.frames) // 2]
             _tally_frame(yolo, middle.boxes, site.last_views, set(goal.items), image_px)
@@ -267,6 +274,7 @@ def inspect_mission(
         "items": rows,
         "status_accuracy": round(right / len(rows), 4),
         "false_detections_after_filter": pipeline.false_detections,
+        "detections_rejected_by_filter": rejected,
         "misdetections": pipeline.misdetections,
         "mean_localisation_error_m": round(float(np.mean(errors)), 4) if errors else None,
         f"{detector.kind}_only": yolo.summary(),

@@ -11,7 +11,7 @@ which the runner stores before it drives on, so a mission resumes at the first g
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import datetime
 from typing import Protocol
@@ -20,7 +20,7 @@ import numpy as np
 
 from app.bim.building import Component
 from app.bim.goals import Goal
-from app.inspection.bim_filter import unreachable
+from app.inspection.bim_filter import FilterThresholds, unreachable
 from app.inspection.goal_point import inspect_goal
 from app.inspection.report import Evidence, ItemReport, item_report
 from app.inspection.stabilise import DetectedFrame
@@ -30,6 +30,10 @@ from app.vision.camera import Camera
 
 X = np.array([1.0, 0.0, 0.0])  # a false detection has no BIM face: a placeholder normal
 WINDOW_FRAMES = 15  # frames taken standing at a goal: the stabilisation window
+MISSION_THRESHOLDS = FilterThresholds(min_coverage=0.001)
+"""The BIM filter's thresholds on a mission: an item under the camera's level (an outlet 0.25 m above the
+floor) is framed only from far enough that it covers about 0.0015 of the image, a box of some 40 px, which
+the installation model still finds; the default 0.002 left every such item ``needs_review``."""
 
 
 @dataclass(frozen=True)
@@ -59,6 +63,10 @@ class InspectionSite(Protocol):
     def take_window(self, count: int) -> FrameWindow: ...
 
 
+CloserGoals = Callable[[Sequence[Component]], Sequence[Goal]]
+"""Goals for items that need a closer look, each item on its own (``app.bim.goals.goal_points`` of them)."""
+
+
 @dataclass(frozen=True)
 class GoalOutcome:
     """One goal's result: a verdict per item it serves (in its order), false detections, and the evidence."""
@@ -70,13 +78,37 @@ class GoalOutcome:
 
 
 def visit_goal(
-    site: InspectionSite, goal_index: int, goal: Goal, items: Sequence[Component], window_frames: int = WINDOW_FRAMES
+    site: InspectionSite,
+    goal_index: int,
+    goal: Goal,
+    items: Sequence[Component],
+    closer: CloserGoals | None = None,
+    window_frames: int = WINDOW_FRAMES,
 ) -> GoalOutcome:
-    """Drive to ``goal`` and judge ``items`` (the components it serves) from a window of frames there."""
+    """Drive to ``goal`` and judge ``items`` (the components it serves) from a window of frames there. Items
+    left ``needs_review`` get one closer look: ``closer`` plans goals for them alone (each as near as its
+    face fits the image) and their verdicts there replace the first ones."""
+    outcome = _judge(site, goal_index, goal, items, window_frames)
+    review = [c for c, v in zip(items, outcome.verdicts, strict=True) if v.status == "needs_review"]
+    if closer is None or not review:
+        return outcome
+    verdicts = {v.guid: v for v in outcome.verdicts}
+    false_detections = list(outcome.false_detections)
+    by_guid = {c.guid: c for c in review}
+    window = outcome.window
+    for second in closer(review):
+        look = _judge(site, goal_index, second, [by_guid[g] for g in second.items], window_frames)
+        verdicts.update({v.guid: v for v in look.verdicts if look.window is not None})
+        false_detections += look.false_detections
+        window = look.window or window
+    return GoalOutcome(goal_index, [verdicts[c.guid] for c in items], false_detections, window)
+
+
+def _judge(site: InspectionSite, goal_index: int, goal: Goal, items: Sequence[Component], frames: int) -> GoalOutcome:
     reason = site.drive_to(Pose2D(*goal.pose))
     if reason is not None:
         return GoalOutcome(goal_index, unreachable(items, f"goal not reached: {reason}"), [], None)
-    window = site.take_window(window_frames)
+    window = site.take_window(frames)
     result = inspect_goal(
         window.frames,
         window.frontal_ranges_m,
@@ -85,6 +117,7 @@ def visit_goal(
         window.T_building_camera,
         window.T_lidar_camera,
         visible_share=goal.coverage,
+        thresholds=MISSION_THRESHOLDS,
     )
     guids = {c.guid for c in items}
     return GoalOutcome(

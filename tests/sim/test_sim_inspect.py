@@ -54,9 +54,8 @@ def test_a_mission_on_the_sample_flat_with_the_simulated_detector(capsys):
     assert result["detector"] == "simulated" and "yolo_only" not in result and "simulated_only" in result
     items = result["items"]
     assert len(items) == 14 and sum(i["truth"] == "not_installed" for i in items) == 4  # 30 % of 14
-    for item in items:  # every installed item confirmed; no missing item taken for installed
-        assert (item["status"] == "installed") == (item["truth"] == "installed"), item
-    assert result["misdetections"] == 0
-    # not yet 0 on every run: a thermostat the filter cannot place on a checklist item stays a false detection
-    assert result["false_detections_after_filter"] <= 2
+    assert [i["status"] for i in items] == [i["truth"] for i in items] and result["status_accuracy"] == 1.0
+    assert result["false_detections_after_filter"] == 0 and result["misdetections"] == 0
+    # the three thermostats: the detector alone takes those in view for switches; the filter rejects them
+    assert result["simulated_only"]["false_detections"] == result["detections_rejected_by_filter"] > 0
     assert result["mean_localisation_error_m"] < 0.08
