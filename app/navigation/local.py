@@ -57,7 +57,7 @@ class ControllerConfig:
     rollout_steps: int = 20
     speed_samples: int = 6
     yaw_rate_samples: int = 13
-    safety_margin_m: float = 0.03  # least distance from the footprint to an obstacle point on an arc (0.8 m doors)
+    safety_margin_m: float = 0.05  # least distance from the footprint to an obstacle point on an arc
     comfortable_m: float = 0.2  # clearance below which arcs are penalised
     lookahead_m: float = 0.6
     approach_m: float = 0.5
