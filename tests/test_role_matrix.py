@@ -29,6 +29,13 @@ POLICY: dict[tuple[str, str], str | set[str]] = {
     ("GET", "/readyz"): PUBLIC,
     ("GET", "/metrics"): PUBLIC,
     ("GET", "/"): PUBLIC,
+    ("GET", "/api.js"): PUBLIC,
+    ("GET", "/app.js"): PUBLIC,
+    ("GET", "/bim.js"): PUBLIC,
+    ("GET", "/map.js"): PUBLIC,
+    ("GET", "/style.css"): PUBLIC,
+    ("GET", "/scout-camera.json"): PUBLIC,
+    ("GET", "/api/v1/me"): READ | {"robot"},
     ("POST", "/api/v1/tokens"): ADMIN,
     ("GET", "/api/v1/tokens"): ADMIN,
     ("DELETE", "/api/v1/tokens/{token_id}"): ADMIN,
@@ -133,6 +140,12 @@ async def test_role_matrix(client, tokens, method: str, path: str, allowed: set[
     if OWN in allowed and "{robot_id}" in path:
         other = await client.request(method, fill(path, tokens, tokens.other_robot_id), headers=tokens.header("robot"))
         assert other.status_code == 403, "a robot token reached another robot"
+
+
+async def test_me_tells_each_token_its_role_and_robot(client, tokens) -> None:
+    for role in ROLES:
+        me = await client.get("/api/v1/me", headers=tokens.header(role))
+        assert me.json() == {"role": role, "robot_id": tokens.robot_id if role == "robot" else None}
 
 
 @pytest.mark.parametrize("path", [p for (m, p), allowed in POLICY.items() if allowed == PUBLIC])

@@ -27,3 +27,10 @@ class TokenOut(OrmModel):
 
 class TokenCreated(TokenOut):
     token: str = Field(description="The bearer secret; shown only this once")
+
+
+class Me(ApiModel):
+    """Who the calling token is."""
+
+    role: Role
+    robot_id: int | None = Field(description="The robot of a robot's token; None for people")

@@ -1,0 +1,315 @@
+"""The dashboard's BIM panels in headless chromium, against the service over real HTTP with the jobs worker
+importing: a supervisor uploads the sample flat and duplex and sees their components, filters them by class,
+picks three doors into a checklist the API then holds, and sees the goal points the API plans for them drawn
+on the storey's map; a viewer sees the same and finds no control that changes anything. Every request stays
+on loopback, the console stays clean, and screenshots (and the page's load times) are kept under the test's
+tmp dir."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from urllib.parse import urlsplit
+
+import httpx
+import pytest
+
+from app.auth.service import create_token
+from app.core.context import ServiceContext
+from app.core.server_thread import ServerThread
+from app.core.settings import Settings
+from app.main import create_app
+from app.sites.models import Site
+from app.streaming.frame_bus import create_frame_bus
+from tests.bim.test_api import DUPLEX, SAMPLE_FLAT
+from tests.conftest import require_service, shared_data
+from workers import load_worker
+
+pytestmark = pytest.mark.browser  # a skip without chromium, a failure under INSITU_REQUIRE_SERVICES=1
+CHROMIUM = Path("/usr/bin/chromium")
+LOOPBACK = {"127.0.0.1", "localhost"}
+GOAL_RGB = (230, 0, 126)  # web/map.js COLOURS.goal
+IMPORT_TIMEOUT_MS = 300_000
+
+
+@dataclass
+class Service:
+    url: str
+    site_id: int
+    tokens: dict[str, str]
+
+    def api(self, method: str, path: str, role: str = "supervisor", **kwargs) -> httpx.Response:
+        headers = {"Authorization": f"Bearer {self.tokens[role]}"}
+        return httpx.request(method, self.url + path, headers=headers, timeout=120, **kwargs)
+
+
+async def _seed(settings: Settings) -> tuple[int, dict[str, str]]:
+    ctx = ServiceContext.open(settings, create_frame_bus)
+    try:
+        async with ctx.sessionmaker() as session:
+            site = Site(name="browser site")
+            session.add(site)
+            await session.flush()
+            tokens = {role: (await create_token(session, role, name=role))[0] for role in ("supervisor", "viewer")}
+            await session.commit()
+            return site.id, tokens
+    finally:
+        await ctx.close()
+
+
+class JobsWorker(threading.Thread):
+    """``insitu worker jobs`` beside the API (its own loop and context on the same database and data dir)."""
+
+    def __init__(self, settings: Settings) -> None:
+        super().__init__(name="jobs-worker", daemon=True)
+        self.settings, self.loop, self.task = settings, asyncio.new_event_loop(), None
+
+    def run(self) -> None:
+        ctx = ServiceContext.open(self.settings, create_frame_bus)
+        self.task = self.loop.create_task(load_worker("jobs")(ctx))
+        try:
+            self.loop.run_until_complete(asyncio.gather(self.task, return_exceptions=True))
+            self.loop.run_until_complete(ctx.close())
+        finally:
+            self.loop.close()
+
+    def stop(self) -> None:
+        self.loop.call_soon_threadsafe(lambda: self.task and self.task.cancel())
+        self.join(10)
+
+
+@pytest.fixture
+def settings(settings: Settings) -> Settings:
+    return settings.model_copy(update={"job_stale_after_s": 0.4})  # import progress written every 0.1 s
+
+
+@pytest.fixture
+def seeded(settings: Settings) -> tuple[int, dict[str, str]]:
+    """A site, and a supervisor's and a viewer's token (before the browser's loop runs in this thread)."""
+    return asyncio.run(_seed(settings))
+
+
+@pytest.fixture
+def service(settings: Settings, seeded: tuple[int, dict[str, str]]) -> Iterator[Service]:
+    site_id, tokens = seeded
+    worker = JobsWorker(settings)
+    worker.start()
+    try:
+        with ServerThread(create_app(settings)) as server:
+            yield Service(server.url, site_id, tokens)
+    finally:
+        worker.stop()
+
+
+@dataclass
+class Watched:
+    """Everything a page asked for (requests and WebSockets) and every console error or uncaught exception."""
+
+    urls: list[str] = field(default_factory=list)
+    errors: list[str] = field(default_factory=list)
+
+    def attach(self, page) -> None:
+        page.on("request", lambda request: self.urls.append(request.url))
+        page.on("websocket", lambda socket: self.urls.append(socket.url))
+        page.on("console", lambda message: message.type == "error" and self.errors.append(message.text))
+        page.on("pageerror", lambda error: self.errors.append(str(error)))
+        page.on("response", lambda r: r.status >= 400 and self.errors.append(f"{r.status} {r.url}"))
+
+    def off_loopback(self) -> list[str]:
+        return [u for u in self.urls if urlsplit(u).scheme != "data" and urlsplit(u).hostname not in LOOPBACK]
+
+
+@pytest.fixture
+def browser():
+    require_service(str(CHROMIUM), CHROMIUM.exists())
+    try:
+        from playwright import sync_api
+    except ImportError:
+        require_service("playwright", False)
+    with sync_api.sync_playwright() as playwright:
+        try:
+            launched = playwright.chromium.launch(
+                executable_path=str(CHROMIUM), args=["--no-sandbox", "--disable-gpu", "--disable-background-networking"]
+            )
+        except sync_api.Error as failed:  # installed but does not start (a broken package, missing libraries)
+            require_service(f"{CHROMIUM} ({failed.message.splitlines()[0]})", False)
+        yield launched
+        launched.close()
+
+
+def log_in(page, service: Service, role: str) -> None:
+    page.fill("#token", service.tokens[role])
+    page.click("#save")
+    page.wait_for_function("document.querySelector('#connection').dataset.state === 'online'")
+    page.wait_for_selector(f"body[data-role='{role}']")
+
+
+def upload(page, path: Path) -> list[float]:
+    """Upload ``path`` through the page and wait for its components; the import progress the page showed."""
+    page.set_input_files("#ifc-file", str(path))
+    page.click("#upload")
+    seen: list[float] = []
+    deadline = time.monotonic() + IMPORT_TIMEOUT_MS / 1000
+    imported = f"{path.name}: imported"
+    while not (page.text_content("#import-status") or "").startswith(imported) and time.monotonic() < deadline:
+        if page.is_visible("#import-progress"):
+            seen.append(float(page.eval_on_selector("#import-progress", "bar => bar.value")))
+        page.wait_for_timeout(50)
+    page.wait_for_function(f"document.querySelector('#model-name').textContent === 'of {path.name}'")
+    page.wait_for_selector("#components tbody tr")
+    return seen
+
+
+def shown_total(page) -> int:
+    return int(page.get_attribute("#components-panel", "data-total"))
+
+
+def model_id(page) -> int:
+    return int(page.get_attribute("#components-panel", "data-model-id"))
+
+
+def canvas_pixels(page, points: list[list[int]]) -> list[list[int]]:
+    return page.evaluate(
+        """points => { const g = document.querySelector('#map').getContext('2d');
+                       return points.map(([u, v]) => Array.from(g.getImageData(u, v, 1, 1).data.slice(0, 3))); }""",
+        points,
+    )
+
+
+def test_a_supervisor_uploads_browses_picks_a_checklist_and_sees_its_goal_points(service, browser, tmp_path):
+    duplex = shared_data(DUPLEX, "the duplex model")
+    artefacts = tmp_path / "artefacts"
+    artefacts.mkdir()
+    watched = Watched()
+    page = browser.new_page(viewport={"width": 1400, "height": 1000})
+    watched.attach(page)
+    started = time.perf_counter()
+    page.goto(service.url + "/")
+    load_s = time.perf_counter() - started
+    navigation = page.evaluate("performance.getEntriesByType('navigation')[0].toJSON()")
+    started = time.perf_counter()
+    log_in(page, service, "supervisor")
+    page.wait_for_selector("#sites tbody tr")
+    logged_in_s = time.perf_counter() - started
+    assert page.text_content("#role") == "supervisor"
+
+    upload(page, SAMPLE_FLAT)
+    flat = model_id(page)
+    all_components = service.api("GET", f"/api/v1/bim/{flat}/components?limit=1").json()["total"]
+    assert shown_total(page) == all_components
+    assert page.locator("#components tbody tr").count() == min(25, all_components)
+
+    doors = service.api("GET", f"/api/v1/bim/{flat}/components?ifc_class=IfcDoor&limit=1000").json()
+    page.select_option("#ifc-class", "IfcDoor")
+    page.wait_for_function(f"document.querySelector('#components-panel').dataset.total === '{doors['total']}'")
+    classes = page.locator("#components tbody tr td:nth-child(2)").all_text_contents()
+    assert doors["total"] >= 3 and classes == ["IfcDoor"] * doors["total"]
+
+    rows = page.locator("#components tbody tr")
+    picked = [rows.nth(i).get_attribute("data-guid") for i in range(3)]
+    for i in range(3):
+        rows.nth(i).locator("input[type=checkbox]").check()
+    assert page.text_content("#picked-count") == "3 items picked"
+    page.fill("#checklist-name", "doors from the dashboard")
+    page.click("#save-checklist")
+    page.wait_for_selector("#checklist-status[data-checklist-id]")
+    checklist = service.api("GET", f"/api/v1/checklists/{page.get_attribute('#checklist-status', 'data-checklist-id')}")
+    assert checklist.json()["name"] == "doors from the dashboard"
+    assert [item["guid"] for item in checklist.json()["items"]] == picked
+
+    page.click("#compute-goals")
+    page.wait_for_function("!document.querySelector('#compute-goals').disabled", timeout=180_000)
+    assert page.get_attribute("#map", "data-goals") != "0", page.text_content("#goals-status")
+    camera = service.api("GET", "/scout-camera.json").json()
+    plan = service.api("POST", f"/api/v1/bim/{flat}/goals", json={"items": picked, "camera": camera}).json()
+    canvas = page.eval_on_selector("#map", "c => ({...c.dataset})")
+    goal_pixels = json.loads(canvas["goalPixels"])
+    assert int(canvas["goals"]) == len(plan["goals"]) == len(goal_pixels) == page.locator("#goals tbody tr").count()
+    assert canvas["items"] == "3" and canvas["storey"] == plan["storey"]
+    for rgb in canvas_pixels(page, goal_pixels):  # each goal's marker is drawn where the page says it is
+        assert all(abs(a - b) <= 8 for a, b in zip(rgb, GOAL_RGB, strict=True)), rgb
+    page.screenshot(path=artefacts / "sample-flat-goals.png", full_page=True)
+    page.locator("#map").screenshot(path=artefacts / "sample-flat-map.png")
+
+    progress = upload(page, duplex)
+    duplex_id = model_id(page)
+    assert duplex_id != flat
+    assert shown_total(page) == service.api("GET", f"/api/v1/bim/{duplex_id}/components?limit=1").json()["total"]
+    assert any(0 < p < 1 for p in progress), progress  # the import's progress was shown while it ran
+    assert progress == sorted(progress)
+    page.screenshot(path=artefacts / "duplex.png", full_page=True)
+
+    page.set_viewport_size({"width": 820, "height": 1180})  # a tablet held upright
+    page.wait_for_timeout(200)
+    assert page.evaluate("document.documentElement.scrollWidth <= innerWidth")
+    small = page.evaluate(
+        """[...document.querySelectorAll('button, select, input:not([type=checkbox])')]
+             .filter(c => c.offsetParent).map(c => [c.id, c.getBoundingClientRect().height])
+             .filter(([, h]) => h < 44)"""
+    )
+    assert small == []
+    page.screenshot(path=artefacts / "tablet.png", full_page=True)
+    page.close()
+
+    assert watched.errors == []
+    assert watched.urls and watched.off_loopback() == []
+    timings = {"load_s": load_s, "navigation_load_event_ms": navigation["loadEventEnd"], "logged_in_s": logged_in_s}
+    (artefacts / "timings.json").write_text(json.dumps(timings, indent=2))
+    print(f"dashboard artefacts in {artefacts}: {timings}")
+
+
+def test_a_viewer_sees_the_components_and_no_control_that_changes_anything(service, browser, tmp_path):
+    with SAMPLE_FLAT.open("rb") as ifc:
+        model = service.api("POST", f"/api/v1/sites/{service.site_id}/bim", files={"file": ifc}).json()
+    deadline = time.monotonic() + IMPORT_TIMEOUT_MS / 1000
+    while model["status"] != "imported" and time.monotonic() < deadline:
+        time.sleep(0.2)
+        model = service.api("GET", f"/api/v1/bim/{model['id']}", role="viewer").json()
+    assert model["status"] == "imported", model["error"]
+    watched = Watched()
+    page = browser.new_page(viewport={"width": 1024, "height": 768})
+    watched.attach(page)
+    page.goto(service.url + "/")
+    log_in(page, service, "viewer")
+    page.wait_for_selector("#components tbody tr")
+    assert page.text_content("#role") == "viewer: read only"
+    page.locator("#components tbody tr").first.locator("input[type=checkbox]").check()
+
+    writing = page.evaluate(
+        """[...document.querySelectorAll('button, input, select')]
+             .filter(c => c.offsetParent && !c.disabled).map(c => c.id || c.getAttribute('aria-label'))"""
+    )
+    for control in ("upload", "ifc-file", "save-checklist", "checklist-name", "demo"):
+        assert control not in writing
+        assert page.locator(f"#{control}").is_hidden()
+    assert {"compute-goals", "storey", "ifc-class", "q"} <= set(writing)  # reading and planning stay offered
+    page.screenshot(path=tmp_path / "viewer.png", full_page=True)
+    page.close()
+    assert watched.errors == []
+    assert watched.off_loopback() == []
+
+
+def test_the_page_says_when_the_api_is_offline_and_reconnects_by_itself(settings, seeded, browser):
+    site_id, tokens = seeded
+    watched = Watched()
+    with ServerThread(create_app(settings)) as server:
+        port, service = server.port, Service(server.url, site_id, tokens)
+        page = browser.new_page()
+        watched.attach(page)
+        page.goto(server.url + "/")
+        log_in(page, service, "viewer")
+    page.wait_for_function(
+        "document.querySelector('#connection').textContent.startsWith('API offline: reconnecting in')"
+    )
+    offline = page.get_attribute("#connection", "data-state")
+    with ServerThread(create_app(settings), port=port):  # the API restarts where it was
+        page.wait_for_function("document.querySelector('#connection').dataset.state === 'online'", timeout=30_000)
+        page.wait_for_selector("#sites tbody tr")
+    page.close()
+    assert offline == "offline"
+    assert watched.off_loopback() == []

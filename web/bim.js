@@ -1,0 +1,223 @@
+// Sites and their BIM models: upload an IFC and follow its import, browse its components by storey and
+// class, pick items into a checklist, plan goal points for them and show all of it on the storey's map.
+
+import { get, post } from "./api.js";
+import { StoreyMap } from "./map.js";
+
+const PAGE_SIZE = 25;
+const IMPORT_POLL_MS = 500;  // GET /bim/{id} while a model imports (the live board carries no job progress)
+const $ = id => document.getElementById(id);
+
+export function fill(id, rows, cells) {
+  $(id).querySelector("tbody").replaceChildren(...rows.map(row => {
+    const tr = document.createElement("tr");
+    for (const value of cells(row)) {
+      const td = document.createElement("td");
+      if (value instanceof Node) td.append(value); else td.textContent = value ?? "";
+      tr.append(td);
+    }
+    return tr;
+  }));
+}
+
+function option(value, text = value) {
+  const element = document.createElement("option");
+  element.value = value;
+  element.textContent = text;
+  return element;
+}
+
+const state = {
+  model: null,        // the imported model shown
+  offset: 0,
+  picked: new Map(),  // guid -> component, in picking order
+  camera: null,       // the Scout's camera (GET /scout-camera.json)
+  storeyMap: null,
+  afterImport: null,  // what the page reloads when an import ends
+};
+
+/** Show what failed in `target` instead of throwing (every handler here is a user's action). */
+async function reporting(target, action) {
+  try { await action(); } catch (error) { $(target).textContent = error.message; }
+}
+
+async function loadSites() {
+  const sites = await get("/api/v1/sites");
+  fill("sites", sites, s => [s.id, s.name]);
+  const select = $("site"), chosen = select.value;
+  select.replaceChildren(...sites.map(s => option(s.id, s.name)));
+  if (sites.some(s => String(s.id) === chosen)) select.value = chosen;
+  await loadModels();
+}
+
+async function loadModels() {
+  if (!$("site").value) return;
+  const models = await get(`/api/v1/sites/${$("site").value}/bim`);
+  fill("models", models, m => {
+    const open = document.createElement("button");
+    open.type = "button";
+    open.textContent = m.filename;
+    open.disabled = m.status !== "imported";
+    open.onclick = () => reporting("import-status", () => showModel(m));
+    return [m.id, open, m.status, `${Math.round(m.progress * 100)} %`];
+  });
+  const imported = models.filter(m => m.status === "imported");
+  if (!state.model && imported.length) await showModel(imported[imported.length - 1]);
+}
+
+/** Upload the chosen file, then follow its import until it is imported (shown) or failed (told). */
+async function upload(event) {
+  event.preventDefault();
+  const file = $("ifc-file").files[0];
+  if (!file) { $("import-status").textContent = "choose an IFC file first"; return; }
+  const form = new FormData();
+  form.append("file", file);
+  $("upload").disabled = true;
+  $("import-status").textContent = `${file.name}: uploading`;
+  try {
+    let model = await post(`/api/v1/sites/${$("site").value}/bim`, form);
+    const bar = $("import-progress");
+    bar.hidden = false;
+    while (model.status === "queued" || model.status === "importing") {
+      bar.value = model.progress;
+      $("import-status").textContent = `${model.filename}: ${model.status} ${Math.round(model.progress * 100)} %`;
+      await new Promise(resolve => setTimeout(resolve, IMPORT_POLL_MS));
+      model = await get(`/api/v1/bim/${model.id}`);
+    }
+    bar.value = model.progress;
+    bar.hidden = true;
+    $("import-status").textContent = model.status === "imported"
+      ? `${model.filename}: imported, ${model.summary.elements} elements` : `${model.filename}: ${model.error}`;
+    await state.afterImport();
+    if (model.status === "imported") await showModel(model);
+  } finally {
+    $("upload").disabled = false;
+  }
+}
+
+async function showModel(model) {
+  state.model = model;
+  state.offset = 0;
+  state.picked.clear();
+  $("model-name").textContent = `of ${model.filename}`;
+  $("components-panel").dataset.modelId = model.id;
+  const storeys = model.summary.storeys.map(s => s.name);
+  $("storey").replaceChildren(option("", "all"), ...storeys.map(name => option(name)));
+  $("map-storey").replaceChildren(...storeys.map(name => option(name)));
+  const classes = Object.keys(model.summary.counts).sort();
+  $("ifc-class").replaceChildren(option("", "all"), ...classes.map(name => option(name)));
+  $("q").value = "";
+  for (const id of ["checklist-status", "goals-status"]) $(id).textContent = "";
+  delete $("checklist-status").dataset.checklistId;
+  showPicked();
+  await Promise.all([loadComponents(), showMap(storeys[0])]);
+}
+
+async function loadComponents() {
+  if (!state.model) return;
+  const query = new URLSearchParams({ limit: PAGE_SIZE, offset: state.offset });
+  for (const [name, id] of [["storey", "storey"], ["ifc_class", "ifc-class"], ["q", "q"]]) {
+    if ($(id).value) query.set(name, $(id).value);
+  }
+  const page = await get(`/api/v1/bim/${state.model.id}/components?${query}`);
+  fill("components", page.items, c => [pickBox(c), c.ifc_class, c.name, c.storey, c.guid]);
+  $("components").querySelectorAll("tbody tr").forEach((tr, i) => {
+    tr.dataset.guid = page.items[i].guid;
+    tr.lastChild.className = "guid";
+    tr.classList.toggle("picked", state.picked.has(page.items[i].guid));
+  });
+  const last = Math.min(page.offset + page.limit, page.total);
+  $("page").textContent = page.total ? `${page.offset + 1}-${last} of ${page.total}` : "none match";
+  $("components-panel").dataset.total = page.total;
+  $("prev").disabled = page.offset === 0;
+  $("next").disabled = last >= page.total;
+}
+
+function pickBox(component) {
+  const box = document.createElement("input");
+  box.type = "checkbox";
+  box.checked = state.picked.has(component.guid);
+  box.setAttribute("aria-label", `pick ${component.name}`);
+  box.onchange = () => {
+    if (box.checked) state.picked.set(component.guid, component); else state.picked.delete(component.guid);
+    box.closest("tr").classList.toggle("picked", box.checked);
+    showPicked();
+  };
+  return box;
+}
+
+function showPicked() {
+  const count = state.picked.size;
+  $("picked-count").textContent = `${count} item${count === 1 ? "" : "s"} picked`;
+  $("save-checklist").disabled = count === 0 || document.body.dataset.canWrite !== "yes";
+  $("compute-goals").disabled = count === 0;
+  state.storeyMap?.setPlan([], state.picked, state.camera);
+  fill("goals", [], () => []);
+}
+
+async function saveChecklist(event) {
+  event.preventDefault();
+  const body = {
+    bim_model_id: state.model.id,
+    name: $("checklist-name").value || "checklist",
+    items: [...state.picked.keys()].map(guid => ({ guid, inspect_for: ["installation"] })),
+  };
+  const checklist = await post(`/api/v1/sites/${state.model.site_id}/checklists`, body);
+  $("checklist-status").textContent = `checklist ${checklist.id} saved: ${checklist.items.length} items`;
+  $("checklist-status").dataset.checklistId = checklist.id;
+}
+
+/** Goal points for the picked items with the Scout's camera, listed and drawn on their storey's map. */
+async function computeGoals() {
+  $("compute-goals").disabled = true;
+  $("goals-status").textContent = "planning...";
+  try {
+    state.camera ??= await fetch("/scout-camera.json").then(response => response.json());
+    const plan = await post(`/api/v1/bim/${state.model.id}/goals`,
+                            { items: [...state.picked.keys()], camera: state.camera });
+    const unreachable = plan.unreachable.map(u => `${state.picked.get(u.guid)?.name ?? u.guid}: ${u.reason}`);
+    $("goals-status").textContent = `${plan.goals.length} goals, ${plan.travel_m.toFixed(1)} m to travel`
+      + (unreachable.length ? `; unreachable: ${unreachable.join(", ")}` : "");
+    fill("goals", plan.goals, (goal, i) => [
+      i + 1, `${goal.pose[0].toFixed(2)}, ${goal.pose[1].toFixed(2)}`,
+      `${Math.round((goal.pose[2] * 180) / Math.PI)}°`,
+      goal.items.map(guid => state.picked.get(guid)?.name ?? guid).join(", "),
+    ]);
+    $("map-storey").value = plan.storey;
+    await showMap(plan.storey);
+    state.storeyMap.setPlan(plan.goals, state.picked, state.camera);
+  } finally {
+    $("compute-goals").disabled = state.picked.size === 0;
+  }
+}
+
+/** The map of the storey named `storey`, asked for by its GUID (a name may hold a "/", as duplex's "T/FDN"). */
+async function showMap(storey) {
+  const guid = state.model?.summary.storeys.find(s => s.name === storey)?.guid;
+  if (guid) await state.storeyMap.show(state.model.id, guid, storey);
+}
+
+/** Wire the panels; `refresh()` (re)loads sites and models after a login or a reconnection; `onImported`
+ *  runs when an upload's import ends (the page's other tables change too: its job). */
+export function initBim(onImported) {
+  state.afterImport = onImported;
+  state.storeyMap = new StoreyMap($("map"));
+  $("site").onchange = () => { state.model = null; reporting("import-status", loadModels); };
+  $("upload-form").onsubmit = event => reporting("import-status", () => upload(event));
+  for (const id of ["storey", "ifc-class"]) {
+    $(id).onchange = () => { state.offset = 0; reporting("page", loadComponents); };
+  }
+  let typing = null;
+  $("q").oninput = () => {
+    clearTimeout(typing);
+    typing = setTimeout(() => { state.offset = 0; reporting("page", loadComponents); }, 250);
+  };
+  $("filters").onsubmit = event => event.preventDefault();
+  $("prev").onclick = () => { state.offset = Math.max(0, state.offset - PAGE_SIZE); reporting("page", loadComponents); };
+  $("next").onclick = () => { state.offset += PAGE_SIZE; reporting("page", loadComponents); };
+  $("clear-picked").onclick = () => { state.picked.clear(); showPicked(); reporting("page", loadComponents); };
+  $("checklist-form").onsubmit = event => reporting("checklist-status", () => saveChecklist(event));
+  $("compute-goals").onclick = () => reporting("goals-status", computeGoals);
+  $("map-storey").onchange = () => reporting("goals-status", () => showMap($("map-storey").value));
+  return { refresh: loadSites, storeyMap: state.storeyMap };
+}
