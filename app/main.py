@@ -42,6 +42,7 @@ ROUTER_MODULES = [
     "app.assembly.runs_views",
     "app.robots.gateway_views",
     "app.bim.views",
+    "app.inspection.views",
 ]
 
 

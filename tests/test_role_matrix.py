@@ -91,6 +91,13 @@ POLICY: dict[tuple[str, str], str | set[str]] = {
     ("POST", "/api/v1/sites/{site_id}/checklists/file"): WRITE,
     ("GET", "/api/v1/sites/{site_id}/checklists"): READ,
     ("GET", "/api/v1/checklists/{checklist_id}"): READ,
+    ("POST", "/api/v1/sites/{site_id}/missions"): WRITE,
+    ("GET", "/api/v1/sites/{site_id}/missions"): READ,
+    ("GET", "/api/v1/missions/{mission_id}"): READ,
+    ("POST", "/api/v1/missions/{mission_id}/pause"): WRITE,
+    ("POST", "/api/v1/missions/{mission_id}/resume"): WRITE,
+    ("POST", "/api/v1/missions/{mission_id}/abort"): WRITE,
+    ("GET", "/api/v1/missions/{mission_id}/report"): READ,
 }
 
 DOCS = {"/openapi.json", "/docs", "/docs/oauth2-redirect", "/redoc"}

@@ -16,15 +16,26 @@ from app.core.models import Base, CreatedAt, utcnow
 
 
 class InspectionMission(CreatedAt, Base):
+    """A checklist inspected by a Scout. The mission runner (``workers.mission``) claims it (``driver``,
+    ``heartbeat_at``: the lease, as assembly runs have), stores its goal plan once, and after every goal the
+    goals done (``goals_done``) with the items' statuses, so a restarted runner goes on at the next goal."""
+
     __tablename__ = "inspection_missions"
 
     id: Mapped[int] = mapped_column(primary_key=True)
     site_id: Mapped[int] = mapped_column(ForeignKey("sites.id", ondelete="CASCADE"), index=True)
+    checklist_id: Mapped[int | None] = mapped_column(ForeignKey("checklists.id", ondelete="SET NULL"), index=True)
     bim_model_id: Mapped[int | None] = mapped_column(ForeignKey("bim_models.id", ondelete="SET NULL"))
     robot_id: Mapped[int | None] = mapped_column(ForeignKey("robots.id", ondelete="SET NULL"))
     name: Mapped[str] = mapped_column(String(200))
-    status: Mapped[str] = mapped_column(String(20), default="pending")  # pending|running|completed|aborted
-    checklist_item_ids: Mapped[list[Any]] = mapped_column(default=list)
+    status: Mapped[str] = mapped_column(String(20), default="pending")  # MISSION_STATUSES
+    goal_plan: Mapped[dict[str, Any] | None]  # app.bim.goals.GoalPlan.to_json(), once planned
+    goals_done: Mapped[int] = mapped_column(default=0)
+    error: Mapped[str | None] = mapped_column(String(2000))
+    started_at: Mapped[datetime | None]
+    ended_at: Mapped[datetime | None]
+    driver: Mapped[str | None] = mapped_column(String(200))
+    heartbeat_at: Mapped[datetime | None]
 
 
 class Detection(CreatedAt, Base):
@@ -43,6 +54,10 @@ class Detection(CreatedAt, Base):
 
 
 class ItemStatus(Base):
+    """One checklist item's status on a mission: ``pending`` until its goal is visited, then its verdict
+    (``app.inspection.verdicts.ITEM_STATUSES``); ``evidence`` is its report line
+    (``app.inspection.report.ItemReport`` as JSON) once decided."""
+
     __tablename__ = "item_statuses"
     __table_args__ = (UniqueConstraint("mission_id", "checklist_item_id"),)
 
@@ -55,6 +70,8 @@ class ItemStatus(Base):
 
 
 class Report(CreatedAt, Base):
+    """A finished mission's report: ``body`` is ``app.inspection.report.MissionReport.to_json()``."""
+
     __tablename__ = "reports"
 
     id: Mapped[int] = mapped_column(primary_key=True)

@@ -19,6 +19,7 @@ EVENT_KEYS: dict[str, tuple[str, ...]] = {
     "detection": ("robot_id",),
     "item_status": ("mission_id", "checklist_item_id"),
     "run_progress": ("run_id",),
+    "mission_progress": ("mission_id",),
 }
 EVENT_TYPES = tuple(EVENT_KEYS)
 

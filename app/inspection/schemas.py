@@ -1,0 +1,39 @@
+"""API types of inspection missions (``/api/v1/sites/{id}/missions``, ``/api/v1/missions/{id}``)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+
+from pydantic import Field
+
+from app.core.schemas import ROW_ID_MAX, ApiModel
+
+
+class MissionCreate(ApiModel):
+    checklist_id: int = Field(ge=1, le=ROW_ID_MAX, description="A checklist of the site: what to inspect")
+    robot_id: int = Field(ge=1, le=ROW_ID_MAX, description="A Scout of the site that inspects it")
+    name: str | None = Field(None, min_length=1, max_length=200, description="Default: the checklist's name")
+
+
+class MissionItemOut(ApiModel):
+    checklist_item_id: int
+    guid: str
+    status: str = Field(description="pending until its goal is visited, then an item status")
+
+
+class MissionOut(ApiModel):
+    id: int
+    site_id: int
+    checklist_id: int | None
+    bim_model_id: int | None
+    robot_id: int | None
+    name: str
+    status: str = Field(description="pending | running | paused | completed | aborted | failed")
+    goals_done: int
+    goal_count: int | None = Field(description="Goals of its plan (None until planned)")
+    items: list[MissionItemOut]
+    report_id: int | None = Field(description="Its report once completed")
+    error: str | None
+    created_at: datetime
+    started_at: datetime | None
+    ended_at: datetime | None

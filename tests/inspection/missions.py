@@ -1,0 +1,27 @@
+"""Helpers of the mission tests: the sample flat imported, a checklist of all its components, a mission."""
+
+from __future__ import annotations
+
+from tests.bim.test_api import SAMPLE_FLAT, all_components, imported
+
+
+async def sample_checklist(app, client, tokens) -> tuple[int, list[str]]:
+    """A checklist of every component of the imported sample flat; its id and the GUIDs in order."""
+    model_id = (await imported(app, client, tokens, SAMPLE_FLAT))["id"]
+    guids = [c["guid"] for c in await all_components(client, tokens, model_id)]
+    body = {"bim_model_id": model_id, "name": "the flat", "items": [{"guid": g} for g in guids]}
+    created = await client.post(
+        f"/api/v1/sites/{tokens.site_id}/checklists", json=body, headers=tokens.header("supervisor")
+    )
+    assert created.status_code == 201, created.text
+    return created.json()["id"], [i["guid"] for i in created.json()["items"]]
+
+
+async def create_mission(client, tokens, checklist_id: int) -> dict:
+    created = await client.post(
+        f"/api/v1/sites/{tokens.site_id}/missions",
+        json={"checklist_id": checklist_id, "robot_id": tokens.robot_id},
+        headers=tokens.header("supervisor"),
+    )
+    assert created.status_code == 201, created.text
+    return created.json()

@@ -1,0 +1,55 @@
+"""The missions API: creation refused at its field (a checklist or robot of another site, a robot not a
+Scout), a pending item row per checklist item, pause/resume/abort and their conflicts, no report before the end."""
+
+from __future__ import annotations
+
+from app.inspection.missions import after_action, progress_event
+from app.robots.models import Robot
+from tests.inspection.missions import create_mission, sample_checklist
+
+
+def test_transitions_and_progress_events():
+    assert after_action("running", "pause") == "paused" and after_action("paused", "resume") == "running"
+    event = progress_event(4, 1, "goal_done", "running", 3, 11, {"installed": 5, "pending": 9})
+    assert (event["type"], event["goals_done"], event["goal_count"]) == ("mission_progress", 3, 11)
+
+
+async def test_missions_are_refused_at_their_field(app, client, tokens):
+    checklist_id, _ = await sample_checklist(app, client, tokens)
+    async with app.state.sessionmaker() as session:
+        arm = Robot(site_id=tokens.site_id, name="kr120", kind="kuka")
+        session.add(arm)
+        await session.commit()
+        arm_id = arm.id
+    supervisor, url = tokens.header("supervisor"), f"/api/v1/sites/{tokens.site_id}/missions"
+    for body, field, words in [
+        ({"checklist_id": 999, "robot_id": tokens.robot_id}, "checklist_id", "has no checklist 999"),
+        ({"checklist_id": checklist_id, "robot_id": 999}, "robot_id", "has no robot 999"),
+        ({"checklist_id": checklist_id, "robot_id": arm_id}, "robot_id", "is a kuka, not a scout"),
+    ]:
+        refused = await client.post(url, json=body, headers=supervisor)
+        assert refused.status_code == 422, refused.text
+        assert refused.json()["errors"][0]["loc"] == ["body", field] and words in refused.json()["detail"]
+    assert (await client.post("/api/v1/sites/999/missions", json=body, headers=supervisor)).status_code == 404
+    listed = await client.get(url, headers=tokens.header("viewer"))
+    assert listed.json() == []
+
+
+async def test_pause_resume_abort_and_no_report_before_the_end(app, client, tokens):
+    checklist_id, guids = await sample_checklist(app, client, tokens)
+    mission = await create_mission(client, tokens, checklist_id)
+    assert mission["status"] == "pending" and mission["goal_count"] is None and mission["report_id"] is None
+    assert [i["guid"] for i in mission["items"]] == guids and {i["status"] for i in mission["items"]} == {"pending"}
+    supervisor, viewer, mid = tokens.header("supervisor"), tokens.header("viewer"), mission["id"]
+    assert (await client.post(f"/api/v1/missions/{mid}/resume", headers=supervisor)).status_code == 409
+    assert (await client.post(f"/api/v1/missions/{mid}/pause", headers=viewer)).status_code == 403
+    assert (await client.post(f"/api/v1/missions/{mid}/pause", headers=supervisor)).json()["status"] == "paused"
+    assert (await client.post(f"/api/v1/missions/{mid}/resume", headers=supervisor)).json()["status"] == "running"
+    assert (await client.post(f"/api/v1/missions/{mid}/abort", headers=supervisor)).json()["status"] == "aborted"
+    again = await client.post(f"/api/v1/missions/{mid}/abort", headers=supervisor)
+    assert again.status_code == 409 and again.headers["content-type"] == "application/problem+json"
+    report = await client.get(f"/api/v1/missions/{mid}/report", headers=viewer)
+    assert report.status_code == 404 and "no report yet" in report.json()["detail"]
+    assert (await client.get("/api/v1/missions/999", headers=viewer)).status_code == 404
+    listed = await client.get(f"/api/v1/sites/{tokens.site_id}/missions", headers=viewer)
+    assert [m["id"] for m in listed.json()] == [mid]
