@@ -100,7 +100,6 @@ async function showModel(model) {
   state.offset = 0;
   state.picked.clear();
   $("model-name").textContent = `of ${model.filename}`;
-  $("components-panel").dataset.modelId = model.id;
   const storeys = model.summary.storeys.map(s => s.name);
   $("storey").replaceChildren(option("", "all"), ...storeys.map(name => option(name)));
   $("map-storey").replaceChildren(...storeys.map(name => option(name)));
@@ -128,7 +127,8 @@ async function loadComponents() {
   });
   const last = Math.min(page.offset + page.limit, page.total);
   $("page").textContent = page.total ? `${page.offset + 1}-${last} of ${page.total}` : "none match";
-  $("components-panel").dataset.total = page.total;
+  Object.assign($("components-panel").dataset,  // the page shown is of this model, this many in all
+                { modelId: state.model.id, modelFile: state.model.filename, total: page.total });
   $("prev").disabled = page.offset === 0;
   $("next").disabled = last >= page.total;
 }

@@ -85,10 +85,11 @@ export class StoreyMap {
     this.goals.forEach(goal => this.drawCone(g, goal));
     for (const item of this.items.values()) this.drawItem(g, item);
     const goalPixels = this.goals.map((goal, index) => this.drawGoal(g, goal, index + 1));
-    for (const pose of this.robots.values()) this.drawRobot(g, pose);
-    Object.assign(canvas.dataset, {
+    const robotPixels = [...this.robots.values()].map(pose => this.drawRobot(g, pose));
+    const rounded = pixels => JSON.stringify(pixels.map(([u, v]) => [Math.round(u), Math.round(v)]));
+    Object.assign(canvas.dataset, {  // what is drawn where, for tests and tools reading the page
       goals: String(this.goals.length), items: String(this.items.size), robots: String(this.robots.size),
-      goalPixels: JSON.stringify(goalPixels.map(([u, v]) => [Math.round(u), Math.round(v)])),
+      goalPixels: rounded(goalPixels), robotPixels: rounded(robotPixels),
     });
   }
 
@@ -154,5 +155,6 @@ export class StoreyMap {
     g.lineTo(...corner(-2.5, l));
     g.closePath();
     g.fill();
+    return [u, v];
   }
 }

@@ -24,8 +24,10 @@ from app.core.context import ServiceContext
 from app.core.server_thread import ServerThread
 from app.core.settings import Settings
 from app.main import create_app
+from app.robots.models import Robot
 from app.sites.models import Site
 from app.streaming.frame_bus import create_frame_bus
+from sim.robot_client import RobotClient
 from tests.bim.test_api import DUPLEX, SAMPLE_FLAT
 from tests.conftest import require_service, shared_data
 from workers import load_worker
@@ -33,7 +35,7 @@ from workers import load_worker
 pytestmark = pytest.mark.browser  # a skip without chromium, a failure under INSITU_REQUIRE_SERVICES=1
 CHROMIUM = Path("/usr/bin/chromium")
 LOOPBACK = {"127.0.0.1", "localhost"}
-GOAL_RGB = (230, 0, 126)  # web/map.js COLOURS.goal
+GOAL_RGB, ROBOT_RGB = (230, 0, 126), (31, 95, 209)  # web/map.js COLOURS
 IMPORT_TIMEOUT_MS = 300_000
 
 
@@ -55,7 +57,11 @@ async def _seed(settings: Settings) -> tuple[int, dict[str, str]]:
             site = Site(name="browser site")
             session.add(site)
             await session.flush()
+            scout = Robot(site_id=site.id, name="scout", kind="scout")
+            session.add(scout)
+            await session.flush()
             tokens = {role: (await create_token(session, role, name=role))[0] for role in ("supervisor", "viewer")}
+            tokens["robot"], _ = await create_token(session, "robot", robot_id=scout.id, name="scout")
             await session.commit()
             return site.id, tokens
     finally:
@@ -160,8 +166,8 @@ def upload(page, path: Path) -> list[float]:
         if page.is_visible("#import-progress"):
             seen.append(float(page.eval_on_selector("#import-progress", "bar => bar.value")))
         page.wait_for_timeout(50)
-    page.wait_for_function(f"document.querySelector('#model-name').textContent === 'of {path.name}'")
-    page.wait_for_selector("#components tbody tr")
+    page.wait_for_selector(f"#components-panel[data-model-file='{path.name}']")
+    assert page.text_content("#model-name") == f"of {path.name}"
     return seen
 
 
@@ -171,6 +177,26 @@ def shown_total(page) -> int:
 
 def model_id(page) -> int:
     return int(page.get_attribute("#components-panel", "data-model-id"))
+
+
+def drive_scout(service: Service, x_m: float, y_m: float, yaw_rad: float) -> None:
+    """The Scout's stream tells its pose once (telemetry with odometry), from a thread of its own: this one
+    runs the browser's loop."""
+
+    async def tell() -> None:
+        robot_id = service.api("GET", "/api/v1/robots").json()[0]["id"]
+        camera = service.api("GET", "/scout-camera.json").json()
+        camera = {key: camera[key] for key in ("K", "dist", "width", "height")}
+        client = await RobotClient(service.url, robot_id, service.tokens["robot"], camera=camera).start()
+        try:
+            await client.send_telemetry({"x_m": x_m, "y_m": y_m, "yaw_rad": yaw_rad}, battery_pct=80.0)
+            await asyncio.sleep(0.5)
+        finally:
+            await client.close()
+
+    thread = threading.Thread(target=asyncio.run, args=(tell(),))
+    thread.start()
+    thread.join(30)
 
 
 def canvas_pixels(page, points: list[list[int]]) -> list[list[int]]:
@@ -254,11 +280,24 @@ def test_a_supervisor_uploads_browses_picks_a_checklist_and_sees_its_goal_points
     )
     assert small == []
     page.screenshot(path=artefacts / "tablet.png", full_page=True)
+
+    started = time.perf_counter()  # again, with the token kept for this tab: in at once, the newest model shown
+    page.reload()
+    reload_s = time.perf_counter() - started
+    page.wait_for_selector(f"#components-panel[data-model-file='{duplex.name}']")
+    page.wait_for_function("document.querySelector('#map').dataset.storey")
+    reload_with_data_s = time.perf_counter() - started
     page.close()
 
     assert watched.errors == []
     assert watched.urls and watched.off_loopback() == []
-    timings = {"load_s": load_s, "navigation_load_event_ms": navigation["loadEventEnd"], "logged_in_s": logged_in_s}
+    timings = {
+        "first_load_s": load_s,
+        "first_load_event_ms": navigation["loadEventEnd"],
+        "log_in_to_tables_s": logged_in_s,
+        "reload_s": reload_s,
+        "reload_to_components_and_map_s": reload_with_data_s,
+    }
     (artefacts / "timings.json").write_text(json.dumps(timings, indent=2))
     print(f"dashboard artefacts in {artefacts}: {timings}")
 
@@ -279,6 +318,12 @@ def test_a_viewer_sees_the_components_and_no_control_that_changes_anything(servi
     page.wait_for_selector("#components tbody tr")
     assert page.text_content("#role") == "viewer: read only"
     page.locator("#components tbody tr").first.locator("input[type=checkbox]").check()
+    doors = service.api("GET", f"/api/v1/bim/{model['id']}/components?ifc_class=IfcDoor", role="viewer").json()
+    x_m, y_m, _ = doors["items"][0]["position"]  # the Scout stands in a doorway of the storey shown
+    drive_scout(service, x_m, y_m, 0.5)
+    page.wait_for_function("document.querySelector('#map').dataset.robots === '1'")
+    for rgb in canvas_pixels(page, json.loads(page.get_attribute("#map", "data-robot-pixels"))):
+        assert all(abs(a - b) <= 8 for a, b in zip(rgb, ROBOT_RGB, strict=True)), rgb
 
     writing = page.evaluate(
         """[...document.querySelectorAll('button, input, select')]
