@@ -17,6 +17,7 @@ WORKERS: dict[str, str] = {
     "pose": "workers.pose:run",
     "detect": "workers.detect:run",
     "achiever": "workers.achiever:run",
+    "mission": "workers.mission:run",
     "gateway": "workers.gateway.worker:run",
 }
 

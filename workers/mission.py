@@ -1,0 +1,317 @@
+"""The mission runner: drives one stored inspection mission goal by goal, as the achiever drives assembly runs.
+
+:class:`MissionDriver` loads the mission, its checklist's components and its model's building, plans the
+goal points once (stored as the mission's ``goal_plan``; items no goal can see are ``unreachable`` at once)
+and visits the goals in order with :func:`app.inspection.mission.visit_goal` on an
+:class:`~app.inspection.mission.InspectionSite`. After every goal its items' statuses and report lines, the
+false detections and ``goals_done`` are stored in one transaction before the next goal, so a runner that
+died is taken over (the lease: ``driver``, ``heartbeat_at``, as ``workers.achiever``'s) and goes on at the
+first goal not done. Pause and abort arrive through the API as a changed ``status``, read before every goal:
+a paused mission waits after the goal in flight, an aborted one stops. Each item decided is told to
+dashboards as an ``item_status`` live event, each change of the mission as ``mission_progress``. At the end
+the report (``MissionReport.to_json()``) is stored in ``reports`` and the mission is ``completed``.
+
+:func:`run` is the worker of the embedded default: each mission runs on the simulated site of its model's
+storey (``sim.inspection_mission``: a seeded 30 % of components missing, three thermostats as distractors,
+the simulated Scout through its gateway, the simulated detector, labelled as such), one mission at a time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Callable
+from datetime import UTC, timedelta
+from pathlib import Path
+from typing import Any
+
+from pydantic import TypeAdapter
+from sqlalchemy import and_, or_, select, update
+from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
+
+from app.bim.building import Building, Component
+from app.bim.cache import load_building
+from app.bim.models import BimComponent, BimModel, ChecklistItem
+from app.bim.service import building_dir
+from app.core.context import ServiceContext
+from app.core.models import utcnow
+from app.inspection.mission import GoalOutcome, InspectionSite, MissionPlanner, goal_of_json, item_reports, visit_goal
+from app.inspection.missions import item_status_event
+from app.inspection.models import InspectionMission, ItemStatus, Report
+from app.inspection.report import ItemReport, MissionReport
+from app.inspection.service import mission_items, publish, publish_progress
+from app.robots.models import Robot
+from app.robots.scout.drive import Pose2D
+from app.sites.models import Site
+from workers.achiever import CLAIM_POLL_S, LeaseLostError, RunLease
+
+log = logging.getLogger(__name__)
+
+ITEM_REPORT = TypeAdapter(ItemReport)
+SiteFactory = Callable[[Building, str, Pose2D, int], InspectionSite]
+"""Makes the site a mission runs on: (building, storey, the Scout's start, the mission's id)."""
+
+
+def simulated_site(building: Building, storey: str, start: Pose2D, mission_id: int) -> InspectionSite:
+    """The embedded default's site: the simulated storey seeded by the mission's id (see the module docstring)."""
+    from sim.bim_world import bim_world, site_truth
+    from sim.inspection_data import scout_camera
+    from sim.inspection_mission import SimulatedDetector, SimulatedInspectionSite
+
+    truth = site_truth(building, storey, missing_share=0.3, distractors=3, obstacles=0, seed=mission_id)
+    world = bim_world(building, storey, truth)
+    return SimulatedInspectionSite(world, start, scout_camera(1.0), SimulatedDetector(), seed=mission_id)
+
+
+class MissionDriver:
+    """Runs mission ``mission_id`` on the site ``make_site`` builds; ``lease`` (a claimed mission) is beaten
+    before every goal, and the driver stops at once when the mission has another driver."""
+
+    def __init__(
+        self,
+        ctx: ServiceContext,
+        mission_id: int,
+        make_site: SiteFactory = simulated_site,
+        lease: RunLease | None = None,
+        poll_s: float = 0.2,
+    ) -> None:
+        self.ctx, self.mission_id, self.make_site, self.lease, self.poll_s = ctx, mission_id, make_site, lease, poll_s
+        self.sessionmaker: async_sessionmaker[AsyncSession] = ctx.sessionmaker
+
+    async def _load(self) -> tuple[InspectionMission, Building, dict[str, Component], dict[str, ItemStatus]]:
+        async with self.sessionmaker() as session:
+            mission = await session.get(InspectionMission, self.mission_id)
+            if mission is None or mission.bim_model_id is None:
+                raise LookupError(f"mission {self.mission_id} or its BIM model is gone")
+            model = await session.get(BimModel, mission.bim_model_id)
+            rows = await session.execute(
+                select(ItemStatus, BimComponent)
+                .join(ChecklistItem, ChecklistItem.id == ItemStatus.checklist_item_id)
+                .join(BimComponent, BimComponent.id == ChecklistItem.component_id)
+                .where(ItemStatus.mission_id == self.mission_id)
+                .order_by(ChecklistItem.id)
+            )
+            pairs = [tuple(r) for r in rows.all()]
+            session.expunge_all()
+        building = await asyncio.to_thread(load_building, building_dir(Path(self.ctx.settings.data_dir), model.sha256))
+        by_guid = {c.guid: c for c in building.components}
+        components = {c.guid: by_guid[c.guid] for _, c in pairs}
+        return mission, building, components, {c.guid: s for s, c in pairs}
+
+    async def _status(self) -> str:
+        async with self.sessionmaker() as session:
+            return str(
+                await session.scalar(select(InspectionMission.status).where(InspectionMission.id == self.mission_id))
+            )
+
+    async def _beat(self) -> None:
+        if self.lease is None:
+            return
+        async with self.sessionmaker() as session:
+            result = await session.execute(
+                update(InspectionMission)
+                .where(InspectionMission.id == self.mission_id, InspectionMission.driver == self.lease.driver)
+                .values(heartbeat_at=utcnow())
+                .execution_options(synchronize_session=False)
+            )
+            await session.commit()
+        if not result.rowcount:
+            raise LeaseLostError(f"mission {self.mission_id} is driven by another worker now")
+
+    async def _tell(self, change: str) -> None:
+        async with self.sessionmaker() as session:
+            mission = await session.get(InspectionMission, self.mission_id)
+            await publish_progress(self.ctx, session, mission, change)
+
+    async def _wait_while_paused(self) -> str:
+        """The mission's status once it is no longer paused (beating the lease meanwhile)."""
+        status = await self._status()
+        while status == "paused":
+            await self._beat()
+            await asyncio.sleep(self.poll_s)
+            status = await self._status()
+        return status
+
+    async def _store(self, rows: dict[str, ItemStatus], lines: list[ItemReport], goals_done: int, plan: dict) -> None:
+        """One goal's item statuses and report lines, its false detections and the goals done: one commit.
+        Never over an abort or pause the API set meanwhile (the status is left as it is)."""
+        items = [line for line in lines if line.guid in rows]
+        false_lines = [ITEM_REPORT.dump_python(line, mode="json") for line in lines if line.guid not in rows]
+        plan = {**plan, "false_detections": [*plan.get("false_detections", []), *false_lines]}
+        async with self.sessionmaker() as session:
+            for line in items:
+                await session.execute(
+                    update(ItemStatus)
+                    .where(ItemStatus.id == rows[line.guid].id)
+                    .values(status=line.status, evidence=ITEM_REPORT.dump_python(line, mode="json"))
+                )
+            await session.execute(
+                update(InspectionMission)
+                .where(InspectionMission.id == self.mission_id)
+                .values(goals_done=goals_done, goal_plan=plan)
+            )
+            await session.commit()
+        for line in items:
+            body = ITEM_REPORT.dump_python(line, mode="json")
+            await publish(
+                self.ctx, item_status_event(self.mission_id, rows[line.guid].checklist_item_id, line.guid, body)
+            )
+
+    async def drive(self) -> str:
+        """Run the mission until it is over; its final status."""
+        mission, building, components, rows = await self._load()
+        if mission.status in ("completed", "aborted", "failed"):
+            return mission.status
+        storey = next((c.storey for c in components.values() if c.storey), None) or building.storeys[0].name
+        from sim.inspection_data import scout_camera  # the Scout's camera (examples/camera.json)
+
+        planner = MissionPlanner.of(building, storey, scout_camera(1.0))
+        items = list(components.values())
+        plan = mission.goal_plan
+        if plan is None:
+            plan = (await asyncio.to_thread(planner.plan, items, planner.start_xy(items))).to_json()
+            plan["start_xy"] = [float(v) for v in planner.start_xy(items)]
+            await self._store(rows, self._unreachable_lines(plan, components), 0, plan)
+            await self._tell("planned")
+        async with self.sessionmaker() as session:
+            await session.execute(
+                update(InspectionMission)
+                .where(InspectionMission.id == self.mission_id, InspectionMission.started_at.is_(None))
+                .values(started_at=utcnow())
+            )
+            await session.commit()
+        goals = [goal_of_json(g) for g in plan["goals"]]
+        done = mission.goals_done
+        start = Pose2D(*plan["start_xy"], 0.0) if done == 0 else Pose2D(*goals[done - 1].pose)
+        site = await asyncio.to_thread(self.make_site, building, storey, start, self.mission_id)
+        await self._tell("started")
+        closer = planner.closer(lambda: _where(site, start))
+        for index in range(done, len(goals)):
+            await self._beat()
+            status = await self._wait_while_paused()
+            if status != "running":
+                return status
+            goal = goals[index]
+            outcome: GoalOutcome = await asyncio.to_thread(
+                visit_goal, site, index, goal, [components[g] for g in goal.items], closer
+            )
+            observed = outcome.window.captured_at if outcome.window is not None else utcnow()
+            lines = item_reports(outcome, [components[g] for g in goal.items], observed)
+            await self._store(rows, lines, index + 1, plan)
+            await self._tell("goal_done")
+        return await self._finish(plan)
+
+    @staticmethod
+    def _unreachable_lines(plan: dict, components: dict[str, Component]) -> list[ItemReport]:
+        from app.inspection.bim_filter import unreachable
+        from app.inspection.report import item_report
+
+        lines = []
+        for entry in plan["unreachable"]:
+            (verdict,) = unreachable([components[entry["guid"]]], entry["reason"])
+            lines.append(item_report(components[entry["guid"]], verdict, utcnow()))
+        return lines
+
+    async def _finish(self, plan: dict) -> str:
+        """Store the report and complete the mission (unless the API ended it meanwhile)."""
+        async with self.sessionmaker() as session:
+            mission = await session.get(InspectionMission, self.mission_id)
+            site = await session.get(Site, mission.site_id)
+            model = await session.get(BimModel, mission.bim_model_id) if mission.bim_model_id else None
+            robot = await session.get(Robot, mission.robot_id) if mission.robot_id else None
+            rows = await mission_items(session, self.mission_id)
+            ended = utcnow()
+            report = MissionReport(
+                mission_id=mission.id,
+                mission_name=mission.name,
+                site_id=mission.site_id,
+                site_name=site.name if site is not None else "",
+                model_id=mission.bim_model_id,
+                model_name=None if model is None else model.filename,
+                robot_id=mission.robot_id,
+                robot_name=None if robot is None else robot.name,
+                started_at=_aware(mission.started_at or ended),
+                ended_at=_aware(ended),
+                items=tuple(ITEM_REPORT.validate_python(row.evidence) for row, _ in rows),
+                false_detections=tuple(ITEM_REPORT.validate_python(x) for x in plan.get("false_detections", [])),
+            )
+            result = await session.execute(
+                update(InspectionMission)
+                .where(InspectionMission.id == self.mission_id, InspectionMission.status == "running")
+                .values(status="completed", ended_at=ended)
+            )
+            if not result.rowcount:
+                await session.rollback()
+                return await self._status()
+            session.add(Report(mission_id=self.mission_id, body=report.to_json()))
+            await session.commit()
+        await self._tell("completed")
+        log.info("mission %s completed", self.mission_id)
+        return "completed"
+
+
+def _aware(value: Any) -> Any:
+    return value if value.tzinfo is not None else value.replace(tzinfo=UTC)
+
+
+def _where(site: InspectionSite, fallback: Pose2D) -> list[float]:
+    """Where the robot believes it stands (the simulated site's gateway), for planning a closer look."""
+    gateway = getattr(site, "gateway", None)
+    pose = gateway.pose if gateway is not None else fallback
+    return [float(pose[0]), float(pose[1])]
+
+
+async def claim_mission(sessionmaker: async_sessionmaker[AsyncSession], lease: RunLease) -> int | None:
+    """The next mission to run, claimed for ``lease.driver``: one left ``running`` or ``paused`` by a runner
+    whose heartbeat went stale first, else the oldest ``pending`` one, which becomes ``running``."""
+    stale = utcnow() - timedelta(seconds=lease.stale_after_s)
+    abandoned = and_(
+        InspectionMission.status.in_(("running", "paused")),
+        or_(InspectionMission.heartbeat_at.is_(None), InspectionMission.heartbeat_at < stale),
+    )
+    async with sessionmaker() as session:
+        for claimable, becomes in ((abandoned, None), (InspectionMission.status == "pending", "running")):
+            candidates = list(
+                await session.scalars(select(InspectionMission.id).where(claimable).order_by(InspectionMission.id))
+            )
+            for mission_id in candidates[:10]:
+                values: dict[str, Any] = {"driver": lease.driver, "heartbeat_at": utcnow()}
+                if becomes is not None:
+                    values["status"] = becomes
+                claimed = await session.execute(
+                    update(InspectionMission)
+                    .where(InspectionMission.id == mission_id, claimable)
+                    .values(**values)
+                    .execution_options(synchronize_session=False)
+                )
+                await session.commit()
+                if claimed.rowcount:
+                    return mission_id
+    return None
+
+
+async def _fail(ctx: ServiceContext, mission_id: int, error: str) -> None:
+    async with ctx.sessionmaker() as session:
+        mission = await session.get(InspectionMission, mission_id)
+        if mission is None:
+            return
+        mission.status, mission.error, mission.ended_at = "failed", error[:2000], utcnow()
+        await session.commit()
+        await publish_progress(ctx, session, mission, "failed")
+
+
+async def run(ctx: ServiceContext, make_site: SiteFactory = simulated_site) -> None:
+    """The mission runner of the embedded default (see the module docstring)."""
+    lease = RunLease(RunLease.new_driver())
+    while True:
+        mission_id = await claim_mission(ctx.sessionmaker, lease)
+        if mission_id is None:
+            await asyncio.sleep(CLAIM_POLL_S)
+            continue
+        try:
+            await MissionDriver(ctx, mission_id, make_site, lease).drive()
+        except LeaseLostError:
+            log.warning("mission %s was taken over by another runner; left to it", mission_id)
+        except Exception as exc:  # one broken mission must not end the worker
+            log.exception("mission %s failed", mission_id)
+            await _fail(ctx, mission_id, f"mission runner: {exc}")
