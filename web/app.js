@@ -30,9 +30,9 @@ function offerControls(role) {
   document.body.dataset.canWrite = writes ? "yes" : "no";
   for (const control of document.querySelectorAll("[data-writes]")) {
     control.hidden = !writes;
-    if ("disabled" in control && control.id !== "save-checklist") control.disabled = !writes;
+    if ("disabled" in control && !("needs" in control.dataset)) control.disabled = !writes;
   }
-  $("save-checklist").disabled = true;
+  bim.updateControls();  // those that also need something picked or saved first
   $("role").textContent = !role ? "" : writes ? role : `${role}: read only`;
 }
 
@@ -67,6 +67,8 @@ function onLiveEvent(event) {
   } else if (event.type === "run_progress") {
     progress[event.run_id] = event;
     if (runs.some(r => r.id === event.run_id)) showRuns(); else refresh();
+  } else if (event.type === "mission_progress" || event.type === "item_status") {
+    bim.missionChanged();
   } else if (event.type === "robot_pose") {
     bim.storeyMap.setRobotPose(event.robot_id, event);
   }

@@ -1,5 +1,6 @@
 // Sites and their BIM models: upload an IFC and follow its import, browse its components by storey and
-// class, pick items into a checklist, plan goal points for them and show all of it on the storey's map.
+// class, pick items into a checklist, plan goal points for them and show all of it on the storey's map;
+// send a Scout to inspect the checklist and follow its missions (pause, resume, abort).
 
 import { get, post } from "./api.js";
 import { StoreyMap } from "./map.js";
@@ -47,7 +48,58 @@ async function loadSites() {
   const select = $("site"), chosen = select.value;
   select.replaceChildren(...sites.map(s => option(s.id, s.name)));
   if (sites.some(s => String(s.id) === chosen)) select.value = chosen;
-  await loadModels();
+  await Promise.all([loadModels(), loadScouts(), loadMissions()]);
+}
+
+async function loadScouts() {
+  const scouts = (await get("/api/v1/robots")).filter(r => r.kind === "scout" && String(r.site_id) === $("site").value);
+  $("mission-robot").replaceChildren(...scouts.map(r => option(r.id, r.name)));
+  updateControls();
+}
+
+async function loadMissions() {
+  if (!$("site").value) return;
+  const missions = await get(`/api/v1/sites/${$("site").value}/missions`);
+  fill("missions", missions, m => {
+    const counts = {};
+    for (const item of m.items) counts[item.status] = (counts[item.status] ?? 0) + 1;
+    return [`${m.id} ${m.name}`, m.robot_id, m.status, `${m.goals_done} / ${m.goal_count ?? "?"}`,
+            Object.entries(counts).map(([status, n]) => `${n} ${status}`).join(", "), missionControls(m)];
+  });
+  $("missions").querySelectorAll("tbody tr").forEach((tr, i) => { tr.dataset.missionId = missions[i].id; });
+}
+
+/** Pause, resume and abort, for those who may (the API answers 409 to one the mission's status refuses). */
+function missionControls(mission) {
+  const controls = document.createElement("span");
+  if (document.body.dataset.canWrite !== "yes") return controls;
+  for (const action of ["pause", "resume", "abort"]) {
+    const button = document.createElement("button");
+    button.type = "button";
+    button.textContent = action;
+    button.dataset.action = action;
+    button.onclick = () => reporting("checklist-status", async () => {
+      await post(`/api/v1/missions/${mission.id}/${action}`);
+      await loadMissions();
+    });
+    controls.append(button);
+  }
+  return controls;
+}
+
+async function startMission(event) {
+  event.preventDefault();
+  const body = { checklist_id: Number($("checklist-status").dataset.checklistId), robot_id: Number($("mission-robot").value) };
+  const mission = await post(`/api/v1/sites/${$("site").value}/missions`, body);
+  $("checklist-status").textContent = `mission ${mission.id} ${mission.status}: ${mission.items.length} items`;
+  await loadMissions();
+}
+
+/** Enable what needs something first: saving needs picked items, inspecting a saved checklist and a Scout. */
+function updateControls() {
+  const writes = document.body.dataset.canWrite === "yes";
+  $("save-checklist").disabled = !writes || state.picked.size === 0;
+  $("start-mission").disabled = !writes || !$("checklist-status").dataset.checklistId || !$("mission-robot").value;
 }
 
 async function loadModels() {
@@ -149,7 +201,7 @@ function pickBox(component) {
 function showPicked() {
   const count = state.picked.size;
   $("picked-count").textContent = `${count} item${count === 1 ? "" : "s"} picked`;
-  $("save-checklist").disabled = count === 0 || document.body.dataset.canWrite !== "yes";
+  updateControls();
   $("compute-goals").disabled = count === 0;
   state.storeyMap?.setPlan([], state.picked, state.camera);
   fill("goals", [], () => []);
@@ -165,6 +217,7 @@ async function saveChecklist(event) {
   const checklist = await post(`/api/v1/sites/${state.model.site_id}/checklists`, body);
   $("checklist-status").textContent = `checklist ${checklist.id} saved: ${checklist.items.length} items`;
   $("checklist-status").dataset.checklistId = checklist.id;
+  updateControls();
 }
 
 /** Goal points for the picked items with the Scout's camera, listed and drawn on their storey's map. */
@@ -202,7 +255,7 @@ async function showMap(storey) {
 export function initBim(onImported) {
   state.afterImport = onImported;
   state.storeyMap = new StoreyMap($("map"));
-  $("site").onchange = () => { state.model = null; reporting("import-status", loadModels); };
+  $("site").onchange = () => { state.model = null; reporting("import-status", loadSites); };
   $("upload-form").onsubmit = event => reporting("import-status", () => upload(event));
   for (const id of ["storey", "ifc-class"]) {
     $(id).onchange = () => { state.offset = 0; reporting("page", loadComponents); };
@@ -217,7 +270,11 @@ export function initBim(onImported) {
   $("next").onclick = () => { state.offset += PAGE_SIZE; reporting("page", loadComponents); };
   $("clear-picked").onclick = () => { state.picked.clear(); showPicked(); reporting("page", loadComponents); };
   $("checklist-form").onsubmit = event => reporting("checklist-status", () => saveChecklist(event));
+  $("mission-form").onsubmit = event => reporting("checklist-status", () => startMission(event));
   $("compute-goals").onclick = () => reporting("goals-status", computeGoals);
   $("map-storey").onchange = () => reporting("goals-status", () => showMap($("map-storey").value));
-  return { refresh: loadSites, storeyMap: state.storeyMap };
+  return {
+    refresh: loadSites, storeyMap: state.storeyMap, updateControls,
+    missionChanged: () => reporting("checklist-status", loadMissions),
+  };
 }

@@ -248,6 +248,17 @@ def test_a_supervisor_uploads_browses_picks_a_checklist_and_sees_its_goal_points
     assert checklist.json()["name"] == "doors from the dashboard"
     assert [item["guid"] for item in checklist.json()["items"]] == picked
 
+    page.click("#start-mission")  # the site's Scout inspects the checklist: pending until a runner takes it
+    page.wait_for_selector("#missions tbody tr")
+    (mission,) = service.api("GET", f"/api/v1/sites/{service.site_id}/missions").json()
+    scout_id = int(page.eval_on_selector("#mission-robot", "select => select.value"))
+    assert (mission["checklist_id"], mission["robot_id"]) == (checklist.json()["id"], scout_id)
+    assert [i["guid"] for i in mission["items"]] == picked and mission["status"] == "pending"
+    assert page.locator("#missions tbody tr td").all_text_contents()[2:5] == ["pending", "0 / ?", "3 pending"]
+    page.click("#missions tbody tr button[data-action=pause]")
+    page.wait_for_function("document.querySelector('#missions tbody tr td:nth-child(3)').textContent === 'paused'")
+    assert service.api("GET", f"/api/v1/missions/{mission['id']}").json()["status"] == "paused"
+
     page.click("#compute-goals")
     page.wait_for_function("!document.querySelector('#compute-goals').disabled", timeout=180_000)
     assert page.get_attribute("#map", "data-goals") != "0", page.text_content("#goals-status")
