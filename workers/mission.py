@@ -31,6 +31,7 @@ from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
 from app.bim.building import Building, Component
 from app.bim.cache import load_building
+from app.bim.goals import Goal
 from app.bim.models import BimComponent, BimModel, ChecklistItem
 from app.bim.service import building_dir
 from app.core.context import ServiceContext
@@ -43,7 +44,7 @@ from app.inspection.service import mission_items, publish, publish_progress
 from app.robots.models import Robot
 from app.robots.scout.drive import Pose2D
 from app.sites.models import Site
-from workers.achiever import CLAIM_POLL_S, LeaseLostError, RunLease
+from workers.achiever import CLAIM_POLL_S, LeaseLostError, RunLease, obey_emergency_stop
 
 log = logging.getLogger(__name__)
 
@@ -185,6 +186,32 @@ class MissionDriver:
         start = Pose2D(*plan["start_xy"], 0.0) if done == 0 else Pose2D(*goals[done - 1].pose)
         site = await asyncio.to_thread(self.make_site, building, storey, start, self.mission_id)
         await self._tell("started")
+        gateway = getattr(site, "gateway", None)  # the simulated site's: it obeys the robot's emergency stop
+        control = None
+        if gateway is not None and mission.robot_id is not None:
+            control = await obey_emergency_stop(self.ctx, mission.robot_id, gateway)
+        try:
+            status = await self._visit(site, planner, goals, done, components, rows, plan, start)
+        finally:
+            if control is not None:
+                control.cancel()
+                await asyncio.gather(control, return_exceptions=True)
+        if status != "running":
+            return status
+        return await self._finish(plan)
+
+    async def _visit(
+        self,
+        site: InspectionSite,
+        planner: MissionPlanner,
+        goals: list[Goal],
+        done: int,
+        components: dict[str, Component],
+        rows: dict[str, ItemStatus],
+        plan: dict,
+        start: Pose2D,
+    ) -> str:
+        """Visit the goals from ``done`` on, storing each; the status it stopped at (``running``: all done)."""
         closer = planner.closer(lambda: _where(site, start))
         for index in range(done, len(goals)):
             await self._beat()
@@ -199,7 +226,7 @@ class MissionDriver:
             lines = item_reports(outcome, [components[g] for g in goal.items], observed)
             await self._store(rows, lines, index + 1, plan)
             await self._tell("goal_done")
-        return await self._finish(plan)
+        return "running"
 
     @staticmethod
     def _unreachable_lines(plan: dict, components: dict[str, Component]) -> list[ItemReport]:
