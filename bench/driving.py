@@ -4,7 +4,8 @@ For each storey (the sample flat, millimetres in the file; the duplex's Level 1,
 from the storey's BIM map, seeded: a start indoors where the Scout can turn in place and a goal indoors
 at least 2 m away that it can reach (on the map inflated by its route radius, with the pallet in place), a random goal
 heading, and one pallet (1.2 x 0.8 m) the map lacks, dropped on the planned route between them. A drive
-succeeds when the gateway reports it reached and the truth agrees (within 5 cm and 2 degrees).
+succeeds when the gateway reports it reached and the truth agrees (within 5 cm and 2 degrees). The map
+(and the simulated world) is closed outside the building's outer walls.
 
     python -m bench.driving [--goals 25] [--seed 0] [--storeys flat,duplex] [--route-radius M]
 
@@ -62,6 +63,12 @@ def indoors(grid: OccupancyGrid) -> np.ndarray:
         np.maximum.accumulate(occupied[::-1], axis=0)[::-1],  # to the north
     ]
     return np.sum(blocked, axis=0) >= 3
+
+
+def indoors_only(grid: OccupancyGrid) -> OccupancyGrid:
+    """The map with the margin outside the building closed: else routes leave by one outer door and come
+    back by another along a strip half a metre wide at the map's edge."""
+    return OccupancyGrid(grid.occupied | ~indoors(grid), grid.resolution_m, grid.origin_xy)
 
 
 def draw_case(rng: np.random.Generator, planning: PlanningMap) -> tuple[Pose2D, Pose2D, Box]:
@@ -135,7 +142,7 @@ def main() -> None:
     wall_total_s = 0.0
     for name in args.storeys.split(","):
         path, storey = STOREYS[name]
-        grid = occupancy_grid(read_ifc(path), storey)
+        grid = indoors_only(occupancy_grid(read_ifc(path), storey))
         planning = PlanningMap(grid, robot_radius_m=config.route_radius_m)
         rng = np.random.default_rng([args.seed, len(name)])
         results = []
