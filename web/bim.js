@@ -10,9 +10,9 @@ const IMPORT_POLL_MS = 500;  // GET /bim/{id} while a model imports (the live bo
 const $ = id => document.getElementById(id);
 
 export function fill(id, rows, cells) {
-  $(id).querySelector("tbody").replaceChildren(...rows.map(row => {
+  $(id).querySelector("tbody").replaceChildren(...rows.map((row, index) => {
     const tr = document.createElement("tr");
-    for (const value of cells(row)) {
+    for (const value of cells(row, index)) {
       const td = document.createElement("td");
       if (value instanceof Node) td.append(value); else td.textContent = value ?? "";
       tr.append(td);
@@ -69,11 +69,15 @@ async function loadMissions() {
   $("missions").querySelectorAll("tbody tr").forEach((tr, i) => { tr.dataset.missionId = missions[i].id; });
 }
 
-/** Pause, resume and abort, for those who may (the API answers 409 to one the mission's status refuses). */
+// action -> the mission statuses it applies to (app/inspection/missions.py TRANSITIONS)
+const MISSION_ACTIONS = { pause: ["pending", "running"], resume: ["paused"], abort: ["pending", "running", "paused"] };
+
+/** Pause, resume and abort as the mission's status allows, for those who may. */
 function missionControls(mission) {
   const controls = document.createElement("span");
   if (document.body.dataset.canWrite !== "yes") return controls;
-  for (const action of ["pause", "resume", "abort"]) {
+  for (const [action, statuses] of Object.entries(MISSION_ACTIONS)) {
+    if (!statuses.includes(mission.status)) continue;
     const button = document.createElement("button");
     button.type = "button";
     button.textContent = action;

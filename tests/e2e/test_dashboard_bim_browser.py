@@ -2,13 +2,16 @@
 importing: a supervisor uploads the sample flat and duplex and sees their components, filters them by class,
 picks three doors into a checklist the API then holds, and sees the goal points the API plans for them drawn
 on the storey's map; a viewer sees the same and finds no control that changes anything. Every request stays
-on loopback, the console stays clean, and screenshots (and the page's load times) are kept under the test's
-tmp dir."""
+on loopback, the console stays clean, and screenshots (and the page's load times) are kept as artefacts
+under ``$INSITU_ARTEFACTS_DIR`` (default: the system's tmp dir) in ``insitu-dashboard/<test>/``."""
 
 from __future__ import annotations
 
 import asyncio
 import json
+import os
+import shutil
+import tempfile
 import threading
 import time
 from collections.abc import Iterator
@@ -112,6 +115,16 @@ def service(settings: Settings, seeded: tuple[int, dict[str, str]]) -> Iterator[
         worker.stop()
 
 
+@pytest.fixture
+def artefacts(request) -> Path:
+    """This test's artefacts folder, emptied (what the last run left is replaced)."""
+    root = Path(os.environ.get("INSITU_ARTEFACTS_DIR", tempfile.gettempdir())) / "insitu-dashboard"
+    folder = root / request.node.name
+    shutil.rmtree(folder, ignore_errors=True)
+    folder.mkdir(parents=True)
+    return folder
+
+
 @dataclass
 class Watched:
     """Everything a page asked for (requests and WebSockets) and every console error or uncaught exception."""
@@ -207,10 +220,8 @@ def canvas_pixels(page, points: list[list[int]]) -> list[list[int]]:
     )
 
 
-def test_a_supervisor_uploads_browses_picks_a_checklist_and_sees_its_goal_points(service, browser, tmp_path):
+def test_a_supervisor_uploads_browses_picks_a_checklist_and_sees_its_goal_points(service, browser, artefacts):
     duplex = shared_data(DUPLEX, "the duplex model")
-    artefacts = tmp_path / "artefacts"
-    artefacts.mkdir()
     watched = Watched()
     page = browser.new_page(viewport={"width": 1400, "height": 1000})
     watched.attach(page)
@@ -258,6 +269,8 @@ def test_a_supervisor_uploads_browses_picks_a_checklist_and_sees_its_goal_points
     page.click("#missions tbody tr button[data-action=pause]")
     page.wait_for_function("document.querySelector('#missions tbody tr td:nth-child(3)').textContent === 'paused'")
     assert service.api("GET", f"/api/v1/missions/{mission['id']}").json()["status"] == "paused"
+    actions = page.locator("#missions tbody tr button").all_text_contents()
+    assert actions == ["resume", "abort"]  # what a paused mission allows
 
     page.click("#compute-goals")
     page.wait_for_function("!document.querySelector('#compute-goals').disabled", timeout=180_000)
@@ -268,6 +281,8 @@ def test_a_supervisor_uploads_browses_picks_a_checklist_and_sees_its_goal_points
     goal_pixels = json.loads(canvas["goalPixels"])
     assert int(canvas["goals"]) == len(plan["goals"]) == len(goal_pixels) == page.locator("#goals tbody tr").count()
     assert canvas["items"] == "3" and canvas["storey"] == plan["storey"]
+    numbers = page.locator("#goals tbody tr td:first-child").all_text_contents()
+    assert numbers == [str(i + 1) for i in range(len(plan["goals"]))]
     for rgb in canvas_pixels(page, goal_pixels):  # each goal's marker is drawn where the page says it is
         assert all(abs(a - b) <= 8 for a, b in zip(rgb, GOAL_RGB, strict=True)), rgb
     page.screenshot(path=artefacts / "sample-flat-goals.png", full_page=True)
@@ -313,7 +328,7 @@ def test_a_supervisor_uploads_browses_picks_a_checklist_and_sees_its_goal_points
     print(f"dashboard artefacts in {artefacts}: {timings}")
 
 
-def test_a_viewer_sees_the_components_and_no_control_that_changes_anything(service, browser, tmp_path):
+def test_a_viewer_sees_the_components_and_no_control_that_changes_anything(service, browser, artefacts):
     with SAMPLE_FLAT.open("rb") as ifc:
         model = service.api("POST", f"/api/v1/sites/{service.site_id}/bim", files={"file": ifc}).json()
     deadline = time.monotonic() + IMPORT_TIMEOUT_MS / 1000
@@ -344,7 +359,7 @@ def test_a_viewer_sees_the_components_and_no_control_that_changes_anything(servi
         assert control not in writing
         assert page.locator(f"#{control}").is_hidden()
     assert {"compute-goals", "storey", "ifc-class", "q"} <= set(writing)  # reading and planning stay offered
-    page.screenshot(path=tmp_path / "viewer.png", full_page=True)
+    page.screenshot(path=artefacts / "viewer.png", full_page=True)
     page.close()
     assert watched.errors == []
     assert watched.off_loopback() == []
