@@ -24,22 +24,20 @@ frames alone (``yolo_only``, the middle frame of each goal's window) against the
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from typing import Any, Literal
 
 import cv2
 import numpy as np
 
-from app.bim.building import Building, Component
-from app.bim.goals import Goal, ViewingCamera, goal_points, items_to_inspect
-from app.bim.goals import default_start as goals_start
+from app.bim.building import Building
+from app.bim.goals import items_to_inspect
 from app.bim.maps import occupancy_grid
 from app.detection.detector import Box
 from app.geometry.transforms import inv
-from app.inspection.bim_filter import FilterThresholds
 from app.inspection.localise import T_base_lidar
-from app.inspection.mission import MISSION_THRESHOLDS, FrameWindow, GoalOutcome, visit_goal
+from app.inspection.mission import FrameWindow, GoalOutcome, MissionPlanner, visit_goal
 from app.inspection.stabilise import DetectedFrame, iou_matrix
 from app.robots.scout.drive import Pose2D, T_from_pose
 from app.vision.camera import Camera
@@ -183,12 +181,6 @@ class _Tally:
         }
 
 
-def min_height_px(camera: Camera, thresholds: FilterThresholds = MISSION_THRESHOLDS) -> float:
-    """The least height in pixels a goal may see an item at for the BIM filter to judge it: a square face
-    that tall covers the filter's ``min_coverage`` of the image (a smaller view is ``needs_review``)."""
-    return float(np.ceil(np.sqrt(thresholds.min_coverage * camera.width * camera.height)))
-
-
 def _tally_frame(tally: _Tally, boxes: Sequence[Box], views: Sequence[ComponentView], items: set[str], image_px: float):
     """The detector alone on one frame: a box is right when it overlaps (IoU >= 0.5) an installed checklist
     item of its class that the frame shows; an item shown without such a box is a misdetection."""
@@ -222,23 +214,17 @@ def inspect_mission(
     """Run a whole mission on a seeded simulated site of ``building`` and measure it against the truth."""
     detector = detector or SimulatedDetector()
     storey, components = items_to_inspect(building, guids, storey)
-    grid = occupancy_grid(building, storey)
     camera = scout_camera(1.0)
-    viewing = ViewingCamera(camera, min_height_px=min_height_px(camera))
-    start_xy = goals_start(grid, viewing, components)
-    plan = goal_points(building, components, grid, viewing, start_xy=start_xy, storey=storey)
+    planner = MissionPlanner.of(building, storey, camera)
+    start_xy = planner.start_xy(components)
+    plan = planner.plan(components, start_xy)
     truth = site_truth(building, storey, missing_share=missing_share, distractors=distractors,
                        obstacles=obstacles, seed=seed)  # fmt: skip
     site = SimulatedInspectionSite(
         bim_world(building, storey, truth), Pose2D(*start_xy, 0.0), camera, detector, seed, navigation
     )
     by_guid = {c.guid: c for c in components}
-
-    def closer(items: Sequence[Component]) -> list[Goal]:
-        alone = replace(viewing, sharing_radius_m=0.0)
-        here = site.gateway.pose
-        return goal_points(building, items, grid, alone, start_xy=here[:2], storey=storey, travel="straight").goals
-
+    closer = planner.closer(lambda: site.gateway.pose[:2])
     verdicts = {u["guid"]: ("unreachable", None) for u in plan.unreachable}
     yolo, pipeline = _Tally(confidences=[], coverages=[]), _Tally(confidences=[], coverages=[])
     image_px = float(camera.width * camera.height)

@@ -12,19 +12,22 @@ which the runner stores before it drives on, so a mission resumes at the first g
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import datetime
 from typing import Protocol
 
 import numpy as np
 
-from app.bim.building import Component
-from app.bim.goals import Goal
+from app.bim.building import Building, Component
+from app.bim.goals import Goal, GoalPlan, ViewingCamera, goal_points
+from app.bim.goals import default_start as goals_start
+from app.bim.maps import occupancy_grid
 from app.inspection.bim_filter import FilterThresholds, unreachable
 from app.inspection.goal_point import inspect_goal
 from app.inspection.report import Evidence, ItemReport, item_report
 from app.inspection.stabilise import DetectedFrame
 from app.inspection.verdicts import ItemVerdict
+from app.navigation.grid import OccupancyGrid
 from app.robots.scout.drive import Pose2D
 from app.vision.camera import Camera
 
@@ -34,6 +37,50 @@ MISSION_THRESHOLDS = FilterThresholds(min_coverage=0.001)
 """The BIM filter's thresholds on a mission: an item under the camera's level (an outlet 0.25 m above the
 floor) is framed only from far enough that it covers about 0.0015 of the image, a box of some 40 px, which
 the installation model still finds; the default 0.002 left every such item ``needs_review``."""
+
+
+def min_height_px(camera: Camera, thresholds: FilterThresholds = MISSION_THRESHOLDS) -> float:
+    """The least height in pixels a goal may see an item at for the BIM filter to judge it: a square face
+    that tall covers the filter's ``min_coverage`` of the image (a smaller view is ``needs_review``)."""
+    return float(np.ceil(np.sqrt(thresholds.min_coverage * camera.width * camera.height)))
+
+
+@dataclass(frozen=True)
+class MissionPlanner:
+    """Goal points of a mission's items on one storey of ``building`` for ``camera`` (the Scout's)."""
+
+    building: Building
+    storey: str
+    grid: OccupancyGrid
+    viewing: ViewingCamera
+
+    @classmethod
+    def of(cls, building: Building, storey: str, camera: Camera) -> MissionPlanner:
+        viewing = ViewingCamera(camera, min_height_px=min_height_px(camera))
+        return cls(building, storey, occupancy_grid(building, storey), viewing)
+
+    def start_xy(self, items: Sequence[Component]) -> np.ndarray:
+        """Where the Scout starts when none is known: the storey's main floor, nearest the items."""
+        return goals_start(self.grid, self.viewing, items)
+
+    def plan(self, items: Sequence[Component], start_xy: Sequence[float]) -> GoalPlan:
+        return goal_points(self.building, items, self.grid, self.viewing, start_xy=start_xy, storey=self.storey)
+
+    def closer(self, where_xy: Callable[[], Sequence[float]]) -> CloserGoals:
+        """Goals for items on their own (no sharing), from where the robot stands then."""
+        alone = replace(self.viewing, sharing_radius_m=0.0)
+
+        def goals(items: Sequence[Component]) -> Sequence[Goal]:
+            return goal_points(
+                self.building, items, self.grid, alone, start_xy=where_xy(), storey=self.storey, travel="straight"
+            ).goals
+
+        return goals
+
+
+def goal_of_json(source: dict) -> Goal:
+    """A goal as ``Goal.to_json`` wrote it (a stored mission's plan)."""
+    return Goal(tuple(source["pose"]), list(source["items"]), dict(source["coverage"]), dict(source["height_px"]))
 
 
 @dataclass(frozen=True)
