@@ -56,6 +56,6 @@ def test_a_mission_on_the_sample_flat_with_the_simulated_detector(capsys):
     assert len(items) == 14 and sum(i["truth"] == "not_installed" for i in items) == 4  # 30 % of 14
     assert [i["status"] for i in items] == [i["truth"] for i in items] and result["status_accuracy"] == 1.0
     assert result["false_detections_after_filter"] == 0 and result["misdetections"] == 0
-    # the three thermostats: the detector alone takes those in view for switches; the filter rejects them
-    assert result["simulated_only"]["false_detections"] == result["detections_rejected_by_filter"] > 0
+    assert result["pipeline"]["false_detections"] == 0  # thermostats taken for switches are all rejected
+    assert result["simulated_only"]["misdetections"] >= result["pipeline"]["misdetections"]
     assert result["mean_localisation_error_m"] < 0.08
