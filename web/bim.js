@@ -32,6 +32,7 @@ const state = {
   model: null,        // the imported model shown
   offset: 0,
   picked: new Map(),  // guid -> component, in picking order
+  components: new Map(),  // guid -> component of the model shown, asked for by a mission's items
   camera: null,       // the Scout's camera (GET /scout-camera.json)
   storeyMap: null,
   afterImport: null,  // what the page reloads when an import ends
@@ -67,6 +68,23 @@ async function loadMissions() {
             Object.entries(counts).map(([status, n]) => `${n} ${status}`).join(", "), missionControls(m)];
   });
   $("missions").querySelectorAll("tbody tr").forEach((tr, i) => { tr.dataset.missionId = missions[i].id; });
+  await showInspected(missions.filter(m => m.bim_model_id === state.model?.id).at(-1));
+}
+
+/** The items of the model's latest mission on the map, in their status's colour (positions of items not
+ *  picked here are asked for once by GUID). */
+async function showInspected(mission) {
+  const inspected = new Map();
+  for (const item of mission?.items ?? []) {
+    let component = state.picked.get(item.guid) ?? state.components.get(item.guid);
+    if (!component) {
+      const page = await get(`/api/v1/bim/${state.model.id}/components?q=${encodeURIComponent(item.guid)}&limit=1`);
+      component = page.items[0];
+      state.components.set(item.guid, component);
+    }
+    inspected.set(item.guid, { component, status: item.status });
+  }
+  state.storeyMap.setInspected(inspected);
 }
 
 // action -> the mission statuses it applies to (app/inspection/missions.py TRANSITIONS)
@@ -155,6 +173,7 @@ async function showModel(model) {
   state.model = model;
   state.offset = 0;
   state.picked.clear();
+  state.components.clear();
   $("model-name").textContent = `of ${model.filename}`;
   const storeys = model.summary.storeys.map(s => s.name);
   $("storey").replaceChildren(option("", "all"), ...storeys.map(name => option(name)));
@@ -165,7 +184,7 @@ async function showModel(model) {
   for (const id of ["checklist-status", "goals-status"]) $(id).textContent = "";
   delete $("checklist-status").dataset.checklistId;
   showPicked();
-  await Promise.all([loadComponents(), showMap(storeys[0])]);
+  await Promise.all([loadComponents(), showMap(storeys[0]), loadMissions()]);
 }
 
 async function loadComponents() {

@@ -5,6 +5,11 @@
 import { get } from "./api.js";
 
 const COLOURS = { goal: "#e6007e", cone: "rgba(230, 0, 126, 0.18)", item: "#0a7d2c", robot: "#1f5fd1" };
+// A checklist item's status in a mission (app/inspection/verdicts.py ITEM_STATUSES, pending before its goal)
+export const STATUS_COLOURS = {
+  pending: "#8c8c8c", installed: "#0a7d2c", not_installed: "#d01010", false_detection: "#e08a00",
+  needs_review: "#c9b000", unreachable: "#7a3db8",
+};
 const TARGET_WIDTH_PX = 1600;  // canvas pixels across the map: sharp on a tablet, light to redraw
 const GOAL_RADIUS_M = 0.15, ITEM_RADIUS_M = 0.1, ROBOT_LENGTH_M = 0.9;
 
@@ -32,6 +37,7 @@ export class StoreyMap {
     this.goals = [];       // [{pose: [x, y, yaw], items: [guid]}]
     this.items = new Map();  // guid -> component (position [x, y, z])
     this.robots = new Map(); // robot id -> {x_m, y_m, yaw_rad}
+    this.inspected = new Map();  // guid -> {component, status}: the items of the mission shown
     this.camera = null;
     this.shown = "";
   }
@@ -56,7 +62,8 @@ export class StoreyMap {
     this.draw();
   }
 
-  setItems(items) { this.items = items; this.draw(); }
+  /** The items of a mission, each `{component, status}` by GUID, drawn filled in their status's colour. */
+  setInspected(inspected) { this.inspected = inspected; this.draw(); }
 
   setRobotPose(robotId, pose) {
     if (pose?.x_m === undefined) return;
@@ -84,12 +91,17 @@ export class StoreyMap {
     g.drawImage(image, 0, 0, canvas.width, canvas.height);
     this.goals.forEach(goal => this.drawCone(g, goal));
     for (const item of this.items.values()) this.drawItem(g, item);
+    const statusPixels = {};
+    for (const [guid, { component, status }] of this.inspected) {
+      const pixel = this.drawStatus(g, component, status);
+      if (pixel) statusPixels[guid] = [status, ...pixel.map(Math.round)];
+    }
     const goalPixels = this.goals.map((goal, index) => this.drawGoal(g, goal, index + 1));
     const robotPixels = [...this.robots.values()].map(pose => this.drawRobot(g, pose));
     const rounded = pixels => JSON.stringify(pixels.map(([u, v]) => [Math.round(u), Math.round(v)]));
     Object.assign(canvas.dataset, {  // what is drawn where, for tests and tools reading the page
       goals: String(this.goals.length), items: String(this.items.size), robots: String(this.robots.size),
-      goalPixels: rounded(goalPixels), robotPixels: rounded(robotPixels),
+      goalPixels: rounded(goalPixels), robotPixels: rounded(robotPixels), statusPixels: JSON.stringify(statusPixels),
     });
   }
 
@@ -142,6 +154,16 @@ export class StoreyMap {
     g.beginPath();
     g.arc(u, v, Math.max(5, this.metres(ITEM_RADIUS_M)), 0, 2 * Math.PI);
     g.stroke();
+  }
+
+  drawStatus(g, component, status) {
+    if (!component.position) return null;
+    const [u, v] = this.toCanvas(component.position[0], component.position[1]);
+    g.fillStyle = STATUS_COLOURS[status] ?? STATUS_COLOURS.pending;
+    g.beginPath();
+    g.arc(u, v, Math.max(4, this.metres(ITEM_RADIUS_M) * 0.7), 0, 2 * Math.PI);
+    g.fill();
+    return [u, v];
   }
 
   drawRobot(g, pose) {

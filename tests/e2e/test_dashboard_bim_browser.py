@@ -38,7 +38,7 @@ from workers import load_worker
 pytestmark = pytest.mark.browser  # a skip without chromium, a failure under INSITU_REQUIRE_SERVICES=1
 CHROMIUM = Path("/usr/bin/chromium")
 LOOPBACK = {"127.0.0.1", "localhost"}
-GOAL_RGB, ROBOT_RGB = (230, 0, 126), (31, 95, 209)  # web/map.js COLOURS
+GOAL_RGB, ROBOT_RGB, PENDING_RGB = (230, 0, 126), (31, 95, 209), (140, 140, 140)  # web/map.js colours
 IMPORT_TIMEOUT_MS = 300_000
 
 
@@ -271,6 +271,10 @@ def test_a_supervisor_uploads_browses_picks_a_checklist_and_sees_its_goal_points
     assert service.api("GET", f"/api/v1/missions/{mission['id']}").json()["status"] == "paused"
     actions = page.locator("#missions tbody tr button").all_text_contents()
     assert actions == ["resume", "abort"]  # what a paused mission allows
+    statuses = json.loads(page.get_attribute("#map", "data-status-pixels"))  # its items on the map, pending
+    assert sorted(statuses) == sorted(picked) and {s for s, _, _ in statuses.values()} == {"pending"}
+    for rgb in canvas_pixels(page, [[u, v] for _, u, v in statuses.values()]):
+        assert all(abs(a - b) <= 8 for a, b in zip(rgb, PENDING_RGB, strict=True)), rgb
 
     page.click("#compute-goals")
     page.wait_for_function("!document.querySelector('#compute-goals').disabled", timeout=180_000)
