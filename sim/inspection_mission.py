@@ -39,7 +39,9 @@ from app.geometry.transforms import inv
 from app.inspection.localise import T_base_lidar
 from app.inspection.mission import FrameWindow, GoalOutcome, MissionPlanner, visit_goal
 from app.inspection.stabilise import DetectedFrame, iou_matrix
-from app.robots.scout.drive import Pose2D, T_from_pose
+from app.navigation.costmap import clearance_m
+from app.navigation.grid import OccupancyGrid
+from app.robots.scout.drive import SCOUT_2, Pose2D, T_from_pose
 from app.vision.camera import Camera
 from sim.bim_world import (
     BimWorld,
@@ -107,6 +109,17 @@ def frontal_range_m(ranges: np.ndarray, angles_rad: np.ndarray, half_width_rad: 
     return float(np.median(depth[np.abs(bins - fullest) <= 1]))
 
 
+def turning_start(grid: OccupancyGrid, start: Pose2D) -> Pose2D:
+    """``start``, or where the map leaves it nearest room to turn in place (the goal planner's start only
+    keeps the Scout's centre off the walls; its rectangle may still touch one)."""
+    usable = clearance_m(grid) >= SCOUT_2.circumscribed_radius_m + 0.05
+    if not usable.any() or usable[tuple(grid.cell_of(np.array(start[:2])))]:
+        return start
+    cells = grid.centre_of(np.argwhere(usable))
+    x, y = cells[int(np.argmin(np.linalg.norm(cells - np.array(start[:2]), axis=1)))]
+    return Pose2D(float(x), float(y), start.yaw_rad)
+
+
 class SimulatedInspectionSite:
     """The simulated storey with the Scout in it (see the module docstring). ``navigation="placed"`` sets the
     Scout at each goal instead of driving it there: it judges the pipeline alone where the gateway cannot yet
@@ -124,7 +137,9 @@ class SimulatedInspectionSite:
     ) -> None:
         self.world, self.camera, self.detector, self.navigation = world, camera, detector, navigation
         self.map = occupancy_grid(world.building, world.storey.name)
-        self.scout = SimulatedScout(obstacles_grid(world, self.map), start, seed=seed)
+        world_grid = obstacles_grid(world, self.map)
+        start = turning_start(world_grid, start)
+        self.scout = SimulatedScout(world_grid, start, seed=seed)
         self.gateway = ScoutGateway(self.scout, self.map, start)
         self.rng = np.random.default_rng(seed)
         self.seq = 0
