@@ -5,11 +5,11 @@
 import { get } from "./api.js";
 
 const COLOURS = { goal: "#e6007e", cone: "rgba(230, 0, 126, 0.18)", item: "#0a7d2c", robot: "#1f5fd1" };
-// A checklist item's status in a mission (app/inspection/verdicts.py ITEM_STATUSES, pending before its goal)
-export const STATUS_COLOURS = {
-  pending: "#8c8c8c", installed: "#0a7d2c", not_installed: "#d01010", false_detection: "#e08a00",
-  needs_review: "#c9b000", unreachable: "#7a3db8",
-};
+/** The colour of an item status, as the legend shows it (web/style.css `--status-*`). */
+function statusColour(status) {
+  const style = getComputedStyle(document.documentElement);
+  return style.getPropertyValue(`--status-${status}`).trim() || style.getPropertyValue("--status-pending").trim();
+}
 const TARGET_WIDTH_PX = 1600;  // canvas pixels across the map: sharp on a tablet, light to redraw
 const GOAL_RADIUS_M = 0.15, ITEM_RADIUS_M = 0.1, ROBOT_LENGTH_M = 0.9;
 
@@ -159,7 +159,7 @@ export class StoreyMap {
   drawStatus(g, component, status) {
     if (!component.position) return null;
     const [u, v] = this.toCanvas(component.position[0], component.position[1]);
-    g.fillStyle = STATUS_COLOURS[status] ?? STATUS_COLOURS.pending;
+    g.fillStyle = statusColour(status);
     g.beginPath();
     g.arc(u, v, Math.max(4, this.metres(ITEM_RADIUS_M) * 0.7), 0, 2 * Math.PI);
     g.fill();
