@@ -224,7 +224,8 @@ def read_ifc(
     candidates = [p for p in selected if is_component(p) and (classes is None or _wanted(p, classes))]
     components, component_warnings = measure_components(model, candidates, meshes, lambda p: _storey_of(p, memo))
     warned = {w["guid"] for w in warnings}
-    elements = [e for key, e in meshes.items() if classes is None or _wanted(model.by_id(key), classes)]
+    # In the file's order: the iterator's threads finish elements in an order of their own.
+    elements = [meshes[key] for key in sorted(meshes) if classes is None or _wanted(model.by_id(key), classes)]
     if progress is not None and len(meshes) != total:
         progress(total, total)  # elements that failed count as done
     return Building(

@@ -232,3 +232,12 @@ def test_items_without_any_wall_take_their_own_footprints_axis(tmp_path: Path) -
         assert c.host_guid is None and c.normal[2] == 0.0
         assert abs(c.normal @ expected["normal"]) > np.cos(np.radians(NORMAL_TOL_DEG))  # the axis; no wall, no side
         assert np.linalg.norm(c.position - expected["position"]) < POSITION_TOL_M
+
+
+def test_elements_come_in_the_files_order_whatever_the_threads(tmp_path: Path) -> None:
+    write_sample_flat(tmp_path / "flat.ifc")
+    model = ifcopenshell.open(str(tmp_path / "flat.ifc"))
+    in_file = [p.GlobalId for p in sorted(model.by_type("IfcProduct"), key=lambda p: p.id())]
+    for threads in (1, 2):
+        guids = [e.guid for e in read_ifc(tmp_path / "flat.ifc", threads=threads).elements]
+        assert guids == [g for g in in_file if g in set(guids)]
