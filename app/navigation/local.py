@@ -7,7 +7,9 @@ pose into a velocity command and a status:
 - **driving**: a Dynamic Window Approach (Fox et al. 1997). The (v, w) reachable within one cycle at the
   acceleration limits are sampled on a grid, each is rolled out as a circular arc over `horizon_s`, arcs
   whose rectangular footprint comes closer than `safety_margin_m` to an obstacle point before the robot
-  could have stopped on them (one cycle, then braking at the limits) are dropped, and the rest are scored
+  could have stopped on them (one cycle, then braking at the limits) are dropped (where it already is
+  closer, as in a narrow door: those getting closer than the scan's noise explains, or than
+  `contact_margin_m`; the scan's ranges median-filtered first), and the rest are scored
   by how far along the route the arc's end gets, how far off the route it is, how far its heading is from
   the way to a carrot `lookahead_m` further on the route (or the sharp corner before it, which is driven to
   and turned at on the spot), and the arc's clearance over the whole horizon. Speeds are
@@ -28,6 +30,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from scipy import ndimage
 
 Status = Literal["driving", "reached", "stalled", "replan"]
 
@@ -58,6 +61,10 @@ class ControllerConfig:
     speed_samples: int = 6
     yaw_rate_samples: int = 13
     safety_margin_m: float = 0.05  # least distance from the footprint to an obstacle point on an arc
+    scan_noise_m: float = 0.03  # how much closer than its surface a noisy point may lie (the lidar's 2 cm sigma)
+    median_rays: int = 5  # the scan's ranges median-filtered over this many neighbouring rays (1: raw)
+    contact_margin_m: float = 0.03  # closer than the safety margin (a narrow door), never closer than this
+    narrow_speed_mps: float = 0.3  # the top speed with the footprint closer than `comfortable_m` to a point
     comfortable_m: float = 0.2  # clearance below which arcs are penalised
     lookahead_m: float = 0.6
     approach_m: float = 0.5
@@ -100,8 +107,11 @@ def arcs(pose_xyyaw: np.ndarray, v: np.ndarray, w: np.ndarray, t: np.ndarray) ->
     return np.stack([x + dx, y + dy, heading], axis=-1)
 
 
-def footprint_clearance_m(poses: np.ndarray, points_xy: np.ndarray, limits: DriveLimits) -> np.ndarray:
-    """Distance (..., ) from the footprint at each pose (..., 3) to the nearest of `points_xy` (N, 2); 0 inside."""
+def footprint_clearance_m(
+    poses: np.ndarray, points_xy: np.ndarray, limits: DriveLimits, *, signed: bool = False
+) -> np.ndarray:
+    """Distance (..., ) from the footprint at each pose (..., 3) to the nearest of `points_xy` (N, 2); 0 inside,
+    or, `signed`, minus the depth of the deepest point inside (so "no closer" still means something there)."""
     if len(points_xy) == 0:
         return np.full(poses.shape[:-1], np.inf)
     # float32 and no (..., N, 2) temporaries: this is the controller's inner loop (arcs x times x points)
@@ -110,8 +120,13 @@ def footprint_clearance_m(poses: np.ndarray, points_xy: np.ndarray, limits: Driv
     dy = points[:, 1] - poses[..., 1, None].astype(np.float32)
     c = np.cos(poses[..., 2, None]).astype(np.float32)
     s = np.sin(poses[..., 2, None]).astype(np.float32)
-    along = np.maximum(np.abs(c * dx + s * dy) - np.float32(limits.footprint_length_m / 2), 0.0)
-    across = np.maximum(np.abs(c * dy - s * dx) - np.float32(limits.footprint_width_m / 2), 0.0)
+    along = np.abs(c * dx + s * dy) - np.float32(limits.footprint_length_m / 2)
+    across = np.abs(c * dy - s * dx) - np.float32(limits.footprint_width_m / 2)
+    if signed:
+        depth = np.minimum(np.maximum(along, across), 0.0)
+        along, across = np.maximum(along, 0.0), np.maximum(across, 0.0)
+        return (np.sqrt(along * along + across * across) + depth).min(axis=-1).astype(float)
+    along, across = np.maximum(along, 0.0), np.maximum(across, 0.0)
     return np.sqrt((along * along + across * across).min(axis=-1)).astype(float)
 
 
@@ -197,6 +212,7 @@ class LocalController:
         self._escape_cycles = 0
         self._final_turn = False
         self._approaching = False
+        self._turning = False  # turning in place toward the route this cycle: not a stall, however long
         self._stalled = False
 
     def command(
@@ -213,7 +229,7 @@ class LocalController:
         goal = np.asarray(goal_pose, dtype=float)
         self._take_route(np.asarray(path_xy, dtype=float), pose)
         if obstacle_points_xy is not None:
-            self._scan = np.asarray(obstacle_points_xy, dtype=float).reshape(-1, 2)
+            self._scan = self._denoised(pose, np.asarray(obstacle_points_xy, dtype=float).reshape(-1, 2))
         self._points = self._near(pose, velocity)
         route = self._route
         assert route is not None
@@ -231,8 +247,9 @@ class LocalController:
         progress = remaining_m + (0.25 * abs(float(wrap_rad(goal[2] - pose[2]))) if self._approaching else 0.0)
         if self._escape_cycles > 0:
             return self._escape(pose, velocity, progress)
+        self._turning = False
         command = self._approach(pose, velocity, goal) if self._approaching else self._dwa(pose, velocity, remaining_m)
-        if command is None or self._no_progress(progress):
+        if command is None or (not self._turning and self._no_progress(progress)):
             return self._start_escape(pose, velocity, progress)
         return command
 
@@ -245,6 +262,17 @@ class LocalController:
         self._s = self._route.project(pose[:2], 0.0, self._route.length_m)
         self._best_progress, self._stuck_cycles = math.inf, 0
         self._approaching = self._final_turn = self._stalled = False
+
+    def _denoised(self, pose: np.ndarray, points_xy: np.ndarray) -> np.ndarray:
+        """The scan's points with each range (from the base) the median of its `median_rays` neighbours in scan
+        order: the range noise shrinks by about half, and edges (a door's jamb) stay sharp, as a mean's would not."""
+        size = self.config.median_rays
+        if size < 2 or len(points_xy) < size:
+            return points_xy
+        offset = points_xy - pose[:2]
+        ranges = np.linalg.norm(offset, axis=1)
+        median = ndimage.median_filter(ranges, size=size, mode="wrap")
+        return pose[:2] + offset * (median / np.maximum(ranges, 1e-9))[:, None]
 
     def _near(self, pose: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         """The obstacle points that an arc of this cycle's window can reach (the rest cannot matter)."""
@@ -280,16 +308,23 @@ class LocalController:
         cfg, lim = self.config, self.limits
         t = np.concatenate([[cfg.period_s], np.linspace(0.0, cfg.horizon_s, cfg.rollout_steps + 1)[1:]])
         poses = arcs(pose, v, w, t)
-        clearance = footprint_clearance_m(poses, self._points, lim)
+        clearance = footprint_clearance_m(poses, self._points, lim, signed=True)
         stop_s = cfg.period_s + np.maximum(np.abs(v) / lim.max_accel_mps2, np.abs(w) / lim.max_yaw_accel_radps2)
         # the first sample past the stop too: the arc overestimates the braking path, never misses it
         until_stop = t[None, :] <= (stop_s[:, None] + cfg.horizon_s / cfg.rollout_steps)
         return poses, np.where(until_stop, clearance, np.inf).min(axis=1), clearance.min(axis=1)
 
+    def _clearance_now_m(self, pose: np.ndarray) -> float:
+        return float(footprint_clearance_m(pose[None], self._points, self.limits, signed=True)[0])
+
     def _admissible(self, pose: np.ndarray, clearance: np.ndarray) -> np.ndarray:
-        """Arcs that keep the safety margin until a stop, or (where the robot is already closer) get no closer."""
-        now = float(footprint_clearance_m(pose[None], self._points, self.limits)[0])
-        return clearance >= min(self.config.safety_margin_m, now - 1e-4)
+        """Arcs that keep the safety margin until a stop, or, where the robot is already closer (a door 5 cm
+        wider each side than the base), get no closer than the scan's noise can explain, and never closer
+        than the contact margin: else every scan's nearest noisy point blocks every arc in a narrow door."""
+        cfg = self.config
+        now = self._clearance_now_m(pose)
+        floor = min(cfg.safety_margin_m, now - 1e-4, max(now - cfg.scan_noise_m, cfg.contact_margin_m))
+        return clearance >= floor
 
     def _dwa(self, pose: np.ndarray, velocity: np.ndarray, remaining_m: float) -> Command | None:
         cfg, lim, route = self.config, self.limits, self._route
@@ -302,8 +337,11 @@ class LocalController:
             > cfg.turn_in_place_rad
         ):
             v_cap = min(v_cap, cfg.approach_speed_mps)  # slow enough to turn in place at the corner
+        if self._clearance_now_m(pose) < cfg.comfortable_m:
+            v_cap = min(v_cap, cfg.narrow_speed_mps)  # a narrow passage: slow, so the footprint check keeps up
         turn = self._turn_to_route(pose, velocity)
         if turn is not None:
+            self._turning = True
             return turn
         v, w = self._window(velocity, v_cap)
         if len(v) == 0:

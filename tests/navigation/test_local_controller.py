@@ -43,6 +43,10 @@ def test_footprint_clearance_is_the_distance_to_the_rectangle():
     np.testing.assert_allclose(per_point, [0.75, 0.5, math.hypot(0.25, 0.3), 0.0], atol=1e-6)
     turned = footprint_clearance_m(np.array([[0.0, 0.0, math.pi / 2]]), points[:1], LIMITS)[0]
     assert turned == pytest.approx(0.8, abs=1e-6)
+    # signed: a point inside counts minus its depth (0.1 m to the nearer side), one outside as before
+    inside = footprint_clearance_m(pose, points[3:], LIMITS, signed=True)[0]
+    assert inside == pytest.approx(-0.1, abs=1e-6)
+    assert footprint_clearance_m(pose, points[:1], LIMITS, signed=True)[0] == pytest.approx(0.75, abs=1e-6)
 
 
 @pytest.mark.parametrize(
@@ -102,3 +106,21 @@ def test_a_reached_goal_stays_reached_and_commands_stop():
     goal = np.array([2.0, 2.0, 0.3])
     command = controller.command(goal, np.zeros(2), np.array([[1.0, 2.0], [2.0, 2.0]]), np.zeros((0, 2)), goal)
     assert command == Command(0.0, 0.0, "reached")
+
+
+def test_the_scout_passes_a_door_5_cm_wider_each_side_without_touching_it():
+    """A 0.70 m wide, 0.93 m long base through a 0.8 m door in a wall across the room, off the straight line."""
+    scout = DriveLimits()  # the Scout 2.0's footprint
+    occupied = room()
+    occupied[:, 118:122] = True  # a wall 0.2 m thick at x = 5.9-6.1
+    occupied[52:68, 118:122] = False  # the door: y = 2.6-3.4
+    world = grid(occupied)
+    start, goal = (2.0, 1.5, 0.0), (10.0, 4.5, 0.0)
+    result = follow(
+        world, world, start, goal, scout, route_radius_m=0.36, clearance_weight=10.0, clearance_falloff_m=1.0
+    )
+    assert result.reached and result.position_error_m <= 0.05
+    assert math.degrees(result.yaw_error_rad) <= 2.0
+    assert result.min_clearance_m > 0.0  # never touched a jamb
+    through = result.poses[(result.poses[:, 0] > 5.9) & (result.poses[:, 0] < 6.1)]
+    assert len(through) and np.all(np.abs(through[:, 1] - 3.0) < 0.05)  # through the door, within its 5 cm
