@@ -63,7 +63,7 @@ class ControllerConfig:
     safety_margin_m: float = 0.05  # least distance from the footprint to an obstacle point on an arc
     scan_noise_m: float = 0.03  # how much closer than its surface a noisy point may lie (the lidar's 2 cm sigma)
     median_rays: int = 5  # the scan's ranges median-filtered over this many neighbouring rays (1: raw)
-    contact_margin_m: float = 0.03  # closer than the safety margin (a narrow door), never closer than this
+    contact_margin_m: float = 0.05  # closer than the safety margin (a narrow door), never closer than this
     narrow_speed_mps: float = 0.3  # the top speed with the footprint closer than `comfortable_m` to a point
     comfortable_m: float = 0.2  # clearance below which arcs are penalised
     lookahead_m: float = 0.6
