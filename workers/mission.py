@@ -290,14 +290,18 @@ def _where(site: InspectionSite, fallback: Pose2D) -> list[float]:
 
 async def claim_mission(sessionmaker: async_sessionmaker[AsyncSession], lease: RunLease) -> int | None:
     """The next mission to run, claimed for ``lease.driver``: one left ``running`` or ``paused`` by a runner
-    whose heartbeat went stale first, else the oldest ``pending`` one, which becomes ``running``."""
+    whose heartbeat went stale first, else the oldest ``pending`` one, which becomes ``running``. Only a
+    mission with a checklist is a runner's (the API creates no other; a row without one only routes frames)."""
     stale = utcnow() - timedelta(seconds=lease.stale_after_s)
+    runnable = InspectionMission.checklist_id.is_not(None)
     abandoned = and_(
+        runnable,
         InspectionMission.status.in_(("running", "paused")),
         or_(InspectionMission.heartbeat_at.is_(None), InspectionMission.heartbeat_at < stale),
     )
+    pending = and_(runnable, InspectionMission.status == "pending")
     async with sessionmaker() as session:
-        for claimable, becomes in ((abandoned, None), (InspectionMission.status == "pending", "running")):
+        for claimable, becomes in ((abandoned, None), (pending, "running")):
             candidates = list(
                 await session.scalars(select(InspectionMission.id).where(claimable).order_by(InspectionMission.id))
             )
