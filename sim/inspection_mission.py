@@ -2,7 +2,7 @@
 
 :class:`SimulatedInspectionSite` is the :class:`~app.inspection.mission.InspectionSite` of the simulated
 storey (``sim.bim_world``: a seeded share of components missing, thermostats as distractors, pallets the
-map lacks): the simulated Scout drives through its :class:`~workers.gateway.scout.ScoutGateway`; at a goal it
+map lacks): the simulated Scout drives through its :class:`~app.robots.scout.gateway.ScoutGateway`; at a goal it
 takes a window of frames, the lidar's frontal range at each and the detector's boxes, and one frame rendered
 by ``sim.bim_world.render_view`` as evidence (at a quarter of the camera's resolution, which keeps its field of
 view: rendering the full 1280 x 960 frame takes seconds).
@@ -42,6 +42,7 @@ from app.inspection.stabilise import DetectedFrame, iou_matrix
 from app.navigation.costmap import clearance_m
 from app.navigation.grid import OccupancyGrid
 from app.robots.scout.drive import SCOUT_2, Pose2D, T_from_pose
+from app.robots.scout.gateway import GoalStatus, ScoutGateway
 from app.vision.camera import Camera
 from sim.bim_world import (
     BimWorld,
@@ -54,7 +55,6 @@ from sim.bim_world import (
 )
 from sim.inspection_data import scout_camera
 from sim.scout import SimulatedScout
-from workers.gateway.scout import GoalStatus, ScoutGateway
 
 DETECTOR_CLASSES = ("door", "window", "switch", "outlet", "board")
 EVIDENCE_SCALE = 0.25

@@ -1,0 +1,338 @@
+"""The robot gateway's Scout side: it drives the Scout 2.0 to goal poses on the storey's map.
+
+A goal ``(x, y, yaw)`` in the building frame becomes a global route (``app.navigation.planner``: A* on
+the map inflated by the Scout's half width), then a control loop, one cycle every ``local.period_s`` of
+simulated time: the pose from wheel odometry corrected by matching the lidar to the map
+(:class:`~app.robots.scout.localize.MapLocalizer`), the lidar's returns in the building frame as the live
+obstacles (the walls, and what the map lacks), and the local controller (``app.navigation.local``: DWA,
+the final approach, an escape when it stalls) that turns route and obstacles into a velocity command.
+When the controller asks for a new route after an escape, the route is planned again from where the
+base stands, on the map with every cell marked that a lidar return fell in during this goal (but those
+right at the base, which would block its own start). A goal ends
+
+- ``reached`` once the controller has it within 5 cm and 2 degrees (``ControllerConfig``), at rest;
+- ``failed`` with its reason: ``no path: <reason>`` (the planner's: ``goal_in_collision``,
+  ``goal_unreachable``, ``outside_map``, ``start_in_collision``), ``stalled`` (no way on after the
+  controller's escapes and ``max_replans`` new routes), ``timeout`` (not there after ``timeout_base_s``
+  plus ``timeout_slack`` times the route at half the top speed), ``emergency stop``, ``stopped`` (a
+  stop command), or ``replaced`` (a newer goal came).
+
+The emergency stop brakes the base to a standstill at once (at the base's own deceleration limit) and
+fails the goal; until :meth:`ScoutGateway.reset_emergency_stop` the base is held and new goals are
+refused, as the arm's gateway does; its ``.control`` topic reaches this gateway through the same
+``workers.gateway.bus.follow_control``. Pause holds the goal: the base brakes and waits, and resume
+drives on, on a route planned from where it stands.
+
+Time is counted in control cycles, so the loop behaves the same at any simulated time scale.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import math
+import threading
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Protocol
+
+import numpy as np
+from scipy import ndimage
+
+from app.core.problems import ConflictError
+from app.navigation.costmap import with_points
+from app.navigation.grid import OccupancyGrid
+from app.navigation.local import ControllerConfig, DriveLimits, LocalController
+from app.navigation.planner import NoPathError, Path, PlanningMap
+from app.robots.scout.drive import SCOUT_2, Pose2D, ScoutBody
+from app.robots.scout.lidar import PlanarLidar
+from app.robots.scout.localize import MapLocalizer
+
+log = logging.getLogger(__name__)
+
+
+class ScoutRobot(Protocol):
+    """What the gateway needs of a Scout (``sim.scout.SimulatedScout`` provides it)."""
+
+    lidar: PlanarLidar
+
+    def command_velocity(self, linear_m_s: float, angular_rad_s: float) -> None: ...
+
+    def odometry(self) -> Pose2D: ...
+
+    def odometry_velocity(self) -> tuple[float, float]: ...
+
+    def scan(self) -> np.ndarray: ...
+
+
+class GoalStatus(StrEnum):
+    running = "running"
+    reached = "reached"
+    failed = "failed"
+
+
+@dataclass(frozen=True)
+class ScoutGatewayConfig:
+    """``local``: the local controller's tuning, its ``period_s`` the control cycle and its tolerances the
+    goal's; ``scan_every``: a lidar ring every this many cycles
+    (the RS-LiDAR-16 turns at 10 Hz); ``route_radius_m``: global routes keep the base's centre this far
+    from the map's walls (the Scout's half width and a hair: the 0.8 m doors of a flat leave no more),
+    and cost more the closer than ``route_clearance_falloff_m`` beyond that they come
+    (``route_clearance_weight``): a rectangle 0.93 m long cannot turn into a door on the spot, so the
+    route must line up with it a metre before, which the planner's default half-metre falloff does not
+    ask; ``timeout_base_s``, ``timeout_slack``: see the module docstring; ``max_replans``: new routes
+    after the controller's escapes before the goal fails ``stalled``."""
+
+    local: ControllerConfig = field(default_factory=ControllerConfig)
+    scan_every: int = 1
+    route_radius_m: float = SCOUT_2.inscribed_radius_m + 0.01
+    route_clearance_weight: float = 10.0
+    route_clearance_falloff_m: float = 1.0
+    timeout_base_s: float = 30.0
+    timeout_slack: float = 3.0
+    max_replans: int = 3
+
+    @property
+    def control_period_s(self) -> float:
+        return self.local.period_s
+
+
+@dataclass
+class NavigationGoal:
+    """One goal and what became of it; times in simulated seconds of the gateway's cycles."""
+
+    id: int
+    goal: Pose2D
+    status: GoalStatus = GoalStatus.running
+    reason: str | None = None
+    path: Path | None = None
+    replans: int = 0
+    started_s: float = 0.0
+    finished_s: float | None = None
+    deadline_s: float = math.inf
+
+
+@dataclass
+class _Held:
+    """Why the base is held still (pause, emergency stop), and whether to plan again when it goes on."""
+
+    paused: bool = False
+    estopped: bool = False
+    needs_replan: bool = False
+
+
+class ScoutGateway:
+    """Drives one Scout on ``grid`` (its storey's map, building frame), starting at ``start``; call
+    :meth:`tick` once per control cycle (or :meth:`run_goal` to drive headless). Thread-safe."""
+
+    def __init__(
+        self,
+        robot: ScoutRobot,
+        grid: OccupancyGrid,
+        start: Pose2D,
+        config: ScoutGatewayConfig | None = None,
+        body: ScoutBody = SCOUT_2,
+    ) -> None:
+        self.robot = robot
+        self.config = config or ScoutGatewayConfig()
+        self.body = body
+        self.grid = grid
+        self.planning_map = self._planning_map(grid)
+        self.localizer = MapLocalizer(grid, start)
+        self.local = LocalController(drive_limits(body), self.config.local)
+        self._points_building: np.ndarray = np.zeros((0, 2))  # the latest ring's returns
+        # cells where a return fell this goal, away from the map's own walls (returns off a wall's face
+        # land in its cell or the next, noise included): what the map lacks
+        self._unmapped = np.zeros(grid.shape, dtype=bool)
+        self._walls = ndimage.binary_dilation(grid.occupied, iterations=2)
+        self.pose = self.localizer.pose
+        self.ranges: np.ndarray | None = None  # the latest lidar ring (ray 0 ahead: the frontal range D)
+        self.time_s = 0.0
+        self.cycles = 0
+        self._lock = threading.Lock()
+        self._ids = itertools.count(1)
+        self._goals: dict[int, NavigationGoal] = {}
+        self._active: NavigationGoal | None = None
+        self._held = _Held()
+
+    # ---- commands ---------------------------------------------------------------------------------
+    def navigate(self, goal: Pose2D) -> int:
+        """Start driving to ``goal`` (building frame); its id. A goal without a route fails at once with
+        the planner's reason; during an emergency stop a goal is refused (``ConflictError``)."""
+        with self._lock:
+            if self._held.estopped:
+                raise ConflictError("emergency stop is active")
+            target = NavigationGoal(next(self._ids), Pose2D(*map(float, goal)), started_s=self.time_s)
+            if self._active is not None:
+                self._finish(self._active, GoalStatus.failed, "replaced")
+            self._goals[target.id] = target
+            self._active = target
+            self._unmapped[:] = False
+            self.local.reset()
+            self._plan(target)
+            return target.id
+
+    def status(self, goal_id: int) -> NavigationGoal:
+        """The goal ``goal_id`` (``KeyError`` for an id this gateway never issued)."""
+        with self._lock:
+            return self._goals[goal_id]
+
+    def stop(self) -> None:
+        """Brake and drop the goal in progress (it fails ``stopped``); new goals are welcome."""
+        with self._lock:
+            if self._active is not None:
+                self._finish(self._active, GoalStatus.failed, "stopped")
+            self.robot.command_velocity(0.0, 0.0)
+
+    def emergency_stop(self) -> None:
+        """Brake to a standstill now and hold; the goal in progress fails (``emergency stop``)."""
+        with self._lock:
+            self._held.estopped = True
+            if self._active is not None:
+                self._finish(self._active, GoalStatus.failed, "emergency stop")
+            self.robot.command_velocity(0.0, 0.0)
+
+    @property
+    def estopped(self) -> bool:
+        with self._lock:
+            return self._held.estopped
+
+    def reset_emergency_stop(self) -> None:
+        """Accept goals again (nothing starts by itself)."""
+        with self._lock:
+            self._held.estopped = False
+
+    def pause(self) -> None:
+        """Brake and hold the goal in progress until :meth:`resume`."""
+        with self._lock:
+            self._held.paused = True
+            self.robot.command_velocity(0.0, 0.0)
+
+    def resume(self) -> None:
+        """Drive on to the held goal, on a route planned from where the base now stands."""
+        with self._lock:
+            self._held.paused = False
+            self._held.needs_replan = True
+
+    # ---- the control loop ---------------------------------------------------------------------------
+    def tick(self) -> None:
+        """One control cycle: localise, then command the base toward the active goal (or hold it)."""
+        with self._lock:
+            self._cycle()
+
+    def run_goal(self, goal: Pose2D, advance) -> NavigationGoal:
+        """Drive to ``goal`` headless: a cycle, then ``advance(control_period_s)`` of simulated time, until
+        the goal is reached or failed."""
+        goal_id = self.navigate(goal)
+        while self.status(goal_id).status is GoalStatus.running:
+            self.tick()
+            advance(self.config.control_period_s)
+        return self.status(goal_id)
+
+    def _cycle(self) -> None:
+        cfg = self.config
+        points_base = None
+        if self.cycles % cfg.scan_every == 0:
+            self.ranges = self.robot.scan()
+            points_base = self.robot.lidar.points_xy(Pose2D(0.0, 0.0, 0.0), self.ranges)
+        self.pose = self.localizer.update(self.robot.odometry(), points_base)
+        if points_base is not None:
+            self._points_building = points_base @ _rotation(self.pose.yaw_rad).T + np.array(self.pose[:2])
+            if self._active is not None:
+                cells = self.grid.cell_of(self._points_building)
+                cells = cells[self.grid.inside(cells)]
+                cells = cells[~self._walls[cells[:, 0], cells[:, 1]]]
+                self._unmapped[cells[:, 0], cells[:, 1]] = True
+        self.cycles += 1
+        self.time_s = self.cycles * cfg.control_period_s
+        goal = self._active
+        if goal is None or self._held.estopped or self._held.paused:
+            self.robot.command_velocity(0.0, 0.0)
+            return
+        if self._held.needs_replan:
+            self._held.needs_replan = False
+            self._plan(goal)
+        if goal.status is GoalStatus.running and self.time_s > goal.deadline_s:
+            self._finish(goal, GoalStatus.failed, "timeout")
+        if goal.status is not GoalStatus.running:
+            self.robot.command_velocity(0.0, 0.0)
+            return
+        assert goal.path is not None
+        command = self.local.command(
+            np.array(self.pose),
+            np.array(self.robot.odometry_velocity()),
+            goal.path.points_xy,
+            None if points_base is None else self._points_building,
+            np.array(goal.goal),
+        )
+        if command.status == "reached":
+            self._finish(goal, GoalStatus.reached, None)
+        elif command.status == "stalled":
+            self._finish(goal, GoalStatus.failed, "stalled")
+        elif command.status == "replan":
+            goal.replans += 1
+            if goal.replans > cfg.max_replans:
+                self._finish(goal, GoalStatus.failed, "stalled")
+            else:
+                self._plan(goal, with_live_obstacles=True)
+        self.robot.command_velocity(command.v_mps, command.w_radps)
+
+    # ---- goals ------------------------------------------------------------------------------------------
+    def _plan(self, goal: NavigationGoal, with_live_obstacles: bool = False) -> None:
+        """A route from the present pose (on the map with the lidar's returns marked, after an escape);
+        a goal without one fails with the planner's reason."""
+        planning_map = self.planning_map
+        unmapped_xy = self.grid.centre_of(np.argwhere(self._unmapped))
+        if with_live_obstacles and len(unmapped_xy):
+            # what the lidar has seen that the map lacks, less what is right at the base (else the start is
+            # blocked)
+            away = np.linalg.norm(unmapped_xy - np.array(self.pose[:2]), axis=1) > self.config.route_radius_m + 0.1
+            planning_map = self._planning_map(with_points(self.grid, unmapped_xy[away]))
+        try:
+            goal.path = planning_map.plan(
+                np.array(self.pose[:2]),
+                np.array(goal.goal[:2]),
+                start_tolerance_m=self.config.route_radius_m if with_live_obstacles else 0.0,
+            )
+        except NoPathError as exc:
+            if with_live_obstacles:  # what blocks it may be gone by now: the controller tries on
+                return
+            self._finish(goal, GoalStatus.failed, f"no path: {exc.reason}")
+            return
+        cfg = self.config
+        route_s = goal.path.length_m / (0.5 * self.body.max_linear_speed_m_s)
+        goal.deadline_s = self.time_s + cfg.timeout_base_s + cfg.timeout_slack * route_s
+
+    def _planning_map(self, grid: OccupancyGrid) -> PlanningMap:
+        cfg = self.config
+        return PlanningMap(
+            grid,
+            robot_radius_m=cfg.route_radius_m,
+            clearance_weight=cfg.route_clearance_weight,
+            clearance_falloff_m=cfg.route_clearance_falloff_m,
+        )
+
+    def _finish(self, goal: NavigationGoal, status: GoalStatus, reason: str | None) -> None:
+        goal.status, goal.reason, goal.finished_s = status, reason, self.time_s
+        if self._active is goal:
+            self._active = None
+            self.local.reset()
+        if reason is not None:
+            log.info("goal %s %s: %s", goal.id, status, reason)
+
+
+def drive_limits(body: ScoutBody) -> DriveLimits:
+    """The local controller's view of the base: its speed and acceleration limits and its footprint."""
+    return DriveLimits(
+        max_speed_mps=body.max_linear_speed_m_s,
+        max_yaw_rate_radps=body.max_angular_speed_rad_s,
+        max_accel_mps2=body.max_linear_accel_m_s2,
+        max_yaw_accel_radps2=body.max_angular_accel_rad_s2,
+        footprint_length_m=body.length_m,
+        footprint_width_m=body.width_m,
+    )
+
+
+def _rotation(yaw_rad: float) -> np.ndarray:
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return np.array([[c, -s], [s, c]])
