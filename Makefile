@@ -5,11 +5,17 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
+# The dashboard's browser libraries (three.js), exactly as package-lock.json pins them; served from node_modules/.
+WEB_STAMP := node_modules/.installed-stamp
 export YOLO_OFFLINE := 1
 
 .PHONY: run test lint bench install
 
-install: $(STAMP)
+install: $(STAMP) $(WEB_STAMP)
+
+$(WEB_STAMP): package.json package-lock.json
+	npm ci --ignore-scripts --no-audit --no-fund
+	touch $(WEB_STAMP)
 
 # Ultralytics pulls opencv-python, which clashes with opencv-python-headless over the `cv2` package:
 # remove it and reinstall the headless build so the install ends with one OpenCV.
@@ -21,11 +27,11 @@ $(STAMP): pyproject.toml
 	  "opencv-python-headless==$$($(BIN)/pip show opencv-python-headless | sed -n 's/^Version: //p')"
 	touch $(STAMP)
 
-run: $(STAMP)
+run: $(STAMP) $(WEB_STAMP)
 	$(BIN)/insitu db upgrade
 	$(BIN)/insitu serve --embedded
 
-test: $(STAMP)
+test: $(STAMP) $(WEB_STAMP)
 	$(BIN)/python -m pytest -q -p no:cacheprovider
 
 lint: $(STAMP)
