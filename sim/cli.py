@@ -25,7 +25,7 @@ storey's middle where it can turn in place. Exit 0 when it reached the goal, 1 o
 ``insitu sim inspect --ifc FILE.ifc [--items GUID,...] [--missing-share 0.3] [--distractors N] [--seed N]
 [--detector simulated|yolo] [--navigation gateway|placed] --json`` runs a whole inspection mission headless
 (``sim/inspection_mission.py``) and prints each item's status against the site's truth with Table III's
-numbers, the detector alone (``simulated_only``; ``yolo_only`` for trained weights) against the pipeline.
+numbers, the detector alone (``yolo_only``, whichever detector ran: ``detector`` names it) against the pipeline.
 Exit 0 when every item's status is right, 1 otherwise.
 """
 

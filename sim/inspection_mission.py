@@ -18,7 +18,9 @@ drops it).
 
 :func:`inspect_mission` runs the mission (``app.inspection.mission``) and measures it against the site's
 truth: each item's status, the localisation error, and the paper's Table III numbers for the detector's
-frames alone (``yolo_only``, the middle frame of each goal's window) against the pipeline.
+frames alone (``yolo_only``, the middle frame of each goal's window: the issue's output contract names the
+column after the paper's plain YOLOv3 whichever detector runs, and ``detector`` says which one it was)
+against the pipeline.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from typing import Any, Literal
 
 import cv2
 import numpy as np
+import trimesh
 
 from app.bim.building import Building
 from app.bim.goals import items_to_inspect
@@ -43,6 +46,7 @@ from app.navigation.costmap import clearance_m
 from app.navigation.grid import OccupancyGrid
 from app.robots.scout.drive import SCOUT_2, Pose2D, T_from_pose
 from app.robots.scout.gateway import GoalStatus, ScoutGateway
+from app.robots.scout.lidar import PlanarLidar
 from app.vision.camera import Camera
 from sim.bim_world import (
     BimWorld,
@@ -109,6 +113,38 @@ def frontal_range_m(ranges: np.ndarray, angles_rad: np.ndarray, half_width_rad: 
     return float(np.median(depth[np.abs(bins - fullest) <= 1]))
 
 
+class SurfaceLidar:
+    """The lidar's frontal fan cast against the simulated site's drawn surfaces (trimesh's ray casting) rather
+    than the navigation grid the simulated Scout's ring sees: the grid puts a wall's face at its cells' edge,
+    up to a cell (5 cm) off, which the eq. 6 depth would inherit; the RS-LiDAR-16 measures the wall itself.
+    A missing door or window (drawn as a dark pane in its opening) is no surface: the rays pass through."""
+
+    def __init__(self, world: BimWorld, lidar: PlanarLidar, half_width_rad: float = np.radians(25.0)) -> None:
+        solid = np.array([i < 0 or world.items[i].installed for i in world.quad_item], bool)
+        corners = world.corners[solid].reshape(-1, 3)
+        first = 4 * np.arange(int(solid.sum()))[:, None]
+        faces = np.concatenate([first + np.array([0, 1, 2]), first + np.array([0, 2, 3])])
+        self.mesh = trimesh.Trimesh(corners, faces, process=False)
+        self.lidar = lidar
+        ahead = np.abs(np.angle(np.exp(1j * lidar.angles_rad))) <= half_width_rad
+        self.angles_rad = lidar.angles_rad[ahead]
+
+    def fan(self, T_building_lidar: np.ndarray) -> np.ndarray:
+        """The fan's ranges (metres, ``inf``: no return) from the lidar at ``T_building_lidar``, noise-free."""
+        directions = np.column_stack([np.cos(self.angles_rad), np.sin(self.angles_rad), np.zeros_like(self.angles_rad)])
+        directions = directions @ T_building_lidar[:3, :3].T
+        origins = np.repeat(T_building_lidar[None, :3, 3], len(directions), axis=0)
+        hits, rays, _ = self.mesh.ray.intersects_location(origins, directions, multiple_hits=False)
+        ranges = np.full(len(directions), np.inf)
+        ranges[rays] = np.linalg.norm(hits - origins[rays], axis=1)
+        ranges[(ranges < self.lidar.range_min_m) | (ranges > self.lidar.range_max_m)] = np.inf
+        return ranges
+
+    def noisy(self, ranges: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """One reading of ``ranges`` with the lidar's Gaussian range noise."""
+        return ranges + rng.normal(0.0, self.lidar.range_sigma_m, len(ranges))
+
+
 def turning_start(grid: OccupancyGrid, start: Pose2D) -> Pose2D:
     """``start``, or where the map leaves it nearest room to turn in place (the goal planner's start only
     keeps the Scout's centre off the walls; its rectangle may still touch one)."""
@@ -141,6 +177,8 @@ class SimulatedInspectionSite:
         start = turning_start(world_grid, start)
         self.scout = SimulatedScout(world_grid, start, seed=seed)
         self.gateway = ScoutGateway(self.scout, self.map, start)
+        self._clearance_m = clearance_m(self.map)
+        self.surface_lidar = SurfaceLidar(world, self.scout.lidar)
         self.rng = np.random.default_rng(seed)
         self.seq = 0
         self.started_at = started_at or datetime.now(UTC)
@@ -152,28 +190,50 @@ class SimulatedInspectionSite:
 
     def drive_to(self, pose: Pose2D) -> str | None:
         if self.navigation == "placed":
+            if not self._room_at(pose):
+                return "no path: goal_in_collision"
             self.scout = SimulatedScout(self.scout.world, pose, seed=int(self.rng.integers(2**31)))
             self.gateway = ScoutGateway(self.scout, self.map, pose)
             return None
         outcome = self.gateway.run_goal(pose, self.scout.advance)
         return None if outcome.status is GoalStatus.reached else (outcome.reason or str(outcome.status))
 
+    def _room_at(self, pose: Pose2D) -> bool:
+        """Whether the Scout's centre may stand at ``pose`` on the map (its half width clear of the walls), as
+        the gateway's route planner asks of a goal: a placed Scout never stands in a wall."""
+        cell = self.map.cell_of(np.array(pose[:2]))
+        if not self.map.inside(cell):
+            return False
+        return bool(self._clearance_m[tuple(cell)] >= self.gateway.config.route_radius_m)
+
     def take_window(self, count: int) -> FrameWindow:
         T_true = self.T_building_map @ self.scout.T_building_camera()
         T_believed = self.T_building_map @ T_from_pose(self.gateway.pose) @ self.scout.ptz.T_base_camera()
         views = project_components(self.world, self.camera, T_true)
         self.last_views = views
+        T_building_lidar = self.T_building_map @ self.scout.T_building_base() @ T_base_lidar(self.scout.lidar)
+        fan = self.surface_lidar.fan(T_building_lidar)
         frames, ranges = [], []
         for _ in range(count):
             frames.append(DetectedFrame(self.seq, self.detector.detect(views, self.camera, self.rng)))
-            ranges.append(frontal_range_m(self.scout.scan(), self.scout.lidar.angles_rad))
+            reading = self.surface_lidar.noisy(fan, self.rng)
+            ranges.append(frontal_range_m(reading, self.surface_lidar.angles_rad))
             self.seq += 1
         image = render_view(self.world, self.evidence_camera, T_true, seed=self.seq)
         ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 85])
         assert ok
         captured = self.started_at + timedelta(seconds=self.gateway.time_s)
         return FrameWindow(
-            frames, ranges, self.camera, T_believed, self.T_lidar_camera, self.evidence_camera, jpeg.tobytes(), captured
+            frames,
+            ranges,
+            self.camera,
+            T_believed,
+            self.T_lidar_camera,
+            self.gateway.pose,
+            self.scout.ptz.T_base_camera(),
+            self.evidence_camera,
+            jpeg.tobytes(),
+            captured,
         )
 
 
@@ -240,12 +300,14 @@ def inspect_mission(
     )
     by_guid = {c.guid: c for c in components}
     closer = planner.closer(lambda: site.gateway.pose[:2])
+    recess = planner.recess_m(components)
     verdicts = {u["guid"]: ("unreachable", None) for u in plan.unreachable}
     yolo, pipeline = _Tally(confidences=[], coverages=[]), _Tally(confidences=[], coverages=[])
     image_px = float(camera.width * camera.height)
     rejected = 0
     for index, goal in enumerate(plan.goals):
-        outcome: GoalOutcome = visit_goal(site, index, goal, [by_guid[g] for g in goal.items], closer)
+        items = [by_guid[g] for g in goal.items]
+        outcome: GoalOutcome = visit_goal(site, index, goal, items, closer, recess_m=recess)
         for v in outcome.verdicts:
             verdicts[v.guid] = (v.status, v.localisation_error_m)
             if v.status == "installed":
@@ -278,6 +340,6 @@ def inspect_mission(
         "detections_rejected_by_filter": rejected,
         "misdetections": pipeline.misdetections,
         "mean_localisation_error_m": round(float(np.mean(errors)), 4) if errors else None,
-        f"{detector.kind}_only": yolo.summary(),
+        "yolo_only": yolo.summary(),
         "pipeline": pipeline.summary(),
     }

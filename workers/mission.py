@@ -213,6 +213,7 @@ class MissionDriver:
     ) -> str:
         """Visit the goals from ``done`` on, storing each; the status it stopped at (``running``: all done)."""
         closer = planner.closer(lambda: _where(site, start))
+        recess = planner.recess_m(list(components.values()))
         for index in range(done, len(goals)):
             await self._beat()
             status = await self._wait_while_paused()
@@ -220,7 +221,7 @@ class MissionDriver:
                 return status
             goal = goals[index]
             outcome: GoalOutcome = await asyncio.to_thread(
-                visit_goal, site, index, goal, [components[g] for g in goal.items], closer
+                visit_goal, site, index, goal, [components[g] for g in goal.items], closer, recess_m=recess
             )
             observed = outcome.window.captured_at if outcome.window is not None else utcnow()
             lines = item_reports(outcome, [components[g] for g in goal.items], observed)

@@ -5,12 +5,15 @@ overlapping of localized values with ground truth in terms of IoU, and the compo
 than a threshold are filtered out" (Table II: the true switches at IoU 0.53-0.62, the false one at 0).
 
 Here each checklist item's BIM rectangle is its face (:func:`app.bim.visibility.face_of`: centre, width,
-height, horizontal normal); a localised box (:class:`~app.inspection.localise.LocalisedBox`) is compared
-with it on the item's wall plane when it lies near that plane (``plane_tolerance_m``), faces the same way
-(``max_normal_angle_deg``) and has the item's class. Stable boxes and items are paired one to one by IoU
-(the Hungarian assignment, SciPy); a pair at IoU of at least ``iou_threshold`` confirms the item
-``installed``, and the box is placed again at the depth of the item's face rather than its wall's
-(:func:`at_its_face`: a door's leaf midway through the wall, a switch's front before it). A box matching no
+height, horizontal normal). Like is compared with like: eq. 6 puts a detected box
+(:class:`~app.inspection.localise.LocalisedBox`) at the lidar's D, the face of the wall ahead, while an
+item's face may lie behind that face (a window's pane 18 cm into a 36 cm wall) or before it (a switch's
+front); so for each item of the box's class that faces the same way (``max_normal_angle_deg``) the box is
+placed again on that item's face (:func:`at_its_face`, the BIM's :func:`face_recess_m` added to D), and
+compared with it there: it must lie near the face (``plane_tolerance_m``: the wall the lidar measured is
+the item's host wall where the BIM has it), and its IoU with the item's rectangle is taken on the face.
+Boxes and items are paired one to one by IoU (the Hungarian assignment, SciPy); a pair at IoU of at least
+``iou_threshold`` confirms the item ``installed``, localised where it was placed on its face. A box matching no
 item is a ``false_detection`` (kept, listed apart). An item with no matching box is ``not_installed`` when
 the goal's view of it was good, and ``needs_review`` when it was poor: its expected box in the image (the
 BIM face projected from the camera's pose) covers less than ``min_coverage`` of the image, less than
@@ -27,9 +30,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from app.bim.building import Component, component_kind
+from app.bim.building import Component, Element, component_kind
 from app.bim.visibility import face_of, fills_opening, inside_image, pixels_of
-from app.inspection.localise import LocalisedBox, localise
+from app.inspection.localise import LocalisedBox, localise, undistorted_box
 from app.inspection.verdicts import ItemVerdict
 from app.vision.camera import Camera
 
@@ -61,12 +64,16 @@ def rectangle_iou(box: LocalisedBox, item: Component) -> float:
     return inter / union if union > 0 else 0.0
 
 
-def _comparable(box: LocalisedBox, item: Component, thresholds: FilterThresholds) -> bool:
+def _facing(box: LocalisedBox, item: Component, thresholds: FilterThresholds) -> bool:
+    cos_angle = float(np.clip(box.normal_building @ face_of(item, samples_per_side=1).normal, -1.0, 1.0))
+    return math.degrees(math.acos(cos_angle)) <= thresholds.max_normal_angle_deg
+
+
+def _on_plane(box: LocalisedBox, item: Component, thresholds: FilterThresholds) -> bool:
+    """Whether ``box``, placed on the item's face by the lidar's D and the BIM's recess, lies near that face:
+    the wall the lidar measured is the item's host wall where the BIM has it."""
     face = face_of(item, samples_per_side=1)
-    on_plane = abs(float((box.centre_building_m - face.centre) @ face.normal)) <= thresholds.plane_tolerance_m
-    cos_angle = float(np.clip(box.normal_building @ face.normal, -1.0, 1.0))
-    facing = math.degrees(math.acos(cos_angle)) <= thresholds.max_normal_angle_deg
-    return on_plane and facing and box.class_name == component_kind(item.ifc_class)
+    return abs(float((box.centre_building_m - face.centre) @ face.normal)) <= thresholds.plane_tolerance_m
 
 
 @dataclass(frozen=True)
@@ -109,23 +116,30 @@ def filter_by_bim(
     T_building_camera: np.ndarray,
     *,
     visible_share: Mapping[str, float] | None = None,
+    recess_m: Mapping[str, float] | None = None,
     thresholds: FilterThresholds = FilterThresholds(),
 ) -> list[ItemVerdict]:
     """One verdict per checklist item of this goal (in ``items``' order), then one ``false_detection`` per
     box matching none. ``visible_share``: per item GUID, the share of its face unoccluded from this pose
-    when the caller knows it (goal points do); otherwise only the image's edges count."""
+    when the caller knows it (goal points do); otherwise only the image's edges count. ``recess_m``: per item
+    GUID, :func:`face_recess_m` of it and its host wall; an item without one gets the host-less rule."""
+    recess = [(recess_m or {}).get(item.guid, face_recess_m(item, None)) for item in items]
     iou = np.zeros((len(boxes), len(items)))
+    placed: dict[tuple[int, int], LocalisedBox] = {}
     for i, box in enumerate(boxes):
         for j, item in enumerate(items):
-            if _comparable(box, item, thresholds):
-                iou[i, j] = rectangle_iou(box, item)
+            if box.class_name != component_kind(item.ifc_class) or not _facing(box, item, thresholds):
+                continue
+            on_face = at_its_face(box, item, recess[j], camera, T_building_camera)
+            if _on_plane(on_face, item, thresholds):
+                placed[i, j] = on_face
+                iou[i, j] = rectangle_iou(on_face, item)
     rows, cols = linear_sum_assignment(-iou) if iou.size else (np.array([], int), np.array([], int))
     matched = {int(j): int(i) for i, j in zip(rows, cols, strict=True) if iou[i, j] >= thresholds.iou_threshold}
     verdicts = []
     for j, item in enumerate(items):
         if j in matched and boxes[matched[j]].confidence >= thresholds.min_confidence:
-            placed = at_its_face(boxes[matched[j]], item, camera, T_building_camera)
-            verdicts.append(_installed(placed, item, float(iou[matched[j], j]), camera))
+            verdicts.append(_installed(placed[matched[j], j], item, float(iou[matched[j], j]), camera))
             continue
         view = expected_view(item, camera, T_building_camera)
         share = min(view.visible_share, (visible_share or {}).get(item.guid, 1.0))
@@ -154,17 +168,44 @@ def _xyz(v: np.ndarray) -> tuple[float, float, float]:
     return (float(v[0]), float(v[1]), float(v[2]))
 
 
-def at_its_face(box: LocalisedBox, item: Component, camera: Camera, T_building_camera: np.ndarray) -> LocalisedBox:
-    """``box`` localised again at the depth of its item's face. Eq. 6 puts a box at the depth of the wall
-    face the lidar sees; the BIM knows, once the box is matched, that a door's or window's leaf stands
-    midway through its wall (``depth_m / 2`` behind the face: 10 cm in a 0.2 m wall) and that a wall-mounted
-    item's front stands its ``depth_m`` before it."""
-    axis = T_building_camera[:3, 2]
-    along = float(-axis @ item.normal)  # cosine of the view's angle to the face, > 0 when facing it
-    if along <= 1e-6:
+def face_recess_m(item: Component, host: Element | None) -> float:
+    """How far the item's face (:func:`~app.bim.visibility.face_of`: a door's or window's leaf, a wall-mounted
+    item's front) lies behind the face of its host wall on the side it faces, the plane the lidar's D
+    measures; negative when in front of it (a switch's front, its depth before the wall). From the host's
+    triangles that face the item's way (within 10 degrees) and span its centre along the wall, the one
+    farthest out; without such a host, an opening's leaf is taken flush with its own depth's middle and a
+    mounted item as standing on the face."""
+    face = face_of(item, samples_per_side=1)
+    fallback = item.depth_m / 2.0 if fills_opening(item) else -item.depth_m
+    if host is None or not len(host.faces):
+        return fallback
+    triangles = np.asarray(host.vertices, dtype=float)[np.asarray(host.faces)] - face.centre  # (T, 3, 3)
+    normals = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    lengths = np.linalg.norm(normals, axis=1)
+    along = triangles @ face.right  # (T, 3): where each corner is along the wall
+    facing = (lengths > 1e-12) & (normals @ face.normal > np.cos(np.radians(10.0)) * np.maximum(lengths, 1e-12))
+    spanning = (along.min(axis=1) <= 1e-6) & (along.max(axis=1) >= -1e-6)
+    planes = (triangles[:, 0] @ face.normal)[facing & spanning]
+    return float(planes.max()) if len(planes) else fallback
+
+
+def at_its_face(
+    box: LocalisedBox, item: Component, recess_m: float, camera: Camera, T_building_camera: np.ndarray
+) -> LocalisedBox:
+    """``box`` localised again on its item's face. Eq. 6 puts a box at the depth D of the wall face the lidar
+    sees (the point ``box.depth_m`` along the camera's axis: a level camera's axis and the lidar's frontal ray
+    lie in one vertical plane); once the box is matched the BIM says that the item's face is the plane
+    ``recess_m`` behind that face along the item's normal (:func:`face_recess_m`). The box's centre ray meets
+    that plane at the depth it is localised at again; a view along the wall leaves the box as it was."""
+    normal = face_of(item, samples_per_side=1).normal
+    R, eye = T_building_camera[:3, :3], T_building_camera[:3, 3]
+    on_item_face = eye + box.depth_m * R[:, 2] - recess_m * normal
+    rectangle = undistorted_box(box.box_px, camera)
+    ray = R @ np.array([(rectangle[0] + rectangle[2]) / 2.0, (rectangle[1] + rectangle[3]) / 2.0, 1.0])
+    facing = float(ray @ normal)  # < 0 when the ray meets the face from its front
+    if facing > -1e-6:
         return box
-    behind_m = item.depth_m / 2.0 if fills_opening(item) else -item.depth_m
-    depth_m = box.depth_m + behind_m / along
+    depth_m = float((on_item_face - eye) @ normal) / facing
     return localise(box.class_name, box.confidence, box.box_px, depth_m, camera, T_building_camera, box.frame_seq)
 
 

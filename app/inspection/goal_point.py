@@ -5,8 +5,9 @@ point are stabilised (moving average, K-means: :mod:`app.inspection.stabilise`),
 in the building by eqs. 6-7 at the lidar's frontal range (:mod:`app.inspection.localise`), and the placed
 boxes are compared with the goal's checklist items by IoU on their wall planes
 (:mod:`app.inspection.bim_filter`). What comes out is one verdict per item and one per false detection;
-the mission runner then calls :func:`app.inspection.manoeuvre.fine_manoeuvre` on ``stable`` when an item
-needs a closer look, and this again from the fine goal.
+the mission (:func:`app.inspection.mission.visit_goal`) then calls
+:func:`app.inspection.manoeuvre.fine_manoeuvre` on the stable boxes of the goal's items, and this again from
+the fine goal.
 """
 
 from __future__ import annotations
@@ -51,19 +52,27 @@ def inspect_goal(
     T_lidar_camera: np.ndarray,
     *,
     visible_share: Mapping[str, float] | None = None,
+    recess_m: Mapping[str, float] | None = None,
     method: StabilisationMethod = DEFAULT_METHOD,
     min_support: float = MIN_SUPPORT,
     thresholds: FilterThresholds = FilterThresholds(),
 ) -> GoalInspection:
     """The verdicts on ``items`` from ``frames`` taken standing at one pose, ``frontal_ranges_m`` the lidar's
     ray 0 at each frame (their median is D), ``T_building_camera`` eq. 7's chain at the goal and
-    ``T_lidar_camera`` the camera in the lidar's frame (the mounts)."""
+    ``T_lidar_camera`` the camera in the lidar's frame (the mounts); ``recess_m``: per item GUID, how far its
+    face lies behind its host wall's (:func:`app.inspection.bim_filter.face_recess_m`)."""
     stable = stabilise(frames, method=method, min_support=min_support)
     depth_m = depth_from_frontal_range_m(frontal_ranges_m, T_lidar_camera)
     localised = [
         localise(b.class_name, b.confidence, b.box_px, depth_m, camera, T_building_camera, b.frame_seq) for b in stable
     ]
     verdicts = filter_by_bim(
-        localised, items, camera, T_building_camera, visible_share=visible_share, thresholds=thresholds
+        localised,
+        items,
+        camera,
+        T_building_camera,
+        visible_share=visible_share,
+        recess_m=recess_m,
+        thresholds=thresholds,
     )
     return GoalInspection(verdicts, stable, localised, depth_m)

@@ -11,19 +11,20 @@ which the runner stores before it drives on, so a mission resumes at the first g
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from datetime import datetime
 from typing import Protocol
 
 import numpy as np
 
-from app.bim.building import Building, Component
+from app.bim.building import Building, Component, Element
 from app.bim.goals import Goal, GoalPlan, ViewingCamera, goal_points
 from app.bim.goals import default_start as goals_start
 from app.bim.maps import occupancy_grid
-from app.inspection.bim_filter import FilterThresholds, unreachable
-from app.inspection.goal_point import inspect_goal
+from app.inspection.bim_filter import FilterThresholds, face_recess_m, unreachable
+from app.inspection.goal_point import GoalInspection, inspect_goal
+from app.inspection.manoeuvre import FineManoeuvre, fine_manoeuvre, manoeuvre_done
 from app.inspection.report import Evidence, ItemReport, item_report
 from app.inspection.stabilise import DetectedFrame
 from app.inspection.verdicts import ItemVerdict
@@ -33,6 +34,8 @@ from app.vision.camera import Camera
 
 X = np.array([1.0, 0.0, 0.0])  # a false detection has no BIM face: a placeholder normal
 WINDOW_FRAMES = 15  # frames taken standing at a goal: the stabilisation window
+FINE_STEPS = 3  # fine manoeuvres at most per goal: from a goal within the planner's reach, two suffice
+DECIDED = frozenset({"installed", "not_installed"})
 MISSION_THRESHOLDS = FilterThresholds(min_coverage=0.001)
 """The BIM filter's thresholds on a mission: an item under the camera's level (an outlet 0.25 m above the
 floor) is framed only from far enough that it covers about 0.0015 of the image, a box of some 40 px, which
@@ -66,6 +69,12 @@ class MissionPlanner:
     def plan(self, items: Sequence[Component], start_xy: Sequence[float]) -> GoalPlan:
         return goal_points(self.building, items, self.grid, self.viewing, start_xy=start_xy, storey=self.storey)
 
+    def recess_m(self, items: Sequence[Component]) -> dict[str, float]:
+        """Per item, how far its face lies behind its host wall's face (:func:`face_recess_m`): what the BIM
+        filter adds to the lidar's range D to localise a confirmed item on its own face."""
+        hosts: dict[str, Element] = {e.guid: e for e in self.building.elements}
+        return {c.guid: face_recess_m(c, hosts.get(c.host_guid or "")) for c in items}
+
     def closer(self, where_xy: Callable[[], Sequence[float]]) -> CloserGoals:
         """Goals for items on their own (no sharing), from where the robot stands then."""
         alone = replace(self.viewing, sharing_radius_m=0.0)
@@ -87,14 +96,17 @@ def goal_of_json(source: dict) -> Goal:
 class FrameWindow:
     """What the robot took standing at one goal: the detector's boxes per frame, the lidar's frontal range at
     each frame (metres), the camera and its pose (eq. 7's chain, from the robot's own localisation), the
-    camera in the lidar's frame, and one frame as evidence (JPEG, taken by ``evidence_camera`` at the same
-    pose) with its capture time."""
+    camera in the lidar's frame, the base's pose as the robot believes it (building frame) with the camera
+    in the base's frame (what the fine manoeuvre moves), and one frame as evidence (JPEG, taken by
+    ``evidence_camera`` at the same pose) with its capture time."""
 
     frames: list[DetectedFrame]
     frontal_ranges_m: list[float]
     camera: Camera
     T_building_camera: np.ndarray
     T_lidar_camera: np.ndarray
+    pose: Pose2D
+    T_base_camera: np.ndarray
     evidence_camera: Camera
     evidence_jpeg: bytes
     captured_at: datetime
@@ -116,12 +128,19 @@ CloserGoals = Callable[[Sequence[Component]], Sequence[Goal]]
 
 @dataclass(frozen=True)
 class GoalOutcome:
-    """One goal's result: a verdict per item it serves (in its order), false detections, and the evidence."""
+    """One goal's result: a verdict per item it serves (in its order), false detections, the window each
+    verdict was judged from (by GUID; ``window``: the last one taken, None when the goal was not reached)
+    and how many fine manoeuvres were driven."""
 
     goal_index: int
     verdicts: list[ItemVerdict]
     false_detections: list[ItemVerdict]
-    window: FrameWindow | None  # None: the goal was not reached
+    window: FrameWindow | None
+    windows: Mapping[str, FrameWindow] = field(default_factory=dict)
+    fine_steps: int = 0
+
+    def window_of(self, verdict: ItemVerdict) -> FrameWindow | None:
+        return self.windows.get(verdict.guid, self.window)
 
 
 def visit_goal(
@@ -131,32 +150,98 @@ def visit_goal(
     items: Sequence[Component],
     closer: CloserGoals | None = None,
     window_frames: int = WINDOW_FRAMES,
+    recess_m: Mapping[str, float] | None = None,
 ) -> GoalOutcome:
-    """Drive to ``goal`` and judge ``items`` (the components it serves) from a window of frames there. Items
-    left ``needs_review`` get one closer look: ``closer`` plans goals for them alone (each as near as its
-    face fits the image) and their verdicts there replace the first ones."""
-    outcome = _judge(site, goal_index, goal, items, window_frames)
+    """Drive to ``goal`` and judge ``items`` (the components it serves) from a window of frames there, after
+    the fine manoeuvre (:func:`look_closely`). Items left ``needs_review`` get one closer look: ``closer``
+    plans goals for them alone (each as near as its face fits the image) and their verdicts there replace
+    the first ones. ``recess_m``: per item, how far its face lies behind its host wall's
+    (:meth:`MissionPlanner.recess_m`)."""
+    outcome = look_closely(site, goal_index, goal, items, window_frames, recess_m)
     review = [c for c, v in zip(items, outcome.verdicts, strict=True) if v.status == "needs_review"]
     if closer is None or not review:
         return outcome
     verdicts = {v.guid: v for v in outcome.verdicts}
+    windows = {v.guid: outcome.window_of(v) for v in outcome.verdicts}
     false_detections = list(outcome.false_detections)
     by_guid = {c.guid: c for c in review}
-    window = outcome.window
+    window, steps = outcome.window, outcome.fine_steps
     for second in closer(review):
-        look = _judge(site, goal_index, second, [by_guid[g] for g in second.items], window_frames)
-        verdicts.update({v.guid: v for v in look.verdicts if look.window is not None})
+        look = look_closely(site, goal_index, second, [by_guid[g] for g in second.items], window_frames, recess_m)
+        if look.window is not None:
+            verdicts.update({v.guid: v for v in look.verdicts})
+            windows.update({v.guid: look.window_of(v) for v in look.verdicts})
         false_detections += look.false_detections
-        window = look.window or window
-    return GoalOutcome(goal_index, [verdicts[c.guid] for c in items], false_detections, window)
+        window, steps = look.window or window, steps + look.fine_steps
+    verdict_list = [verdicts[c.guid] for c in items]
+    kept = {g: w for g, w in windows.items() if w is not None}
+    return GoalOutcome(goal_index, verdict_list, false_detections, window, kept, steps)
 
 
-def _judge(site: InspectionSite, goal_index: int, goal: Goal, items: Sequence[Component], frames: int) -> GoalOutcome:
+def look_closely(
+    site: InspectionSite,
+    goal_index: int,
+    goal: Goal,
+    items: Sequence[Component],
+    window_frames: int = WINDOW_FRAMES,
+    recess_m: Mapping[str, float] | None = None,
+    max_steps: int = FINE_STEPS,
+) -> GoalOutcome:
+    """Drive to ``goal``, detect, then the fine manoeuvre (eqs. 8-12) on the goal's items' stable boxes:
+    yaw and move toward the view the goal was planned for (each box as tall as ``goal.height_px`` says, the
+    anchor height), drive to the fine goal and detect again, until the manoeuvre is under 2 degrees and
+    5 cm (at most ``max_steps`` times). Each item keeps the latest view's verdict, unless that view left it
+    ``needs_review`` where an earlier one decided it; false detections are the last view's. A fine goal the
+    robot cannot reach ends the manoeuvre where it stands."""
     reason = site.drive_to(Pose2D(*goal.pose))
     if reason is not None:
         return GoalOutcome(goal_index, unreachable(items, f"goal not reached: {reason}"), [], None)
+    guids = {c.guid for c in items}
+    window, inspection = _look(site, goal, items, window_frames, recess_m)
+    verdicts = {v.guid: v for v in inspection.verdicts if v.guid in guids}
+    windows = dict.fromkeys(verdicts, window)
+    steps = 0
+    while steps < max_steps:
+        manoeuvre = goal_manoeuvre(inspection, list(verdicts.values()), goal, window)
+        if manoeuvre is None or manoeuvre_done(manoeuvre) or site.drive_to(manoeuvre.goal) is not None:
+            break
+        steps += 1
+        window, inspection = _look(site, goal, items, window_frames, recess_m)
+        for v in inspection.verdicts:
+            if v.guid in guids and not (v.status == "needs_review" and verdicts[v.guid].status in DECIDED):
+                verdicts[v.guid], windows[v.guid] = v, window
+    false_detections = [v for v in inspection.verdicts if v.guid not in guids]
+    return GoalOutcome(goal_index, [verdicts[c.guid] for c in items], false_detections, window, windows, steps)
+
+
+def goal_manoeuvre(
+    inspection: GoalInspection, verdicts: Sequence[ItemVerdict], goal: Goal, window: FrameWindow
+) -> FineManoeuvre | None:
+    """The fine manoeuvre from ``window``'s view on the stable boxes that are the goal's items' evidence
+    (installed, or a doubtful box of its class: look-alikes matching no item do not steer), each class's
+    anchor height the mean of its items' planned heights at the goal; None without such a box."""
+    stable = {b.box_px: b for b in inspection.stable}
+    chosen = [(v, stable[v.box_px]) for v in verdicts if v.box_px is not None and v.box_px in stable]
+    chosen = [(v, b) for v, b in chosen if v.guid in goal.height_px]
+    if not chosen:
+        return None
+    planned: dict[str, list[float]] = {}
+    for v, b in chosen:
+        planned.setdefault(b.class_name, []).append(goal.height_px[v.guid])
+    anchors = {name: float(np.mean(heights)) for name, heights in planned.items()}
+    boxes = [b for _, b in chosen]
+    return fine_manoeuvre(boxes, window.camera, inspection.depth_m, anchors, window.pose, window.T_base_camera)
+
+
+def _look(
+    site: InspectionSite,
+    goal: Goal,
+    items: Sequence[Component],
+    frames: int,
+    recess_m: Mapping[str, float] | None,
+) -> tuple[FrameWindow, GoalInspection]:
     window = site.take_window(frames)
-    result = inspect_goal(
+    inspection = inspect_goal(
         window.frames,
         window.frontal_ranges_m,
         items,
@@ -164,15 +249,10 @@ def _judge(site: InspectionSite, goal_index: int, goal: Goal, items: Sequence[Co
         window.T_building_camera,
         window.T_lidar_camera,
         visible_share=goal.coverage,
+        recess_m=recess_m,
         thresholds=MISSION_THRESHOLDS,
     )
-    guids = {c.guid for c in items}
-    return GoalOutcome(
-        goal_index,
-        [v for v in result.verdicts if v.guid in guids],
-        [v for v in result.verdicts if v.guid not in guids],
-        window,
-    )
+    return window, inspection
 
 
 def evidence_of(verdict: ItemVerdict, window: FrameWindow | None) -> Evidence | None:
@@ -196,7 +276,9 @@ def evidence_of(verdict: ItemVerdict, window: FrameWindow | None) -> Evidence | 
 def item_reports(outcome: GoalOutcome, items: Sequence[Component], observed_at: datetime) -> list[ItemReport]:
     """The report lines of a goal's items, in order, then its false detections (``ifc_class``: the detector's)."""
     by_guid = {c.guid: c for c in items}
-    lines = [item_report(by_guid[v.guid], v, observed_at, evidence_of(v, outcome.window)) for v in outcome.verdicts]
+    lines = [
+        item_report(by_guid[v.guid], v, observed_at, evidence_of(v, outcome.window_of(v))) for v in outcome.verdicts
+    ]
     for v in outcome.false_detections:
         kind = v.guid.split(":")[1]
         detected = Component(v.guid, kind, f"a {kind} the BIM does not list", None, np.zeros(3), 0.0, 0.0, 0.0, X)

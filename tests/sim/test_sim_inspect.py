@@ -51,11 +51,16 @@ def test_a_mission_on_the_sample_flat_with_the_simulated_detector(capsys):
     argv = ["sim", "inspect", "--ifc", str(SAMPLE_FLAT), "--navigation", "placed", "--seed", "0", "--json"]
     main(argv)
     result = json.loads(capsys.readouterr().out)
-    assert result["detector"] == "simulated" and "yolo_only" not in result and "simulated_only" in result
+    assert result["detector"] == "simulated"
+    assert set(result) >= {"items", "status_accuracy", "false_detections_after_filter", "misdetections",
+                           "mean_localisation_error_m", "yolo_only", "pipeline"}  # fmt: skip
+    table_iii = {"false_detections", "misdetections", "mean_confidence", "coverage"}
+    assert set(result["yolo_only"]) == table_iii and set(result["pipeline"]) == table_iii
     items = result["items"]
+    assert {k for i in items for k in i} == {"guid", "truth", "status", "localisation_error_m"}
     assert len(items) == 14 and sum(i["truth"] == "not_installed" for i in items) == 4  # 30 % of 14
     assert [i["status"] for i in items] == [i["truth"] for i in items] and result["status_accuracy"] == 1.0
     assert result["false_detections_after_filter"] == 0 and result["misdetections"] == 0
     assert result["pipeline"]["false_detections"] == 0  # thermostats taken for switches are all rejected
-    assert result["simulated_only"]["misdetections"] >= result["pipeline"]["misdetections"]
+    assert result["yolo_only"]["misdetections"] >= result["pipeline"]["misdetections"]
     assert result["mean_localisation_error_m"] < 0.08
