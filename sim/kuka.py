@@ -1,20 +1,34 @@
-"""A simulated KUKA controller running RSI: a 6-axis arm that follows Cartesian corrections over UDP.
+"""A simulated KUKA KR C4 controller running RSI: a 6-axis arm that follows a sensor's corrections over UDP.
 
 Like a real KR C4 with an RSI ``ETHERNET`` object, every interpolation cycle (``cycle_s``: 0.004 or 0.012)
-it sends its state (``<Rob>``: actual tool pose, axis angles, digital outputs, ``IPOC``) to the sensor's
-UDP address and waits, for at most one cycle, for the ``<Sen>`` reply with the same ``IPOC``. A reply's
-``RKorr`` shifts the commanded tool pose (relative, base frame); its ``DiO`` sets the digital outputs
-(output 1 drives the gripper). A late or missing reply is counted (``Delay``); after
-``max_late_replies`` in a row the controller stops the motion and ends the RSI session, as the real one does.
+it sends its state (``<Rob>``: actual tool pose and axes, the path's setpoint ``RSol``/``ASPos``, digital
+outputs, ``Delay``, ``IPOC``) to the sensor's UDP address and takes the ``<Sen>`` reply with the same
+``IPOC`` that arrives before the next cycle starts. The cycle is a fixed clock: cycle ``k`` starts at
+``k * cycle_s`` whatever the sensor does, so a late reply never stretches a cycle and the clock never
+catches up in bursts; ``max_late_replies`` (the ETHERNET object's ``Timeout``, 100) missed in a row stop
+RSI after exactly that many cycles.
 
-The commanded pose becomes joint angles through the arm's kinematics: one damped least-squares step on a
-numeric Jacobian per cycle, warm-started at the current angles, which is what a small per-cycle
-correction needs; the damping keeps the wrist from spinning near its singularity (A5 near 0, common
-when the gripper points straight down close to the robot). The joints then move within their speed and
-acceleration limits and joint limits. The tool pose is computed once per move of the joints (the
-Jacobian's differences aside): the cycle's report, correction and listeners all use it. The arm is
-``app.robots.arm.kinematics.KR_ARM`` (KUKA KR 120 R2500 pro, a KR 100-class arm) with the two-finger gripper's
-``T_flange_tcp``.
+The RSI configuration (:class:`ControllerConfig`) chooses the correction: ``RKorr`` shifts the commanded
+tool pose (relative, base frame; ``RSI_ON(#RELATIVE)``), ``AK`` sets each axis's correction from the
+setpoint ``ASPos``, the axes where the session started (``RSI_ON(#ABSOLUTE)``, as both public peers
+configure it). On a missed reply the correction is zero, or with ``holdon`` the last one repeated (the
+``HOLDON="1"`` of the configuration's receive elements); in absolute mode a zero correction means back to
+``ASPos``, which the step limit below refuses once the arm has moved. A reply's ``DiO`` sets the digital
+outputs (output 1 drives the gripper).
+
+RSI stops, the arm braking to a halt, on ``max_late_replies`` late replies in a row, on a correction
+larger than the configured limit per cycle (``max_step_m``/``max_step_deg``: translation and rotation of
+an ``RKorr``, or the change of any axis's ``AK``), or on the sensor's ``Stop``. It stays stopped with the
+reason in :attr:`SimulatedKukaController.fault` until it is restarted (:meth:`SimulatedKukaController.start`:
+the operator starts the RSI program again), which begins a new session: the late-reply count from 0, the
+setpoint where the arm stands.
+
+The commanded pose becomes joint angles through the arm's kinematics (``app.robots.arm.axis_step``: one
+damped least-squares step per cycle, warm-started at the current angles); the joints then move within
+their speed and acceleration limits and joint limits. The tool pose is computed once per move of the
+joints (the Jacobian's differences aside): the cycle's report, correction and listeners all use it. The
+arm is ``app.robots.arm.kinematics.KR_ARM`` (KUKA KR 120 R2500 pro, a KR 100-class arm) with the
+two-finger gripper's ``T_flange_tcp``.
 
 The controller drives the simulation's :class:`sim.world.SimClock`, one cycle at a time; at time scale 1
 the cycle is the real one.
@@ -32,15 +46,17 @@ from typing import Protocol
 import numpy as np
 
 from app.core.problems import InputError
+from app.geometry.transforms import euler_zyx_deg_to_R
+from app.robots.arm.axis_step import damped_axis_step
 from app.robots.arm.rsi import (
     Correction,
+    CorrectionMode,
     RobotState,
     apply_correction,
     decode_correction,
     encode_robot_state,
     output_on,
 )
-from sim.world import SimClock
 from workers.gateway.control import pose_error
 
 log = logging.getLogger(__name__)
@@ -63,30 +79,71 @@ class ToolListener(Protocol):
     def gripper_switched(self, closed: bool, T_base_tcp: np.ndarray) -> None: ...
 
 
+class CycleClock(Protocol):
+    """The clock the controller paces its cycles by (``sim.world.SimClock``; tests give a simulated one)."""
+
+    def now_s(self) -> float: ...
+
+    def advance_to(self, t_s: float, max_lag_s: float) -> None: ...
+
+    def wall_now_s(self) -> float: ...
+
+    def wall_time_s(self, t_s: float) -> float: ...
+
+
+class RsiLink(Protocol):
+    """The controller's side of the RSI network: one datagram out, replies in until a wall-clock deadline."""
+
+    def send(self, datagram: bytes) -> None: ...
+
+    def receive(self, timeout_s: float) -> bytes | None: ...
+
+    def close(self) -> None: ...
+
+
+class UdpLink:
+    """RSI over UDP to the sensor at ``sensor_address``, from a free port on the loopback."""
+
+    def __init__(self, sensor_address: tuple[str, int]) -> None:
+        self.sensor_address = sensor_address
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind(("127.0.0.1", 0))
+
+    def send(self, datagram: bytes) -> None:
+        self._sock.sendto(datagram, self.sensor_address)
+
+    def receive(self, timeout_s: float) -> bytes | None:
+        """The next datagram within ``timeout_s`` wall seconds, or None."""
+        self._sock.settimeout(timeout_s)
+        try:
+            return self._sock.recv(65536)
+        except (TimeoutError, BlockingIOError):
+            return None
+
+    def close(self) -> None:
+        self._sock.close()
+
+
 @dataclass
 class ControllerConfig:
-    """``cycle_s``: RSI cycle (4 or 12 ms); ``max_late_replies``: late replies in a row that stop the
-    motion; ``joint_accel_rad_s2``: every axis's acceleration bound; ``ik_damping``: damping of the
-    per-cycle least-squares step (near singularities)."""
+    """The controller's RSI configuration.
+
+    ``cycle_s``: RSI cycle (4 or 12 ms); ``max_late_replies``: late replies in a row that stop RSI (the
+    ETHERNET object's ``Timeout``); ``correction_mode``: ``RKorr`` or ``AK``; ``holdon``: a missed reply
+    repeats the last correction (else zero); ``max_step_m``/``max_step_deg``: the largest correction per
+    cycle (an ``RKorr``'s translation and rotation; the change of an ``AK`` axis), larger ones stop RSI
+    (by default 24 mm and 3 degrees, 2 m/s and 250 deg/s at 12 ms); ``joint_accel_rad_s2``: every axis's
+    acceleration bound; ``ik_damping``: damping of the per-cycle least-squares step (near singularities).
+    """
 
     cycle_s: float = 0.012
     max_late_replies: int = 100
+    correction_mode: CorrectionMode = CorrectionMode.cartesian
+    holdon: bool = False
+    max_step_m: float = 0.024
+    max_step_deg: float = 3.0
     joint_accel_rad_s2: float = 6.0
     ik_damping: float = 0.05
-
-
-def _numeric_jacobian(arm: Arm, q: np.ndarray, T_flange_tcp: np.ndarray, T: np.ndarray) -> np.ndarray:
-    """6 x 6 Jacobian of the tool pose (position; base-frame rotation vector) by forward differences."""
-    J = np.empty((6, 6))
-    h = 1e-7
-    for i in range(6):
-        dq = q.copy()
-        dq[i] += h
-        T_h = arm.fk(dq) @ T_flange_tcp
-        M = T_h[:3, :3] @ T[:3, :3].T  # a rotation by h * (column i): its skew part is the rotation vector
-        J[:3, i] = (T_h[:3, 3] - T[:3, 3]) / h
-        J[3:, i] = np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]]) / (2.0 * h)
-    return J
 
 
 class SimulatedKukaController:
@@ -98,29 +155,37 @@ class SimulatedKukaController:
         T_flange_tcp: np.ndarray,
         q0_rad: np.ndarray,
         sensor_address: tuple[str, int],
-        clock: SimClock,
+        clock: CycleClock,
         config: ControllerConfig | None = None,
         listener: ToolListener | None = None,
+        link: RsiLink | None = None,
     ) -> None:
+        """``link``: the network (by default UDP to ``sensor_address``)."""
         self.arm = arm
         self.T_flange_tcp = np.asarray(T_flange_tcp, dtype=float)
         self.config = config or ControllerConfig()
         self.clock = clock
         self.listener = listener
-        self.sensor_address = sensor_address
+        self.link = link or UdpLink(sensor_address)
         self._lock = threading.Lock()
         self.q = np.asarray(q0_rad, dtype=float).copy()  # sets the tool pose too
         self.qd = np.zeros(6)
-        self.T_command = self.T_base_tcp()
         self.digital_outputs = {1: False}
-        self.late_replies = 0
-        self.late_in_a_row = 0
         self.cycles = 0
-        self.fault: str | None = None
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.bind(("127.0.0.1", 0))
+        self._new_session()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+
+    def _new_session(self) -> None:
+        """RSI switched on where the arm stands: setpoint there, no correction, nothing late."""
+        self.T_command = self.T_base_tcp()
+        self.q_setpoint = self.q.copy()  # ASPos
+        self.T_setpoint = self.T_base_tcp()  # RSol
+        self.axis_correction = np.zeros(6)  # the AK applied last
+        self._last_correction: Correction | None = None
+        self.late_replies = 0
+        self.late_in_a_row = 0
+        self.fault: str | None = None
 
     @property
     def q(self) -> np.ndarray:
@@ -140,30 +205,95 @@ class SimulatedKukaController:
     def state(self, ipoc: int) -> RobotState:
         """What the controller reports this cycle."""
         with self._lock:
-            return RobotState(ipoc, self.T_base_tcp(), tuple(self.q), dict(self.digital_outputs), self.late_replies)
+            return RobotState(
+                ipoc,
+                self.T_base_tcp(),
+                tuple(self.q),
+                dict(self.digital_outputs),
+                self.late_replies,
+                T_base_setpoint=self.T_setpoint.copy(),
+                setpoint_axes_rad=tuple(self.q_setpoint),
+            )
 
     def receive(self, correction: Correction | None) -> None:
-        """Apply this cycle's reply (None: late or missing) and advance the arm by one cycle; after a
-        fault the arm no longer moves."""
+        """Apply this cycle's reply (None: late, missing or without the configured correction) and advance
+        the arm by one cycle; once RSI has stopped the arm no longer moves."""
         with self._lock:
             if self.fault is not None:
                 return
+            if correction is not None and correction.mode != self.config.correction_mode:
+                log.warning("RSI reply without the configured %s correction: not used", self.config.correction_mode)
+                correction = None
             if correction is None:
                 self.late_replies += 1
                 self.late_in_a_row += 1
                 if self.late_in_a_row >= self.config.max_late_replies:
-                    self.fault = f"RSI stopped: {self.late_in_a_row} late replies in a row"
-                    self.T_command = self.T_base_tcp()
-                    self.qd[:] = 0.0
+                    self._stop_rsi(f"RSI stopped: {self.late_in_a_row} late replies in a row")
                     return
+                correction = self._missed_reply_correction()
             else:
                 self.late_in_a_row = 0
-                self.T_command = apply_correction(self.T_command, correction)
+                if correction.stop:
+                    self._stop_rsi("RSI stopped by the sensor")
+                    return
+            too_large = self._too_large(correction)
+            if too_large is not None:
+                self._stop_rsi(f"RSI stopped: {too_large}")
+                return
+            self._last_correction = correction
+            if correction.digital_outputs is not None:
                 self._switch_gripper(output_on(correction.digital_outputs, 1))
-            self._move_joints()
+            self._move_joints(self._axis_goal(correction))
             self.cycles += 1
             if self.listener is not None:
                 self.listener.tool_moved(self.T_base_tcp())
+
+    def _missed_reply_correction(self) -> Correction:
+        """What a missed reply leaves: the last correction with HOLDON, else zero (outputs unchanged)."""
+        last = self._last_correction
+        if self.config.holdon and last is not None:
+            return Correction(last.ipoc, last.translation_m, last.rotation_deg, None, last.axis_correction_rad)
+        if self.config.correction_mode == CorrectionMode.joint:
+            return Correction(0, digital_outputs=None, axis_correction_rad=(0.0,) * 6)
+        return Correction(0, digital_outputs=None)
+
+    def _too_large(self, correction: Correction) -> str | None:
+        """Why ``correction`` is over the configured limit per cycle (None: it is not)."""
+        limit_m, limit_deg = self.config.max_step_m, self.config.max_step_deg
+        if correction.axis_correction_rad is not None:
+            change_deg = np.degrees(np.abs(np.asarray(correction.axis_correction_rad) - self.axis_correction))
+            axis = int(np.argmax(change_deg))
+            if change_deg[axis] > limit_deg:
+                return (
+                    f"A{axis + 1} correction changed by {change_deg[axis]:.3f} deg in one cycle (limit {limit_deg} deg)"
+                )
+            return None
+        step_m = float(np.linalg.norm(correction.translation_m))
+        if step_m > limit_m:
+            return f"correction of {step_m * 1000:.1f} mm in one cycle (limit {limit_m * 1000:.1f} mm)"
+        R = euler_zyx_deg_to_R(*correction.rotation_deg)
+        turn_deg = math.degrees(math.acos(max(-1.0, min(1.0, (float(np.trace(R)) - 1.0) / 2.0))))
+        if turn_deg > limit_deg:
+            return f"correction of {turn_deg:.3f} deg in one cycle (limit {limit_deg} deg)"
+        return None
+
+    def _axis_goal(self, correction: Correction) -> np.ndarray:
+        """The axes the controller commands this cycle after ``correction``."""
+        if correction.axis_correction_rad is not None:
+            self.axis_correction = np.asarray(correction.axis_correction_rad, dtype=float)
+            return self.q_setpoint + self.axis_correction
+        self.T_command = apply_correction(self.T_command, correction)
+        e_p, e_r = pose_error(self.T_command, self._T_base_tcp)
+        step = damped_axis_step(
+            self.arm, self.q, self.T_flange_tcp, self._T_base_tcp, np.concatenate([e_p, e_r]), self.config.ik_damping
+        )
+        return self.q + step
+
+    def _stop_rsi(self, reason: str) -> None:
+        log.warning("%s", reason)
+        self.fault = reason
+        self.T_command = self.T_base_tcp()
+        self.qd[:] = 0.0
 
     def _switch_gripper(self, closed: bool) -> None:
         if closed != self.digital_outputs[1]:
@@ -171,18 +301,9 @@ class SimulatedKukaController:
             if self.listener is not None:
                 self.listener.gripper_switched(closed, self.T_base_tcp())
 
-    def _move_joints(self) -> None:
-        """One damped least-squares step toward the commanded pose, bounded by the joint limits."""
+    def _move_joints(self, q_goal: np.ndarray) -> None:
+        """One cycle of the axes toward ``q_goal``, bounded by the joint speed, acceleration and limits."""
         dt = self.config.cycle_s
-        T = self._T_base_tcp
-        e_p, e_r = pose_error(self.T_command, T)
-        error = np.concatenate([e_p, e_r])
-        if np.linalg.norm(error) > 1e-9:
-            J = _numeric_jacobian(self.arm, self.q, self.T_flange_tcp, T)
-            lam2 = self.config.ik_damping**2
-            q_goal = self.q + J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(6), error)
-        else:
-            q_goal = self.q
         limits = np.asarray(self.arm.joint_limits_rad, dtype=float)
         q_goal = np.clip(q_goal, limits[:, 0], limits[:, 1])
         v_max = np.asarray(self.arm.joint_speed_limits_rad_s, dtype=float)
@@ -192,32 +313,35 @@ class SimulatedKukaController:
         self.qd = self.qd + np.clip(v_wanted - self.qd, -a_max * dt, a_max * dt)
         self.q = np.clip(self.q + self.qd * dt, limits[:, 0], limits[:, 1])
 
-    # ---- the RSI session over UDP ------------------------------------------------------------------
+    # ---- the RSI session over the network ----------------------------------------------------------
     def run(self) -> None:
-        """One datagram pair per cycle with the sensor until :meth:`close`; the cycles (and simulated
-        time) go on after a fault, without datagrams, until the session is started again."""
+        """One datagram pair per cycle with the sensor until :meth:`close`. Cycle ``k`` starts at
+        ``k * cycle_s`` and its reply is due by the start of cycle ``k + 1``. Faster than real time the
+        sensor still gets a real cycle's wall time to reply (simulated time slows while it waits), and a
+        host more than half a cycle behind slows simulated time rather than skip or bunch cycles: the
+        cycles, IPOCs and timeouts are the same at any time scale and load. After RSI stopped the
+        cycles (and simulated time) go on, without datagrams, until the session is started again."""
         cycle = self.config.cycle_s
+        half_cycle_wall_s = (self.clock.wall_time_s(cycle) - self.clock.wall_time_s(0.0)) / 2.0
         k = math.ceil(self.clock.now_s() / cycle)
         while not self._stop.is_set():
             k += 1
-            self.clock.advance_to(k * cycle)
+            self.clock.advance_to(k * cycle, max_lag_s=half_cycle_wall_s)
             if self.fault is not None:
                 continue
             ipoc = round(k * cycle * 1000.0)
-            self._sock.sendto(encode_robot_state(self.state(ipoc)), self.sensor_address)
-            self.receive(self._await_reply(ipoc, self.clock.wall_duration_s(cycle)))
+            self.link.send(encode_robot_state(self.state(ipoc)))
+            deadline_wall_s = max(self.clock.wall_time_s((k + 1) * cycle), self.clock.wall_time_s(k * cycle) + cycle)
+            self.receive(self._await_reply(ipoc, deadline_wall_s))
 
-    def _await_reply(self, ipoc: int, wait_s: float) -> Correction | None:
-        """The reply for ``ipoc`` if it comes within ``wait_s`` wall seconds (stale or bad ones dropped)."""
-        deadline = self.clock.wall_now_s() + wait_s
+    def _await_reply(self, ipoc: int, deadline_wall_s: float) -> Correction | None:
+        """The reply for ``ipoc`` if it comes by ``deadline_wall_s`` (stale or bad ones dropped)."""
         while True:
-            remaining = deadline - self.clock.wall_now_s()
+            remaining = deadline_wall_s - self.clock.wall_now_s()
             if remaining <= 0:
                 return None
-            self._sock.settimeout(remaining)
-            try:
-                datagram = self._sock.recv(65536)
-            except (TimeoutError, BlockingIOError):
+            datagram = self.link.receive(remaining)
+            if datagram is None:
                 return None
             try:
                 correction = decode_correction(datagram)
@@ -228,11 +352,10 @@ class SimulatedKukaController:
                 return correction
 
     def start(self) -> SimulatedKukaController:
-        """Start (or, after a fault, restart) the RSI session; the loop runs on a daemon thread."""
+        """Start RSI, or restart it after it stopped (the operator's act; it never restarts by itself): a
+        new session where the arm stands. The loop runs on a daemon thread."""
         with self._lock:
-            self.fault = None
-            self.late_in_a_row = 0
-            self.T_command = self.T_base_tcp()
+            self._new_session()
         if self._thread is None or not self._thread.is_alive():
             self._stop.clear()
             self._thread = threading.Thread(target=self.run, name="sim-kuka-rsi", daemon=True)
@@ -240,12 +363,21 @@ class SimulatedKukaController:
         return self
 
     def stop(self) -> None:
-        """End the RSI session (the arm stays where it is)."""
+        """End the loop (the arm stays where it is)."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
 
     def close(self) -> None:
-        """End the session and release the socket."""
+        """End the loop and release the network."""
         self.stop()
-        self._sock.close()
+        self.link.close()
+
+
+def obey_operator(controller: SimulatedKukaController, line: str) -> str:
+    """What the operator's line (``restart``) does to ``controller``, said in a sentence."""
+    if line.strip().lower() != "restart":
+        return f"unknown operator command {line.strip()!r}: restart starts RSI again"
+    was = controller.fault
+    controller.start()
+    return "RSI restarted" + (f" after: {was}" if was else " (it was running)")

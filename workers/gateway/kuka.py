@@ -2,8 +2,14 @@
 
 The gateway is the only thing that talks to a robot. It listens on a UDP port as the RSI "sensor": for
 each ``<Rob>`` datagram the controller sends (every 4 or 12 ms) it answers at once with a ``<Sen>`` that
-echoes the ``IPOC`` and carries the cycle's Cartesian correction from :class:`PosePid`, plus the gripper's
-digital output. Commands come from the plan achiever through :meth:`KukaRsiGateway.move_to` and
+echoes the ``IPOC`` and carries the cycle's correction from :class:`PosePid`, plus the gripper's digital
+output. The correction is the one the controller's RSI configuration reads (``GatewayConfig.correction_mode``):
+a Cartesian ``RKorr`` step, or axis corrections ``AK`` from the setpoint ``ASPos`` (absolute, as the public
+peers configure RSI), the PID's step turned into axis steps by the arm model's damped least squares. In
+joint mode the tool pose is the arm model's forward kinematics of the reported axes (``AIPos``), so a
+controller that reports no Cartesian pose (the public simulators send zeros) is driven all the same; a
+controller that reports no ``ASPos`` is corrected from the axes of its first datagram. Commands come from
+the plan achiever through :meth:`KukaRsiGateway.move_to` and
 :meth:`KukaRsiGateway.set_gripper`; each gets an id whose :class:`CommandStatus` says when it is done.
 A move is refused (``InputError``) outside the workspace or speed limits; it is complete once the tool
 stays within tolerance for :data:`SETTLE_CYCLES` cycles, and stopped when it takes longer than
@@ -21,7 +27,7 @@ import logging
 import math
 import socket
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 import numpy as np
@@ -29,7 +35,9 @@ from scipy.spatial.transform import Rotation
 
 from app.core.problems import ConflictError, InputError
 from app.geometry.transforms import R_to_euler_zyx_deg
-from app.robots.arm.rsi import Correction, RobotState, decode_robot_state, encode_correction
+from app.robots.arm.axis_step import ForwardKinematics, damped_axis_step
+from app.robots.arm.kinematics import KR_ARM, KR_GRIPPER
+from app.robots.arm.rsi import Correction, CorrectionMode, RobotState, decode_robot_state, encode_correction
 from workers.gateway.control import MotionLimits, PidGains, PosePid, pose_error
 
 log = logging.getLogger(__name__)
@@ -69,7 +77,8 @@ class GatewayConfig:
     """``cycle_s``: the controller's RSI cycle; ``gripper_settle_s``: how long the fingers take to
     close or open once the output is switched; ``move_timeout_s``: a move not complete by then is
     stopped (the robot cannot get there); ``host``/``port``: where the gateway listens (port 0 picks a
-    free one)."""
+    free one); ``correction_mode``: what the controller's RSI configuration reads, ``RKorr`` or ``AK``;
+    ``arm``/``T_flange_tcp``/``ik_damping``: the arm model that turns tool steps into axis steps (AK)."""
 
     cycle_s: float = 0.012
     gripper_settle_s: float = 0.3
@@ -78,6 +87,10 @@ class GatewayConfig:
     port: int = 0
     limits: MotionLimits = field(default_factory=MotionLimits)
     gains: PidGains = field(default_factory=PidGains)
+    correction_mode: CorrectionMode = CorrectionMode.cartesian
+    arm: ForwardKinematics = field(default_factory=lambda: KR_ARM)
+    T_flange_tcp: np.ndarray = field(default_factory=lambda: KR_GRIPPER.T_flange_tcp.copy())
+    ik_damping: float = 0.05
 
 
 def twist_to_correction(ipoc: int, twist: np.ndarray, dt_s: float, digital_outputs: int) -> Correction:
@@ -100,6 +113,8 @@ class KukaRsiGateway:
         self._gripper_bits: int | None = None  # None: adopt the outputs the robot reports first
         self._estopped = False
         self._state: RobotState | None = None
+        self._axis_reference: np.ndarray | None = None  # AK's zero when the controller reports no ASPos
+        self._axis_correction: np.ndarray | None = None  # the AK sent last: holding it holds the arm
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind((self.config.host, self.config.port))
         self._sock.settimeout(0.2)
@@ -185,12 +200,16 @@ class KukaRsiGateway:
         """The reply to one controller cycle: PID toward the active move, or hold."""
         dt = self.config.cycle_s
         with self._lock:
+            if self.config.correction_mode == CorrectionMode.joint:
+                state = replace(
+                    state, T_base_tcp=self.config.arm.fk(np.asarray(state.axes_rad)) @ self.config.T_flange_tcp
+                )
             self._state = state
             self.cycles += 1
             if self._gripper_bits is None:  # a (re)started gateway keeps the gripper as the robot has it
                 self._gripper_bits = sum(1 << (n - 1) for n, on in state.digital_outputs.items() if on)
             command = self._active
-            hold = Correction(state.ipoc, digital_outputs=self._gripper_bits)  # no motion this cycle
+            hold = self._hold(state)  # no motion this cycle
             if command is None or self._estopped:
                 return hold
             if command.T_base_tcp is None:
@@ -213,7 +232,44 @@ class KukaRsiGateway:
                 self._finish(command, CommandStatus.stopped)
                 return hold
             twist = self._pid.twist(e_p, e_r, dt)
+            if self.config.correction_mode == CorrectionMode.joint:
+                return self._axis_correction_for(state, twist * dt)
             return twist_to_correction(state.ipoc, twist, dt, self._gripper_bits)
+
+    def _reference(self, state: RobotState) -> np.ndarray:
+        """The axes AK corrects from: the controller's ASPos, or the axes of the first datagram."""
+        if state.setpoint_axes_rad is not None:
+            return np.asarray(state.setpoint_axes_rad, dtype=float)
+        if self._axis_reference is None:
+            self._axis_reference = np.asarray(state.axes_rad, dtype=float)
+        return self._axis_reference
+
+    def _hold(self, state: RobotState) -> Correction:
+        """The reply that leaves the commanded pose as it is: zero RKorr, or the AK sent last (at first the
+        one of where the arm is)."""
+        if self.config.correction_mode == CorrectionMode.cartesian:
+            return Correction(state.ipoc, digital_outputs=self._gripper_bits)
+        if self._axis_correction is None:
+            self._axis_correction = np.asarray(state.axes_rad, dtype=float) - self._reference(state)
+        return Correction(
+            state.ipoc, digital_outputs=self._gripper_bits, axis_correction_rad=tuple(self._axis_correction)
+        )
+
+    def _axis_reply(self, ipoc: int) -> Correction:
+        assert self._axis_correction is not None
+        return Correction(ipoc, digital_outputs=self._gripper_bits, axis_correction_rad=tuple(self._axis_correction))
+
+    def _axis_correction_for(self, state: RobotState, tool_step: np.ndarray) -> Correction:
+        """The AK reply that moves the tool by ``tool_step`` (metres; base-frame rotation vector) from where
+        the arm is."""
+        q = np.asarray(state.axes_rad, dtype=float)
+        step = damped_axis_step(
+            self.config.arm, q, self.config.T_flange_tcp, state.T_base_tcp, tool_step, self.config.ik_damping
+        )
+        self._axis_correction = q + step - self._reference(state)
+        return Correction(
+            state.ipoc, digital_outputs=self._gripper_bits, axis_correction_rad=tuple(self._axis_correction)
+        )
 
     def _finish(self, command: _Command, status: CommandStatus) -> None:
         command.status = status

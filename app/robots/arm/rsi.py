@@ -2,21 +2,31 @@
 
 Every interpolation cycle (4 ms or 12 ms) a KUKA controller running RSI sends its state as a ``<Rob>``
 datagram and expects, within the same cycle, a ``<Sen>`` reply that echoes its ``IPOC`` (the cycle's
-time stamp) and carries Cartesian corrections ``RKorr``::
+time stamp, milliseconds) and carries the correction its RSI configuration reads::
 
-    <Rob Type="KUKA"><RIst X="..." Y="..." Z="..." A="..." B="..." C="..."/>
-      <AIPos A1="..." ... A6="..."/><Digout o1="0" o2="0"/><Delay D="0"/><IPOC>4711</IPOC></Rob>
-    <Sen Type="ImFree"><RKorr X="..." Y="..." Z="..." A="..." B="..." C="..."/><DiO>1</DiO>
-      <IPOC>4711</IPOC></Sen>
+    <Rob Type="KUKA"><RIst X=".." Y=".." Z=".." A=".." B=".." C=".."/><RSol X=".." ... C=".."/>
+      <AIPos A1=".." ... A6=".."/><ASPos A1=".." ... A6=".."/><Digout o1="0"/><Delay D="0"/>
+      <IPOC>4711</IPOC></Rob>
+    <Sen Type="ImFree"><RKorr X=".." Y=".." Z=".." A=".." B=".." C=".."/><DiO>1</DiO><IPOC>4711</IPOC></Sen>
+    <Sen Type="ImFree"><AK A1=".." ... A6=".."/><Stop>0</Stop><IPOC>4711</IPOC></Sen>
+
+The ``<Rob>`` elements are those of the ``DEF_RIst DEF_RSol DEF_AIPos DEF_ASPos DEF_Delay`` send list of
+the public KR C4 configurations (ROS-Industrial ``kuka_rsi_hw_interface``, kroshu ``kuka_rsi_driver``),
+whose state parsers read all five unconditionally: ``RIst``/``AIPos`` the actual tool pose and axes,
+``RSol``/``ASPos`` the path's setpoint (with ``RSI_MOVECORR`` the point where RSI was switched on; the
+sensor's correction comes on top), ``Delay D`` the late replies of the session; ``Digout`` is this
+project's gripper output.
+
+A reply corrects in one of two modes (:class:`CorrectionMode`), as the RSI configuration chooses:
+``RKorr`` (this project's gateway) shifts the commanded tool pose by a relative base-frame step each
+cycle (see :func:`apply_correction`); ``AK`` (both public peers' configurations, ``RSI_ON(#ABSOLUTE)``)
+gives each axis's correction from ``ASPos``, so the commanded axes are ``ASPos + AK``. ``DiO`` sets the
+digital outputs (bit 0 = output 1); ``Stop`` 1 asks the controller to end RSI (kroshu's configuration).
 
 On the wire lengths are millimetres and angles degrees (KUKA A, B, C: intrinsic Z-Y'-X''); this module
-turns them into SI (metres, radians, 4x4 poses) at the edge, so the simulated controller and the gateway
-never see millimetres. ``RKorr`` is a relative correction in the robot base frame: the commanded tool
-pose moves by ``T_new = T_correction (rotation about the tool point) then translation``; see
-:func:`apply_correction`. ``Delay D`` is the controller's count of late replies.
-
-Parsing uses the standard library's expat-based ElementTree; a datagram longer than
-:data:`MAX_DATAGRAM_BYTES` or without the fields above is an :class:`InputError`.
+turns them into SI (metres, radians, 4x4 poses) at the edge. Parsing uses the standard library's
+expat-based ElementTree; a datagram longer than :data:`MAX_DATAGRAM_BYTES` or without the fields above is
+an :class:`InputError`.
 """
 
 from __future__ import annotations
@@ -24,6 +34,7 @@ from __future__ import annotations
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 
@@ -37,12 +48,21 @@ AXES = ("A1", "A2", "A3", "A4", "A5", "A6")
 CARTESIAN = ("X", "Y", "Z", "A", "B", "C")
 
 
+class CorrectionMode(StrEnum):
+    """Which correction an RSI configuration reads from the sensor's reply."""
+
+    cartesian = "RKorr"  # relative tool-pose step in the base frame, every cycle
+    joint = "AK"  # absolute axis corrections from the path's setpoint ASPos
+
+
 @dataclass(frozen=True)
 class RobotState:
     """What the controller reports in one cycle (``<Rob>``).
 
-    ``T_base_tcp``: actual tool pose in the robot base frame (metres); ``axes_rad``: A1..A6 in radians;
-    ``digital_outputs``: output number -> on; ``late_replies``: the controller's count of late replies.
+    ``T_base_tcp``: actual tool pose in the robot base frame (metres, ``RIst``); ``axes_rad``: actual A1..A6
+    in radians (``AIPos``); ``T_base_setpoint``/``setpoint_axes_rad``: the path's setpoint (``RSol``,
+    ``ASPos``), None when a datagram lacks them; ``digital_outputs``: output number -> on;
+    ``late_replies``: the controller's count of late replies this session (``Delay``).
     """
 
     ipoc: int
@@ -50,34 +70,58 @@ class RobotState:
     axes_rad: tuple[float, ...]
     digital_outputs: dict[int, bool]
     late_replies: int = 0
+    T_base_setpoint: np.ndarray | None = None
+    setpoint_axes_rad: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
 class Correction:
     """The sensor's reply for one cycle (``<Sen>``).
 
-    ``translation_m``: shift of the tool point in the base frame (metres); ``rotation_deg``: KUKA angles
-    (A about z, B about y', C about x'') of the rotation applied about the tool point, in degrees;
-    ``digital_outputs``: the outputs' wanted state as a bit field (bit 0 = output 1).
+    Cartesian (``RKorr``): ``translation_m``, shift of the tool point in the base frame (metres), and
+    ``rotation_deg``, KUKA angles (A about z, B about y', C about x'') of the rotation applied about the tool
+    point, in degrees. Joint (``AK``): ``axis_correction_rad``, A1..A6's correction from ``ASPos`` in
+    radians; when it is set the reply is a joint one and the Cartesian fields are unused.
+    ``digital_outputs``: the outputs' wanted state as a bit field (bit 0 = output 1), None when the reply
+    does not set them; ``stop``: the sensor asks to end RSI.
     """
 
     ipoc: int
     translation_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     rotation_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    digital_outputs: int = 0
+    digital_outputs: int | None = 0
+    axis_correction_rad: tuple[float, ...] | None = None
+    stop: bool = False
+
+    @property
+    def mode(self) -> CorrectionMode:
+        """The correction this reply carries."""
+        return CorrectionMode.cartesian if self.axis_correction_rad is None else CorrectionMode.joint
 
 
 def _fmt(value: float) -> str:
-    return f"{value:.4f}"
+    return f"{value:.6f}"
+
+
+def _pose_attributes(T: np.ndarray) -> dict[str, str]:
+    xyz_m, abc_deg = T_to_xyzabc(T)
+    values = [v * 1000.0 for v in xyz_m] + list(abc_deg)
+    return {k: _fmt(v) for k, v in zip(CARTESIAN, values, strict=True)}
+
+
+def _axes_attributes(axes_rad: tuple[float, ...]) -> dict[str, str]:
+    return {k: _fmt(math.degrees(v)) for k, v in zip(AXES, axes_rad, strict=True)}
 
 
 def encode_robot_state(state: RobotState) -> bytes:
-    """The ``<Rob>`` datagram for ``state``."""
+    """The ``<Rob>`` datagram for ``state`` (``RSol``/``ASPos`` when the state has them)."""
     rob = ET.Element("Rob", Type="KUKA")
-    xyz_m, abc_deg = T_to_xyzabc(state.T_base_tcp)
-    values = [v * 1000.0 for v in xyz_m] + list(abc_deg)
-    ET.SubElement(rob, "RIst", {k: _fmt(v) for k, v in zip(CARTESIAN, values, strict=True)})
-    ET.SubElement(rob, "AIPos", {k: _fmt(math.degrees(v)) for k, v in zip(AXES, state.axes_rad, strict=True)})
+    ET.SubElement(rob, "RIst", _pose_attributes(state.T_base_tcp))
+    if state.T_base_setpoint is not None:
+        ET.SubElement(rob, "RSol", _pose_attributes(state.T_base_setpoint))
+    ET.SubElement(rob, "AIPos", _axes_attributes(state.axes_rad))
+    if state.setpoint_axes_rad is not None:
+        ET.SubElement(rob, "ASPos", _axes_attributes(state.setpoint_axes_rad))
     ET.SubElement(rob, "Digout", {f"o{n}": str(int(on)) for n, on in sorted(state.digital_outputs.items())})
     ET.SubElement(rob, "Delay", D=str(state.late_replies))
     ET.SubElement(rob, "IPOC").text = str(state.ipoc)
@@ -85,11 +129,17 @@ def encode_robot_state(state: RobotState) -> bytes:
 
 
 def encode_correction(correction: Correction) -> bytes:
-    """The ``<Sen>`` datagram for ``correction``."""
+    """The ``<Sen>`` datagram for ``correction``: ``RKorr`` or ``AK`` as its mode says."""
     sen = ET.Element("Sen", Type="ImFree")
-    values = [v * 1000.0 for v in correction.translation_m] + list(correction.rotation_deg)
-    ET.SubElement(sen, "RKorr", {k: _fmt(v) for k, v in zip(CARTESIAN, values, strict=True)})
-    ET.SubElement(sen, "DiO").text = str(correction.digital_outputs)
+    if correction.axis_correction_rad is None:
+        values = [v * 1000.0 for v in correction.translation_m] + list(correction.rotation_deg)
+        ET.SubElement(sen, "RKorr", {k: _fmt(v) for k, v in zip(CARTESIAN, values, strict=True)})
+    else:
+        ET.SubElement(sen, "AK", _axes_attributes(correction.axis_correction_rad))
+    if correction.digital_outputs is not None:
+        ET.SubElement(sen, "DiO").text = str(correction.digital_outputs)
+    if correction.stop:
+        ET.SubElement(sen, "Stop").text = "1"
     ET.SubElement(sen, "IPOC").text = str(correction.ipoc)
     return ET.tostring(sen)
 
@@ -125,18 +175,21 @@ def _number(root: ET.Element, tag: str, attr: str | None, title: str, kind: type
     return value
 
 
-def _cartesian(root: ET.Element, tag: str, title: str) -> tuple[list[float], list[float]]:
-    """Position in metres and KUKA angles in degrees of a ``X Y Z A B C`` element."""
+def _pose(root: ET.Element, tag: str, title: str) -> np.ndarray:
+    """The pose of an ``X Y Z A B C`` element (millimetres and KUKA degrees on the wire)."""
     values = [_number(root, tag, k, title) for k in CARTESIAN]
-    return [v / 1000.0 for v in values[:3]], values[3:]
+    return T_from_xyzabc([v / 1000.0 for v in values[:3]], values[3:])
+
+
+def _axes(root: ET.Element, tag: str, title: str) -> tuple[float, ...]:
+    """A1..A6 of an axis element, in radians (degrees on the wire)."""
+    return tuple(math.radians(_number(root, tag, a, title)) for a in AXES)
 
 
 def decode_robot_state(datagram: bytes) -> RobotState:
     """The :class:`RobotState` of a ``<Rob>`` datagram; :class:`InputError` when it is not one."""
     title = "Invalid RSI Rob message"
     root = _parse(datagram, "Rob")
-    xyz_m, abc_deg = _cartesian(root, "RIst", title)
-    axes_rad = tuple(math.radians(_number(root, "AIPos", a, title)) for a in AXES)
     outputs: dict[int, bool] = {}
     digout = root.find("Digout")
     if digout is not None:
@@ -147,26 +200,39 @@ def decode_robot_state(datagram: bytes) -> RobotState:
     late = int(_number(root, "Delay", "D", title, int)) if root.find("Delay") is not None else 0
     return RobotState(
         ipoc=int(_number(root, "IPOC", None, title, int)),
-        T_base_tcp=T_from_xyzabc(xyz_m, abc_deg),
-        axes_rad=axes_rad,
+        T_base_tcp=_pose(root, "RIst", title),
+        axes_rad=_axes(root, "AIPos", title),
         digital_outputs=outputs,
         late_replies=late,
+        T_base_setpoint=_pose(root, "RSol", title) if root.find("RSol") is not None else None,
+        setpoint_axes_rad=_axes(root, "ASPos", title) if root.find("ASPos") is not None else None,
     )
 
 
 def decode_correction(datagram: bytes) -> Correction:
-    """The :class:`Correction` of a ``<Sen>`` datagram; :class:`InputError` when it is not one."""
+    """The :class:`Correction` of a ``<Sen>`` datagram (``RKorr`` or ``AK``, not both); :class:`InputError`
+    when it is not one."""
     title = "Invalid RSI Sen message"
     root = _parse(datagram, "Sen")
-    xyz_m, abc_deg = _cartesian(root, "RKorr", title)
-    outputs = int(_number(root, "DiO", None, title, int)) if root.find("DiO") is not None else 0
-    if outputs < 0:
+    has_rkorr, has_ak = root.find("RKorr") is not None, root.find("AK") is not None
+    if has_rkorr == has_ak:
+        raise InputError.at(title, "expected one correction, RKorr or AK", "RKorr" if has_rkorr else "AK")
+    outputs = int(_number(root, "DiO", None, title, int)) if root.find("DiO") is not None else None
+    if outputs is not None and outputs < 0:
         raise InputError.at(title, "negative bit field", "DiO")
+    stop = int(_number(root, "Stop", None, title, int)) if root.find("Stop") is not None else 0
+    if stop not in (0, 1):
+        raise InputError.at(title, f"expected 0 or 1, got {stop}", "Stop")
+    ipoc = int(_number(root, "IPOC", None, title, int))
+    if has_ak:
+        return Correction(ipoc, digital_outputs=outputs, axis_correction_rad=_axes(root, "AK", title), stop=stop == 1)
+    xyz_mm_abc = [_number(root, "RKorr", k, title) for k in CARTESIAN]
     return Correction(
-        ipoc=int(_number(root, "IPOC", None, title, int)),
-        translation_m=(xyz_m[0], xyz_m[1], xyz_m[2]),
-        rotation_deg=(abc_deg[0], abc_deg[1], abc_deg[2]),
+        ipoc=ipoc,
+        translation_m=(xyz_mm_abc[0] / 1000.0, xyz_mm_abc[1] / 1000.0, xyz_mm_abc[2] / 1000.0),
+        rotation_deg=(xyz_mm_abc[3], xyz_mm_abc[4], xyz_mm_abc[5]),
         digital_outputs=outputs,
+        stop=stop == 1,
     )
 
 
