@@ -9,10 +9,12 @@ camera, the pose worker, the plan achiever and the gateway, and prints ``{"block
 WebSocket and the poses come from its pose worker (the site needs the building marker surveyed). Exit 0
 when every planned block was placed, 1 otherwise; bad input is a message on stderr and exit 2.
 
-``insitu sim kuka --rsi-host H --rsi-port N [--time-scale S] [--cycle-ms 4|12] [--seconds T]`` runs the
-simulated KR 120 controller alone, its RSI session sending to the gateway at ``H:N`` (``insitu worker
-gateway``). Its tool starts where the assembly simulation's does; when the session stops for late replies
-(no gateway yet, or one restarting) it starts it again a second later, as an operator would.
+``insitu sim kuka --rsi-host H --rsi-port N [--time-scale S] [--cycle-ms 4|12] [--correction RKorr|AK]
+[--holdon] [--seconds T]`` runs the simulated KR C4 controller of the KR 120 alone, its RSI session sending
+to the sensor at ``H:N`` (``insitu worker gateway``, or a public RSI driver: ``--correction AK --holdon``
+is kroshu's configuration, ``--correction AK`` ROS-Industrial's). Its tool starts where the assembly
+simulation's does. When RSI stops (late replies, a correction over the limit, the sensor's Stop) it says
+why and stays stopped, as a KR C4 does, until the operator types ``restart`` on its standard input.
 
 ``insitu sim drive --ifc FILE.ifc --storey NAME --to X Y YAW_DEG [--from X Y YAW_DEG] [--seed N]
 [--obstacle X Y W D ...] [--resolution M] --json`` drives the simulated Scout 2.0 headless (on simulated
@@ -74,12 +76,15 @@ def _assemble(args: argparse.Namespace) -> int:
 
 
 def _kuka(args: argparse.Namespace) -> int:
+    import sys
+    import threading
     import time
 
     from app.geometry.transforms import inv
     from app.robots.arm.kinematics import KR_ARM, KR_GRIPPER
+    from app.robots.arm.rsi import CorrectionMode
     from sim.assembly import START_T_BASE_TCP
-    from sim.kuka import ControllerConfig, SimulatedKukaController
+    from sim.kuka import ControllerConfig, SimulatedKukaController, obey_operator
     from sim.world import SimClock
 
     if not args.time_scale > 0:
@@ -93,16 +98,28 @@ def _kuka(args: argparse.Namespace) -> int:
         q0,
         (args.rsi_host, args.rsi_port),
         SimClock(args.time_scale),
-        ControllerConfig(cycle_s=args.cycle_ms / 1000.0),
+        ControllerConfig(
+            cycle_s=args.cycle_ms / 1000.0, correction_mode=CorrectionMode(args.correction), holdon=args.holdon
+        ),
     ).start()
     print(f"insitu: simulated KUKA sending RSI to {args.rsi_host}:{args.rsi_port}", flush=True)
+
+    def operator() -> None:
+        try:
+            for line in sys.stdin:
+                print(f"insitu: {obey_operator(controller, line)}", flush=True)
+        except (OSError, ValueError):  # no standard input to read
+            return
+
+    threading.Thread(target=operator, name="sim-kuka-operator", daemon=True).start()
     deadline = None if args.seconds is None else time.monotonic() + args.seconds
+    told = None
     try:
         while deadline is None or time.monotonic() < deadline:
-            time.sleep(1.0)
-            if controller.fault is not None:
-                print(f"insitu: {controller.fault}; restarting the RSI session", flush=True)
-                controller.start()
+            time.sleep(0.2)
+            if controller.fault is not None and controller.fault != told:
+                print(f"insitu: {controller.fault}; type restart to start RSI again", flush=True)
+            told = controller.fault
     except KeyboardInterrupt:
         pass
     finally:
@@ -206,6 +223,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     kuka.add_argument("--rsi-port", type=int, required=True, help="the gateway's RSI UDP port")
     kuka.add_argument("--time-scale", type=float, default=1.0, help="simulated seconds per wall second")
     kuka.add_argument("--cycle-ms", type=int, default=12, help="the RSI cycle, 4 or 12 ms")
+    kuka.add_argument(
+        "--correction", choices=("RKorr", "AK"), default="RKorr", help="Cartesian (RKorr) or axis (AK) corrections"
+    )
+    kuka.add_argument("--holdon", action="store_true", help="a missed reply repeats the last correction")
     kuka.add_argument("--seconds", type=float, help="stop after this many wall seconds (default: run until killed)")
     kuka.set_defaults(handler=_kuka)
     scout = sim_sub.add_parser("drive", help="drive the simulated Scout to a goal on a storey of an IFC model")

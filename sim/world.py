@@ -56,12 +56,19 @@ class SimClock:
         """How many wall seconds ``sim_s`` simulated seconds take at full pace."""
         return sim_s / self.scale
 
-    def advance_to(self, t_s: float) -> None:
-        """Move simulated time on to ``t_s``, waiting until the wall clock allows it."""
+    def wall_time_s(self, t_s: float) -> float:
+        """The wall-clock time (:meth:`wall_now_s`) at which simulated time ``t_s`` falls due at full pace:
+        the RSI controller's deadline for a cycle's reply is the next cycle's start, whatever the sensor does."""
+        return self._wall_origin_s + t_s / self.scale
+
+    def advance_to(self, t_s: float, max_lag_s: float = 0.05) -> None:
+        """Move simulated time on to ``t_s``, waiting until the wall clock allows it. When the host is more
+        than ``max_lag_s`` wall seconds behind, simulated time carries on from now rather than racing to
+        catch up (the RSI controller allows half a cycle, so its cycles never come in bursts)."""
         lag_s = self._wall_origin_s + t_s / self.scale - time.monotonic()
         if lag_s > 0:
             time.sleep(lag_s)
-        elif lag_s < -0.05:  # the host fell behind: carry on from now rather than race to catch up
+        elif lag_s < -max_lag_s:
             self._wall_origin_s -= lag_s
         with self._changed:
             self._t_s = max(self._t_s, t_s)
