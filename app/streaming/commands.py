@@ -36,11 +36,11 @@ async def _update(session: AsyncSession, *where: ColumnElement[bool], **values: 
 
 async def store(session: AsyncSession, robot_id: int, body: dict[str, Any], expires_in_s: float) -> RobotCommand:
     """Keep ``body`` (a checked ``protocol.Command``) for the robot, ``queued``; a stop voids the robot's
-    earlier commands that were not acknowledged. Committed."""
+    earlier commands that were not acknowledged. Its ``created_at`` and ``expires_at`` are read from one clock
+    reading, so a command lives exactly ``expires_in_s``. Committed."""
     now = utcnow()
-    command = RobotCommand(
-        robot_id=robot_id, body=body, status=QUEUED, expires_at=now + timedelta(seconds=expires_in_s)
-    )
+    expires_at = now + timedelta(seconds=expires_in_s)
+    command = RobotCommand(robot_id=robot_id, body=body, status=QUEUED, created_at=now, expires_at=expires_at)
     session.add(command)
     await session.flush()
     if body["command"] == "stop":

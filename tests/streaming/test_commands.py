@@ -98,8 +98,8 @@ async def test_a_command_to_an_offline_robot_is_delivered_when_it_connects_and_a
         viewer = await api.http.get(url, headers={"Authorization": f"Bearer {seeded.viewer}"})
         await robot.close()
     assert (goal["status"], goal["body"], goal["sent_at"], goal["acked_at"]) == ("queued", _sent(GOAL), None, None)
-    assert _seconds(goal, "created_at", "expires_at") == pytest.approx(30.0, abs=0.01)  # the default
-    assert _seconds(velocity, "created_at", "expires_at") == pytest.approx(90.0, abs=0.01)
+    assert _seconds(goal, "created_at", "expires_at") == 30.0  # the default, from one clock reading
+    assert _seconds(velocity, "created_at", "expires_at") == 90.0
     assert [before[i]["status"] for i in (goal["id"], velocity["id"])] == ["queued", "queued"]
     assert robot.record.commands == [_sent(GOAL), _sent(VELOCITY)]
     assert robot.record.command_ids == [goal["id"], velocity["id"]]  # in the order given, each once
@@ -114,7 +114,7 @@ async def test_an_expired_command_is_never_sent_and_shows_expired(deployment) ->
         stale = await api.post(GOAL, expires_in_s=1)
         url = f"/api/v1/robots/{api.robot_id}/commands"
         bounds = [await api.http.post(url, json={**GOAL, "expires_in_s": s}) for s in (0.5, 3601)]
-        await asyncio.sleep(1.2)
+        await api.until([stale["id"]], "expired")  # listed as expired once its second is over
         fresh = await api.post(VELOCITY)
         robot = await api.robot().start()
         after = await api.until([fresh["id"]], "acked")
