@@ -4,9 +4,12 @@ once its result is stored and announced (or it is rejected).
 
 A frame redelivered after its worker died (or failed to publish) whose result is stored already is announced
 from the stored result, not computed again: a result is announced at least once, never lost between the
-commit and the publish. A frame whose handling fails for a reason of its own (not the database or the broker
-being away) ``frame_max_attempts`` times is a dead letter: kept in ``dead_letters`` with its error, answered to
-the robot as a ``frame-failed`` error, and acknowledged, so it is never tried again and holds up nothing.
+commit and the publish. Deliveries are counted when a frame is claimed again, so a frame whose handling
+kills its worker (or its estimator process) counts as surely as one whose handling raises; the database or
+the broker being away does not count. A frame delivered ``frame_max_attempts`` times without finishing is a
+dead letter: kept in ``dead_letters`` with its last error, answered to the robot as a ``frame-failed`` error,
+and acknowledged, so it is never tried again and holds up nothing. An estimator process that died is
+replaced, so the frames behind the one that killed it go on.
 
 The executor is ``processes`` spawned processes, niced: where they share cores with the API (the embedded
 mode), the API's event loop (acks, results, dashboards) gets a core first and the models take the rest; with
@@ -17,12 +20,13 @@ while a result is stored and sent.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import multiprocessing
 import os
 import time
 from collections.abc import Awaitable, Callable
-from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import BrokenExecutor, Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from datetime import UTC, datetime
 from typing import Any
 
@@ -53,6 +57,7 @@ FRAME_WORKER_READY = Gauge(
 )
 ESTIMATOR_NICE = 5
 MAX_ERROR_CHARS = 2000  # dead_letters.error
+DIED = "its worker stopped while handling it (killed, or its process crashed)"
 
 
 def estimator_pool(processes: int, name: str) -> Executor:
@@ -99,8 +104,10 @@ class FrameWorker:
         self.consumer = consumer
         # Two frames per process: one in the model while the other's result is stored and sent.
         self.in_flight = 2 * max(1, processes)
+        self.processes = processes
         self.pool = estimator_pool(processes, self.stream)
         self.warm_up = warm_up
+        self.errors: dict[str, str] = {}  # the last error of each frame held here, by delivery, for its dead letter
 
     async def handle(self, frame: QueuedFrame) -> None:
         raise NotImplementedError
@@ -112,6 +119,7 @@ class FrameWorker:
     async def done(self, frame: QueuedFrame, outcome: str) -> None:
         """Acknowledge the frame, counted by ``outcome`` (stored, duplicate, announced, rejected, dead-letter)."""
         await self.ctx.frame_bus.ack(frame)
+        self.errors.pop(frame.delivery, None)
         FRAMES_PROCESSED.labels(self.stream, outcome).inc()
 
     async def tell_robot(self, frame: QueuedFrame, code: str, detail: str) -> None:
@@ -172,24 +180,46 @@ class FrameWorker:
         await self.done(frame, "announced")
 
     async def attempt(self, frame: QueuedFrame, redelivered: bool) -> None:
-        """Handle the frame once. The database or the broker being away leaves it for redelivery, uncounted; any
-        other failure counts, and the ``frame_max_attempts``-th makes it a dead letter."""
+        """Handle the frame once; one that fails stays held for redelivery, where its delivery is counted
+        (``claim_again``). A failure because the database or the broker is away is excused and raised."""
+        pool = self.pool
         try:
             await (self.redelivered(frame) if redelivered else self.handle(frame))
         except asyncio.CancelledError:
             raise
         except Exception as exc:
+            if isinstance(exc, BrokenExecutor) and self.pool is pool:  # its estimator process died
+                self.pool = estimator_pool(self.processes, self.stream)
+                pool.shutdown(wait=False, cancel_futures=True)
             if unavailable_service(exc) is not None:
+                with contextlib.suppress(Exception):  # the broker away too: then it counts
+                    await self.ctx.frame_bus.excuse(frame)
                 raise
-            failures = await self.ctx.frame_bus.fail(frame)
-            attempts = self.ctx.settings.frame_max_attempts
+            self.errors[frame.delivery] = f"{type(exc).__name__}: {exc}"[:MAX_ERROR_CHARS]
             log.warning(
-                "%s worker %s: frame %s of robot %s failed (%d of %d attempts)",
-                *(self.stream, self.consumer, frame.seq, frame.robot_id, failures, attempts),
+                "%s worker %s: frame %s of robot %s failed; it will be delivered again",
+                *(self.stream, self.consumer, frame.seq, frame.robot_id),
                 exc_info=True,
             )
-            if failures >= attempts:
-                await self.dead_letter(frame, f"{type(exc).__name__}: {exc}"[:MAX_ERROR_CHARS], failures)
+
+    async def claim_again(self, frame: QueuedFrame) -> None:
+        """A reclaimed frame: its delivery that did not finish is counted; the ``frame_max_attempts``-th makes
+        it a dead letter (with the last error seen here, or that its worker died), else it is handled again."""
+        unfinished = await self.ctx.frame_bus.fail(frame)
+        attempts = self.ctx.settings.frame_max_attempts
+        if unfinished < attempts:
+            log.info(
+                "%s worker %s: frame %s of robot %s again (%d of %d attempts failed)",
+                self.stream,
+                self.consumer,
+                frame.seq,
+                frame.robot_id,
+                unfinished,
+                attempts,
+            )
+            await self.attempt(frame, redelivered=True)
+            return
+        await self.dead_letter(frame, self.errors.get(frame.delivery, DIED), unfinished)
 
     async def dead_letter(self, frame: QueuedFrame, error: str, attempts: int) -> None:
         """Keep the frame in ``dead_letters``, tell the robot (``frame-failed``), and acknowledge it."""
@@ -229,7 +259,7 @@ class FrameWorker:
             try:
                 frames, redelivered, reclaim_due = await self.next_frames(reclaim_due)
                 for frame in frames:
-                    await self.attempt(frame, redelivered)
+                    await (self.claim_again(frame) if redelivered else self.attempt(frame, redelivered=False))
             except asyncio.CancelledError:
                 raise
             except Exception:  # database or broker away: the frames stay unacknowledged; try again soon

@@ -43,7 +43,13 @@ class FrameBus(Protocol):
     async def reclaim(self, stream: str, consumer: str, idle_s: float) -> list[QueuedFrame]: ...
 
     async def fail(self, frame: QueuedFrame) -> int:
-        """Count a failed attempt at a frame still held (it stays for redelivery); its failures so far."""
+        """Count an unfinished delivery of a frame still held (it stays for redelivery): a worker counts the
+        one before when it reclaims the frame, whether its worker raised or died; the count so far."""
+        ...
+
+    async def excuse(self, frame: QueuedFrame) -> None:
+        """The frame's current delivery fails because a service is away, not for the frame: its redelivery
+        is not counted."""
         ...
 
     async def last_acked(self, robot_id: int) -> int: ...

@@ -4,7 +4,9 @@ Per robot and stream the queue holds at most ``frame_queue_per_robot`` frames an
 frame into a full queue drops the oldest waiting one (counted in ``insitu_frames_dropped_total``), so a slow
 worker costs stale frames, never memory. A worker ``take``s frames, and ``ack``s each once its result is
 stored; a frame taken and not acknowledged within ``frame_redeliver_after_s`` (its worker died) is
-``reclaim``ed by another worker. The result table's unique key makes the store exactly once.
+``reclaim``ed by another worker, which counts the delivery that did not finish (``fail``: its worker raised,
+or died, which no ``except`` sees) unless that worker ``excuse``d it (a service was away). The result
+table's unique key makes the store exactly once.
 
 The interface (``FrameBus``, ``QueuedFrame``) is ``app.core.transport``'s, so the service context holds a
 frame bus without knowing these. Two implementations, chosen like the broker by ``INSITU_BROKER_URL``:
@@ -97,6 +99,9 @@ class MemoryFrameBus:
     async def fail(self, frame: QueuedFrame) -> int:
         self._failures[frame.delivery] = self._failures.get(frame.delivery, 0) + 1
         return self._failures[frame.delivery]
+
+    async def excuse(self, frame: QueuedFrame) -> None:
+        self._failures[frame.delivery] = self._failures.get(frame.delivery, 0) - 1
 
     async def reclaim(self, stream: str, consumer: str, idle_s: float) -> list[QueuedFrame]:
         now = time.monotonic()
@@ -208,9 +213,14 @@ class RedisFrameBus:
             await pipe.execute()
 
     async def fail(self, frame: QueuedFrame) -> int:
-        """Failures are counted per entry in a hash beside the robot's stream, shared by every worker."""
+        """Unfinished deliveries are counted per entry in a hash beside the robot's stream, shared by every
+        worker (so a frame that kills each worker holding it is counted too)."""
         key, entry_id = frame.delivery.split(" ")
         return int(await self.redis.hincrby(self._failures_key(key), entry_id, 1))
+
+    async def excuse(self, frame: QueuedFrame) -> None:
+        key, entry_id = frame.delivery.split(" ")
+        await self.redis.hincrby(self._failures_key(key), entry_id, -1)
 
     async def reclaim(self, stream: str, consumer: str, idle_s: float) -> list[QueuedFrame]:
         """Frames held longer than ``idle_s`` by any consumer (a dead worker), now held by ``consumer``."""

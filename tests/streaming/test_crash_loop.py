@@ -1,0 +1,58 @@
+"""A frame whose handling kills the process that handles it (no ``except`` ever sees it) is counted when it is
+delivered again, and dead-lettered after ``frame_max_attempts`` deliveries; the estimator process is
+replaced each time, so the robot's frames behind it go on. Both modes (memory bus + SQLite, Redis + PostgreSQL),
+with a real estimator process killed by SIGKILL."""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from concurrent.futures import Executor, ProcessPoolExecutor
+
+import pytest
+
+import workers.frames
+import workers.pose
+from sim.robot_client import WALL_TAG_SIZE_M, RobotClient
+from tests.streaming.crash_estimator import POISON_CAPTURED_AT_S, estimate_or_die
+from tests.streaming.stack import CAMERA, seed, serve, stored_seqs
+from tests.streaming.test_poison_frames import _dead_letters, _until
+
+
+def forked_estimators(processes: int, name: str) -> Executor:
+    """Estimator processes forked from a server that has the estimator imported: as the spawned ones, but a
+    replacement starts in milliseconds, not the seconds an import of OpenCV takes on a loaded machine."""
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(["tests.streaming.crash_estimator"])
+    return ProcessPoolExecutor(max(1, processes), mp_context=context, initializer=os.nice, initargs=(5,))
+
+
+async def test_a_frame_that_kills_its_estimator_process_is_a_dead_letter_after_its_deliveries(
+    deployment, wall_frames, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    settings = deployment.model_copy(
+        update={"pose_processes": 1, "frame_redeliver_after_s": 0.5, "frame_max_attempts": 2}
+    )
+    seeded = await seed(settings)
+    robot_id = seeded.robot_ids[0]
+    monkeypatch.setattr(workers.pose, "estimate", estimate_or_die)  # pickled by name: the child imports it
+    monkeypatch.setattr(workers.frames, "estimator_pool", forked_estimators)
+    with forked_estimators(1, "warm-up") as pool:  # the fork server up, the estimator imported in it
+        pool.submit(int).result(timeout=120)
+    with serve(settings) as server:
+        robot = await RobotClient(
+            server.url, robot_id, seeded.robot_tokens[0], CAMERA.to_json(), WALL_TAG_SIZE_M
+        ).start()
+        poison = await robot.send_frame(wall_frames[0][0], captured_at_s=POISON_CAPTURED_AT_S)
+        await _until(lambda: robot.record.errors, 60.0)
+        later = await robot.send_frame(wall_frames[1][0])  # a new estimator process takes the next frames
+        await _until(lambda: later in robot.record.results, 60.0)
+        await robot.close()
+    [error] = robot.record.errors
+    assert (error["code"], error["seq"], error["kind"]) == ("frame-failed", poison, "pose")
+    assert "after 2 attempts" in error["detail"] and "BrokenProcessPool" in error["detail"]
+    [letter] = await _dead_letters(settings)
+    assert (letter.robot_id, letter.stream, letter.frame_seq, letter.attempts) == (robot_id, "pose", poison, 2)
+    assert letter.error.startswith("BrokenProcessPool")  # the worker saw its estimator process die
+    assert sorted(robot.record.results) == [later]
+    assert await stored_seqs(settings, robot_id) == [later]
