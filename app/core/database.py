@@ -7,9 +7,10 @@ to start on a database that is not at the newest migration.
 
 from __future__ import annotations
 
-from collections.abc import AsyncIterator
+import asyncio
+from collections.abc import AsyncIterator, Coroutine
 from pathlib import Path
-from typing import Annotated, TypeVar
+from typing import Annotated, Any, TypeVar
 
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
@@ -126,8 +127,41 @@ async def ensure_migrated(engine: AsyncEngine) -> None:
         )
 
 
+ResultT = TypeVar("ResultT")
+
+
+async def run_to_completion(work: Coroutine[Any, Any, ResultT]) -> ResultT:
+    """Run ``work`` in a task of its own to its end, even when the caller is cancelled meanwhile; the
+    cancellation is raised to the caller once ``work`` is done."""
+    task = asyncio.ensure_future(work)
+    cancelled = False
+    while True:
+        try:
+            result = await asyncio.shield(task)
+            break
+        except asyncio.CancelledError:
+            if task.done():
+                raise
+            cancelled = True
+    if cancelled:
+        raise asyncio.CancelledError
+    return result
+
+
+class Session(AsyncSession):
+    """A session whose commit and close finish even when its task is cancelled (a robot's stream ends while
+    its tasks are in a commit): otherwise the pool's reset of the connection, which follows the commit, is
+    cancelled halfway, SQLAlchemy logs an error and the connection is lost."""
+
+    async def commit(self) -> None:
+        await run_to_completion(super().commit())
+
+    async def close(self) -> None:
+        await run_to_completion(super().close())
+
+
 def create_sessionmaker(engine: AsyncEngine) -> async_sessionmaker[AsyncSession]:
-    return async_sessionmaker(engine, expire_on_commit=False)
+    return async_sessionmaker(engine, class_=Session, expire_on_commit=False)
 
 
 async def get_session(request: Request) -> AsyncIterator[AsyncSession]:

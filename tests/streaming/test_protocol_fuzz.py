@@ -55,5 +55,6 @@ async def test_fuzzed_connections_beside_a_good_robot(deployment, wall_frames, c
     assert closes <= {"close 1000", "close 1006", "close 1007", "close 1008", "close 1009"}
     assert answered  # no stream stuck
     assert sorted(robot.record.results) == list(range(robot.frames_sent))
-    tracebacks = [r.getMessage() for r in caplog.records if (r.exc_info or r.exc_text) and r.levelno >= logging.INFO]
+    logged = [r for r in caplog.records if (r.exc_info or r.exc_text) and r.levelno >= logging.INFO]
+    tracebacks = [logging.Formatter().format(r) for r in logged]
     assert tracebacks == []
