@@ -1,9 +1,12 @@
 // Sites and their BIM models: upload an IFC and follow its import, browse its components by storey and
 // class, pick items into a checklist, plan goal points for them and show all of it on the storey's map;
-// send a Scout to inspect the checklist and follow its missions (pause, resume, abort).
+// send a Scout to inspect the checklist and follow its missions (pause, resume, abort), live; open an item
+// on the map (its status, confidence, coverage, localisation error and detection crop) and a finished
+// mission's report.
 
 import { get, post } from "./api.js";
 import { StoreyMap } from "./map.js";
+import { showReport } from "./reports.js";
 
 const PAGE_SIZE = 25;
 const IMPORT_POLL_MS = 500;  // GET /bim/{id} while a model imports (the live board carries no job progress)
@@ -36,6 +39,11 @@ const state = {
   camera: null,       // the Scout's camera (GET /scout-camera.json)
   storeyMap: null,
   afterImport: null,  // what the page reloads when an import ends
+  actions: {},        // action -> the mission statuses it applies to (GET /dashboard-actions.json)
+  missions: [],       // the site's missions, as last listed
+  decided: new Map(), // guid -> the latest item_status event of the mission shown
+  reports: new Map(), // mission id -> its report, once opened
+  shownMission: null, // the mission whose items the map shows
 };
 
 /** Show what failed in `target` instead of throwing (every handler here is a user's action). */
@@ -61,14 +69,80 @@ async function loadScouts() {
 async function loadMissions() {
   if (!$("site").value) return;
   const missions = await get(`/api/v1/sites/${$("site").value}/missions`);
+  state.missions = missions;
   fill("missions", missions, m => {
     const counts = {};
     for (const item of m.items) counts[item.status] = (counts[item.status] ?? 0) + 1;
     return [`${m.id} ${m.name}`, m.robot_id, m.status, `${m.goals_done} / ${m.goal_count ?? "?"}`,
-            Object.entries(counts).map(([status, n]) => `${n} ${status}`).join(", "), missionControls(m)];
+            countsText(counts), missionControls(m)];
   });
   $("missions").querySelectorAll("tbody tr").forEach((tr, i) => { tr.dataset.missionId = missions[i].id; });
+  state.onMissions?.(missions);
   await showInspected(missions.filter(m => m.bim_model_id === state.model?.id).at(-1));
+}
+
+const countsText = counts => Object.entries(counts).filter(([, n]) => n).map(([status, n]) => `${n} ${status}`).join(", ");
+
+/** A mission_progress event: its row and the map's caption say it at once; a changed item count reloads the
+ *  mission's items (their new statuses on the map). */
+async function missionProgress(event) {
+  const mission = state.missions.find(m => m.id === event.mission_id);
+  if (!mission) { await loadMissions(); return; }
+  const counted = JSON.stringify(event.items_by_status) !== JSON.stringify(countsOf(mission));
+  Object.assign(mission, { status: event.status, goals_done: event.goals_done, goal_count: event.goal_count });
+  const cells = $("missions").querySelector(`tbody tr[data-mission-id="${mission.id}"]`)?.children;
+  if (cells) {
+    cells[2].textContent = mission.status;
+    cells[3].textContent = `${mission.goals_done} / ${mission.goal_count ?? "?"}`;
+    cells[4].textContent = countsText(event.items_by_status);
+    cells[5].replaceChildren(missionControls(mission));
+  }
+  if (mission.id === state.shownMission?.id) showMissionCaption(mission);
+  state.onMissions?.(state.missions);
+  if (counted || event.status === "completed") await loadMissions();
+}
+
+function countsOf(mission) {
+  const counts = {};
+  for (const item of mission.items) counts[item.status] = (counts[item.status] ?? 0) + 1;
+  return counts;
+}
+
+function showMissionCaption(mission) {
+  $("map-mission").textContent = mission
+    ? `mission ${mission.id} ${mission.status}: ${mission.goals_done} / ${mission.goal_count ?? "?"} goals` : "";
+  $("map").dataset.missionStatus = mission?.status ?? "";
+  $("map").dataset.goalsDone = mission ? String(mission.goals_done) : "";
+}
+
+/** The inspected item under a tap on the map: its verdict from the mission's report once there is one, else
+ *  from its latest item_status event, else only its status so far. */
+async function showItem(guid) {
+  const mission = state.shownMission;
+  const item = mission.items.find(i => i.guid === guid);
+  let line = state.decided.get(guid) ?? { status: item.status };
+  if (mission.report_id !== null) {
+    if (!state.reports.has(mission.id)) state.reports.set(mission.id, await get(`/api/v1/missions/${mission.id}/report?format=json`));
+    line = state.reports.get(mission.id).items.find(i => i.guid === guid) ?? line;
+  }
+  const component = state.components.get(guid) ?? state.picked.get(guid);
+  const number = (value, digits, unit = "") => (value === null || value === undefined ? "not measured" : `${value.toFixed(digits)}${unit}`);
+  const facts = [
+    ["status", line.status], ["confidence", number(line.confidence, 2)], ["coverage", number(line.coverage, 4)],
+    ["localisation error", number(line.localisation_error_m, 3, " m")], ["reason", line.reason ?? ""],
+  ];
+  $("item-title").textContent = `${component?.name ?? guid} (${component?.ifc_class ?? ""})`;
+  $("item-facts").replaceChildren(...facts.flatMap(([term, value]) => {
+    const dt = document.createElement("dt"), dd = document.createElement("dd");
+    dt.textContent = term;
+    dd.textContent = value;
+    return [dt, dd];
+  }));
+  const crop = line.evidence?.crop_jpeg ?? line.evidence?.frame_jpeg;
+  $("item-crop").hidden = !crop;
+  if (crop) $("item-crop").src = `data:image/jpeg;base64,${crop}`;
+  $("item-detail").hidden = false;
+  $("item-detail").dataset.guid = guid;
 }
 
 /** The items of the model's latest mission on the map, in their status's colour (positions of items not
@@ -84,17 +158,25 @@ async function showInspected(mission) {
     }
     inspected.set(item.guid, { component, status: item.status });
   }
+  if (state.shownMission?.id !== mission?.id) state.decided.clear();
+  state.shownMission = mission ?? null;
+  showMissionCaption(mission);
   state.storeyMap.setInspected(inspected);
 }
-
-// action -> the mission statuses it applies to (app/inspection/missions.py TRANSITIONS)
-const MISSION_ACTIONS = { pause: ["pending", "running"], resume: ["paused"], abort: ["pending", "running", "paused"] };
 
 /** Pause, resume and abort as the mission's status allows, for those who may. */
 function missionControls(mission) {
   const controls = document.createElement("span");
+  if (mission.report_id !== null) {  // reading it is for everyone
+    const report = document.createElement("button");
+    report.type = "button";
+    report.textContent = "report";
+    report.dataset.action = "report";
+    report.onclick = () => reporting("report-status", async () => state.reports.set(mission.id, await showReport(mission.id)));
+    controls.append(report);
+  }
   if (document.body.dataset.canWrite !== "yes") return controls;
-  for (const [action, statuses] of Object.entries(MISSION_ACTIONS)) {
+  for (const [action, statuses] of Object.entries(state.actions)) {
     if (!statuses.includes(mission.status)) continue;
     const button = document.createElement("button");
     button.type = "button";
@@ -274,10 +356,18 @@ async function showMap(storey) {
 }
 
 /** Wire the panels; `refresh()` (re)loads sites and models after a login or a reconnection; `onImported`
- *  runs when an upload's import ends (the page's other tables change too: its job). */
-export function initBim(onImported) {
+ *  runs when an upload's import ends (the page's other tables change too: its job); `actions` says which
+ *  mission statuses allow pause, resume and abort; `onMissions(missions)` gets the site's missions whenever
+ *  they change. */
+export function initBim(onImported, actions, onMissions) {
   state.afterImport = onImported;
+  state.actions = actions;
+  state.onMissions = onMissions;
   state.storeyMap = new StoreyMap($("map"));
+  $("map").onclick = event => {
+    const guid = state.storeyMap.itemAt(event.clientX, event.clientY);
+    if (guid) reporting("map-mission", () => showItem(guid));
+  };
   $("site").onchange = () => { state.model = null; reporting("import-status", loadSites); };
   $("upload-form").onsubmit = event => reporting("import-status", () => upload(event));
   for (const id of ["storey", "ifc-class"]) {
@@ -298,6 +388,10 @@ export function initBim(onImported) {
   $("map-storey").onchange = () => reporting("goals-status", () => showMap($("map-storey").value));
   return {
     refresh: loadSites, storeyMap: state.storeyMap, updateControls,
-    missionChanged: () => reporting("checklist-status", loadMissions),
+    missionProgress: event => reporting("checklist-status", () => missionProgress(event)),
+    itemDecided: event => {
+      if (event.mission_id === state.shownMission?.id) state.decided.set(event.guid, event);
+      reporting("checklist-status", loadMissions);
+    },
   };
 }

@@ -12,6 +12,7 @@ function statusColour(status) {
 }
 const TARGET_WIDTH_PX = 1600;  // canvas pixels across the map: sharp on a tablet, light to redraw
 const GOAL_RADIUS_M = 0.15, ITEM_RADIUS_M = 0.1, ROBOT_LENGTH_M = 0.9;
+const FINGERTIP_PX = 22;  // how far (page pixels) a tap may land from an item's disc and still pick it
 
 const NUMBER = /[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?/g;
 
@@ -71,6 +72,21 @@ export class StoreyMap {
     this.draw();
   }
 
+  /** The GUID of the inspected item drawn nearest the page point (clientX, clientY), within a fingertip of
+   *  it; null when none is. */
+  itemAt(clientX, clientY) {
+    const box = this.canvas.getBoundingClientRect();
+    if (!this.image || !box.width) return null;
+    const perPagePixel = this.canvas.width / box.width;
+    const u = (clientX - box.left) * perPagePixel, v = (clientY - box.top) * perPagePixel;
+    let nearest = null, within = FINGERTIP_PX * perPagePixel;
+    for (const [guid, [, du, dv]] of Object.entries(this.statusPixels ?? {})) {
+      const distance = Math.hypot(du - u, dv - v);
+      if (distance <= within) { nearest = guid; within = distance; }
+    }
+    return nearest;
+  }
+
   /** Canvas pixel of building-frame point (x, y): the image's first row is the highest y. */
   toCanvas(x, y) {
     const { resolution_m, origin_xy_m } = this.geometry;
@@ -96,6 +112,7 @@ export class StoreyMap {
       const pixel = this.drawStatus(g, component, status);
       if (pixel) statusPixels[guid] = [status, ...pixel.map(Math.round)];
     }
+    this.statusPixels = statusPixels;
     const goalPixels = this.goals.map((goal, index) => this.drawGoal(g, goal, index + 1));
     const robotPixels = [...this.robots.values()].map(pose => this.drawRobot(g, pose));
     const rounded = pixels => JSON.stringify(pixels.map(([u, v]) => [Math.round(u), Math.round(v)]));

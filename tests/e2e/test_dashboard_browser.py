@@ -1,93 +1,327 @@
-"""The dashboard in headless chromium: "Build the demo wall" creates a run of the demo plan on the demo
-arm, and the "Assembly runs" table shows it (status, steps done / total), and its progress, live."""
+"""The dashboard's assembly, report and live views in headless chromium, against one service over real HTTP
+with the embedded achiever worker building on its simulated KUKA site: a supervisor builds the demo wall and
+watches blocks turn placed in the 3D view, while three Scouts stream telemetry at 10 Hz (the live view keeps
+up and the tab's heap does not grow), presses the emergency stop and sees the run stop, and downloads a
+finished mission's report; a viewer finds no control that changes anything. No request leaves loopback, the
+console stays clean, screenshots and measurements are kept as artefacts (``tests/e2e/conftest.py``)."""
 
 from __future__ import annotations
 
 import asyncio
-import socket
+import contextlib
+import io
+import json
+import shutil
 import threading
 import time
+import zipfile
+from collections.abc import AsyncIterator, Iterator
+from dataclasses import dataclass
+from datetime import timedelta
 from pathlib import Path
 
 import httpx
 import pytest
-import uvicorn
+from fastapi import FastAPI
 
 from app.assembly.demo import Demo, seed_demo
 from app.auth.service import create_token
 from app.core.context import ServiceContext
+from app.core.server_thread import ServerThread
 from app.core.settings import Settings
+from app.inspection.models import InspectionMission, Report
 from app.main import create_app
+from app.robots.models import Robot
 from app.streaming.frame_bus import create_frame_bus
-from tests.conftest import require_service
+from sim.robot_client import RobotClient
+from tests.e2e.conftest import Watched
+from tests.inspection.sample_report import STARTED_AT, sample_report
+from workers import load_worker
 
 pytestmark = pytest.mark.browser  # a skip without chromium, a failure under INSITU_REQUIRE_SERVICES=1
-CHROMIUM = Path("/usr/bin/chromium")
+SCOUTS, TELEMETRY_HZ, STREAM_S = 3, 10.0, 6.0
+PLACED_RGB = (10, 125, 44)  # web/assembly.js BLOCK_COLOURS.placed
+PLACED_TIMEOUT_MS = 90_000
 
 
-async def seeded(settings: Settings) -> tuple[Demo, str]:
+@dataclass
+class Service:
+    url: str
+    demo: Demo
+    mission_id: int
+    scouts: list[tuple[int, str]]  # (robot id, its token)
+    tokens: dict[str, str]
+
+    def api(self, method: str, path: str, role: str = "supervisor", **kwargs) -> httpx.Response:
+        headers = {"Authorization": f"Bearer {self.tokens[role]}"}
+        return httpx.request(method, self.url + path, headers=headers, timeout=30, **kwargs)
+
+
+async def _seed(settings: Settings) -> tuple[Demo, int, list[tuple[int, str]], dict[str, str]]:
+    """The demo wall and arm, three Scouts on its site, a completed mission with its report, the tokens."""
     ctx = ServiceContext.open(settings, create_frame_bus)
     try:
         demo = await seed_demo(ctx.sessionmaker)
         async with ctx.sessionmaker() as session:
-            secret, _ = await create_token(session, "supervisor", name="browser test")
+            scouts = [Robot(site_id=demo.site_id, name=f"scout {i}", kind="scout") for i in range(SCOUTS)]
+            session.add_all(scouts)
+            mission = InspectionMission(site_id=demo.site_id, name="level 1 doors", status="completed")
+            mission.started_at, mission.ended_at = STARTED_AT, STARTED_AT + timedelta(minutes=5)
+            session.add(mission)
+            await session.flush()
+            body = sample_report().to_json() | {"mission_id": mission.id, "site_id": demo.site_id}
+            session.add(Report(mission_id=mission.id, body=body))
+            tokens = {role: (await create_token(session, role, name=role))[0] for role in ("supervisor", "viewer")}
+            robots = [(s.id, (await create_token(session, "robot", robot_id=s.id, name=s.name))[0]) for s in scouts]
             await session.commit()
-        return demo, secret
+            return demo, mission.id, robots, tokens
     finally:
         await ctx.close()
 
 
-@pytest.fixture
-def served(settings: Settings):
-    """The app (no workers: the run stays pending) on a free port, over real HTTP."""
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
-    server = uvicorn.Server(uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 20.0
-    while not server.started and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert server.started
-    yield f"http://127.0.0.1:{port}"
-    server.should_exit = True
-    thread.join(10.0)
+def with_achiever(app: FastAPI) -> FastAPI:
+    """The app with the embedded achiever worker on its own context (its broker: the run's progress reaches
+    the live board, the emergency stop reaches the simulated gateway), as ``insitu serve --embedded`` runs it."""
+    serve = app.router.lifespan_context
+
+    @contextlib.asynccontextmanager
+    async def lifespan(application: FastAPI) -> AsyncIterator[None]:
+        async with serve(application):
+            worker = asyncio.create_task(load_worker("achiever")(application.state.ctx))
+            try:
+                yield
+            finally:
+                worker.cancel()
+                await asyncio.gather(worker, return_exceptions=True)
+
+    app.router.lifespan_context = lifespan
+    return app
 
 
-def test_the_demo_button_creates_a_run_that_the_runs_table_shows(settings, served):
-    require_service(str(CHROMIUM), CHROMIUM.exists())
-    try:
-        from playwright import sync_api
-    except ImportError:
-        require_service("playwright", False)
-    demo, token = asyncio.run(seeded(settings))
-    with sync_api.sync_playwright() as playwright:
+@pytest.fixture(scope="module")
+def service(tmp_path_factory: pytest.TempPathFactory, migrated_template: Path) -> Iterator[Service]:
+    """One service for the module's tests (seeded before any browser's loop runs in this thread)."""
+    data_dir = tmp_path_factory.mktemp("dashboard")
+    shutil.copy(migrated_template, data_dir / "insitu.sqlite3")
+    settings = Settings(data_dir=data_dir, database_url="", broker_url="memory://")
+    demo, mission_id, scouts, tokens = asyncio.run(_seed(settings))
+    with ServerThread(with_achiever(create_app(settings))) as server:
+        yield Service(server.url, demo, mission_id, scouts, tokens)
+
+
+def log_in(page, service: Service, role: str) -> None:
+    page.fill("#token", service.tokens[role])
+    page.click("#save")
+    page.wait_for_function("document.querySelector('#connection').dataset.state === 'online'")
+    page.wait_for_selector(f"body[data-role='{role}']")
+
+
+class Telemetry(threading.Thread):
+    """The Scouts' streams, each sending its odometry at ``TELEMETRY_HZ`` for ``STREAM_S`` (a loop of its own:
+    this thread runs the browser's)."""
+
+    def __init__(self, service: Service) -> None:
+        super().__init__(name="scout-telemetry", daemon=True)
+        self.service, self.sent = service, 0
+
+    def run(self) -> None:
+        asyncio.run(self.stream())
+
+    async def stream(self) -> None:
+        camera = self.service.api("GET", "/scout-camera.json").json()
+        camera = {key: camera[key] for key in ("K", "dist", "width", "height")}
+        clients = [
+            await RobotClient(self.service.url, robot_id, token, camera=camera).start()
+            for robot_id, token in self.service.scouts
+        ]
         try:
-            browser = playwright.chromium.launch(
-                executable_path=str(CHROMIUM), args=["--no-sandbox", "--disable-gpu", "--disable-background-networking"]
-            )
-        except sync_api.Error as failed:  # installed but does not start (a broken package, missing libraries)
-            require_service(f"{CHROMIUM} ({failed.message.splitlines()[0]})", False)
-        try:
-            page = browser.new_page()
-            page.goto(served + "/")
-            page.fill("#token", token)
-            page.click("#save")
-            page.wait_for_selector("#robots tbody tr")
-            assert page.locator("#runs tbody tr").count() == 0
-            page.click("#demo")
-            page.wait_for_selector("#runs tbody tr", timeout=10_000)
-            started = page.text_content("#demo-status")
-            cells = page.locator("#runs tbody tr").first.locator("td").all_text_contents()
-            # Pausing it is told live (run_progress over the WebSocket): the row shows the blocks placed.
-            paused = httpx.post(f"{served}/api/v1/runs/{cells[0]}/pause", headers={"Authorization": f"Bearer {token}"})
-            page.wait_for_function("document.querySelector('#runs tbody tr td:nth-child(6)').textContent === '0'")
-            page.wait_for_function("document.querySelector('#runs tbody tr td:nth-child(4)').textContent === 'paused'")
-            live_cells = page.locator("#runs tbody tr").first.locator("td").all_text_contents()
+            start = time.monotonic()
+            for tick in range(int(STREAM_S * TELEMETRY_HZ)):
+                await asyncio.sleep(max(0.0, start + tick / TELEMETRY_HZ - time.monotonic()))
+                for i, client in enumerate(clients):
+                    await client.send_telemetry({"x_m": i + 0.01 * tick, "y_m": 1.0, "yaw_rad": 0.1 * tick})
+                    self.sent += 1
+            await asyncio.sleep(0.5)
         finally:
-            browser.close()
-    assert started == f"run {cells[0]} started"
-    assert cells[1:] == [str(demo.plan_id), str(demo.robot_id), "pending", "0 / 216", "", "", ""]
-    assert paused.status_code == 200
-    assert live_cells[1:] == [str(demo.plan_id), str(demo.robot_id), "paused", "0 / 216", "0", "", ""]
+            for client in clients:
+                await client.close()
+
+
+def heap_mb(cdp) -> float:
+    """The tab's JavaScript heap in use after a full collection (MB)."""
+    cdp.send("HeapProfiler.collectGarbage")
+    return cdp.send("Runtime.getHeapUsage")["usedSize"] / 1e6
+
+
+def canvas_rgb(page, selector: str, points: list[list[int]], reach: int = 3) -> list[list[list[int]]]:
+    """The pixels within ``reach`` of each point of a WebGL canvas (drawn with preserveDrawingBuffer), copied
+    onto a 2D canvas to read them: a block 2 cm high is a few pixels across, its edges drawn dark."""
+    return page.evaluate(
+        """([selector, points, r]) => { const source = document.querySelector(selector);
+             const copy = Object.assign(document.createElement('canvas'), {width: source.width, height: source.height});
+             const g = copy.getContext('2d'); g.drawImage(source, 0, 0);
+             return points.map(([u, v]) => { const d = g.getImageData(u - r, v - r, 2 * r + 1, 2 * r + 1).data;
+               return Array.from({length: d.length / 4}, (_, i) => [d[4 * i], d[4 * i + 1], d[4 * i + 2]]); }); }""",
+        [selector, points, reach],
+    )
+
+
+def zip_names(body: bytes) -> list[str]:
+    with zipfile.ZipFile(io.BytesIO(body)) as archive:
+        return archive.namelist()
+
+
+def is_placed(rgb: list[int]) -> bool:
+    return all(abs(a - b) <= 12 for a, b in zip(rgb, PLACED_RGB, strict=True))
+
+
+def test_a_supervisor_builds_the_demo_wall_in_3d_stops_it_and_downloads_a_report(service, browser, artefacts):
+    watched = Watched()
+    page = browser.new_page(viewport={"width": 1400, "height": 1000}, accept_downloads=True)
+    watched.attach(page)
+    started = time.perf_counter()
+    page.goto(service.url + "/")
+    load_s = time.perf_counter() - started
+    log_in(page, service, "supervisor")
+    page.wait_for_selector("#missions tbody tr")
+    assert page.is_hidden("#estop")  # nothing moves yet
+
+    cdp = page.context.new_cdp_session(page)
+    heap_before_mb = heap_mb(cdp)
+    events_before = int(page.get_attribute("body", "data-live-events"))
+    telemetry = Telemetry(service)
+    telemetry.start()
+    lags_ms = []
+    while telemetry.is_alive():
+        lags_ms.append(int(page.get_attribute("body", "data-live-lag-ms") or 0))
+        page.wait_for_timeout(100)
+    telemetry.join()
+    events = int(page.get_attribute("body", "data-live-events")) - events_before
+    heap_after_mb = heap_mb(cdp)
+    assert telemetry.sent == SCOUTS * TELEMETRY_HZ * STREAM_S
+    assert events >= telemetry.sent  # every pose (and the run's progress) reached the page
+    assert max(lags_ms) < 500, lags_ms
+    assert heap_after_mb - heap_before_mb < 2.0, (heap_before_mb, heap_after_mb)
+
+    page.click("#demo")
+    page.wait_for_selector("#wall3d[data-blocks='24'] canvas", timeout=30_000)
+    design = service.api("GET", f"/api/v1/designs/{service.demo.design_id}").json()
+    assert int(page.get_attribute("#wall3d", "data-blocks")) == len(design["blocks"]) == 24
+    assert page.get_attribute("#wall3d", "data-colliding") == str(
+        len({n for c in design["collisions"] for n in (c["a"], c["b"])})
+    )
+    try:
+        page.wait_for_function("+document.querySelector('#wall3d').dataset.placed >= 1", timeout=PLACED_TIMEOUT_MS)
+    except Exception:
+        runs = service.api("GET", "/api/v1/runs").json()
+        pytest.fail(f"no block placed: {runs}; the page says {page.text_content('#assembly-status')}")
+    (run,) = service.api("GET", "/api/v1/runs").json()
+    placed = json.loads(page.get_attribute("#wall3d", "data-placed-pixels"))
+    page.locator("#assembly-panel").screenshot(path=artefacts / "wall-placed.png")
+    near = canvas_rgb(page, "#wall3d canvas", [[u, v] for _, u, v in placed])
+    greens = [name for (name, _, _), pixels in zip(placed, near, strict=True) if any(is_placed(rgb) for rgb in pixels)]
+    assert greens, placed  # a placed block is drawn in the placed colour where the page says it is
+    assert page.locator("#assembly-plan li.current").count() == 1
+
+    assert page.is_visible("#estop")  # the arm moves: the stop is in view, wherever the page is scrolled
+    page.click("#estop")
+    page.wait_for_selector("#assembly-status[data-status='paused']")
+    stopped = service.api("GET", f"/api/v1/runs/{run['id']}").json()
+    assert stopped["status"] == "paused"
+    assert page.is_hidden("#estop") and page.is_visible("#estop-release")
+    assert page.locator("#assembly-actions button").all_text_contents() == ["resume", "abort"]
+    page.click("#estop-release")
+    page.wait_for_selector("#estop-release", state="hidden")
+    page.click("#assembly-actions button[data-action=abort]")
+    page.wait_for_selector("#assembly-status[data-status='aborted']")
+    assert service.api("GET", f"/api/v1/runs/{run['id']}").json()["status"] == "aborted"
+
+    row = page.locator(f"#missions tbody tr[data-mission-id='{service.mission_id}']")
+    row.locator("button[data-action=report]").click()
+    page.wait_for_selector(f"#report-panel[data-mission-id='{service.mission_id}']")
+    report = service.api("GET", f"/api/v1/missions/{service.mission_id}/report?format=json").json()
+    lines = [*report["items"], *report["false_detections"]]
+    bars = page.eval_on_selector_all(
+        "#chart-confidence rect", "rs => rs.map(r => [r.dataset.guid, +r.dataset.confidence])"
+    )
+    assert bars == [[line["guid"], line["confidence"]] for line in lines]
+    assert page.locator("#chart-statuses path").count() >= 2
+    downloaded = {}
+    for fmt in ("json", "csv", "html", "bcf"):
+        with page.expect_download() as download:
+            page.click(f"#report-downloads button[data-format={fmt}]")
+        downloaded[fmt] = (download.value.suggested_filename, Path(download.value.path()).read_bytes())
+    assert json.loads(downloaded["json"][1]) == report
+    for fmt in ("csv", "html"):
+        served = service.api("GET", f"/api/v1/missions/{service.mission_id}/report?format={fmt}").content
+        assert downloaded[fmt][1] == served
+    served = service.api("GET", f"/api/v1/missions/{service.mission_id}/report?format=bcf").content
+    assert zip_names(downloaded["bcf"][1]) == zip_names(served)  # its entries' times are the request's
+    assert downloaded["bcf"][0] == f"mission-{service.mission_id}.bcfzip"
+    page.locator("#report-panel").screenshot(path=artefacts / "report.png")
+    page.screenshot(path=artefacts / "supervisor.png", full_page=True)
+    page.close()
+
+    assert watched.errors == []
+    assert watched.urls and watched.off_loopback() == []
+    measured = {
+        "first_load_s": load_s,
+        "scouts": SCOUTS,
+        "telemetry_hz": TELEMETRY_HZ,
+        "stream_s": STREAM_S,
+        "events_sent": telemetry.sent,
+        "events_taken": events,
+        "max_lag_ms": max(lags_ms),
+        "heap_before_mb": heap_before_mb,
+        "heap_after_mb": heap_after_mb,
+    }
+    (artefacts / "live.json").write_text(json.dumps(measured, indent=2))
+    print(f"dashboard artefacts in {artefacts}: {measured}")
+
+
+# The controls a viewer may use: they read, choose what to read, or plan (the goal planner stores nothing).
+READING = {
+    "token",
+    "save",
+    "site",
+    "storey",
+    "ifc-class",
+    "q",
+    "prev",
+    "next",
+    "clear-picked",
+    "compute-goals",
+    "map-storey",
+    "camera",
+    "report",
+    "json",
+    "csv",
+    "html",
+    "bcf",
+}
+
+
+def test_a_viewer_sees_the_wall_and_the_report_and_no_control_that_changes_anything(service, browser, artefacts):
+    watched = Watched()
+    page = browser.new_page(viewport={"width": 1024, "height": 768}, accept_downloads=True)
+    watched.attach(page)
+    page.goto(service.url + "/")
+    log_in(page, service, "viewer")
+    page.wait_for_selector("#wall3d[data-blocks='24'] canvas", timeout=30_000)
+    page.click(f"#missions tbody tr[data-mission-id='{service.mission_id}'] button[data-action=report]")
+    page.wait_for_selector(f"#report-panel[data-mission-id='{service.mission_id}']")
+    assert page.text_content("#role") == "viewer: read only"
+    offered = page.evaluate(
+        """[...document.querySelectorAll('button, input, select')]
+             .filter(c => c.offsetParent && !c.disabled)
+             .map(c => c.id || c.dataset.action || c.dataset.format || c.getAttribute('aria-label'))"""
+    )
+    assert set(offered) - READING == set(), offered
+    assert {"report", "json", "csv", "html", "bcf"} <= set(offered)  # reading a report stays offered
+    for control in ("demo", "upload", "calibrate", "estop", "save-checklist", "start-mission"):
+        assert page.locator(f"#{control}").is_hidden()
+    assert page.locator("#assembly-actions button").count() == 0
+    page.screenshot(path=artefacts / "viewer.png", full_page=True)
+    page.close()
+    assert watched.errors == []
+    assert watched.off_loopback() == []
