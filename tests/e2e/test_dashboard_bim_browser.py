@@ -32,11 +32,10 @@ from app.sites.models import Site
 from app.streaming.frame_bus import create_frame_bus
 from sim.robot_client import RobotClient
 from tests.bim.test_api import DUPLEX, SAMPLE_FLAT
-from tests.conftest import require_service, shared_data
+from tests.conftest import shared_data
 from workers import load_worker
 
 pytestmark = pytest.mark.browser  # a skip without chromium, a failure under INSITU_REQUIRE_SERVICES=1
-CHROMIUM = Path("/usr/bin/chromium")
 LOOPBACK = {"127.0.0.1", "localhost"}
 GOAL_RGB, ROBOT_RGB, PENDING_RGB = (230, 0, 126), (31, 95, 209), (140, 140, 140)  # web/map.js colours
 IMPORT_TIMEOUT_MS = 300_000
@@ -141,24 +140,6 @@ class Watched:
 
     def off_loopback(self) -> list[str]:
         return [u for u in self.urls if urlsplit(u).scheme != "data" and urlsplit(u).hostname not in LOOPBACK]
-
-
-@pytest.fixture
-def browser():
-    require_service(str(CHROMIUM), CHROMIUM.exists())
-    try:
-        from playwright import sync_api
-    except ImportError:
-        require_service("playwright", False)
-    with sync_api.sync_playwright() as playwright:
-        try:
-            launched = playwright.chromium.launch(
-                executable_path=str(CHROMIUM), args=["--no-sandbox", "--disable-gpu", "--disable-background-networking"]
-            )
-        except sync_api.Error as failed:  # installed but does not start (a broken package, missing libraries)
-            require_service(f"{CHROMIUM} ({failed.message.splitlines()[0]})", False)
-        yield launched
-        launched.close()
 
 
 def log_in(page, service: Service, role: str) -> None:
