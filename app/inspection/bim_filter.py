@@ -32,7 +32,7 @@ from scipy.optimize import linear_sum_assignment
 
 from app.bim.building import Component, Element, component_kind
 from app.bim.visibility import face_of, fills_opening, inside_image, pixels_of
-from app.inspection.localise import LocalisedBox, localise, undistorted_box
+from app.inspection.localise import LocalisedBox, localise_on_plane
 from app.inspection.verdicts import ItemVerdict
 from app.vision.camera import Camera
 
@@ -172,9 +172,10 @@ def face_recess_m(item: Component, host: Element | None) -> float:
     """How far the item's face (:func:`~app.bim.visibility.face_of`: a door's or window's leaf, a wall-mounted
     item's front) lies behind the face of its host wall on the side it faces, the plane the lidar's D
     measures; negative when in front of it (a switch's front, its depth before the wall). From the host's
-    triangles that face the item's way (within 10 degrees) and span its centre along the wall, the one
-    farthest out; without such a host, an opening's leaf is taken flush with its own depth's middle and a
-    mounted item as standing on the face."""
+    triangles that face the item's way (within 10 degrees) and span its centre along the wall (any facing
+    one when none does: a wall drawn in pieces around the opening), the one farthest out; without such a
+    host, an opening's leaf is taken flush with its own depth's middle and a mounted item as standing on
+    the face."""
     face = face_of(item, samples_per_side=1)
     fallback = item.depth_m / 2.0 if fills_opening(item) else -item.depth_m
     if host is None or not len(host.faces):
@@ -185,7 +186,7 @@ def face_recess_m(item: Component, host: Element | None) -> float:
     along = triangles @ face.right  # (T, 3): where each corner is along the wall
     facing = (lengths > 1e-12) & (normals @ face.normal > np.cos(np.radians(10.0)) * np.maximum(lengths, 1e-12))
     spanning = (along.min(axis=1) <= 1e-6) & (along.max(axis=1) >= -1e-6)
-    planes = (triangles[:, 0] @ face.normal)[facing & spanning]
+    planes = (triangles[:, 0] @ face.normal)[facing & spanning if (facing & spanning).any() else facing]
     return float(planes.max()) if len(planes) else fallback
 
 
@@ -195,18 +196,17 @@ def at_its_face(
     """``box`` localised again on its item's face. Eq. 6 puts a box at the depth D of the wall face the lidar
     sees (the point ``box.depth_m`` along the camera's axis: a level camera's axis and the lidar's frontal ray
     lie in one vertical plane); once the box is matched the BIM says that the item's face is the plane
-    ``recess_m`` behind that face along the item's normal (:func:`face_recess_m`). The box's centre ray meets
-    that plane at the depth it is localised at again; a view along the wall leaves the box as it was."""
+    ``recess_m`` behind that face along the item's normal (:func:`face_recess_m`), where the box is placed
+    (:func:`~app.inspection.localise.localise_on_plane`: each edge of the face at its own depth, so an oblique
+    view is placed and sized exactly); a camera not facing the item's face leaves the box as it was."""
     normal = face_of(item, samples_per_side=1).normal
     R, eye = T_building_camera[:3, :3], T_building_camera[:3, 3]
-    on_item_face = eye + box.depth_m * R[:, 2] - recess_m * normal
-    rectangle = undistorted_box(box.box_px, camera)
-    ray = R @ np.array([(rectangle[0] + rectangle[2]) / 2.0, (rectangle[1] + rectangle[3]) / 2.0, 1.0])
-    facing = float(ray @ normal)  # < 0 when the ray meets the face from its front
-    if facing > -1e-6:
+    if float(R[:, 2] @ normal) > -1e-6:
         return box
-    depth_m = float((on_item_face - eye) @ normal) / facing
-    return localise(box.class_name, box.confidence, box.box_px, depth_m, camera, T_building_camera, box.frame_seq)
+    on_item_face = eye + box.depth_m * R[:, 2] - recess_m * normal
+    return localise_on_plane(
+        box.class_name, box.confidence, box.box_px, on_item_face, normal, camera, T_building_camera, box.frame_seq
+    )
 
 
 def _installed(box: LocalisedBox, item: Component, iou: float, camera: Camera) -> ItemVerdict:

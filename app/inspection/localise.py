@@ -17,6 +17,8 @@ and D is the lidar's range, measured from the lidar, while eq. 6 needs the wall'
 axis: :func:`depth_from_frontal_range_m` moves the lidar's frontal return into the camera frame (on the
 Scout the camera sits 0.25 m ahead of the base centre, the lidar ``mount_x_m``; taking D itself would put
 every box that much behind the wall). The box's size follows from the same depth: ``width_m = w_px z / f_x``.
+Once the BIM says which plane a box's face lies on, :func:`localise_on_plane` places it there exactly, the
+face seen obliquely included (each edge at its own depth).
 """
 
 from __future__ import annotations
@@ -115,9 +117,7 @@ def localise(
 ) -> LocalisedBox:
     """The box ``box_px`` (x1, y1, x2, y2) of a detection, its wall at ``depth_m`` along the camera's axis,
     placed in the building frame by eqs. 6 and 7 (``T_building_camera`` is eq. 7's chain)."""
-    x1, y1, x2, y2 = (float(v) for v in box_px)
-    if not (x2 > x1 and y2 > y1):
-        raise InputError.at("Invalid box", "must be x1, y1, x2, y2 with x2 > x1 and y2 > y1", "box_px")
+    x1, y1, x2, y2 = _checked_box(box_px)
     if not np.isfinite(depth_m) or depth_m <= 0:
         raise InputError.at("Invalid depth", "must be a positive, finite number (metres)", "depth_m")
     rectangle = undistorted_box((x1, y1, x2, y2), camera) * depth_m
@@ -140,3 +140,57 @@ def localise(
         float(depth_m),
         frame_seq,
     )
+
+
+def localise_on_plane(
+    class_name: str,
+    confidence: float,
+    box_px: Sequence[float],
+    point_m: Sequence[float],
+    normal: Sequence[float],
+    camera: Camera,
+    T_building_camera: np.ndarray,
+    frame_seq: int | None = None,
+) -> LocalisedBox:
+    """The box ``box_px`` of an upright rectangle on the vertical plane through ``point_m`` with horizontal
+    ``normal`` (building frame), seen by a level camera: eq. 6 with the depth of each part of the face
+    rather than one depth for all, exact for a face seen obliquely. A level camera images the face's
+    vertical edges as the box's sides, so each side's ray meets the plane at that edge; the box's top and
+    bottom are the face's top and bottom edges where they reach farthest from the image's centre row: at
+    the nearer edge for a part of the face beyond the camera's height on that side, else at the farther
+    one. ``normal`` may point either way; the box's ``normal_building`` points toward the camera."""
+    x1, y1, x2, y2 = undistorted_box(_checked_box(box_px), camera)
+    R, eye = T_building_camera[:3, :3], T_building_camera[:3, 3]
+    n_camera = R.T @ np.asarray(normal, dtype=float)
+    offset = float(n_camera @ (R.T @ (np.asarray(point_m, dtype=float) - eye)))
+    y_mid = (y1 + y2) / 2.0
+    with np.errstate(divide="ignore"):
+        depths = offset / (n_camera[0] * np.array([x1, x2]) + n_camera[1] * y_mid + n_camera[2])
+    if not (np.isfinite(depths).all() and (depths > 0).all()):
+        raise InputError.at("Invalid plane", "the box's sides do not meet the plane in front of the camera", "point_m")
+    z_left, z_right = (float(z) for z in depths)
+    near, far = min(z_left, z_right), max(z_left, z_right)
+    top = y1 * (near if y1 < 0 else far)
+    bottom = y2 * (near if y2 > 0 else far)
+    left, right = np.array([x1 * z_left, z_left]), np.array([x2 * z_right, z_right])
+    centre_camera = np.array([(left[0] + right[0]) / 2.0, (top + bottom) / 2.0, (z_left + z_right) / 2.0])
+    centre = (T_building_camera @ np.append(centre_camera, 1.0))[:3]
+    toward_camera = np.asarray(normal, dtype=float) * (1.0 if offset < 0 else -1.0)
+    return LocalisedBox(
+        class_name,
+        float(confidence),
+        tuple(float(v) for v in box_px),  # type: ignore[arg-type]
+        centre,
+        float(np.linalg.norm(right - left)),
+        float(bottom - top),
+        toward_camera / np.linalg.norm(toward_camera),
+        float(centre_camera[2]),
+        frame_seq,
+    )
+
+
+def _checked_box(box_px: Sequence[float]) -> tuple[float, float, float, float]:
+    x1, y1, x2, y2 = (float(v) for v in box_px)
+    if not (x2 > x1 and y2 > y1):
+        raise InputError.at("Invalid box", "must be x1, y1, x2, y2 with x2 > x1 and y2 > y1", "box_px")
+    return x1, y1, x2, y2

@@ -5,12 +5,23 @@ from __future__ import annotations
 import typing
 
 import numpy as np
+import pytest
 
+from app.bim.building import Component
+from app.bim.visibility import face_of
 from app.geometry.transforms import inv
-from app.inspection.bim_filter import FilterThresholds, filter_by_bim, rectangle_iou, unreachable
+from app.inspection.bim_filter import (
+    FilterThresholds,
+    at_its_face,
+    face_recess_m,
+    filter_by_bim,
+    rectangle_iou,
+    unreachable,
+)
 from app.inspection.localise import T_base_lidar, depth_from_frontal_range_m, localise
 from app.inspection.verdicts import ITEM_STATUSES, ItemStatus
 from app.robots.scout.drive import Pose2D
+from tests.bim.synthetic import box
 from tests.inspection import wall_site
 from tests.inspection.wall_site import CAMERA, LIDAR, PTZ, box_px, frontal_range_m, on_wall
 
@@ -92,3 +103,46 @@ def test_low_confidence_or_occluded_needs_review_and_threshold_is_a_parameter():
         thresholds=FilterThresholds(iou_threshold=0.99),
     )
     assert [v.status for v in strict] == ["needs_review", "false_detection"]
+
+
+def _window_in_wall(recess_m: float, thickness_m: float = 0.36):
+    """A 1.2 x 1.0 m window whose pane stands ``recess_m`` behind the face of a wall ``thickness_m`` thick
+    (its face at x = WALL_X_M, facing -x), the wall one element around the opening."""
+    x = wall_site.WALL_X_M
+    wall = box("wall", (x, -3.0, 0.0), (x + thickness_m, 3.0, 2.7))
+    pane = Component("win", "IfcWindow", "win", "Level 1", np.array([x + recess_m, 0.4, 0.9]), 1.2, 1.0, 0.06,
+                     np.array([-1.0, 0.0, 0.0]), "wall")  # fmt: skip
+    return pane, wall
+
+
+def test_face_recess_from_the_host_wall_and_without_one():
+    pane, wall = _window_in_wall(0.18)
+    assert face_recess_m(pane, wall) == pytest.approx(0.18)
+    assert face_recess_m(pane, None) == pytest.approx(0.03)  # no host: its own depth's middle
+    switch = on_wall("sw", 0.0, 1.1, 0.086, 0.086)  # 1 cm deep, on the face
+    assert face_recess_m(switch, wall) == pytest.approx(-0.01) == face_recess_m(switch, None)
+    facing_away = Component("back", "IfcWindow", "back", "Level 1", pane.position, 1.2, 1.0, 0.06,
+                            np.array([1.0, 0.0, 0.0]), "wall")  # fmt: skip
+    assert face_recess_m(facing_away, wall) == pytest.approx(0.36 - 0.18)  # the wall's other face
+
+
+def test_a_recessed_window_seen_obliquely_is_localised_on_its_pane():
+    """A pane 18 cm into a 36 cm wall, the Scout 2.5 m away turned 15 degrees and off to one side: the lidar
+    measures the wall's face; placed on the pane by the BIM's recess the box is within 1 cm (noise-free),
+    where the host-less rule (3 cm behind the face) leaves it over 10 cm off and matching at a lower IoU."""
+    pane, wall = _window_in_wall(0.18)
+    pose = Pose2D(wall_site.WALL_X_M - 2.5, -0.3, np.radians(15.0))
+    T = wall_site.T_building_camera(pose)
+    depth = depth_from_frontal_range_m(frontal_range_m(pose), T_LIDAR_CAMERA)
+    seen = localise("window", 0.9, box_px(pane, pose), depth, CAMERA, T)
+    face = face_of(pane, samples_per_side=1).centre
+    on_pane = at_its_face(seen, pane, face_recess_m(pane, wall), CAMERA, T)
+    assert np.linalg.norm(on_pane.centre_building_m - face) < 0.01
+    assert on_pane.width_m == pytest.approx(1.2, abs=0.005)  # each vertical edge at its own depth
+    assert on_pane.height_m == pytest.approx(1.0, abs=0.02)  # the box's top and bottom: the nearer edge's
+    flush = at_its_face(seen, pane, face_recess_m(pane, None), CAMERA, T)
+    assert np.linalg.norm(flush.centre_building_m - face) > 0.10
+    (verdict,) = filter_by_bim([seen], [pane], CAMERA, T, recess_m={"win": face_recess_m(pane, wall)})
+    (host_less,) = filter_by_bim([seen], [pane], CAMERA, T)
+    assert verdict.status == "installed" and verdict.localisation_error_m < 0.01
+    assert host_less.localisation_error_m > 0.10
