@@ -1,5 +1,6 @@
 """The detect worker: takes the frames of robots on a running inspection mission from the ``detect`` stream,
-finds the workers' protective equipment in each (``app.detection.detector.Detector``), stores every box
+finds the workers' protective equipment in each (``app.detection.onnx_detector.OnnxDetector``: the model's ONNX
+export on ONNX Runtime, the boxes Ultralytics' predict finds), stores every box
 found as a ``Detection`` exactly once, then sends the frame's boxes down the robot's stream (a ``detect``
 result) and to the dashboards (a ``detection`` event), and only then acknowledges the frame.
 
@@ -10,7 +11,9 @@ announced again. Where a detection is in the building (``position_building_m``) 
 is about (``checklist_item_id``) belong to the inspection issue: both stay None here.
 
 The detector runs off the event loop, in ``detect_processes`` spawned, niced processes (``workers.frames``)
-whose model is loaded before the first frame is taken, or on one thread when that is 0.
+whose model is loaded before the first frame is taken, or on one thread when that is 0. Frames that arrive
+while it is busy, from any robots, run together in one batch (``Batcher``, up to ``BATCH_FRAMES``): each
+frame's boxes are those it would get alone, in less time per frame.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import asyncio
 import functools
 import os
 import socket
+from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any
 
@@ -28,55 +32,113 @@ from sqlalchemy.ext.asyncio import AsyncSession
 from app.core.context import ServiceContext
 from app.core.problems import InputError
 from app.core.transport import QueuedFrame
-from app.detection.detector import Detector
+from app.detection.detector import SHIPPED_WEIGHTS
+from app.detection.onnx_detector import OnnxDetector
 from app.inspection.models import Detection
+from app.vision.pipeline import decode_image
 from workers.frames import FrameWorker, insert_for, insert_frame_result
 
 STREAM = "detect"
+BATCH_FRAMES = 8  # frames (of any robots) run in one inference at most
 
 # Per detector process (or thread): one detector per configuration (weights, minimum confidence).
-_detectors: dict[tuple[str | None, float], Detector] = {}
+_detectors: dict[tuple[str | None, float], OnnxDetector] = {}
 
 
-def _detector(weights: str | None, min_confidence: float) -> Detector:
+def _detector(weights: str | None, min_confidence: float) -> OnnxDetector:
     if (weights, min_confidence) not in _detectors:
-        import torch
-
-        # One thread: the detector shares the host's cores with the API (and the pose estimators); torch's
-        # default, a thread per core, would fight them for every core. In the thread mode (detect_processes
-        # 0) this sets the API process's torch, which runs nothing else.
-        torch.set_num_threads(1)
-        _detectors[weights, min_confidence] = Detector(None if weights is None else Path(weights), min_confidence)
+        # One thread: the detector shares the host's cores with the API (and the pose estimators); a thread per
+        # core would fight them for every core. Frames run in parallel as processes (detect_processes) instead.
+        model = SHIPPED_WEIGHTS if weights is None else Path(weights)
+        _detectors[weights, min_confidence] = OnnxDetector(model, min_confidence, threads=1)
     return _detectors[weights, min_confidence]
 
 
 def warm_up(weights: str | None, min_confidence: float) -> None:
-    """Load the model and run it once on a blank image: both would otherwise hold the first frame for seconds."""
+    """Load the model (exporting it to ONNX the first time, cached) and run it once on a blank image: both would
+    otherwise hold the first frames for seconds."""
     _detector(weights, min_confidence).detect(np.zeros((64, 64, 3), np.uint8))
 
 
-def detect(weights: str | None, min_confidence: float, image: bytes) -> dict[str, Any]:
-    """``{"boxes": [box JSON, most confident first]}``, or ``{"error": message}`` for an image that cannot be used."""
-    try:
-        boxes = _detector(weights, min_confidence).detect(image)
-    except InputError as exc:
-        return {"error": str(exc)}
-    return {"boxes": [box.to_json() for box in boxes]}
+def detect(weights: str | None, min_confidence: float, images: list[bytes]) -> list[dict[str, Any]]:
+    """Per image, ``{"boxes": [box JSON, most confident first]}``, or ``{"error": message}`` for one that cannot
+    be used; the usable ones in one batch."""
+    frames: dict[int, np.ndarray] = {}
+    found: list[dict[str, Any]] = [{} for _ in images]
+    for i, image in enumerate(images):
+        try:
+            frames[i] = decode_image(image, gray=False)
+        except InputError as exc:
+            found[i] = {"error": str(exc)}
+    boxes = _detector(weights, min_confidence).detect_batch(list(frames.values())) if frames else []
+    for i, frame_boxes in zip(frames, boxes, strict=True):
+        found[i] = {"boxes": [box.to_json() for box in frame_boxes]}
+    return found
+
+
+class Batcher:
+    """Runs the frames handed in while the detector is busy together: a frame arriving at an idle detector runs
+    at once; those arriving meanwhile (from any robot) wait for it and then go, up to ``size`` at a time, in one
+    call of ``run``. At most ``runners`` batches run at once (one per detector process)."""
+
+    def __init__(self, run: Callable[[list[bytes]], Awaitable[list[dict[str, Any]]]], size: int, runners: int) -> None:
+        self.run = run
+        self.size = size
+        self.runners = runners
+        self.running = 0
+        self.waiting: list[tuple[bytes, asyncio.Future[dict[str, Any]]]] = []
+        self._drains: set[asyncio.Task[None]] = set()
+
+    async def submit(self, image: bytes) -> dict[str, Any]:
+        """What the detector finds in ``image``, once its batch has run."""
+        future = asyncio.get_running_loop().create_future()
+        self.waiting.append((image, future))
+        if self.running < self.runners:
+            self.running += 1
+            drain = asyncio.create_task(self._drain())
+            self._drains.add(drain)  # a task only weakly referenced may be collected before it is done
+            drain.add_done_callback(self._drains.discard)
+        return await future
+
+    async def _drain(self) -> None:
+        try:
+            while self.waiting:
+                batch, self.waiting = self.waiting[: self.size], self.waiting[self.size :]
+                try:
+                    found = await self.run([image for image, _ in batch])
+                except Exception as exc:  # the detector process died, say: each frame's handler fails with it
+                    for _, future in batch:
+                        if not future.done():
+                            future.set_exception(exc)
+                    continue
+                for (_, future), result in zip(batch, found, strict=True):
+                    if not future.done():  # its handler was cancelled meanwhile
+                        future.set_result(result)
+        finally:
+            self.running -= 1
 
 
 class DetectWorker(FrameWorker):
     stream = STREAM
 
-    def __init__(self, ctx: ServiceContext, consumer: str) -> None:
+    def __init__(self, ctx: ServiceContext, consumer: str, batch_frames: int = BATCH_FRAMES) -> None:
         settings = ctx.settings
         weights = None if settings.detector_weights is None else str(settings.detector_weights)
         self.config = (weights, settings.detector_min_confidence)
         super().__init__(ctx, consumer, settings.detect_processes, functools.partial(warm_up, *self.config))
+        processes = max(1, settings.detect_processes)
+        # Enough frames in flight to fill a batch per process while another batch runs.
+        self.in_flight = max(self.in_flight, (batch_frames + 1) * processes)
+        self.batcher = Batcher(self._run_batch, batch_frames, processes)
+
+    async def _run_batch(self, images: list[bytes]) -> list[dict[str, Any]]:
+        return await asyncio.get_running_loop().run_in_executor(self.pool, detect, *self.config, images)
 
     async def handle(self, frame: QueuedFrame) -> None:
-        """Detect, store once, publish, acknowledge. A frame that cannot be decoded is answered with an error
-        and acknowledged; a store that fails (database away) leaves it unacknowledged for redelivery."""
-        found = await asyncio.get_running_loop().run_in_executor(self.pool, detect, *self.config, frame.image)
+        """Detect (in a batch with the other frames waiting), store once, publish, acknowledge. A frame that
+        cannot be decoded is answered with an error and acknowledged; a store that fails (database away) leaves
+        it unacknowledged for redelivery."""
+        found = await self.batcher.submit(frame.image)
         if "error" in found:
             await self.reject_image(frame, found["error"])
             return

@@ -77,10 +77,17 @@ def _eval(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
+    """ONNX: into the export cache the detect worker reads (made once per checkpoint); other formats beside the
+    checkpoint, as Ultralytics writes them."""
     detector = load_task_detector(args.task, load_registry(Path(args.registry)))
     with _ultralytics_output_on_stderr():
-        exported = detector.model.export(format=args.format, imgsz=detector.image_size_px, device="cpu")
-    print(f"exported: {exported} (point the model's checkpoint at it to run it)")
+        if args.format == "onnx" and detector.weights.suffix == ".pt":
+            from app.detection.onnx_detector import cached_export
+
+            exported = cached_export(detector.weights, detector.image_size_px)
+        else:
+            exported = detector.model.export(format=args.format, imgsz=detector.image_size_px, device="cpu")
+    print(f"exported: {exported} (the detect worker runs it; or point the model's checkpoint at it)")
     return 0
 
 

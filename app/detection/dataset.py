@@ -58,3 +58,26 @@ def write_split(dataset: Split, out_dir: Path) -> Path:
     config_path = out_dir / "data.yaml"
     config_path.write_text(yaml.safe_dump(config, sort_keys=False))
     return config_path
+
+
+def labelled_boxes(image: Path, width: int, height: int) -> list[tuple[int, np.ndarray]]:
+    """(class id, x1 y1 x2 y2 in pixels) of each object in ``image``'s YOLO label file (``labels/`` beside
+    ``images/``): a row is a box (centre, size) or a polygon (x y pairs), the latter's bounding box as
+    Ultralytics takes it. An image without a label file has no objects."""
+    label_file = image.parent.parent / "labels" / f"{image.stem}.txt"
+    if not label_file.is_file():
+        return []
+    boxes = []
+    for line in label_file.read_text().splitlines():
+        if not line.strip():
+            continue
+        c, *values = line.split()
+        v = np.array(values, dtype=float)
+        if len(v) == 4:
+            x, y, w, h = v
+            corners = np.array([x - w / 2, y - h / 2, x + w / 2, y + h / 2])
+        else:
+            points = v.reshape(-1, 2)
+            corners = np.concatenate([points.min(axis=0), points.max(axis=0)])
+        boxes.append((int(c), corners * [width, height, width, height]))
+    return boxes

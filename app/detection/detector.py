@@ -64,6 +64,7 @@ class Detector:
             ) from exc
         # Only these classes are reported (a task of a model shared by several reports some of its classes).
         self.class_ids = None if classes is None else [i for i, name in self.names.items() if name in set(classes)]
+        self.weights = weights
         self.min_confidence = min_confidence
         self.image_size_px = image_size_px
 

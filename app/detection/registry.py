@@ -6,7 +6,8 @@ Ultralytics ``.pt`` or its ONNX export, or none yet), its classes in id order, i
 size, and a model card (data, split seed, epochs, training time and machine, mAP on the validation split).
 
 Reading the registry checks its fields and never opens a checkpoint, so one broken task leaves the others
-usable; :func:`load_task_detector` opens one task's checkpoint and refuses, each with its own message, a task
+usable; :func:`load_task_detector` opens one task's checkpoint (with Ultralytics, or its ONNX export with ONNX
+Runtime) and refuses, each with its own message, a task
 without trained weights, a checkpoint that is missing, one that is not a readable model, and one whose
 classes differ from the registry's.
 """
@@ -21,6 +22,7 @@ import yaml
 
 from app.core.problems import InputError, InputProblem
 from app.detection.detector import Detector
+from app.detection.onnx_detector import OnnxDetector
 
 REGISTRY_PATH = Path(__file__).resolve().parents[2] / "models" / "registry.yaml"
 TASKS = ("installation", "materials", "module_gap", "wall_defects", "tile_defects", "ppe")
@@ -205,10 +207,13 @@ def load_registry(path: Path = REGISTRY_PATH) -> Registry:
     return parse_registry(source, path.parent, path)
 
 
-def load_task_detector(task: str | Task, registry: Registry | None = None) -> Detector:
+def load_task_detector(
+    task: str | Task, registry: Registry | None = None, *, onnx: bool = False
+) -> Detector | OnnxDetector:
     """The detector of ``task`` (a name in ``registry``, by default the shipped one), reporting the task's
-    classes at its threshold. Refused: a task without trained weights, a missing checkpoint, one Ultralytics
-    cannot read, one whose class names differ from the registry's."""
+    classes at its threshold: Ultralytics on the checkpoint, or with ``onnx`` ONNX Runtime on its export (the
+    detect worker's; a ``.pt`` is exported once, cached). Refused: a task without trained weights, a missing
+    checkpoint, one that cannot be read, one whose class names differ from the registry's."""
     if isinstance(task, str):
         task = (registry or load_registry()).task(task)
     model, loc = task.model, ("tasks", task.name, "model")
@@ -221,7 +226,8 @@ def load_task_detector(task: str | Task, registry: Registry | None = None) -> De
         )
     if not model.checkpoint.is_file():
         raise InputError.at("Missing checkpoint", f"{model.checkpoint}: no such file ({model.name})", *loc)
-    detector = Detector(model.checkpoint, task.min_confidence, model.image_size_px, classes=task.classes)
+    backend = OnnxDetector if onnx else Detector
+    detector = backend(model.checkpoint, task.min_confidence, model.image_size_px, classes=task.classes)
     found = tuple(detector.names[i] for i in sorted(detector.names))
     if found != model.classes:
         raise InputError.at(

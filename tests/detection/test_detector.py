@@ -12,7 +12,7 @@ import pytest
 
 from app.cli import main
 from app.core.problems import InputError
-from app.detection.dataset import split
+from app.detection.dataset import labelled_boxes, split
 from app.detection.detector import SHIPPED_WEIGHTS, Detector
 from tests.detection.test_dataset import DATASET, needs_dataset
 
@@ -49,23 +49,6 @@ def test_the_command_prints_the_boxes_as_json(capsys: pytest.CaptureFixture[str]
     assert all(0.05 <= b["confidence"] <= 1 and len(b["box_px"]) == 4 for b in printed["boxes"])
 
 
-def _labelled_boxes(image: Path, width: int, height: int) -> list[tuple[int, np.ndarray]]:
-    """(class, x1 y1 x2 y2 in pixels) of the image's YOLO label file: a row is a box (centre, size) or a
-    polygon (x y pairs), the latter's bounding box as Ultralytics takes it."""
-    boxes = []
-    for line in (image.parent.parent / "labels" / f"{image.stem}.txt").read_text().splitlines():
-        c, *values = line.split()
-        v = np.array(values, dtype=float)
-        if len(v) == 4:
-            (x, y, w, h) = v
-            corners = np.array([x - w / 2, y - h / 2, x + w / 2, y + h / 2])
-        else:
-            points = v.reshape(-1, 2)
-            corners = np.concatenate([points.min(axis=0), points.max(axis=0)])
-        boxes.append((int(c), corners * [width, height, width, height]))
-    return boxes
-
-
 def _iou(a: np.ndarray, b: np.ndarray) -> float:
     inter = np.clip(np.minimum(a[2:], b[2:]) - np.maximum(a[:2], b[:2]), 0, None).prod()
     return float(inter / ((a[2:] - a[:2]).prod() + (b[2:] - b[:2]).prod() - inter))
@@ -77,7 +60,7 @@ def helmet_recall_precision(detector: Detector, images: list[Path]) -> tuple[flo
     found = matched = labelled = hits = 0
     for image in images:
         height, width = cv2.imread(str(image)).shape[:2]
-        truth = [box for c, box in _labelled_boxes(image, width, height) if c == 0]
+        truth = [box for c, box in labelled_boxes(image, width, height) if c == 0]
         boxes = [np.array(b.box_px) for b in detector.detect(image.read_bytes()) if b.class_name == "helmet"]
         labelled += len(truth)
         hits += sum(any(_iou(t, b) >= 0.5 for b in boxes) for t in truth)

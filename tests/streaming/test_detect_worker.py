@@ -1,7 +1,8 @@
 """Frames of a robot on a running inspection mission reach the detect worker: each frame's detections are
-stored once, equal to what the detector finds in that frame, sent to the robot (``detect`` results) and to
-the dashboards (``detection`` events). Both modes (embedded: SQLite + in-process queues; distributed:
-PostgreSQL + Redis)."""
+stored once, equal to what the detector finds in that frame (Ultralytics on the weights; the worker runs their
+ONNX export), sent to the robot (``detect`` results) and to the dashboards (``detection`` events); frames of
+several robots waiting together run in one batch. Both modes (embedded: SQLite + in-process queues;
+distributed: PostgreSQL + Redis)."""
 
 from __future__ import annotations
 
@@ -17,7 +18,10 @@ import pytest
 from sqlalchemy import select, update
 from websockets.asyncio.client import connect
 
+import workers.detect
 from app.core.transport import QueuedFrame
+from app.detection.detector import IMAGE_SIZE_PX, SHIPPED_WEIGHTS
+from app.detection.onnx_detector import cached_export
 from app.inspection.models import Detection, InspectionMission
 from app.live.topics import robot_topic
 from app.robots.models import FrameResult
@@ -38,6 +42,13 @@ async def _until(predicate, timeout_s: float = 30.0) -> None:
 @pytest.fixture(scope="module")
 def frames() -> list[bytes]:
     return ppe_frames(3)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def exported_weights() -> None:
+    """The shipped weights' ONNX export, which the worker runs, made (once, cached) before a worker waits for
+    it: copies of the weights share it."""
+    cached_export(SHIPPED_WEIGHTS, IMAGE_SIZE_PX)
 
 
 async def stored_detections(settings, robot_id: int) -> list[Detection]:
@@ -146,3 +157,35 @@ async def test_a_redelivered_frame_with_nothing_found_is_announced_once(deployme
     blank = cv2.imencode(".jpg", np.full((PPE_CAMERA["height"], PPE_CAMERA["width"], 3), 128, np.uint8))[1]
     heard = await _handled_twice(settings, seeded.robot_ids[0], mission_id, blank.tobytes())
     assert heard["body"]["boxes"] == [] and await stored_detections(settings, seeded.robot_ids[0]) == []
+
+
+async def test_frames_of_several_robots_waiting_together_run_in_batches(
+    deployment, frames, tmp_path, monkeypatch
+) -> None:
+    """Four frames of two robots handed to the worker at once, batches of at most three: two inferences (three
+    frames, then one), and each frame's stored boxes are what the detector finds in it alone."""
+    settings = with_detector(deployment, tmp_path, frames, detect_processes=0)
+    seeded, mission_id = await seed_mission(settings, "running")
+    batches: list[int] = []
+    detect = workers.detect.detect
+    monkeypatch.setattr(workers.detect, "detect", lambda *args: batches.append(len(args[-1])) or detect(*args))
+    sent = [(seeded.robot_ids[i % 2], 10 + i, frames[i % len(frames)]) for i in range(4)]
+    async with service_context(settings) as ctx:
+        for robot_id, seq, jpeg in sent:
+            meta = {"seq": seq, "captured_at_s": 1.0, "received_at_s": time.time(), "mission_id": mission_id}
+            await ctx.frame_bus.put(QueuedFrame("detect", robot_id, meta, jpeg))
+        taken = await ctx.frame_bus.take("detect", "test", count=4)
+        worker = DetectWorker(ctx, "test", batch_frames=3)
+        try:
+            await asyncio.gather(*(worker.handle(frame) for frame in taken))
+        finally:
+            worker.pool.shutdown()
+        assert await ctx.frame_bus.reclaim("detect", "test", idle_s=0.0) == []  # all acknowledged
+    assert len(taken) == 4 and batches == [3, 1]
+    for robot_id in seeded.robot_ids:
+        stored = await stored_detections(settings, robot_id)
+        for _, seq, jpeg in (s for s in sent if s[0] == robot_id):
+            rows = [d for d in stored if d.frame_seq == seq]
+            found = [{"class_name": d.class_name, "confidence": d.confidence, "box_px": d.box_px} for d in rows]
+            assert_same_boxes(found, direct_boxes(settings, jpeg))
+        assert len(stored) > 0
