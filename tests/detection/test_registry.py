@@ -174,8 +174,10 @@ def test_a_users_own_checkpoint_is_dropped_in_listed_and_exported(
 
 
 def test_a_dropped_in_checkpoint_exports_to_onnx_and_runs_from_the_registry(
-    tmp_path: Path, own_checkpoint: Path, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, own_checkpoint: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    """Exported into the detect worker's cache; the export runs from the registry with Ultralytics and with
+    ONNX Runtime (the worker's backend) alike."""
     for module in ("onnx", "onnxslim", "onnxruntime"):  # the optional `export` dependencies
         pytest.importorskip(module)
     path = registry_file(
@@ -183,19 +185,25 @@ def test_a_dropped_in_checkpoint_exports_to_onnx_and_runs_from_the_registry(
         {"own": model_entry(own_checkpoint, OWN_CLASSES, size=64)},
         {"installation": {"model": "own", "min_confidence": 0.5}},
     )
+    monkeypatch.setattr("app.detection.onnx_detector.EXPORT_CACHE", tmp_path / "cache")
     detector = load_task_detector("installation", load_registry(path))
     assert main(["detect", "export", "--task", "installation", "--format", "onnx", "--registry", str(path)]) == 0
-    exported = own_checkpoint.with_suffix(".onnx")
-    assert exported.is_file() and str(exported) in capsys.readouterr().out
+    [exported] = (tmp_path / "cache").glob("*.onnx")
+    assert str(exported) in capsys.readouterr().out and not own_checkpoint.with_suffix(".onnx").exists()
     # The export runs from the registry like the .pt (Ultralytics keeps the class names in its metadata).
     onnx_registry = registry_file(
         tmp_path,
         {"own": model_entry(exported, OWN_CLASSES, size=64)},
         {"installation": {"model": "own", "min_confidence": 0.5}},
     )
-    onnx_detector = load_task_detector("installation", load_registry(onnx_registry))
-    assert onnx_detector.names == detector.names
-    assert onnx_detector.detect(np.zeros((64, 64, 3), np.uint8)) == detector.detect(np.zeros((64, 64, 3), np.uint8))
+    blank = np.zeros((64, 64, 3), np.uint8)
+    for onnx in (False, True):
+        onnx_detector = load_task_detector("installation", load_registry(onnx_registry), onnx=onnx)
+        assert onnx_detector.names == detector.names
+        assert onnx_detector.detect(blank) == detector.detect(blank)
+    # The worker's backend on the .pt itself: the cached export, not a second one.
+    assert load_task_detector("installation", load_registry(path), onnx=True).names == detector.names
+    assert list((tmp_path / "cache").glob("*.onnx")) == [exported]
 
 
 def test_the_tasks_command_says_which_tasks_have_weights(capsys: pytest.CaptureFixture[str]) -> None:
