@@ -211,8 +211,16 @@ async def test_worker_follows_pause_and_abort_from_the_api(app, client, tokens):
     driver = RunDriver(app.state.sessionmaker, run_id, poses, gateway, clock)
     supervisor = tokens.header("supervisor")
     assert (await client.post(f"/api/v1/runs/{run_id}/pause", headers=supervisor)).status_code == 200
+    requested = driver._requested_status
+    polls: list[object] = []
+
+    async def polled() -> object:  # the driver reads the status the API set
+        polls.append(status := await requested())
+        return status
+
+    driver._requested_status = polled  # type: ignore[method-assign]
     task = asyncio.create_task(driver.drive(tick_s=0.001, poll_s=0.005))
-    await asyncio.sleep(0.3)
+    await until(lambda: len(polls) >= 20, 30.0)  # it has seen "paused" many ticks over
     assert len(gateway.sent) <= 1  # paused from the start: at most the first step went out
     assert (await client.post(f"/api/v1/runs/{run_id}/abort", headers=supervisor)).status_code == 200
     assert await asyncio.wait_for(task, 5) == "aborted"

@@ -97,8 +97,8 @@ async def test_estop_holds_the_arm_and_pauses_the_run_and_release_lets_it_go_on(
         await wait_for(refused, 5.0, "the step refused while the stop holds")
         release = await client.post(f"/api/v1/robots/{arm_id}/estop/release", headers=supervisor)
         assert release.status_code == 200 and release.json()["action"] == "release"
-        await asyncio.sleep(0.5)
-        assert (await run_state())["status"] == "paused"  # the release restarts nothing by itself
+        await wait_for(lambda: asyncio.sleep(0, not sites[0].gateway.estopped), 10.0, "the gateway released")
+        assert (await run_state())["status"] == "paused"  # the release, heard, restarts nothing by itself
         resumed = await client.post(f"/api/v1/runs/{run_id}/resume", headers=supervisor)
         assert resumed.status_code == 200, resumed.text
 
@@ -138,7 +138,8 @@ class BrokerWithoutSubscriptions(MemoryBroker):
 async def test_without_its_emergency_stop_channel_the_simulated_gateway_stops():
     gateway = KukaRsiGateway(GatewayConfig())
     try:
-        ctx = SimpleNamespace(broker=BrokerWithoutSubscriptions(), settings=SimpleNamespace(key_prefix="t:"))
+        settings = SimpleNamespace(key_prefix="t:")
+        ctx = SimpleNamespace(broker=BrokerWithoutSubscriptions(), settings=settings, sessionmaker=None)
         task = await obey_emergency_stop(ctx, 1, gateway)
         await asyncio.gather(task, return_exceptions=True)
         assert gateway.estopped

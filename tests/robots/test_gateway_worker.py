@@ -19,7 +19,7 @@ import redis
 from app.core.broker import RedisBroker
 from app.geometry.transforms import T_from_xyzabc, inv
 from app.robots.arm.kinematics import KR_ARM, KR_GRIPPER
-from app.robots.gateway_bus import ESTOP, RELEASE, control_message, control_topic
+from app.robots.gateway_bus import ESTOP, RELEASE, commands_topic, control_message, control_topic
 from sim.assembly import START_T_BASE_TCP
 from sim.kuka import ControllerConfig, SimulatedKukaController
 from sim.world import SimClock
@@ -95,9 +95,11 @@ async def test_the_gateway_worker_process_drives_the_arm_over_redis(tmp_path: Pa
 
             worker.terminate()
             worker.wait(10)
-            lost = client.set_gripper(True)  # nobody hears it
-            await asyncio.sleep(1.0)
-            assert client.status(lost) == "running"
+            async with broker.subscribe(commands_topic(prefix, ROBOT_ID)) as published:
+                lost = client.set_gripper(True)  # nobody hears it
+                heard = await asyncio.wait_for(anext(aiter(published)), 10.0)  # out on the broker
+            assert heard["command_id"] == lost
+            assert client.status(lost) == "running"  # no gateway answered it
             worker = subprocess.Popen(command, cwd=ROOT, env=env)  # a new gateway does not know it
             assert await until_over(client, lost, 30.0) == "stopped"
             assert "does not know" in client.errors[lost]

@@ -214,8 +214,14 @@ async def test_two_api_servers_deliver_each_command_once(distributed) -> None:
         stale = await second.robot().start()
         live = [(await first.post(body))["id"] for body in (VELOCITY, GOAL, VELOCITY, GOAL)]
         await second.until(live, "acked")
-        await asyncio.sleep(0.5)  # a second delivery, were there one, would arrive by now
+        # A stream sends in the order the broker told it: once each stream has sent a later command, any
+        # second delivery of the earlier ones would have come down before it.
+        markers: list[int] = []
+        while not all(set(markers) & set(client.record.command_ids) for client in (robot, stale)):
+            assert len(markers) < 40, "one stream never won a command"
+            markers.append((await first.post(VELOCITY))["id"])
+            await second.until(markers, "acked")
         await robot.close()
         await stale.close()
     assert robot.record.command_ids[:3] == queued
-    assert sorted(robot.record.command_ids[3:] + stale.record.command_ids) == live
+    assert sorted(robot.record.command_ids[3:] + stale.record.command_ids) == live + markers

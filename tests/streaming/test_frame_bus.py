@@ -42,6 +42,15 @@ async def _take_all(bus, consumer: str = "w1") -> list[QueuedFrame]:
     return taken
 
 
+async def _reclaimed(bus, consumer: str, idle_s: float) -> list[QueuedFrame]:
+    """The frames ``consumer`` reclaims once some have been silent for ``idle_s`` (within 10 s)."""
+    deadline = asyncio.get_running_loop().time() + 10.0
+    while not (frames := await bus.reclaim("pose", consumer, idle_s=idle_s)):
+        assert asyncio.get_running_loop().time() < deadline, "nothing to reclaim"
+        await asyncio.sleep(idle_s / 10)
+    return frames
+
+
 async def test_a_full_queue_drops_its_oldest_frames(bus) -> None:
     before = FRAMES_DROPPED.labels("pose")._value.get()
     dropped = [await bus.put(_frame(1, seq)) for seq in range(7)]
@@ -55,8 +64,7 @@ async def test_a_frame_held_by_a_worker_is_never_dropped(bus) -> None:
     await bus.put(_frame(1, 0))
     [held] = await bus.take("pose", "w1", block_s=0.5)
     assert [await bus.put(_frame(1, seq)) for seq in range(1, 5)] == [0, 0, 0, 1]
-    await asyncio.sleep(0.3)
-    [again] = await bus.reclaim("pose", "w2", idle_s=0.2)
+    [again] = await _reclaimed(bus, "w2", idle_s=0.2)
     assert (again.seq, held.seq) == (0, 0)
     assert [f.seq for f in await _take_all(bus)] == [2, 3, 4]
 
@@ -80,12 +88,12 @@ async def test_an_unacknowledged_frame_goes_to_another_worker(bus) -> None:
     held = await _take_all(bus, "dead-worker")
     await bus.ack(held[0])
     assert await bus.reclaim("pose", "w2", idle_s=0.5) == []  # not silent long enough yet
-    await asyncio.sleep(0.6)
-    [again] = await bus.reclaim("pose", "w2", idle_s=0.5)
+    [again] = await _reclaimed(bus, "w2", idle_s=0.5)
     assert (again.seq, again.image) == (1, b"image 1/1")
     await bus.ack(again)
-    await asyncio.sleep(0.6)
-    assert await bus.reclaim("pose", "w3", idle_s=0.5) == []
+    await bus.put(_frame(1, 2))  # a later frame held by a dead worker: once it is reclaimed, so would be
+    [marker] = await _take_all(bus, "dead-worker")  # an acknowledged one were acknowledging not final
+    assert [f.seq for f in await _reclaimed(bus, "w3", idle_s=0.5)] == [marker.seq]
     assert await _take_all(bus) == []
 
 
@@ -104,6 +112,8 @@ async def test_failures_of_a_frame_are_counted_across_workers_until_it_is_acknow
     [again] = [f for f in await bus.reclaim("pose", "w2", idle_s=0.0) if f.robot_id == first.robot_id]
     assert await bus.fail(again) == 3  # the same frame, held by another worker now
     assert await bus.fail(other) == 1  # counted per frame
+    await bus.excuse(other)  # its next delivery failed for a service away: that one does not count
+    assert await bus.fail(other) == 1
     await bus.ack(again)
     await bus.put(_frame(1, 1))
     [later] = [f for f in await bus.take("pose", "w1", block_s=0.5) if f.robot_id == 1]
