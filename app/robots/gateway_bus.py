@@ -13,7 +13,8 @@ through three broker topics per robot, each under the deployment's ``key_prefix`
   is made good by the next one.
 - ``gateway.<robot_id>.control``: ``{"action": "estop"}`` holds the robot where it is and stops the
   command in flight; ``{"action": "release"}`` lets it accept commands again. Sent by the API on a
-  human's request.
+  human's request, with the ``event_id`` of the latch event it carries (``app.robots.estop_latch``): a
+  gateway obeys the newest event it knows of, from this topic or from the stored latch.
 """
 
 from __future__ import annotations
@@ -57,11 +58,12 @@ def gripper_command(command_id: int, closed: bool) -> dict[str, Any]:
     return {"command_id": command_id, "kind": "gripper", "closed": bool(closed)}
 
 
-def control_message(action: str) -> dict[str, Any]:
-    """An emergency stop (``estop``) or its release (``release``)."""
+def control_message(action: str, event_id: int | None = None) -> dict[str, Any]:
+    """An emergency stop (``estop``) or its release (``release``); ``event_id``: the latch event it carries
+    (None: obeyed as it comes)."""
     if action not in CONTROL_ACTIONS:
         raise ValueError(f"unknown gateway control action {action!r}")
-    return {"action": action}
+    return {"action": action} if event_id is None else {"action": action, "event_id": int(event_id)}
 
 
 def state_message(

@@ -69,3 +69,18 @@ class RobotCommand(CreatedAt, Base):
     expires_at: Mapped[datetime]
     sent_at: Mapped[datetime | None]
     acked_at: Mapped[datetime | None]
+
+
+class EstopEvent(CreatedAt, Base):
+    """One press of a robot's emergency stop (``estop``) or its release (``release``), with who did it: the
+    token (kept by name and role too, so the log outlives a deleted token) and when (``created_at``). The
+    robot's latch is its latest event: stopped while that is an ``estop``. Events are only ever added."""
+
+    __tablename__ = "estop_events"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    robot_id: Mapped[int] = mapped_column(ForeignKey("robots.id", ondelete="CASCADE"), index=True)
+    action: Mapped[str] = mapped_column(String(10))  # estop | release
+    token_id: Mapped[int | None] = mapped_column(ForeignKey("api_tokens.id", ondelete="SET NULL"))
+    token_name: Mapped[str] = mapped_column(String(200))
+    role: Mapped[str] = mapped_column(String(20))

@@ -25,6 +25,7 @@ import numpy as np
 
 from app.core.broker import Broker
 from app.core.problems import ConflictError, InputError
+from app.robots.estop_latch import LatchReader
 from app.robots.gateway_bus import (
     ESTOP,
     RELEASE,
@@ -36,14 +37,24 @@ from app.robots.gateway_bus import (
     state_message,
     status_topic,
 )
+from workers.gateway.control import ObeyedLatch
 from workers.gateway.kuka import KukaRsiGateway
 
 log = logging.getLogger(__name__)
 
+LATCH_RECHECK_S = 1.0
+"""How often a gateway reads its robot's stored emergency-stop latch again, seconds."""
 
-def apply_control(gateway: KukaRsiGateway, message: dict[str, Any]) -> None:
-    """Obey one control message: ``estop`` holds the robot, ``release`` accepts commands again."""
-    action = message.get("action")
+
+def apply_control(gateway: KukaRsiGateway, message: dict[str, Any], latch: ObeyedLatch | None = None) -> None:
+    """Obey one control message: ``estop`` holds the robot, ``release`` accepts commands again; with
+    ``latch``, only when the latch event it carries is newer than the one obeyed (:class:`ObeyedLatch`)."""
+    action, event_id = message.get("action"), message.get("event_id")
+    if event_id is not None and not isinstance(event_id, int):
+        log.warning("ignored gateway control message %r", message)
+        return
+    if latch is not None and not latch.take(event_id):
+        return
     if action == ESTOP:
         log.warning("emergency stop")
         gateway.emergency_stop()
@@ -54,28 +65,70 @@ def apply_control(gateway: KukaRsiGateway, message: dict[str, Any]) -> None:
         log.warning("ignored gateway control message %r", message)
 
 
+async def _recheck_latch(gateway: KukaRsiGateway, read: LatchReader, latch: ObeyedLatch, every_s: float) -> None:
+    """Read the stored latch every ``every_s`` seconds: a control message the broker lost is made good."""
+    while True:
+        await asyncio.sleep(every_s)
+        try:
+            apply_control(gateway, await read(), latch)
+        except Exception as exc:  # the database away for a while: the topic still reaches the gateway
+            log.warning("the emergency stop latch could not be read again: %s", exc)
+
+
 async def follow_control(
-    broker: Broker, prefix: str, robot_id: int, gateway: KukaRsiGateway, subscribed: asyncio.Event | None = None
+    broker: Broker,
+    prefix: str,
+    robot_id: int,
+    gateway: KukaRsiGateway,
+    subscribed: asyncio.Event | None = None,
+    stored_latch: LatchReader | None = None,
+    recheck_s: float = LATCH_RECHECK_S,
 ) -> None:
-    """Obey robot ``robot_id``'s control topic until cancelled; ``subscribed`` is set once it listens."""
+    """Obey robot ``robot_id``'s control topic until cancelled; ``subscribed`` is set once it listens.
+
+    With ``stored_latch`` (``app.robots.estop_latch.stored_latch``) the gateway comes up as the latch
+    stands: once it listens (so no stop falls between the two), and before ``subscribed`` is set, it
+    obeys the stored latch, and reads it again every ``recheck_s`` seconds; the newest event wins. A latch
+    that cannot be read at the start stops the robot (fail-safe) until a release comes."""
+    latch = ObeyedLatch()
     async with broker.subscribe(control_topic(prefix, robot_id)) as messages:
+        recheck = None
+        if stored_latch is not None:
+            try:
+                apply_control(gateway, await stored_latch(), latch)
+            except Exception as exc:
+                log.error("robot %s: the emergency stop latch cannot be read (%s); stopping", robot_id, exc)
+                gateway.emergency_stop()
+            recheck = asyncio.create_task(_recheck_latch(gateway, stored_latch, latch, recheck_s))
         if subscribed is not None:
             subscribed.set()
-        async for message in messages:
-            apply_control(gateway, message)
+        try:
+            async for message in messages:
+                apply_control(gateway, message, latch)
+        finally:
+            if recheck is not None:
+                recheck.cancel()
+                await asyncio.gather(recheck, return_exceptions=True)
 
 
 class GatewayService:
     """Answers robot ``robot_id``'s gateway topics with ``gateway``; see the module docstring."""
 
     def __init__(
-        self, broker: Broker, prefix: str, robot_id: int, gateway: KukaRsiGateway, heartbeat_s: float = 0.05
+        self,
+        broker: Broker,
+        prefix: str,
+        robot_id: int,
+        gateway: KukaRsiGateway,
+        heartbeat_s: float = 0.05,
+        stored_latch: LatchReader | None = None,
     ) -> None:
         self.broker = broker
         self.prefix = prefix
         self.robot_id = robot_id
         self.gateway = gateway
         self.heartbeat_s = heartbeat_s
+        self.stored_latch = stored_latch  # the robot's emergency stop as stored (see follow_control)
         self._gateway_ids: dict[int, int | None] = {}  # command id on the bus -> the gateway's (None: refused)
         self._errors: dict[int, str] = {}
 
@@ -133,18 +186,20 @@ class GatewayService:
             await asyncio.sleep(self.heartbeat_s)
 
     async def serve(self) -> None:
-        """Answer commands, control and status until cancelled."""
-        tasks = [
-            asyncio.create_task(self._commands()),
-            asyncio.create_task(follow_control(self.broker, self.prefix, self.robot_id, self.gateway)),
-            asyncio.create_task(self._heartbeat()),
-        ]
+        """Answer commands, control and status until cancelled: commands only once the gateway obeys its
+        control topic and the stored latch, so a gateway that comes up stopped moves nothing before."""
+        listening = asyncio.Event()
+        control = follow_control(self.broker, self.prefix, self.robot_id, self.gateway, listening, self.stored_latch)
+        tasks = [asyncio.create_task(control)]
+        waiting = asyncio.create_task(listening.wait())
         try:
+            await asyncio.wait([waiting, tasks[0]], return_when=asyncio.FIRST_COMPLETED)
+            tasks += [asyncio.create_task(self._commands()), asyncio.create_task(self._heartbeat())]
             await asyncio.gather(*tasks)
         finally:
-            for task in tasks:
+            for task in [waiting, *tasks]:
                 task.cancel()
-            await asyncio.gather(*tasks, return_exceptions=True)
+            await asyncio.gather(waiting, *tasks, return_exceptions=True)
 
 
 class BrokerGateway:

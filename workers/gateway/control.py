@@ -5,7 +5,8 @@ the pose error (position in the base frame, rotation as a base-frame rotation ve
 bounded by linear and angular speed and acceleration limits and slowed so it can stop within the
 remaining distance; the gateway sends the twist times the cycle as the RSI correction. A move is complete
 when the tool is within the completion tolerance (0.5 mm and 0.1 degrees by default).
-:class:`MotionLimits` also says which targets and speeds a command may ask for at all (workspace box).
+:class:`MotionLimits` also says which targets and speeds a command may ask for at all (workspace box);
+:class:`ObeyedLatch` which emergency stop or release the gateway obeys, of those it hears.
 """
 
 from __future__ import annotations
@@ -56,6 +57,28 @@ class MotionLimits:
             )
         if problems:
             raise InputError("Motion command refused", problems)
+
+
+@dataclass
+class ObeyedLatch:
+    """The event of its robot's emergency-stop latch (``app.robots.estop_latch``) a gateway obeys now.
+
+    The gateway learns the latch twice over: from the database (when it starts, and again now and then)
+    and from the control topic. The two may arrive in any order, so it obeys an event only when it is
+    newer than the one it obeys (a higher ``event_id``); a message that names no event is obeyed as it
+    comes. ``event_id`` -1: none obeyed yet.
+    """
+
+    event_id: int = -1
+
+    def take(self, event_id: int | None) -> bool:
+        """Whether to obey a message carrying latch event ``event_id`` (then it is the one obeyed)."""
+        if event_id is None:
+            return True
+        if event_id <= self.event_id:
+            return False
+        self.event_id = event_id
+        return True
 
 
 @dataclass(frozen=True)

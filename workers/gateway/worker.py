@@ -3,7 +3,8 @@
 It listens for the controller's RSI datagrams on ``INSITU_GATEWAY_RSI_HOST``:``INSITU_GATEWAY_RSI_PORT``
 (the address the controller's RSI ETHERNET object sends to), drives the arm with
 :class:`~workers.gateway.kuka.KukaRsiGateway`, and answers robot ``INSITU_GATEWAY_ROBOT_ID``'s commands,
-emergency stop and status over the broker (:class:`~workers.gateway.bus.GatewayService`). The workspace
+emergency stop and status over the broker (:class:`~workers.gateway.bus.GatewayService`). It comes up as
+the robot's stored emergency-stop latch stands (``app.robots.estop_latch``): stopped if it was. The workspace
 and speed limits it enforces are settings too. Without a robot id there is no robot to drive: the
 worker says so and ends (so the embedded default, whose achiever hosts its simulated robot's gateway
 itself, runs no second one).
@@ -18,6 +19,7 @@ from typing import Any
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from app.robots.estop_latch import stored_latch
 from workers.gateway.bus import GatewayService
 from workers.gateway.control import MotionLimits
 from workers.gateway.kuka import GatewayConfig, KukaRsiGateway
@@ -69,6 +71,8 @@ async def run(ctx: Any) -> None:
     gateway = await asyncio.to_thread(lambda: KukaRsiGateway(settings.gateway_config()).start())
     log.info("gateway for robot %s: RSI on %s:%s", settings.robot_id, *gateway.address)
     try:
-        await GatewayService(ctx.broker, ctx.settings.key_prefix, settings.robot_id, gateway).serve()
+        latch = stored_latch(ctx.sessionmaker, settings.robot_id)
+        service = GatewayService(ctx.broker, ctx.settings.key_prefix, settings.robot_id, gateway, stored_latch=latch)
+        await service.serve()
     finally:
         await asyncio.to_thread(gateway.close)
