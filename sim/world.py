@@ -10,7 +10,8 @@ block (the tool point within the block, laterally within ``capture_tolerance_m``
 ``capture_yaw_deg`` of its long axis), the fingers centre the block between them and square it to the
 tool: the first paper's "error compensated by the tolerance of the gripper". An open gripper lets the
 block fall straight down onto what is under it (the top of a block or the floor), lying flat.
-:meth:`AssemblyWorld.move_block` is the test hook that moves a staged block during a run (Fig. 7 e-h).
+:meth:`AssemblyWorld.move_block` is the test hook that moves a staged block during a run (Fig. 7 e-h);
+:meth:`AssemblyWorld.snapshot` and :meth:`AssemblyWorld.restore` carry the site over a restart.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -133,6 +135,34 @@ class AssemblyWorld:
             if block.state == "held":
                 raise ValueError(f"{name} is in the gripper")
             block.T_building_block = np.array(T_building_block, dtype=float)
+
+    def snapshot(self) -> dict[str, Any]:
+        """The blocks as they lie now, and the one in the gripper with its grasp, as JSON: what a simulation
+        started again on the same site restores (:meth:`restore`)."""
+        with self._lock:
+            return {
+                "blocks": {
+                    name: {"T_building_block": block.T_building_block.tolist(), "state": block.state}
+                    for name, block in self.blocks.items()
+                },
+                "held": self.held,
+                "T_tcp_held": None if self._T_tcp_held is None else self._T_tcp_held.tolist(),
+                "grasp_offsets_m": {name: p.tolist() for name, p in self.grasp_offsets_m.items()},
+            }
+
+    def restore(self, snapshot: dict[str, Any]) -> None:
+        """Put every block back as a :meth:`snapshot` of this site has it (``ValueError`` for another site's)."""
+        stored = snapshot["blocks"]
+        if set(stored) != set(self.blocks):
+            raise ValueError("the stored simulated site has other blocks than this one")
+        with self._lock:
+            for name, block in stored.items():
+                self.blocks[name].T_building_block = np.array(block["T_building_block"], dtype=float)
+                self.blocks[name].state = str(block["state"])
+            held = snapshot["T_tcp_held"]
+            self.held = snapshot["held"]
+            self._T_tcp_held = None if held is None else np.array(held, dtype=float)
+            self.grasp_offsets_m = {n: np.array(p, dtype=float) for n, p in snapshot["grasp_offsets_m"].items()}
 
     # ---- the controller's tool listener ----------------------------------------------------------
     def tool_moved(self, T_base_tcp: np.ndarray) -> None:

@@ -11,9 +11,11 @@ dashboards as a ``run_progress`` live event (``app.assembly.progress``); the API
 :func:`run` is the worker of the embedded default: it drives each run (one left ``running`` by a worker
 that died first, then the oldest ``pending``) on the simulated KUKA site of the plan's wall design
 (``sim.assembly``: controller over RSI, gateway, base camera), one run at a time. It owns its robot: run
-one achiever worker per robot. The simulated site starts afresh for each run; blocks a previous process
-placed are not in its world. The site's gateway lives in this process and obeys the run's robot's
-emergency stop from the broker, as the gateway worker (``workers.gateway.worker``) does for a real one.
+one achiever worker per robot. The simulated site is stored with the run at each completed step (blocks,
+arm axes, gripper: ``assembly_runs.sim_world``), so a process that takes the run over, or the same one
+restarted, resumes it on the same site, placed blocks where they were. The site's gateway lives in this
+process and obeys the run's robot's emergency stop from the broker, as the gateway worker
+(``workers.gateway.worker``) does for a real one.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ from app.assembly.runs import progress_event, record_row, run_state
 from app.core.context import ServiceContext
 from app.core.models import utcnow
 from app.core.problems import NotFoundError
+from app.robots.estop_latch import stored_latch
 from workers.gateway.bus import follow_control
 from workers.gateway.kuka import KukaRsiGateway
 
@@ -69,7 +72,9 @@ class LeaseLostError(RuntimeError):
 class RunDriver:
     """Achieves run ``run_id`` with ``poses`` and ``gateway``; ``now_s`` is the robot's clock; ``publish``
     (None: nobody) gets the run's progress events. With a ``lease`` (a claimed run), it beats the run's
-    heartbeat while it drives and stops, sending nothing more, the moment the run has another driver."""
+    heartbeat while it drives and stops, sending nothing more, the moment the run has another driver.
+    ``site_state`` (a simulated site's ``sim.site_state.site_snapshot``) is stored with the run in the same
+    transaction as each completed step."""
 
     def __init__(
         self,
@@ -81,9 +86,11 @@ class RunDriver:
         config: AchieverConfig | None = None,
         publish: Publish | None = None,
         lease: RunLease | None = None,
+        site_state: Callable[[], dict[str, Any]] | None = None,
     ) -> None:
         self.sessionmaker = sessionmaker
         self.lease = lease
+        self.site_state = site_state
         self.run_id = run_id
         self.poses = poses
         self.gateway = gateway
@@ -125,6 +132,10 @@ class RunDriver:
                 update(AssemblyRun).where(AssemblyRun.id == self.run_id).values(last_completed_step=record.step_index)
             )
         self._completed.clear()
+        if done and self.site_state is not None:
+            await session.execute(
+                update(AssemblyRun).where(AssemblyRun.id == self.run_id).values(sim_world=self.site_state())
+            )
         return done
 
     async def _tell(self, achiever: PlanAchiever, change: str, last_completed_step: int | None = None) -> None:
@@ -261,10 +272,14 @@ async def _design_of(session: AsyncSession, run_id: int) -> Any | None:
 
 
 async def obey_emergency_stop(ctx: ServiceContext, robot_id: int, gateway: KukaRsiGateway) -> asyncio.Task[None]:
-    """Follow robot ``robot_id``'s control topic (listening once this returns). Fail-safe: should the
-    listener die, the gateway is stopped, as no emergency stop could reach it any more."""
+    """Follow robot ``robot_id``'s control topic and its stored emergency-stop latch (listening, and as the
+    latch stands, once this returns). Fail-safe: should the listener die, the gateway is stopped, as no
+    emergency stop could reach it any more."""
     subscribed = asyncio.Event()
-    task = asyncio.create_task(follow_control(ctx.broker, ctx.settings.key_prefix, robot_id, gateway, subscribed))
+    latch = stored_latch(ctx.sessionmaker, robot_id)
+    task = asyncio.create_task(
+        follow_control(ctx.broker, ctx.settings.key_prefix, robot_id, gateway, subscribed, latch)
+    )
 
     def stop_when_gone(done: asyncio.Task[None]) -> None:
         if not done.cancelled():
@@ -286,16 +301,23 @@ async def drive_on_simulated_site(
     on_start: Callable[[Any], None] | None = None,
     lease: RunLease | None = None,
 ) -> RunStatus:
-    """Drive run ``run_id`` on a fresh simulated site of ``design_json`` (``sim.assembly``). The site's
+    """Drive run ``run_id`` on the simulated site of ``design_json`` (``sim.assembly``): the one stored with
+    the run when it has completed a step before (in this process or another), else a fresh one. The site's
     gateway obeys the emergency stop of the run's robot (``gateway.<robot_id>.control``) as the gateway
     worker would; ``on_start`` (a test hook) gets the simulation once it runs."""
     from sim.assembly import AssemblySimulation, SimulationConfig
+    from sim.site_state import restore_site, site_snapshot
 
     config = config or SimulationConfig()
     async with ctx.sessionmaker() as session:
-        robot_id = await session.scalar(select(AssemblyRun.robot_id).where(AssemblyRun.id == run_id))
+        stored = (
+            await session.execute(select(AssemblyRun.robot_id, AssemblyRun.sim_world).where(AssemblyRun.id == run_id))
+        ).first()
+    robot_id, sim_world = stored if stored is not None else (None, None)
     with tempfile.TemporaryDirectory() as tmp:
         simulation = await asyncio.to_thread(AssemblySimulation, design_json, config, Path(tmp) / "run.json")
+        if sim_world is not None:
+            restore_site(simulation, sim_world)
         await asyncio.to_thread(simulation.start)
         control = None
         try:
@@ -314,6 +336,7 @@ async def drive_on_simulated_site(
                 AchieverConfig(max_pose_age_s=config.max_pose_age_s),
                 publisher(ctx),
                 lease,
+                site_state=lambda: site_snapshot(simulation),
             )
             return await driver.drive()
         finally:

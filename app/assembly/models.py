@@ -64,6 +64,9 @@ class AssemblyRun(CreatedAt, Base):
     # the achiever worker driving it, and its last heartbeat: a stale one (the worker died) may be taken over
     driver: Mapped[str | None] = mapped_column(String(200))
     heartbeat_at: Mapped[datetime | None]
+    # the simulated site the embedded achiever builds on, as of the last completed step (sim.site_state's
+    # site_snapshot): a restarted worker resumes on it; loaded only when asked for
+    sim_world: Mapped[dict[str, Any] | None] = mapped_column(deferred=True)
 
 
 class AssemblyStepRecord(Base):
