@@ -19,7 +19,7 @@ outputs (output 1 drives the gripper).
 RSI stops, the arm braking to a halt, on ``max_late_replies`` late replies in a row, on a correction
 larger than the configured limit per cycle (``max_step_m``/``max_step_deg``: translation and rotation of
 an ``RKorr``, or the change of any axis's ``AK``), or on the sensor's ``Stop``. It stays stopped with the
-reason in :attr:`SimulatedKukaController.fault` until it is restarted (:meth:`SimulatedKukaController.start`:
+reason in :attr:`SimulatedKukaController.fault` until it is restarted (:meth:`SimulatedKukaController.rsi_on`:
 the operator starts the RSI program again), which begins a new session: the late-reply count from 0, the
 setpoint where the arm stands.
 
@@ -314,24 +314,27 @@ class SimulatedKukaController:
         self.q = np.clip(self.q + self.qd * dt, limits[:, 0], limits[:, 1])
 
     # ---- the RSI session over the network ----------------------------------------------------------
-    def run(self) -> None:
+    def run(self, max_cycles: int | None = None) -> None:
         """One datagram pair per cycle with the sensor until :meth:`close`. Cycle ``k`` starts at
         ``k * cycle_s`` and its reply is due by the start of cycle ``k + 1``. Faster than real time the
-        sensor still gets a real cycle's wall time to reply (simulated time slows while it waits), and a
-        host more than half a cycle behind slows simulated time rather than skip or bunch cycles: the
-        cycles, IPOCs and timeouts are the same at any time scale and load. After RSI stopped the
-        cycles (and simulated time) go on, without datagrams, until the session is started again."""
+        sensor still gets half a real cycle of wall time after the datagram to reply (simulated time
+        slows while it waits), and a host more than half a cycle behind slows simulated time rather than
+        skip or bunch cycles: the cycles, IPOCs and timeouts are the same at any time scale and load, and
+        at full pace a cycle never lasts longer than the cycle because its sensor was late. After RSI stopped the
+        cycles (and simulated time) go on, without datagrams, until the session is started again.
+        ``max_cycles``: end after that many cycles (a session on a test's clock)."""
         cycle = self.config.cycle_s
         half_cycle_wall_s = (self.clock.wall_time_s(cycle) - self.clock.wall_time_s(0.0)) / 2.0
         k = math.ceil(self.clock.now_s() / cycle)
-        while not self._stop.is_set():
+        last = None if max_cycles is None else k + max_cycles
+        while not self._stop.is_set() and (last is None or k < last):
             k += 1
             self.clock.advance_to(k * cycle, max_lag_s=half_cycle_wall_s)
             if self.fault is not None:
                 continue
             ipoc = round(k * cycle * 1000.0)
             self.link.send(encode_robot_state(self.state(ipoc)))
-            deadline_wall_s = max(self.clock.wall_time_s((k + 1) * cycle), self.clock.wall_time_s(k * cycle) + cycle)
+            deadline_wall_s = max(self.clock.wall_time_s((k + 1) * cycle), self.clock.wall_now_s() + cycle / 2.0)
             self.receive(self._await_reply(ipoc, deadline_wall_s))
 
     def _await_reply(self, ipoc: int, deadline_wall_s: float) -> Correction | None:
@@ -351,11 +354,15 @@ class SimulatedKukaController:
             if correction.ipoc == ipoc:
                 return correction
 
-    def start(self) -> SimulatedKukaController:
-        """Start RSI, or restart it after it stopped (the operator's act; it never restarts by itself): a
-        new session where the arm stands. The loop runs on a daemon thread."""
+    def rsi_on(self) -> None:
+        """Switch RSI on, or on again after it stopped (the operator's act; it never restarts by itself): a
+        new session where the arm stands, nothing late, no fault."""
         with self._lock:
             self._new_session()
+
+    def start(self) -> SimulatedKukaController:
+        """:meth:`rsi_on`, with the loop (:meth:`run`) on a daemon thread."""
+        self.rsi_on()
         if self._thread is None or not self._thread.is_alive():
             self._stop.clear()
             self._thread = threading.Thread(target=self.run, name="sim-kuka-rsi", daemon=True)
@@ -379,5 +386,5 @@ def obey_operator(controller: SimulatedKukaController, line: str) -> str:
     if line.strip().lower() != "restart":
         return f"unknown operator command {line.strip()!r}: restart starts RSI again"
     was = controller.fault
-    controller.start()
+    controller.rsi_on()
     return "RSI restarted" + (f" after: {was}" if was else " (it was running)")

@@ -7,7 +7,7 @@ time stamp, milliseconds) and carries the correction its RSI configuration reads
     <Rob Type="KUKA"><RIst X=".." Y=".." Z=".." A=".." B=".." C=".."/><RSol X=".." ... C=".."/>
       <AIPos A1=".." ... A6=".."/><ASPos A1=".." ... A6=".."/><Digout o1="0"/><Delay D="0"/>
       <IPOC>4711</IPOC></Rob>
-    <Sen Type="ImFree"><RKorr X=".." Y=".." Z=".." A=".." B=".." C=".."/><DiO>1</DiO><IPOC>4711</IPOC></Sen>
+    <Sen Type="ImFree"><RKorr X=".." ... C=".."/><DiO>1</DiO><Stop>0</Stop><IPOC>4711</IPOC></Sen>
     <Sen Type="ImFree"><AK A1=".." ... A6=".."/><Stop>0</Stop><IPOC>4711</IPOC></Sen>
 
 The ``<Rob>`` elements are those of the ``DEF_RIst DEF_RSol DEF_AIPos DEF_ASPos DEF_Delay`` send list of
@@ -138,8 +138,7 @@ def encode_correction(correction: Correction) -> bytes:
         ET.SubElement(sen, "AK", _axes_attributes(correction.axis_correction_rad))
     if correction.digital_outputs is not None:
         ET.SubElement(sen, "DiO").text = str(correction.digital_outputs)
-    if correction.stop:
-        ET.SubElement(sen, "Stop").text = "1"
+    ET.SubElement(sen, "Stop").text = str(int(correction.stop))
     ET.SubElement(sen, "IPOC").text = str(correction.ipoc)
     return ET.tostring(sen)
 
