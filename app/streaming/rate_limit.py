@@ -1,4 +1,4 @@
-"""How many messages a robot may send: a token bucket per robot, shared by its connections to one API process.
+"""How many messages a robot may send: a token bucket per robot, shared by all its connections.
 
 A robot may send ``rate_per_s`` messages a second on average and ``burst`` at once (frames, telemetry, pings and
 command acks alike; its hello is not counted). A message over the limit is dropped before it is parsed, and
@@ -6,13 +6,37 @@ the robot's next message is read only once the rate allows one: the socket is no
 a flooding robot down to its rate and it costs the server what a robot at that rate costs, and the other
 robots' frames go on. The robot hears a ``rate-limited`` error at most once a second, with how many were
 dropped since the last one.
+
+Where the bucket lives follows the broker: in the embedded mode in the one API process
+(:class:`RobotRateLimits`); in the distributed mode in Redis (:class:`RedisRobotRateLimits`), so that a robot
+holding connections to two API processes gets its rate once, not once per process. Should Redis be away, each
+process falls back to a bucket of its own: the rate is then bounded by the number of API processes.
 """
 
 from __future__ import annotations
 
+import logging
+import time
 from dataclasses import dataclass, field
 
+import redis.asyncio as aioredis
+from redis.exceptions import RedisError
+
+from app.core.broker import MemoryBroker, RedisBroker
+
+log = logging.getLogger(__name__)
+
 NOTICE_EVERY_S = 1.0
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Whether a message may be handled, how long until the next one may (seconds), and, when it is time to
+    tell the robot, how many of its messages were dropped since it was last told."""
+
+    admitted: bool
+    wait_s: float
+    notice: int | None = None
 
 
 @dataclass
@@ -48,6 +72,12 @@ class TokenBucket:
         dropped, self.dropped, self.noticed_at = self.dropped, 0, now_s
         return dropped
 
+    def check(self, now_s: float) -> Verdict:
+        """The verdict on a message arriving at ``now_s``."""
+        if self.admit(now_s):
+            return Verdict(True, 0.0)
+        return Verdict(False, self.wait_s(), self.notice(now_s))
+
 
 @dataclass
 class RobotRateLimits:
@@ -61,3 +91,68 @@ class RobotRateLimits:
         if robot_id not in self.buckets:
             self.buckets[robot_id] = TokenBucket(self.rate_per_s, self.burst)
         return self.buckets[robot_id]
+
+    async def check(self, robot_id: int) -> Verdict:
+        return self.bucket(robot_id).check(time.monotonic())
+
+
+# TokenBucket.check in one script, on Redis's clock (one clock for every API process): KEYS: the robot's
+# bucket. ARGV: rate a second, burst, notice period (s). Returns admitted (0/1), wait (s, as text), the
+# dropped count to tell the robot or -1. The key expires once a full bucket would have refilled anyway.
+_CHECK_SCRIPT = """
+local rate, burst, every = tonumber(ARGV[1]), tonumber(ARGV[2]), tonumber(ARGV[3])
+local t = redis.call('TIME')
+local now = tonumber(t[1]) + tonumber(t[2]) / 1000000
+local s = redis.call('HMGET', KEYS[1], 'tokens', 'at', 'dropped', 'noticed')
+local tokens = tonumber(s[1]) or burst
+local at = tonumber(s[2]) or now
+local dropped = tonumber(s[3]) or 0
+local noticed = tonumber(s[4])
+tokens = math.min(burst, tokens + math.max(0, now - at) * rate)
+local admitted, notice = 0, -1
+if tokens >= 1 then
+  tokens = tokens - 1
+  admitted = 1
+else
+  dropped = dropped + 1
+  if noticed == nil or now - noticed >= every then
+    notice, dropped, noticed = dropped, 0, now
+  end
+end
+redis.call('HSET', KEYS[1], 'tokens', tostring(tokens), 'at', tostring(now), 'dropped', dropped)
+if noticed ~= nil then redis.call('HSET', KEYS[1], 'noticed', tostring(noticed)) end
+redis.call('EXPIRE', KEYS[1], math.ceil(burst / rate) + 60)
+local wait = 0
+if tokens < 1 then wait = (1 - tokens) / rate end
+return {admitted, tostring(wait), notice}
+"""
+
+
+class RedisRobotRateLimits:
+    """Every robot's bucket in Redis, shared by the API processes (one script call a message)."""
+
+    def __init__(self, redis: aioredis.Redis, prefix: str, rate_per_s: float, burst: int) -> None:
+        self.rate_per_s, self.burst = rate_per_s, burst
+        self.prefix = prefix
+        self._check = redis.register_script(_CHECK_SCRIPT)
+        self._fallback = RobotRateLimits(rate_per_s, burst)
+
+    async def check(self, robot_id: int) -> Verdict:
+        try:
+            admitted, wait_s, notice = await self._check(
+                keys=[f"{self.prefix}rate:{robot_id}"], args=[self.rate_per_s, self.burst, NOTICE_EVERY_S]
+            )
+        except (RedisError, OSError):  # Redis away: this process's own bucket meanwhile
+            log.debug("robot %s rate checked in this process only: Redis is unreachable", robot_id, exc_info=True)
+            return await self._fallback.check(robot_id)
+        return Verdict(bool(admitted), float(wait_s), None if int(notice) < 0 else int(notice))
+
+
+def create_rate_limits(
+    broker: MemoryBroker | RedisBroker, prefix: str, rate_per_s: float, burst: int
+) -> RobotRateLimits | RedisRobotRateLimits:
+    """The robots' buckets that go with the broker: in this process beside the memory broker, in Redis beside
+    the Redis broker."""
+    if isinstance(broker, RedisBroker):
+        return RedisRobotRateLimits(broker.redis, prefix, rate_per_s, burst)
+    return RobotRateLimits(rate_per_s, burst)
