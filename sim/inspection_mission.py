@@ -40,7 +40,7 @@ from app.bim.maps import occupancy_grid
 from app.detection.detector import Box
 from app.geometry.transforms import inv
 from app.inspection.localise import T_base_lidar
-from app.inspection.mission import FrameWindow, GoalOutcome, MissionPlanner, visit_goal
+from app.inspection.mission import FrameWindow, GoalOutcome, MissionPlanner, storey_legs, visit_goal
 from app.inspection.stabilise import DetectedFrame, iou_matrix
 from app.navigation.costmap import clearance_m
 from app.navigation.grid import OccupancyGrid
@@ -184,7 +184,7 @@ class SimulatedInspectionSite:
         self.started_at = started_at or datetime.now(UTC)
         self.evidence_camera = scout_camera(EVIDENCE_SCALE * camera.width / scout_camera(1.0).width)
         self.T_lidar_camera = inv(T_base_lidar(self.scout.lidar)) @ self.scout.ptz.T_base_camera()
-        self.last_views: list[ComponentView] = []
+        self.looks: list[tuple[FrameWindow, list[ComponentView]]] = []  # every window taken, with its truth
         self.T_building_map = np.eye(4)  # the navigation map lies on the storey's floor
         self.T_building_map[2, 3] = world.storey.elevation_m
 
@@ -210,7 +210,6 @@ class SimulatedInspectionSite:
         T_true = self.T_building_map @ self.scout.T_building_camera()
         T_believed = self.T_building_map @ T_from_pose(self.gateway.pose) @ self.scout.ptz.T_base_camera()
         views = project_components(self.world, self.camera, T_true)
-        self.last_views = views
         T_building_lidar = self.T_building_map @ self.scout.T_building_base() @ T_base_lidar(self.scout.lidar)
         fan = self.surface_lidar.fan(T_building_lidar)
         frames, ranges = [], []
@@ -223,7 +222,7 @@ class SimulatedInspectionSite:
         ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 85])
         assert ok
         captured = self.started_at + timedelta(seconds=self.gateway.time_s)
-        return FrameWindow(
+        window = FrameWindow(
             frames,
             ranges,
             self.camera,
@@ -235,6 +234,8 @@ class SimulatedInspectionSite:
             jpeg.tobytes(),
             captured,
         )
+        self.looks.append((window, views))
+        return window
 
 
 @dataclass
@@ -286,41 +287,58 @@ def inspect_mission(
     detector: SimulatedDetector | None = None,
     navigation: Navigation = "gateway",
 ) -> dict[str, Any]:
-    """Run a whole mission on a seeded simulated site of ``building`` and measure it against the truth."""
+    """Run a whole mission on a seeded simulated site of ``building`` and measure it against the truth.
+    Items on several storeys (``guids`` that span them, or no ``storey`` on a model with components on
+    several) are inspected storey by storey (:func:`~app.inspection.mission.storey_legs`): the Scout is
+    carried to each storey's start, its site seeded alike. The detector alone (``yolo_only``) is judged on
+    the first window at each planned goal, before the pipeline's fine manoeuvre."""
     detector = detector or SimulatedDetector()
-    storey, components = items_to_inspect(building, guids, storey)
+    with_components = {c.storey for c in building.components if c.storey}
+    if guids is None and storey is None and len(with_components) > 1:
+        components = [c for c in building.components if c.storey]
+    else:
+        storey, components = items_to_inspect(building, guids, storey)
     camera = scout_camera(1.0)
-    planner = MissionPlanner.of(building, storey, camera)
-    start_xy = planner.start_xy(components)
-    plan = planner.plan(components, start_xy)
-    truth = site_truth(building, storey, missing_share=missing_share, distractors=distractors,
-                       obstacles=obstacles, seed=seed)  # fmt: skip
-    site = SimulatedInspectionSite(
-        bim_world(building, storey, truth), Pose2D(*start_xy, 0.0), camera, detector, seed, navigation
-    )
-    by_guid = {c.guid: c for c in components}
-    closer = planner.closer(lambda: site.gateway.pose[:2])
-    recess = planner.recess_m(components)
-    verdicts = {u["guid"]: ("unreachable", None) for u in plan.unreachable}
+    verdicts: dict[str, tuple[str, float | None]] = {}
+    installed: dict[str, bool] = {}
     yolo, pipeline = _Tally(confidences=[], coverages=[]), _Tally(confidences=[], coverages=[])
-    image_px = float(camera.width * camera.height)
     rejected = 0
-    for index, goal in enumerate(plan.goals):
-        items = [by_guid[g] for g in goal.items]
-        outcome: GoalOutcome = visit_goal(site, index, goal, items, closer, recess_m=recess)
-        for v in outcome.verdicts:
-            verdicts[v.guid] = (v.status, v.localisation_error_m)
-            if v.status == "installed":
-                pipeline.confidences.append(v.confidence)
-                pipeline.coverages.append(v.coverage)
-        rejected += len(outcome.false_detections)
-        if outcome.window is not None:
-            middle = outcome.window.frames[len(outcome.window.frames) // 2]
-            _tally_frame(yolo, middle.boxes, site.last_views, set(goal.items), image_px)
+    legs = storey_legs(components)
+    for leg_storey, leg in legs:
+        planner = MissionPlanner.of(building, leg_storey, camera)
+        start_xy = planner.start_xy(leg)
+        plan = planner.plan(leg, start_xy)
+        truth = site_truth(building, leg_storey, missing_share=missing_share, distractors=distractors,
+                           obstacles=obstacles, seed=seed)  # fmt: skip
+        installed.update(truth.installed)
+        world = bim_world(building, leg_storey, truth)
+        try:
+            site = SimulatedInspectionSite(world, Pose2D(*start_xy, 0.0), camera, detector, seed, navigation)
+        except ValueError:  # the simulated Scout cannot be set down anywhere near the storey's start
+            verdicts.update({c.guid: ("unreachable", None) for c in leg})
+            continue
+        by_guid = {c.guid: c for c in leg}
+        closer = planner.closer(lambda site=site: site.gateway.pose[:2])
+        recess = planner.recess_m(leg)
+        verdicts.update({u["guid"]: ("unreachable", None) for u in plan.unreachable})
+        for index, goal in enumerate(plan.goals):
+            looks = len(site.looks)
+            items = [by_guid[g] for g in goal.items]
+            outcome: GoalOutcome = visit_goal(site, index, goal, items, closer, recess_m=recess)
+            for v in outcome.verdicts:
+                verdicts[v.guid] = (v.status, v.localisation_error_m)
+                if v.status == "installed":
+                    pipeline.confidences.append(v.confidence)
+                    pipeline.coverages.append(v.coverage)
+            rejected += len(outcome.false_detections)
+            if len(site.looks) > looks:
+                window, views = site.looks[looks]
+                middle = window.frames[len(window.frames) // 2]
+                _tally_frame(yolo, middle.boxes, views, set(goal.items), float(camera.width * camera.height))
     rows = []
     for c in components:
         status, error = verdicts.get(c.guid, ("unreachable", None))
-        expected = "installed" if truth.installed.get(c.guid, True) else "not_installed"
+        expected = "installed" if installed.get(c.guid, True) else "not_installed"
         rows.append({"guid": c.guid, "truth": expected, "status": status,
                      "localisation_error_m": None if error is None else round(error, 4)})  # fmt: skip
         if status == "installed" and expected == "not_installed":
@@ -332,7 +350,7 @@ def inspect_mission(
     return {
         "detector": detector.kind,
         "navigation": navigation,
-        "storey": storey,
+        "storeys": [name for name, _ in legs],
         "seed": seed,
         "items": rows,
         "status_accuracy": round(right / len(rows), 4),

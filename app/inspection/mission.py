@@ -87,6 +87,15 @@ class MissionPlanner:
         return goals
 
 
+def storey_legs(items: Sequence[Component]) -> list[tuple[str, list[Component]]]:
+    """The items storey by storey, in the order their storeys first come: a Scout inspects one storey's
+    items on its map and is carried to the next (it takes no stairs)."""
+    legs: dict[str, list[Component]] = {}
+    for item in items:
+        legs.setdefault(item.storey or "", []).append(item)
+    return list(legs.items())
+
+
 def goal_of_json(source: dict) -> Goal:
     """A goal as ``Goal.to_json`` wrote it (a stored mission's plan)."""
     return Goal(tuple(source["pose"]), list(source["items"]), dict(source["coverage"]), dict(source["height_px"]))

@@ -3,8 +3,15 @@ Scout), a pending item row per checklist item, pause/resume/abort and their conf
 
 from __future__ import annotations
 
-from app.inspection.missions import after_action, progress_event
+import dataclasses
+
+from sqlalchemy import select
+
+from app.bim.models import BimComponent
+from app.inspection.mission import storey_legs
+from app.inspection.missions import after_action, progress_event, several_storeys
 from app.robots.models import Robot
+from tests.bim.synthetic import wall_with_door
 from tests.inspection.missions import create_mission, sample_checklist
 
 
@@ -53,3 +60,29 @@ async def test_pause_resume_abort_and_no_report_before_the_end(app, client, toke
     assert (await client.get("/api/v1/missions/999", headers=viewer)).status_code == 404
     listed = await client.get(f"/api/v1/sites/{tokens.site_id}/missions", headers=viewer)
     assert [m["id"] for m in listed.json()] == [mid]
+
+
+def test_items_on_several_storeys_are_one_leg_per_storey_and_refused_as_one_mission():
+    assert several_storeys(["Level 1", None, "Level 1"]) is None
+    reason = several_storeys(["Level 1", "Level 2", "Level 1", "Roof"])
+    assert "3 storeys (Level 1, Level 2, Roof)" in reason and "one checklist (and mission) per storey" in reason
+    door = wall_with_door().components[0]
+    upper = dataclasses.replace(door, guid="upper", storey="Upper")
+    legs = storey_legs([door, upper, wall_with_door().components[1]])
+    expected = [("Ground", ["door", "switch"]), ("Upper", ["upper"])]
+    assert [(name, [c.guid for c in leg]) for name, leg in legs] == expected
+
+
+async def test_a_checklist_spanning_storeys_is_refused_at_its_field(app, client, tokens):
+    checklist_id, guids = await sample_checklist(app, client, tokens)
+    async with app.state.sessionmaker() as session:
+        component = await session.scalar(select(BimComponent).where(BimComponent.guid == guids[-1]))
+        component.storey = "Attic"  # the sample flat has one storey: move one item up
+        await session.commit()
+    refused = await client.post(
+        f"/api/v1/sites/{tokens.site_id}/missions",
+        json={"checklist_id": checklist_id, "robot_id": tokens.robot_id},
+        headers=tokens.header("supervisor"),
+    )
+    assert refused.status_code == 422 and refused.json()["errors"][0]["loc"] == ["body", "checklist_id"]
+    assert "2 storeys (Flat, Attic)" in refused.json()["detail"]

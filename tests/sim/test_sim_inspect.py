@@ -63,4 +63,4 @@ def test_a_mission_on_the_sample_flat_with_the_simulated_detector(capsys):
     assert result["false_detections_after_filter"] == 0 and result["misdetections"] == 0
     assert result["pipeline"]["false_detections"] == 0  # thermostats taken for switches are all rejected
     assert result["yolo_only"]["misdetections"] >= result["pipeline"]["misdetections"]
-    assert result["mean_localisation_error_m"] < 0.08
+    assert result["mean_localisation_error_m"] <= 0.03  # the target
