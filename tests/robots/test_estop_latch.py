@@ -135,6 +135,11 @@ async def test_a_stop_the_broker_lost_reaches_the_gateway_from_the_database(app,
             await record_event(session, robot, ESTOP, Principal(token_id=1, role=Role.admin))
             await session.commit()
         await wait_until(lambda: gateway.estopped, 2.0, "the stored stop obeyed")
+        released, reset = [], gateway.reset_emergency_stop
+        gateway.reset_emergency_stop = lambda: (released.append(True), reset())
+        await ctx.broker.publish(control_topic("lost:", robot), control_message(RELEASE))  # logged nowhere
+        await wait_until(lambda: bool(released), 2.0, "the release heard")
+        await wait_until(lambda: gateway.estopped, 2.0, "the stored stop holds again")
     finally:
         follower.cancel()
         await asyncio.gather(follower, return_exceptions=True)

@@ -66,13 +66,19 @@ def apply_control(gateway: KukaRsiGateway, message: dict[str, Any], latch: Obeye
 
 
 async def _recheck_latch(gateway: KukaRsiGateway, read: LatchReader, latch: ObeyedLatch, every_s: float) -> None:
-    """Read the stored latch every ``every_s`` seconds: a control message the broker lost is made good."""
+    """Read the stored latch every ``every_s`` seconds: a control message the broker lost is made good, and a
+    stored stop holds even over a release that names no event (only a logged release clears it)."""
     while True:
         await asyncio.sleep(every_s)
         try:
-            apply_control(gateway, await read(), latch)
+            stored = await read()
         except Exception as exc:  # the database away for a while: the topic still reaches the gateway
             log.warning("the emergency stop latch could not be read again: %s", exc)
+            continue
+        if stored.get("action") == ESTOP and not gateway.estopped:
+            log.warning("emergency stop: the stored latch holds")
+            gateway.emergency_stop()
+        apply_control(gateway, stored, latch)
 
 
 async def follow_control(
