@@ -34,6 +34,7 @@ EXPECTED_TABLES = {
     "item_statuses",
     "reports",
     "jobs",
+    "estop_events",
 }
 
 
