@@ -36,12 +36,13 @@ the cycle is the real one.
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import math
 import socket
 import threading
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -49,6 +50,7 @@ from app.core.problems import InputError
 from app.geometry.transforms import euler_zyx_deg_to_R
 from app.robots.arm.axis_step import damped_axis_step
 from app.robots.arm.rsi import (
+    RSI_RESTART,
     Correction,
     CorrectionMode,
     RobotState,
@@ -388,3 +390,19 @@ def obey_operator(controller: SimulatedKukaController, line: str) -> str:
     was = controller.fault
     controller.rsi_on()
     return "RSI restarted" + (f" after: {was}" if was else " (it was running)")
+
+
+async def obey_restarts(
+    broker: Any, topic: str, controller: SimulatedKukaController, subscribed: asyncio.Event | None = None
+) -> None:
+    """Restart RSI on every ``rsi_restart`` on ``topic`` (``app.robots.arm.rsi.controller_topic``: the API's
+    ``POST /api/v1/robots/{id}/rsi/restart``) until cancelled; ``subscribed`` is set once it listens."""
+    async with broker.subscribe(topic) as messages:
+        if subscribed is not None:
+            subscribed.set()
+        async for message in messages:
+            if message.get("action") == RSI_RESTART:
+                said = obey_operator(controller, "restart")
+                log.warning("RSI restart by token %s: %s", message.get("token_id"), said)
+            else:
+                log.warning("ignored controller message %r", message)

@@ -85,6 +85,7 @@ POLICY: dict[tuple[str, str], str | set[str]] = {
     ("POST", "/api/v1/runs/{run_id}/abort"): WRITE,
     ("POST", "/api/v1/robots/{robot_id}/estop"): WRITE,
     ("POST", "/api/v1/robots/{robot_id}/estop/release"): WRITE,
+    ("POST", "/api/v1/robots/{robot_id}/rsi/restart"): WRITE,
     ("GET", "/api/v1/robots/{robot_id}/estop"): READ,
     ("POST", "/api/v1/sites/{site_id}/bim"): WRITE,
     ("GET", "/api/v1/sites/{site_id}/bim"): READ,

@@ -24,6 +24,7 @@ from app.core.auth import READ, WRITE
 from app.core.context import ServiceContext
 from app.core.database import SessionDep, get_or_404
 from app.core.schemas import OrmModel, RowId
+from app.robots.arm.rsi import RSI_RESTART, controller_topic, rsi_restart_message
 from app.robots.estop_latch import latest_events, record_event
 from app.robots.gateway_bus import ESTOP, RELEASE, control_message, control_topic
 from app.robots.models import EstopEvent, Robot
@@ -93,6 +94,24 @@ async def release_emergency_stop(
     """Clear the latch: the arm's gateway takes commands again; paused runs stay paused until resumed."""
     event = await _log_and_publish(request, session, robot_id, RELEASE, principal)
     return EstopOut(robot_id=robot_id, action=RELEASE, event_id=event.id, estopped=False, paused_runs=[])
+
+
+class RsiRestartOut(OrmModel):
+    robot_id: int
+    action: str
+
+
+@router.post("/{robot_id}/rsi/restart", response_model=RsiRestartOut)
+async def restart_rsi(
+    robot_id: RowId, request: Request, session: SessionDep, principal: Annotated[Principal, Depends(WRITE)]
+) -> RsiRestartOut:
+    """Start the arm's RSI again after its controller stopped it (late replies, a correction over its limit):
+    the operator's act, which a KR C4 never does by itself. Reaches the controller on its operator topic."""
+    await get_or_404(session, Robot, robot_id, "robot")
+    ctx = request.app.state.ctx
+    topic = controller_topic(ctx.settings.key_prefix, robot_id)
+    await ctx.broker.publish(topic, rsi_restart_message(principal.token_id))
+    return RsiRestartOut(robot_id=robot_id, action=RSI_RESTART)
 
 
 @router.get("/{robot_id}/estop", response_model=EstopLatchOut, dependencies=[Depends(READ)])

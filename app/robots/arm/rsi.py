@@ -243,6 +243,21 @@ def apply_correction(T_base_tcp: np.ndarray, correction: Correction) -> np.ndarr
     return out
 
 
+RSI_RESTART = "rsi_restart"
+
+
+def controller_topic(prefix: str, robot_id: int) -> str:
+    """The broker topic on which an operator's act reaches robot ``robot_id``'s controller: ``{"action":
+    "rsi_restart", "token_id"}`` starts RSI again after it stopped. A simulated KR C4 obeys it (``sim.kuka``);
+    a real one is restarted at its teach pendant."""
+    return f"{prefix}controller.{robot_id}.operator"
+
+
+def rsi_restart_message(token_id: int) -> dict[str, int | str]:
+    """The operator's RSI restart, by the token ``token_id``."""
+    return {"action": RSI_RESTART, "token_id": int(token_id)}
+
+
 def output_on(bits: int, output: int) -> bool:
     """Whether digital output number ``output`` (1-based) is on in an RSI ``DiO`` bit field."""
     return bool((bits >> (output - 1)) & 1)
