@@ -1,10 +1,11 @@
 """A small flat written with IfcOpenShell's API: the demo site's second building and the import's known truth.
 
 One storey at a non-zero elevation (3 m) so elevation bugs show; a 10 x 8 m outline of 300 mm outer walls,
-100 mm inner walls (one at 30 degrees), four doors (two turned on their placement, one in the slanted wall),
-three windows, switches, outlets and a distribution board, all with body geometry; openings void the walls and
-the doors and windows fill them. The project length unit is the millimetre by default (feet on request), so the
-import's unit handling is tested. GUIDs come from a seeded generator, so the file is the same every time.
+100 mm inner walls (one at 30 degrees), four 0.9 m doors (two turned on their placement, one in the slanted
+wall; the Scout 2.0, 0.70 m wide, passes them with the margin its lidar and a 5 cm map need), three windows,
+switches, outlets and a distribution board, all with body geometry; openings void the walls and the doors and
+windows fill them. The project length unit is the millimetre by default (feet on request), so the import's unit
+handling is tested. GUIDs come from a seeded generator, so the file is the same every time.
 
 `write_sample_flat` returns the truth the importer must find, in metres in the building frame: per component
 GUID its class, name, `position` (footprint centre, midway through the depth, at the bottom), `normal`
@@ -96,8 +97,8 @@ _OUTLET = {"width_m": 0.08, "height_m": 0.08, "depth_m": 0.04, "bottom_m": 0.25}
 ITEMS = (
     _Item("IfcDoor", "Entrance door", 0, 2.15, +1, **_DOOR),
     _Item("IfcDoor", "Hall door", 4, 1.85, -1, **_DOOR, turned=True),
-    _Item("IfcDoor", "Bedroom door", 5, 2.95, -1, **{**_DOOR, "width_m": 0.8}, turned=True),
-    _Item("IfcDoor", "Study door", 6, 1.3, -1, **{**_DOOR, "width_m": 0.8}),
+    _Item("IfcDoor", "Bedroom door", 5, 2.95, -1, **_DOOR, turned=True),
+    _Item("IfcDoor", "Study door", 6, 1.3, -1, **_DOOR),
     _Item("IfcWindow", "Kitchen window", 0, 7.15, +1, **_WINDOW),
     _Item("IfcWindow", "Living window", 1, 1.85, +1, **_WINDOW, turned=True),
     _Item("IfcWindow", "Bedroom window", 2, 3.15, +1, **_WINDOW),
