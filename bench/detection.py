@@ -1,11 +1,20 @@
-"""Detection benchmark: the shipped worker-PPE detector on the held-out split of the shared dataset.
+"""Detection benchmark: the shipped worker-PPE detector on the held-out split of the shared dataset, as
+Ultralytics runs it and as the detect worker runs it (its ONNX export on ONNX Runtime, frames batched).
 
-    python -m bench.detection [--weights models/ppe-yolov8n.pt] [--json]
+    nice -n 10 python -m bench.detection [--weights models/ppe-yolov8n.pt] [--batch 8] [--timed 96]
+        [--threads 1 2] [--speed-only] [--json]
 
 The split is ``app.detection.dataset``'s (seeded, by file), so the val images were never trained on.
-Reports Ultralytics' box metrics on them (mAP at IoU 0.5 and 0.5:0.95, precision, recall, AP50 per class)
-and the detector's time per image as the detection worker runs it (one torch thread, ``Detector.detect``
-on the JPEG bytes: decode, letterbox, inference, non-maximum suppression).
+
+- ``ultralytics_val``: Ultralytics' own box metrics (``model.val``: mAP at IoU 0.5 and 0.5:0.95, precision,
+  recall, AP50 per class), the numbers of the model card.
+- ``map``: mAP of each path's boxes on every val image (threshold 0.001, scored alike: Ultralytics' matching
+  and ``ap_per_class``): Ultralytics' per-frame ``predict`` on the ``.pt`` against the worker's path
+  (``workers.detect.detect`` on batches of ``--batch`` frames). Equal mAP says the speed costs no accuracy.
+- ``speed``: frames per second of each on the same ``--timed`` val JPEGs at the worker's threshold, from the
+  JPEG bytes (decode, letterbox, inference, NMS), on ``--threads`` threads each (torch's and ONNX Runtime's;
+  the worker runs one per process), interleaved batch by batch so that both see the same load: CPU time
+  (``process_time``, fair on a shared machine at one thread) and wall time (frames per second proper).
 """
 
 from __future__ import annotations
@@ -18,50 +27,170 @@ import time
 from pathlib import Path
 from typing import Any
 
-from app.detection.dataset import SHARED_DATASET, split, write_split
-from app.detection.detector import IMAGE_SIZE_PX, SHIPPED_WEIGHTS, Detector
+import numpy as np
+
+from app.detection.dataset import SHARED_DATASET, labelled_boxes, split, write_split
+from app.detection.detector import IMAGE_SIZE_PX, MIN_CONFIDENCE, SHIPPED_WEIGHTS, Box, Detector
+from app.vision.pipeline import decode_image
+
+EVAL_CONFIDENCE = 0.001  # Ultralytics val's: the whole precision-recall curve
+IOU_THRESHOLDS = np.linspace(0.5, 0.95, 10)
 
 
-def evaluate(weights: Path, dataset_dir: Path, timed_images: int = 100) -> dict[str, Any]:
-    os.environ.setdefault("YOLO_OFFLINE", "1")
-    import torch
+def _iou(truth: np.ndarray, found: np.ndarray) -> np.ndarray:
+    """IoU of each true box (rows) with each found box (columns), x1 y1 x2 y2."""
+    top_left = np.maximum(truth[:, None, :2], found[None, :, :2])
+    bottom_right = np.minimum(truth[:, None, 2:], found[None, :, 2:])
+    inter = np.clip(bottom_right - top_left, 0, None).prod(axis=2)
+    area = lambda b: (b[:, 2:] - b[:, :2]).prod(axis=1)  # noqa: E731
+    return inter / (area(truth)[:, None] + area(found)[None, :] - inter)
 
-    torch.set_num_threads(1)
-    dataset = split(dataset_dir)
-    detector = Detector(weights)
+
+def _correct(truth: list[tuple[int, np.ndarray]], found: list[Box], names: dict[int, str]) -> np.ndarray:
+    """Which found boxes (most confident first) match a true box of their class at each IoU threshold, each true
+    box matched once: Ultralytics' ``match_predictions``."""
+    correct = np.zeros((len(found), len(IOU_THRESHOLDS)), bool)
+    if not truth or not found:
+        return correct
+    ids = {name: i for i, name in names.items()}
+    same_class = np.array([c for c, _ in truth])[:, None] == np.array([ids[b.class_name] for b in found])
+    iou = _iou(np.array([box for _, box in truth]), np.array([b.box_px for b in found])) * same_class
+    matched = np.zeros((len(truth), len(IOU_THRESHOLDS)), bool)
+    for j in np.flatnonzero((iou >= IOU_THRESHOLDS.min()).any(axis=0)):
+        available = np.where(matched, 0, iou[:, j, None])
+        k = available.argmax(axis=0)
+        correct[j] = available[k, range(len(IOU_THRESHOLDS))] >= IOU_THRESHOLDS
+        matched[k, range(len(IOU_THRESHOLDS))] |= correct[j]
+    return correct
+
+
+def mean_average_precision(images: list[Path], found: list[list[Box]], names: dict[int, str]) -> dict[str, float]:
+    """mAP at IoU 0.5 and 0.5:0.95 of the boxes ``found`` in each image against its labels."""
+    from ultralytics.utils.metrics import ap_per_class
+
+    correct, confidence, classes, true_classes = [], [], [], []
+    ids = {name: i for i, name in names.items()}
+    for image, boxes in zip(images, found, strict=True):
+        height, width = decode_image(image.read_bytes(), gray=False).shape[:2]
+        truth = labelled_boxes(image, width, height)
+        boxes = sorted(boxes, key=lambda b: -b.confidence)
+        correct.append(_correct(truth, boxes, names))
+        confidence += [b.confidence for b in boxes]
+        classes += [ids[b.class_name] for b in boxes]
+        true_classes += [c for c, _ in truth]
+    ap = ap_per_class(np.concatenate(correct), np.array(confidence), np.array(classes), np.array(true_classes))[5]
+    return {"map50": round(float(ap[:, 0].mean()), 4), "map50_95": round(float(ap.mean()), 4)}
+
+
+def ultralytics_val(detector: Detector, dataset_dir: Path) -> dict[str, Any]:
+    """Ultralytics' own box metrics on the held-out split (the model card's)."""
     with tempfile.TemporaryDirectory(prefix="insitu-detect-") as scratch:
-        data = write_split(dataset, Path(scratch))
+        data = write_split(split(dataset_dir), Path(scratch))
         metrics = detector.model.val(
             data=str(data), split="val", imgsz=IMAGE_SIZE_PX, batch=16, device="cpu", plots=False, verbose=False
         )
     box = metrics.box
-    classes = zip(box.ap_class_index, box.ap50, strict=True)
-    per_class = {detector.names[int(c)]: round(float(ap), 3) for c, ap in classes}
-    images = [p.read_bytes() for p in dataset.val[:timed_images]]
-    detector.detect(images[0])
-    start = time.process_time()
-    for image in images:
-        detector.detect(image)
-    ms_per_image = (time.process_time() - start) / len(images) * 1e3
+    per_class = {
+        detector.names[int(c)]: round(float(ap), 3) for c, ap in zip(box.ap_class_index, box.ap50, strict=True)
+    }
     return {
-        "val_images": len(dataset.val),
-        "train_images": len(dataset.train),
         "map50": round(float(box.map50), 3),
         "map50_95": round(float(box.map), 3),
         "precision": round(float(box.mp), 3),
         "recall": round(float(box.mr), 3),
         "ap50_per_class": per_class,
-        "cpu_ms_per_image": round(ms_per_image, 1),
+    }
+
+
+def _batches(items: list, size: int) -> list[list]:
+    return [items[i : i + size] for i in range(0, len(items), size)]
+
+
+def _box(json_box: dict[str, Any]) -> Box:
+    return Box(json_box["class_name"], json_box["confidence"], tuple(json_box["box_px"]))
+
+
+def speed(weights: Path, jpegs: list[bytes], batch: int, threads: int, rounds: int = 2) -> dict[str, Any]:
+    """Frames per second of Ultralytics' per-frame predict and of the worker's batches on ``jpegs``, at the
+    worker's threshold, both on ``threads`` threads, interleaved batch by batch, ``rounds`` times over."""
+    import cv2
+    import torch
+
+    from workers.detect import detect
+
+    torch.set_num_threads(threads)
+    cv2.setNumThreads(1)  # decoding and letterboxing alike on both sides
+    ultralytics = Detector(weights, MIN_CONFIDENCE)
+    clocks = {"cpu": time.process_time, "wall": time.perf_counter}
+    spent = {(side, clock): 0.0 for side in ("ultralytics", "worker") for clock in clocks}
+    ultralytics.detect(jpegs[0])  # warm-up: the first frames of each are slower
+    detect(str(weights), MIN_CONFIDENCE, jpegs[:batch], threads)
+    for _ in range(rounds):
+        for chunk in _batches(jpegs, batch):
+            for side, run in (
+                ("ultralytics", lambda c: [ultralytics.detect(j) for j in c]),
+                ("worker", lambda c: detect(str(weights), MIN_CONFIDENCE, c, threads)),
+            ):
+                start = {name: clock() for name, clock in clocks.items()}
+                run(chunk)
+                for name, clock in clocks.items():
+                    spent[side, name] += clock() - start[name]
+    frames = rounds * len(jpegs)
+    result: dict[str, Any] = {"frames": frames, "batch": batch, "threads": threads}
+    for name in clocks:
+        fps = {side: frames / spent[side, name] for side in ("ultralytics", "worker")}
+        result[name] = {
+            "ultralytics_fps": round(fps["ultralytics"], 1),
+            "worker_fps": round(fps["worker"], 1),
+            "ratio": round(fps["worker"] / fps["ultralytics"], 2),
+        }
+    return result
+
+
+def evaluate(
+    weights: Path, dataset_dir: Path, batch: int = 8, timed_images: int = 96, threads: tuple[int, ...] = (1,)
+) -> dict[str, Any]:
+    import torch
+
+    from workers.detect import detect
+
+    torch.set_num_threads(1)  # as the worker's ONNX Runtime
+    dataset = split(dataset_dir)
+    ultralytics = Detector(weights, EVAL_CONFIDENCE)
+    jpegs = [p.read_bytes() for p in dataset.val]
+    predicted = [ultralytics.detect(j) for j in jpegs]
+    batched = [
+        [_box(b) for b in f["boxes"]] for c in _batches(jpegs, batch) for f in detect(str(weights), EVAL_CONFIDENCE, c)
+    ]
+    return {
+        "val_images": len(dataset.val),
+        "train_images": len(dataset.train),
+        "machine": f"{os.cpu_count()} CPU cores (shared)",
+        "ultralytics_val": ultralytics_val(ultralytics, dataset_dir),
+        "map": {
+            "ultralytics_predict": mean_average_precision(dataset.val, predicted, ultralytics.names),
+            "worker": mean_average_precision(dataset.val, batched, ultralytics.names),
+        },
+        "speed": [speed(weights, jpegs[:timed_images], batch, n) for n in threads],
     }
 
 
 def main() -> None:
+    os.environ.setdefault("YOLO_OFFLINE", "1")
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--weights", default=str(SHIPPED_WEIGHTS))
     parser.add_argument("--data", default=str(SHARED_DATASET))
+    parser.add_argument("--batch", type=int, default=8, help="frames per worker batch")
+    parser.add_argument("--timed", type=int, default=96, help="val images timed")
+    parser.add_argument("--threads", type=int, nargs="+", default=[1], help="threads of each side, timed in turn")
+    parser.add_argument("--speed-only", action="store_true", help="time only (no mAP)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
-    result = evaluate(Path(args.weights), Path(args.data))
+    if args.speed_only:
+        jpegs = [p.read_bytes() for p in split(Path(args.data)).val[: args.timed]]
+        result: Any = [speed(Path(args.weights), jpegs, args.batch, n) for n in args.threads]
+    else:
+        result = evaluate(Path(args.weights), Path(args.data), args.batch, args.timed, tuple(args.threads))
     print(json.dumps(result) if args.json else json.dumps(result, indent=2))
 
 

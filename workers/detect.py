@@ -41,17 +41,15 @@ from workers.frames import FrameWorker, insert_for, insert_frame_result
 STREAM = "detect"
 BATCH_FRAMES = 8  # frames (of any robots) run in one inference at most
 
-# Per detector process (or thread): one detector per configuration (weights, minimum confidence).
-_detectors: dict[tuple[str | None, float], OnnxDetector] = {}
+# Per detector process (or thread): one detector per configuration (weights, minimum confidence, threads).
+_detectors: dict[tuple[str | None, float, int], OnnxDetector] = {}
 
 
-def _detector(weights: str | None, min_confidence: float) -> OnnxDetector:
-    if (weights, min_confidence) not in _detectors:
-        # One thread: the detector shares the host's cores with the API (and the pose estimators); a thread per
-        # core would fight them for every core. Frames run in parallel as processes (detect_processes) instead.
+def _detector(weights: str | None, min_confidence: float, threads: int = 1) -> OnnxDetector:
+    if (weights, min_confidence, threads) not in _detectors:
         model = SHIPPED_WEIGHTS if weights is None else Path(weights)
-        _detectors[weights, min_confidence] = OnnxDetector(model, min_confidence, threads=1)
-    return _detectors[weights, min_confidence]
+        _detectors[weights, min_confidence, threads] = OnnxDetector(model, min_confidence, threads=threads)
+    return _detectors[weights, min_confidence, threads]
 
 
 def warm_up(weights: str | None, min_confidence: float) -> None:
@@ -60,9 +58,11 @@ def warm_up(weights: str | None, min_confidence: float) -> None:
     _detector(weights, min_confidence).detect(np.zeros((64, 64, 3), np.uint8))
 
 
-def detect(weights: str | None, min_confidence: float, images: list[bytes]) -> list[dict[str, Any]]:
+def detect(weights: str | None, min_confidence: float, images: list[bytes], threads: int = 1) -> list[dict[str, Any]]:
     """Per image, ``{"boxes": [box JSON, most confident first]}``, or ``{"error": message}`` for one that cannot
-    be used; the usable ones in one batch."""
+    be used; the usable ones in one batch. One thread by default: the detector shares the host's cores with the
+    API (and the pose estimators), and a thread per core would fight them for every core; frames run in
+    parallel as processes (``detect_processes``) instead."""
     frames: dict[int, np.ndarray] = {}
     found: list[dict[str, Any]] = [{} for _ in images]
     for i, image in enumerate(images):
@@ -70,7 +70,7 @@ def detect(weights: str | None, min_confidence: float, images: list[bytes]) -> l
             frames[i] = decode_image(image, gray=False)
         except InputError as exc:
             found[i] = {"error": str(exc)}
-    boxes = _detector(weights, min_confidence).detect_batch(list(frames.values())) if frames else []
+    boxes = _detector(weights, min_confidence, threads).detect_batch(list(frames.values())) if frames else []
     for i, frame_boxes in zip(frames, boxes, strict=True):
         found[i] = {"boxes": [box.to_json() for box in frame_boxes]}
     return found
