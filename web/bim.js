@@ -213,6 +213,7 @@ async function loadModels() {
     const open = document.createElement("button");
     open.type = "button";
     open.textContent = m.filename;
+    open.dataset.action = "open";
     open.disabled = m.status !== "imported";
     open.onclick = () => reporting("import-status", () => showModel(m));
     return [m.id, open, m.status, `${Math.round(m.progress * 100)} %`];

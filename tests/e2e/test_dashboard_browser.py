@@ -23,17 +23,20 @@ from pathlib import Path
 import httpx
 import pytest
 from fastapi import FastAPI
+from sqlalchemy import select
 
 from app.assembly.demo import Demo, seed_demo
 from app.auth.service import create_token
+from app.bim.models import BimComponent, ChecklistItem
 from app.core.context import ServiceContext
 from app.core.server_thread import ServerThread
 from app.core.settings import Settings
-from app.inspection.models import InspectionMission, Report
+from app.inspection.models import InspectionMission, ItemStatus, Report
 from app.main import create_app
 from app.robots.models import Robot
 from app.streaming.frame_bus import create_frame_bus
 from sim.robot_client import RobotClient
+from tests.bim.test_api import SAMPLE_FLAT
 from tests.e2e.conftest import Watched
 from tests.inspection.sample_report import STARTED_AT, sample_report
 from workers import load_worker
@@ -48,51 +51,84 @@ PLACED_TIMEOUT_MS = 90_000
 class Service:
     url: str
     demo: Demo
-    mission_id: int
     scouts: list[tuple[int, str]]  # (robot id, its token)
     tokens: dict[str, str]
+    model_id: int = 0
+    pending_id: int = 0  # a mission of the sample flat's doors waiting for a runner
+    mission_id: int = 0  # the same doors' mission, completed, with its report
 
     def api(self, method: str, path: str, role: str = "supervisor", **kwargs) -> httpx.Response:
         headers = {"Authorization": f"Bearer {self.tokens[role]}"}
-        return httpx.request(method, self.url + path, headers=headers, timeout=30, **kwargs)
+        response = httpx.request(method, self.url + path, headers=headers, timeout=30, **kwargs)
+        assert response.status_code < 400, response.text
+        return response
 
 
-async def _seed(settings: Settings) -> tuple[Demo, int, list[tuple[int, str]], dict[str, str]]:
-    """The demo wall and arm, three Scouts on its site, a completed mission with its report, the tokens."""
+async def _seed(settings: Settings) -> tuple[Demo, list[tuple[int, str]], dict[str, str]]:
+    """The demo wall and arm, three Scouts on its site, the tokens."""
     ctx = ServiceContext.open(settings, create_frame_bus)
     try:
         demo = await seed_demo(ctx.sessionmaker)
         async with ctx.sessionmaker() as session:
             scouts = [Robot(site_id=demo.site_id, name=f"scout {i}", kind="scout") for i in range(SCOUTS)]
             session.add_all(scouts)
-            mission = InspectionMission(site_id=demo.site_id, name="level 1 doors", status="completed")
-            mission.started_at, mission.ended_at = STARTED_AT, STARTED_AT + timedelta(minutes=5)
-            session.add(mission)
             await session.flush()
-            body = sample_report().to_json() | {"mission_id": mission.id, "site_id": demo.site_id}
-            session.add(Report(mission_id=mission.id, body=body))
             tokens = {role: (await create_token(session, role, name=role))[0] for role in ("supervisor", "viewer")}
             robots = [(s.id, (await create_token(session, "robot", robot_id=s.id, name=s.name))[0]) for s in scouts]
             await session.commit()
-            return demo, mission.id, robots, tokens
+            return demo, robots, tokens
     finally:
         await ctx.close()
 
 
-def with_achiever(app: FastAPI) -> FastAPI:
-    """The app with the embedded achiever worker on its own context (its broker: the run's progress reaches
-    the live board, the emergency stop reaches the simulated gateway), as ``insitu serve --embedded`` runs it."""
+def report_of(mission_id: int, site_id: int, doors: list[dict]) -> dict:
+    """The sample report (tests/inspection/sample_report.py) with its first three items as ``doors``: installed
+    (a crop), not installed (no detection), needs review (a crop)."""
+    body = sample_report().to_json() | {"mission_id": mission_id, "site_id": site_id}
+    lines = [body["items"][i] for i in (0, 1, 3)]
+    for line, door in zip(lines, doors, strict=True):
+        line.update(guid=door["guid"], name=door["name"], ifc_class=door["ifc_class"])
+    return body | {"items": lines}
+
+
+async def _complete(settings: Settings, mission_id: int, report: dict) -> None:
+    """What the mission runner leaves when it finishes: the mission completed, its items decided, its report."""
+    ctx = ServiceContext.open(settings, create_frame_bus)
+    try:
+        async with ctx.sessionmaker() as session:
+            mission = await session.get(InspectionMission, mission_id)
+            mission.status = "completed"
+            mission.started_at, mission.ended_at = STARTED_AT, STARTED_AT + timedelta(minutes=5)
+            status_of = {line["guid"]: line["status"] for line in report["items"]}
+            rows = await session.execute(
+                select(ItemStatus, BimComponent.guid)
+                .join(ChecklistItem, ChecklistItem.id == ItemStatus.checklist_item_id)
+                .join(BimComponent, BimComponent.id == ChecklistItem.component_id)
+                .where(ItemStatus.mission_id == mission_id)
+            )
+            for row, guid in rows.all():
+                row.status = status_of[guid]
+            session.add(Report(mission_id=mission_id, body=report))
+            await session.commit()
+    finally:
+        await ctx.close()
+
+
+def with_workers(app: FastAPI, *names: str) -> FastAPI:
+    """The app with these embedded workers on its own context (its broker: a run's progress reaches the live
+    board, the emergency stop the simulated gateway), as ``insitu serve --embedded`` runs them."""
     serve = app.router.lifespan_context
 
     @contextlib.asynccontextmanager
     async def lifespan(application: FastAPI) -> AsyncIterator[None]:
         async with serve(application):
-            worker = asyncio.create_task(load_worker("achiever")(application.state.ctx))
+            workers = [asyncio.create_task(load_worker(name)(application.state.ctx)) for name in names]
             try:
                 yield
             finally:
-                worker.cancel()
-                await asyncio.gather(worker, return_exceptions=True)
+                for worker in workers:
+                    worker.cancel()
+                await asyncio.gather(*workers, return_exceptions=True)
 
     app.router.lifespan_context = lifespan
     return app
@@ -100,13 +136,36 @@ def with_achiever(app: FastAPI) -> FastAPI:
 
 @pytest.fixture(scope="module")
 def service(tmp_path_factory: pytest.TempPathFactory, migrated_template: Path) -> Iterator[Service]:
-    """One service for the module's tests (seeded before any browser's loop runs in this thread)."""
+    """One service for the module's tests, with the achiever and jobs workers: the demo seeded, the sample flat
+    imported, two missions of three of its doors (one pending, one completed with its report). Seeded before any
+    browser's loop runs in this thread."""
     data_dir = tmp_path_factory.mktemp("dashboard")
     shutil.copy(migrated_template, data_dir / "insitu.sqlite3")
-    settings = Settings(data_dir=data_dir, database_url="", broker_url="memory://")
-    demo, mission_id, scouts, tokens = asyncio.run(_seed(settings))
-    with ServerThread(with_achiever(create_app(settings))) as server:
-        yield Service(server.url, demo, mission_id, scouts, tokens)
+    settings = Settings(data_dir=data_dir, database_url="", broker_url="memory://", job_stale_after_s=0.4)
+    demo, scouts, tokens = asyncio.run(_seed(settings))
+    with ServerThread(with_workers(create_app(settings), "achiever", "jobs")) as server:
+        service = Service(server.url, demo, scouts, tokens)
+        with SAMPLE_FLAT.open("rb") as ifc:
+            model = service.api("POST", f"/api/v1/sites/{demo.site_id}/bim", files={"file": ifc}).json()
+        deadline = time.monotonic() + 120
+        while model["status"] in ("queued", "importing") and time.monotonic() < deadline:
+            time.sleep(0.1)
+            model = service.api("GET", f"/api/v1/bim/{model['id']}").json()
+        assert model["status"] == "imported", model["error"]
+        doors = service.api("GET", f"/api/v1/bim/{model['id']}/components?ifc_class=IfcDoor&limit=3").json()["items"]
+        body = {"bim_model_id": model["id"], "name": "doors", "items": [{"guid": d["guid"]} for d in doors]}
+        checklist = service.api("POST", f"/api/v1/sites/{demo.site_id}/checklists", json=body).json()
+        pending, done = (
+            service.api(
+                "POST",
+                f"/api/v1/sites/{demo.site_id}/missions",
+                json={"checklist_id": checklist["id"], "robot_id": robot},
+            ).json()["id"]
+            for robot, _ in scouts[:2]
+        )
+        asyncio.run(_complete(settings, done, report_of(done, demo.site_id, doors)))
+        service.model_id, service.pending_id, service.mission_id = model["id"], pending, done
+        yield service
 
 
 def log_in(page, service: Service, role: str) -> None:
@@ -186,6 +245,31 @@ def test_a_supervisor_builds_the_demo_wall_in_3d_stops_it_and_downloads_a_report
     page.wait_for_selector("#missions tbody tr")
     assert page.is_hidden("#estop")  # nothing moves yet
 
+    # The completed mission's items on the map in their status's colour; a tap opens one's verdict and crop.
+    report = service.api("GET", f"/api/v1/missions/{service.mission_id}/report?format=json").json()
+    page.wait_for_function("Object.keys(JSON.parse(document.querySelector('#map').dataset.statusPixels)).length === 3")
+    drawn = json.loads(page.get_attribute("#map", "data-status-pixels"))
+    assert {guid: status for guid, (status, _, _) in drawn.items()} == {i["guid"]: i["status"] for i in report["items"]}
+    installed = next(line for line in report["items"] if line["status"] == "installed")
+    _, u, v = drawn[installed["guid"]]
+    box, size = page.locator("#map").bounding_box(), page.eval_on_selector("#map", "c => [c.width, c.height]")
+    page.locator("#map").click(position={"x": u * box["width"] / size[0], "y": v * box["height"] / size[1]})
+    page.wait_for_selector(f"#item-detail[data-guid='{installed['guid']}']")
+    terms = page.locator("#item-facts dt").all_text_contents()
+    facts = dict(zip(terms, page.locator("#item-facts dd").all_text_contents(), strict=True))
+    assert facts["status"] == "installed" and facts["confidence"] == f"{installed['confidence']:.2f}"
+    assert facts["coverage"] == f"{installed['coverage']:.4f}"
+    assert facts["localisation error"] == f"{installed['localisation_error_m']:.3f} m"
+    crop = installed["evidence"]["crop_jpeg"]
+    assert page.get_attribute("#item-crop", "src") == f"data:image/jpeg;base64,{crop}"
+    page.locator("#map-panel").screenshot(path=artefacts / "map-item.png")
+
+    # A mission's progress, told live, changes its row at once.
+    service.api("POST", f"/api/v1/missions/{service.pending_id}/pause")
+    row = f"#missions tbody tr[data-mission-id='{service.pending_id}']"
+    page.wait_for_function(f"document.querySelector(\"{row} td:nth-child(3)\").textContent === 'paused'")
+    assert page.locator(f"{row} button").all_text_contents() == ["resume", "abort"]
+
     cdp = page.context.new_cdp_session(page)
     heap_before_mb = heap_mb(cdp)
     events_before = int(page.get_attribute("body", "data-live-events"))
@@ -198,6 +282,7 @@ def test_a_supervisor_builds_the_demo_wall_in_3d_stops_it_and_downloads_a_report
     telemetry.join()
     events = int(page.get_attribute("body", "data-live-events")) - events_before
     heap_after_mb = heap_mb(cdp)
+    assert page.get_attribute("#map", "data-robots") == str(SCOUTS)  # each Scout drawn where it said it is
     assert telemetry.sent == SCOUTS * TELEMETRY_HZ * STREAM_S
     assert events >= telemetry.sent  # every pose (and the run's progress) reached the page
     assert max(lags_ms) < 500, lags_ms
@@ -210,12 +295,13 @@ def test_a_supervisor_builds_the_demo_wall_in_3d_stops_it_and_downloads_a_report
     assert page.get_attribute("#wall3d", "data-colliding") == str(
         len({n for c in design["collisions"] for n in (c["a"], c["b"])})
     )
-    try:
-        page.wait_for_function("+document.querySelector('#wall3d').dataset.placed >= 1", timeout=PLACED_TIMEOUT_MS)
-    except Exception:
-        runs = service.api("GET", "/api/v1/runs").json()
-        pytest.fail(f"no block placed: {runs}; the page says {page.text_content('#assembly-status')}")
+    page.wait_for_function(  # a block placed, or the run over without one
+        """+document.querySelector('#wall3d').dataset.placed >= 1
+           || ['failed', 'completed', 'aborted'].includes(document.querySelector('#assembly-status').dataset.status)""",
+        timeout=PLACED_TIMEOUT_MS,
+    )
     (run,) = service.api("GET", "/api/v1/runs").json()
+    assert run["status"] == "running", run
     placed = json.loads(page.get_attribute("#wall3d", "data-placed-pixels"))
     page.locator("#assembly-panel").screenshot(path=artefacts / "wall-placed.png")
     near = canvas_rgb(page, "#wall3d canvas", [[u, v] for _, u, v in placed])
@@ -279,8 +365,11 @@ def test_a_supervisor_builds_the_demo_wall_in_3d_stops_it_and_downloads_a_report
     print(f"dashboard artefacts in {artefacts}: {measured}")
 
 
-# The controls a viewer may use: they read, choose what to read, or plan (the goal planner stores nothing).
+# The controls a viewer may use: they read, choose what to read, pick items (in the page) or plan goal points
+# (the planner stores nothing).
 READING = {
+    "open",
+    "pick",
     "token",
     "save",
     "site",
@@ -314,7 +403,8 @@ def test_a_viewer_sees_the_wall_and_the_report_and_no_control_that_changes_anyth
     offered = page.evaluate(
         """[...document.querySelectorAll('button, input, select')]
              .filter(c => c.offsetParent && !c.disabled)
-             .map(c => c.id || c.dataset.action || c.dataset.format || c.getAttribute('aria-label'))"""
+             .map(c => c.id || c.dataset.action || c.dataset.format
+                       || c.getAttribute('aria-label')?.split(' ')[0] || c.outerHTML)"""
     )
     assert set(offered) - READING == set(), offered
     assert {"report", "json", "csv", "html", "bcf"} <= set(offered)  # reading a report stays offered
