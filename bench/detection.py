@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from app.detection.cli import ultralytics_output_on_stderr
 from app.detection.dataset import SHARED_DATASET, labelled_boxes, split, write_split
 from app.detection.detector import IMAGE_SIZE_PX, MIN_CONFIDENCE, SHIPPED_WEIGHTS, Box, Detector
 from app.vision.pipeline import decode_image
@@ -186,11 +187,12 @@ def main() -> None:
     parser.add_argument("--speed-only", action="store_true", help="time only (no mAP)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
-    if args.speed_only:
-        jpegs = [p.read_bytes() for p in split(Path(args.data)).val[: args.timed]]
-        result: Any = [speed(Path(args.weights), jpegs, args.batch, n) for n in args.threads]
-    else:
-        result = evaluate(Path(args.weights), Path(args.data), args.batch, args.timed, tuple(args.threads))
+    with ultralytics_output_on_stderr():  # stdout is the result
+        if args.speed_only:
+            jpegs = [p.read_bytes() for p in split(Path(args.data)).val[: args.timed]]
+            result: Any = [speed(Path(args.weights), jpegs, args.batch, n) for n in args.threads]
+        else:
+            result = evaluate(Path(args.weights), Path(args.data), args.batch, args.timed, tuple(args.threads))
     print(json.dumps(result) if args.json else json.dumps(result, indent=2))
 
 

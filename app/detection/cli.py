@@ -16,7 +16,7 @@ from app.detection.registry import REGISTRY_PATH, TASKS, load_registry, load_tas
 
 
 @contextlib.contextmanager
-def _ultralytics_output_on_stderr() -> Iterator[None]:
+def ultralytics_output_on_stderr() -> Iterator[None]:
     """Ultralytics logs and draws progress bars on stdout; a command's stdout is its result (``--json``)."""
     from ultralytics.utils import LOGGER
 
@@ -67,7 +67,7 @@ def _eval(args: argparse.Namespace) -> int:
     from app.cli import emit_json
 
     detector = load_task_detector(args.task, load_registry(Path(args.registry)))
-    with _ultralytics_output_on_stderr():
+    with ultralytics_output_on_stderr():
         result = {"task": args.task, **detector.evaluate(Path(args.data))}
     if args.json:
         emit_json(result)
@@ -80,7 +80,7 @@ def _export(args: argparse.Namespace) -> int:
     """ONNX: into the export cache the detect worker reads (made once per checkpoint); other formats beside the
     checkpoint, as Ultralytics writes them."""
     detector = load_task_detector(args.task, load_registry(Path(args.registry)))
-    with _ultralytics_output_on_stderr():
+    with ultralytics_output_on_stderr():
         if args.format == "onnx" and detector.weights.suffix == ".pt":
             from app.detection.onnx_detector import cached_export
 
