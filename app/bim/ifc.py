@@ -197,7 +197,7 @@ def read_ifc(
 
     memo: dict[int, str | None] = {}
     meshes: dict[int, Element] = {}
-    shapes = triangulate(model, threads or default_threads(), include, filename=Path(path).name)
+    shapes = triangulate(path, model, threads or default_threads(), include)
     for done, mesh in enumerate(shapes, 1):
         product = model.by_id(mesh.step_id)
         try:

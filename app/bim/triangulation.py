@@ -1,10 +1,12 @@
 """IfcOpenShell's geometry iterator, run in a child process so that a file that crashes it cannot crash us.
 
 The iterator is C++ (OpenCASCADE underneath): a hostile file, e.g. a placement relative to itself, overflows
-its stack and kills the process. The child is forked from the importing process, so it shares the parsed model
-without parsing it again, and sends the meshes back over a pipe as they are built (in batches, 0.1 s apart).
-If the child dies or stops sending for `stall_timeout_s`, the import is refused with an `InputError` that says
-how far it got; nothing of the half-built geometry is returned.
+its stack and kills the process. The child comes from multiprocessing's fork server, a single-threaded process
+that has IfcOpenShell imported: forking the importing process itself (the service, with its server, database
+and detector threads) can leave the child stuck on a lock another thread held at the fork, which happened in
+CI. The child opens the file again and sends the meshes back over a pipe as they are built (in batches, 0.1 s
+apart). If the child dies or stops sending for `stall_timeout_s`, the import is refused with an `InputError`
+that says how far it got; nothing of the half-built geometry is returned.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import signal
 import time
 from collections.abc import Iterator
 from multiprocessing.connection import Connection
+from pathlib import Path
 from typing import NamedTuple
 
 import ifcopenshell
@@ -71,9 +74,11 @@ def iterate_shapes(model: ifcopenshell.file, threads: int, include: list | None 
             return
 
 
-def _child(sender: Connection, model: ifcopenshell.file, threads: int, include: list | None) -> None:
+def _child(sender: Connection, path: str, threads: int, include_ids: list[int] | None) -> None:
     """Send the meshes in batches, at most `BATCH_S` apart: one wake-up of the importer per batch, not per
     element (on a loaded machine each wake-up waits for a time slice), yet progress stays current."""
+    model = ifcopenshell.open(path)
+    include = None if include_ids is None else [model.by_id(step_id) for step_id in include_ids]
     batch, sent = [], time.monotonic()
     for shape in iterate_shapes(model, threads, include):
         geometry = shape.geometry
@@ -87,26 +92,34 @@ def _child(sender: Connection, model: ifcopenshell.file, threads: int, include: 
 
 
 def _context() -> multiprocessing.context.BaseContext | None:
-    """Fork where there is fork (the child shares the parsed model); elsewhere the caller's process."""
-    return multiprocessing.get_context("fork") if "fork" in multiprocessing.get_all_start_methods() else None
+    """The fork server where there is one (its children start with IfcOpenShell imported); elsewhere None:
+    the caller's process."""
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return None
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload([__name__])
+    return context
 
 
 def triangulate(
+    path: str | os.PathLike[str],
     model: ifcopenshell.file,
     threads: int,
     include: list | None = None,
     *,
     stall_timeout_s: float = STALL_TIMEOUT_S,
-    filename: str = "",
 ) -> Iterator[Mesh]:
-    """Every product's mesh, built by IfcOpenShell in a forked child; `InputError` if the child fails."""
+    """Every product's mesh of the file at `path` (parsed here as `model`), built by IfcOpenShell in a child
+    process; `InputError` if the child fails."""
     context = _context()
     if context is None:
         for shape in iterate_shapes(model, threads, include):
             yield _mesh(shape.id, shape.guid, shape.type, shape.geometry.verts_buffer, shape.geometry.faces_buffer)
         return
+    filename = Path(path).name
+    include_ids = None if include is None else [product.id() for product in include]
     receiver, sender = context.Pipe(duplex=False)
-    child = context.Process(target=_child, args=(sender, model, threads, include))
+    child = context.Process(target=_child, args=(sender, str(path), threads, include_ids))
     child.start()
     sender.close()
     done = 0
