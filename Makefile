@@ -32,7 +32,7 @@ run: $(STAMP) $(WEB_STAMP)
 	$(BIN)/insitu serve --embedded
 
 test: $(STAMP) $(WEB_STAMP)
-	$(BIN)/python -m pytest -q -p no:cacheprovider
+	$(BIN)/python -m pytest -q -p no:cacheprovider --durations=25
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
