@@ -11,6 +11,7 @@ import asyncio
 import contextlib
 import io
 import json
+import os
 import shutil
 import threading
 import time
@@ -42,7 +43,8 @@ from tests.inspection.sample_report import STARTED_AT, sample_report
 from workers import load_worker
 
 pytestmark = pytest.mark.browser  # a skip without chromium, a failure under INSITU_REQUIRE_SERVICES=1
-SCOUTS, TELEMETRY_HZ, STREAM_S = 3, 10.0, 6.0
+SCOUTS, TELEMETRY_HZ = 3, 10.0
+STREAM_S = float(os.environ.get("INSITU_DASHBOARD_STREAM_S", "6"))  # longer for bench/RESULTS.md
 PLACED_RGB = (10, 125, 44)  # web/assembly.js BLOCK_COLOURS.placed
 PLACED_TIMEOUT_MS = 90_000
 
@@ -275,9 +277,11 @@ def test_a_supervisor_builds_the_demo_wall_in_3d_stops_it_and_downloads_a_report
     events_before = int(page.get_attribute("body", "data-live-events"))
     telemetry = Telemetry(service)
     telemetry.start()
-    lags_ms = []
+    lags_ms, heap_samples_mb = [], []
     while telemetry.is_alive():
         lags_ms.append(int(page.get_attribute("body", "data-live-lag-ms") or 0))
+        if len(lags_ms) % 50 == 0:  # every 5 s or so
+            heap_samples_mb.append(round(heap_mb(cdp), 3))
         page.wait_for_timeout(100)
     telemetry.join()
     events = int(page.get_attribute("body", "data-live-events")) - events_before
@@ -360,6 +364,7 @@ def test_a_supervisor_builds_the_demo_wall_in_3d_stops_it_and_downloads_a_report
         "max_lag_ms": max(lags_ms),
         "heap_before_mb": heap_before_mb,
         "heap_after_mb": heap_after_mb,
+        "heap_samples_mb": heap_samples_mb,
     }
     (artefacts / "live.json").write_text(json.dumps(measured, indent=2))
     print(f"dashboard artefacts in {artefacts}: {measured}")
