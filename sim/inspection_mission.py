@@ -212,11 +212,11 @@ class SimulatedInspectionSite:
         views = project_components(self.world, self.camera, T_true)
         T_building_lidar = self.T_building_map @ self.scout.T_building_base() @ T_base_lidar(self.scout.lidar)
         fan = self.surface_lidar.fan(T_building_lidar)
-        frames, ranges = [], []
+        frames, ranges, readings = [], [], []
         for _ in range(count):
             frames.append(DetectedFrame(self.seq, self.detector.detect(views, self.camera, self.rng)))
-            reading = self.surface_lidar.noisy(fan, self.rng)
-            ranges.append(frontal_range_m(reading, self.surface_lidar.angles_rad))
+            readings.append(self.surface_lidar.noisy(fan, self.rng))
+            ranges.append(frontal_range_m(readings[-1], self.surface_lidar.angles_rad))
             self.seq += 1
         image = render_view(self.world, self.evidence_camera, T_true, seed=self.seq)
         ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 85])
@@ -233,6 +233,8 @@ class SimulatedInspectionSite:
             self.evidence_camera,
             jpeg.tobytes(),
             captured,
+            self.surface_lidar.angles_rad,
+            readings,
         )
         self.looks.append((window, views))
         return window

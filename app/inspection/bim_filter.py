@@ -32,7 +32,7 @@ from scipy.optimize import linear_sum_assignment
 
 from app.bim.building import Component, Element, component_kind
 from app.bim.visibility import face_of, fills_opening, inside_image, pixels_of
-from app.inspection.localise import LocalisedBox, localise_on_plane
+from app.inspection.localise import FrontalFan, LocalisedBox, localise_on_plane
 from app.inspection.verdicts import ItemVerdict
 from app.vision.camera import Camera
 
@@ -117,12 +117,14 @@ def filter_by_bim(
     *,
     visible_share: Mapping[str, float] | None = None,
     recess_m: Mapping[str, float] | None = None,
+    fan: FrontalFan | None = None,
     thresholds: FilterThresholds = FilterThresholds(),
 ) -> list[ItemVerdict]:
     """One verdict per checklist item of this goal (in ``items``' order), then one ``false_detection`` per
     box matching none. ``visible_share``: per item GUID, the share of its face unoccluded from this pose
     when the caller knows it (goal points do); otherwise only the image's edges count. ``recess_m``: per item
-    GUID, :func:`face_recess_m` of it and its host wall; an item without one gets the host-less rule."""
+    GUID, :func:`face_recess_m` of it and its host wall; an item without one gets the host-less rule.
+    ``fan``: the lidar's rays ahead, for the range toward each box (:func:`at_its_face`)."""
     recess = [(recess_m or {}).get(item.guid, face_recess_m(item, None)) for item in items]
     iou = np.zeros((len(boxes), len(items)))
     placed: dict[tuple[int, int], LocalisedBox] = {}
@@ -130,7 +132,7 @@ def filter_by_bim(
         for j, item in enumerate(items):
             if box.class_name != component_kind(item.ifc_class) or not _facing(box, item, thresholds):
                 continue
-            on_face = at_its_face(box, item, recess[j], camera, T_building_camera)
+            on_face = at_its_face(box, item, recess[j], camera, T_building_camera, fan)
             if _on_plane(on_face, item, thresholds):
                 placed[i, j] = on_face
                 iou[i, j] = rectangle_iou(on_face, item)
@@ -191,21 +193,35 @@ def face_recess_m(item: Component, host: Element | None) -> float:
 
 
 def at_its_face(
-    box: LocalisedBox, item: Component, recess_m: float, camera: Camera, T_building_camera: np.ndarray
+    box: LocalisedBox,
+    item: Component,
+    recess_m: float,
+    camera: Camera,
+    T_building_camera: np.ndarray,
+    fan: FrontalFan | None = None,
 ) -> LocalisedBox:
-    """``box`` localised again on its item's face. Eq. 6 puts a box at the depth D of the wall face the lidar
-    sees (the point ``box.depth_m`` along the camera's axis: a level camera's axis and the lidar's frontal ray
-    lie in one vertical plane); once the box is matched the BIM says that the item's face is the plane
-    ``recess_m`` behind that face along the item's normal (:func:`face_recess_m`), where the box is placed
-    (:func:`~app.inspection.localise.localise_on_plane`: each edge of the face at its own depth, so an oblique
-    view is placed and sized exactly); a camera not facing the item's face leaves the box as it was."""
-    normal = face_of(item, samples_per_side=1).normal
+    """``box`` localised again on its item's face (:func:`~app.inspection.localise.localise_on_plane`: each
+    edge of the face at its own depth, so an oblique view is placed and sized exactly), the face's plane
+    from the lidar and the BIM. With ``fan``, the lidar's ray toward the box (the paper's "frontal ray" to
+    the object): where the item's face reaches down to the lidar's height (a door's leaf, a floor-length
+    window, a low outlet) that ray hits the item itself, so its return lies on the face; else it hits the
+    host wall below or beside it, whose face lies ``recess_m`` before the item's (:func:`face_recess_m`).
+    Without a fan (or no return that way), eq. 6's depth D along the camera's axis is taken as the wall's
+    face. A camera not facing the item's face leaves the box as it was."""
+    face = face_of(item, samples_per_side=1)
     R, eye = T_building_camera[:3, :3], T_building_camera[:3, 3]
-    if float(R[:, 2] @ normal) > -1e-6:
+    if float(R[:, 2] @ face.normal) > -1e-6:
         return box
-    on_item_face = eye + box.depth_m * R[:, 2] - recess_m * normal
+    on_wall_face = eye + box.depth_m * R[:, 2]
+    behind_m = recess_m
+    hit = None if fan is None else fan.return_toward(box.centre_building_m - eye)
+    if hit is not None:
+        lidar_z = float(fan.T_building_lidar[2, 3])
+        spans = abs(lidar_z - float(face.centre[2])) <= item.height_m / 2.0
+        on_wall_face, behind_m = hit, (0.0 if spans else recess_m)
+    on_item_face = on_wall_face - behind_m * face.normal
     return localise_on_plane(
-        box.class_name, box.confidence, box.box_px, on_item_face, normal, camera, T_building_camera, box.frame_seq
+        box.class_name, box.confidence, box.box_px, on_item_face, face.normal, camera, T_building_camera, box.frame_seq
     )
 
 

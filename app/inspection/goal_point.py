@@ -19,7 +19,7 @@ import numpy as np
 
 from app.bim.building import Component
 from app.inspection.bim_filter import FilterThresholds, filter_by_bim
-from app.inspection.localise import LocalisedBox, depth_from_frontal_range_m, localise
+from app.inspection.localise import FrontalFan, LocalisedBox, depth_from_frontal_range_m, localise
 from app.inspection.stabilise import (
     DEFAULT_METHOD,
     MIN_SUPPORT,
@@ -53,6 +53,7 @@ def inspect_goal(
     *,
     visible_share: Mapping[str, float] | None = None,
     recess_m: Mapping[str, float] | None = None,
+    fan: FrontalFan | None = None,
     method: StabilisationMethod = DEFAULT_METHOD,
     min_support: float = MIN_SUPPORT,
     thresholds: FilterThresholds = FilterThresholds(),
@@ -60,7 +61,8 @@ def inspect_goal(
     """The verdicts on ``items`` from ``frames`` taken standing at one pose, ``frontal_ranges_m`` the lidar's
     ray 0 at each frame (their median is D), ``T_building_camera`` eq. 7's chain at the goal and
     ``T_lidar_camera`` the camera in the lidar's frame (the mounts); ``recess_m``: per item GUID, how far its
-    face lies behind its host wall's (:func:`app.inspection.bim_filter.face_recess_m`)."""
+    face lies behind its host wall's (:func:`app.inspection.bim_filter.face_recess_m`); ``fan``: the lidar's
+    rays ahead, for the range toward each box once matched."""
     stable = stabilise(frames, method=method, min_support=min_support)
     depth_m = depth_from_frontal_range_m(frontal_ranges_m, T_lidar_camera)
     localised = [
@@ -73,6 +75,7 @@ def inspect_goal(
         T_building_camera,
         visible_share=visible_share,
         recess_m=recess_m,
+        fan=fan,
         thresholds=thresholds,
     )
     return GoalInspection(verdicts, stable, localised, depth_m)

@@ -23,6 +23,7 @@ face seen obliquely included (each edge at its own depth).
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -60,6 +61,41 @@ def depth_from_frontal_range_m(range_m: float | Sequence[float], T_lidar_camera:
         raise InputError.at("Invalid range", "the lidar's frontal range must be a positive, finite number", "range_m")
     point_camera = inv(T_lidar_camera) @ np.array([float(np.median(ranges)), 0.0, 0.0, 1.0])
     return float(point_camera[2])
+
+
+@dataclass(frozen=True)
+class FrontalFan:
+    """The lidar's rays ahead at one goal, for the range toward each detected object: each ray's direction
+    (radians in the lidar's frame, 0 ahead, counter-clockwise), its median range over the window's frames
+    (metres, ``inf``: no return) and the lidar's pose in the building frame (eq. 7's chain)."""
+
+    angles_rad: np.ndarray
+    ranges_m: np.ndarray
+    T_building_lidar: np.ndarray
+
+    @classmethod
+    def of(cls, angles_rad: Sequence[float], frames_m: Sequence[Sequence[float]], T_building_lidar: np.ndarray):
+        """The fan from one reading per frame (frames x rays): each ray's median over the frames."""
+        readings = np.asarray(frames_m, dtype=float).reshape(-1, len(angles_rad))
+        finite = np.where(np.isfinite(readings), readings, np.nan)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a ray without any return: all NaN
+            ranges = np.nan_to_num(np.nanmedian(finite, axis=0), nan=np.inf)
+        return cls(np.asarray(angles_rad, dtype=float), ranges, np.asarray(T_building_lidar, dtype=float))
+
+    def return_toward(self, direction_building: Sequence[float]) -> np.ndarray | None:
+        """Where the ray nearest the horizontal bearing of ``direction_building`` (a direction in the building
+        frame) hit (building frame, metres); None when that ray has no return or the bearing is outside the
+        fan."""
+        d = self.T_building_lidar[:3, :3].T @ np.asarray(direction_building, dtype=float)
+        bearing = float(np.arctan2(d[1], d[0]))
+        off = np.abs(np.angle(np.exp(1j * (self.angles_rad - bearing))))
+        ray = int(np.argmin(off))
+        spacing = float(np.median(np.abs(np.diff(self.angles_rad)))) if len(self.angles_rad) > 1 else np.inf
+        if off[ray] > spacing or not np.isfinite(self.ranges_m[ray]):
+            return None
+        a, r = self.angles_rad[ray], float(self.ranges_m[ray])
+        return (self.T_building_lidar @ np.array([r * np.cos(a), r * np.sin(a), 0.0, 1.0]))[:3]
 
 
 @dataclass(frozen=True)

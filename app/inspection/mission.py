@@ -22,8 +22,10 @@ from app.bim.building import Building, Component, Element
 from app.bim.goals import Goal, GoalPlan, ViewingCamera, goal_points
 from app.bim.goals import default_start as goals_start
 from app.bim.maps import occupancy_grid
+from app.geometry.transforms import inv
 from app.inspection.bim_filter import FilterThresholds, face_recess_m, unreachable
 from app.inspection.goal_point import GoalInspection, inspect_goal
+from app.inspection.localise import FrontalFan
 from app.inspection.manoeuvre import FineManoeuvre, fine_manoeuvre, manoeuvre_done
 from app.inspection.report import Evidence, ItemReport, item_report
 from app.inspection.stabilise import DetectedFrame
@@ -106,8 +108,9 @@ class FrameWindow:
     """What the robot took standing at one goal: the detector's boxes per frame, the lidar's frontal range at
     each frame (metres), the camera and its pose (eq. 7's chain, from the robot's own localisation), the
     camera in the lidar's frame, the base's pose as the robot believes it (building frame) with the camera
-    in the base's frame (what the fine manoeuvre moves), and one frame as evidence (JPEG, taken by
-    ``evidence_camera`` at the same pose) with its capture time."""
+    in the base's frame (what the fine manoeuvre moves), one frame as evidence (JPEG, taken by
+    ``evidence_camera`` at the same pose) with its capture time, and the lidar's rays ahead (their directions
+    in the lidar's frame, one reading per frame) for the range toward each object."""
 
     frames: list[DetectedFrame]
     frontal_ranges_m: list[float]
@@ -119,6 +122,15 @@ class FrameWindow:
     evidence_camera: Camera
     evidence_jpeg: bytes
     captured_at: datetime
+    fan_angles_rad: Sequence[float] = ()
+    fan_ranges_m: Sequence[Sequence[float]] = ()
+
+    def fan(self) -> FrontalFan | None:
+        """The lidar's rays ahead over the window (None when the robot sent only the frontal range)."""
+        if not len(self.fan_angles_rad) or not len(self.fan_ranges_m):
+            return None
+        T_building_lidar = self.T_building_camera @ inv(self.T_lidar_camera)
+        return FrontalFan.of(self.fan_angles_rad, self.fan_ranges_m, T_building_lidar)
 
 
 class InspectionSite(Protocol):
@@ -259,6 +271,7 @@ def _look(
         window.T_lidar_camera,
         visible_share=goal.coverage,
         recess_m=recess_m,
+        fan=window.fan(),
         thresholds=MISSION_THRESHOLDS,
     )
     return window, inspection

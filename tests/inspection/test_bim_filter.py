@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import typing
 
 import numpy as np
@@ -18,9 +19,9 @@ from app.inspection.bim_filter import (
     rectangle_iou,
     unreachable,
 )
-from app.inspection.localise import T_base_lidar, depth_from_frontal_range_m, localise
+from app.inspection.localise import FrontalFan, T_base_lidar, depth_from_frontal_range_m, localise
 from app.inspection.verdicts import ITEM_STATUSES, ItemStatus
-from app.robots.scout.drive import Pose2D
+from app.robots.scout.drive import Pose2D, T_from_pose
 from tests.bim.synthetic import box
 from tests.inspection import wall_site
 from tests.inspection.wall_site import CAMERA, LIDAR, PTZ, box_px, frontal_range_m, on_wall
@@ -146,3 +147,29 @@ def test_a_recessed_window_seen_obliquely_is_localised_on_its_pane():
     (host_less,) = filter_by_bim([seen], [pane], CAMERA, T)
     assert verdict.status == "installed" and verdict.localisation_error_m < 0.01
     assert host_less.localisation_error_m > 0.10
+
+
+def _fan_to(plane_x_m: float, pose: Pose2D) -> FrontalFan:
+    """The lidar's fan (+-25 degrees, 1 degree apart) at ``pose``, every ray ending on the plane x = ``plane_x_m``."""
+    T_building_lidar = T_from_pose(pose) @ T_base_lidar(LIDAR)
+    angles = np.radians(np.arange(-25.0, 26.0))
+    heading = pose.yaw_rad + angles
+    ranges = (plane_x_m - T_building_lidar[0, 3]) / np.cos(heading)
+    return FrontalFan.of(angles, [ranges, ranges + 0.004], T_building_lidar)
+
+
+def test_the_lidar_ray_toward_a_floor_length_window_hits_its_pane_and_under_a_high_one_the_wall():
+    """Through a floor-length pane 18 cm into its wall the ray toward it ends on the pane itself (no recess
+    to add); toward a window above the lidar it ends on the wall's face below it (the recess added). Either
+    way the box is placed on its pane within 1.5 cm, though the frontal fan's D is off by 18 cm for one."""
+    pose = Pose2D(wall_site.WALL_X_M - 2.5, 0.2, np.radians(8.0))
+    T = wall_site.T_building_camera(pose)
+    for bottom_m, ray_ends_x in [(0.0, wall_site.WALL_X_M + 0.18), (0.9, wall_site.WALL_X_M)]:
+        pane, wall = _window_in_wall(0.18)
+        pane = dataclasses.replace(pane, position=np.array([pane.position[0], 0.4, bottom_m]))
+        depth = depth_from_frontal_range_m(frontal_range_m(pose), T_LIDAR_CAMERA)  # the wall's face
+        seen = localise("window", 0.9, box_px(pane, pose), depth, CAMERA, T)
+        placed = at_its_face(seen, pane, face_recess_m(pane, wall), CAMERA, T, _fan_to(ray_ends_x, pose))
+        assert np.linalg.norm(placed.centre_building_m - face_of(pane, samples_per_side=1).centre) < 0.015
+    outside = _fan_to(wall_site.WALL_X_M, pose).return_toward(np.array([0.0, 1.0, 0.0]))  # 82 degrees off
+    assert outside is None
