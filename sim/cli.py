@@ -14,7 +14,9 @@ when every planned block was placed, 1 otherwise; bad input is a message on stde
 to the sensor at ``H:N`` (``insitu worker gateway``, or a public RSI driver: ``--correction AK --holdon``
 is kroshu's configuration, ``--correction AK`` ROS-Industrial's). Its tool starts where the assembly
 simulation's does. When RSI stops (late replies, a correction over the limit, the sensor's Stop) it says
-why and stays stopped, as a KR C4 does, until the operator types ``restart`` on its standard input.
+why and stays stopped, as a KR C4 does, until the operator types ``restart`` on its standard input or,
+with ``--robot-id N``, restarts it through the API (``POST /api/v1/robots/N/rsi/restart``, which reaches it
+over the deployment's broker, ``INSITU_BROKER_URL``).
 
 ``insitu sim drive --ifc FILE.ifc --storey NAME --to X Y YAW_DEG [--from X Y YAW_DEG] [--seed N]
 [--obstacle X Y W D ...] [--resolution M] --json`` drives the simulated Scout 2.0 headless (on simulated
@@ -37,8 +39,12 @@ import argparse
 import json
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from app.core.problems import InputError
+
+if TYPE_CHECKING:
+    from sim.kuka import SimulatedKukaController
 
 
 def _assemble(args: argparse.Namespace) -> int:
@@ -112,6 +118,8 @@ def _kuka(args: argparse.Namespace) -> int:
             return
 
     threading.Thread(target=operator, name="sim-kuka-operator", daemon=True).start()
+    if args.robot_id is not None:
+        _obey_api_restarts(controller, args.robot_id)
     deadline = None if args.seconds is None else time.monotonic() + args.seconds
     told = None
     try:
@@ -125,6 +133,26 @@ def _kuka(args: argparse.Namespace) -> int:
     finally:
         controller.close()
     return 0
+
+
+def _obey_api_restarts(controller: SimulatedKukaController, robot_id: int) -> None:
+    """Follow robot ``robot_id``'s controller topic on the deployment's broker, on a daemon thread."""
+    import asyncio
+    import threading
+
+    from app.core.broker import create_broker
+    from app.core.settings import get_settings
+    from app.robots.arm.rsi import controller_topic
+    from sim.kuka import obey_restarts
+
+    settings = get_settings()
+    topic = controller_topic(settings.key_prefix, robot_id)
+
+    def follow() -> None:
+        asyncio.run(obey_restarts(create_broker(settings.broker_url), topic, controller))
+
+    threading.Thread(target=follow, name="sim-kuka-api-restarts", daemon=True).start()
+    print(f"insitu: RSI restarts of robot {robot_id} obeyed from {topic}", flush=True)
 
 
 def _drive(args: argparse.Namespace) -> int:
@@ -227,6 +255,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--correction", choices=("RKorr", "AK"), default="RKorr", help="Cartesian (RKorr) or axis (AK) corrections"
     )
     kuka.add_argument("--holdon", action="store_true", help="a missed reply repeats the last correction")
+    kuka.add_argument("--robot-id", type=int, help="obey this robot's RSI restarts from the API (over the broker)")
     kuka.add_argument("--seconds", type=float, help="stop after this many wall seconds (default: run until killed)")
     kuka.set_defaults(handler=_kuka)
     scout = sim_sub.add_parser("drive", help="drive the simulated Scout to a goal on a storey of an IFC model")
