@@ -148,9 +148,10 @@ class RedisRobotRateLimits:
         return Verdict(bool(admitted), float(wait_s), None if int(notice) < 0 else int(notice))
 
 
-def create_rate_limits(
-    broker: MemoryBroker | RedisBroker, prefix: str, rate_per_s: float, burst: int
-) -> RobotRateLimits | RedisRobotRateLimits:
+RateLimits = RobotRateLimits | RedisRobotRateLimits
+
+
+def create_rate_limits(broker: MemoryBroker | RedisBroker, prefix: str, rate_per_s: float, burst: int) -> RateLimits:
     """The robots' buckets that go with the broker: in this process beside the memory broker, in Redis beside
     the Redis broker."""
     if isinstance(broker, RedisBroker):

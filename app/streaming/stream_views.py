@@ -4,8 +4,9 @@ One connection per robot: hello -> welcome (with the last acknowledged sequence,
 binary frames (queued for the pose worker, and for the detect stream while an inspection mission of the
 robot runs; each acknowledged once queued), telemetry, pings and command acks up; acks, results, commands
 and errors down. A bad message gets an error and is dropped; the connection goes on. A robot over its
-message rate (``app.streaming.rate_limit``) has the excess dropped unread. Commands are stored
-(``app.streaming.commands``): the ones that waited for the robot go down once the stream opens.
+message rate (``app.streaming.rate_limit``: one bucket per robot, in Redis in the distributed mode) has the
+excess dropped unread. Commands are stored (``app.streaming.commands``): the ones that waited for the robot go
+down once the stream opens.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from app.live.topics import publish_live, robot_topic
 from app.robots.models import Robot, RobotCommand
 from app.robots.schemas import CommandIn, RobotCommandOut
 from app.streaming import commands, protocol
-from app.streaming.rate_limit import RobotRateLimits, TokenBucket
+from app.streaming.rate_limit import RateLimits, create_rate_limits
 from app.vision.camera import Camera
 from app.vision.models import CameraRecord
 
@@ -83,7 +84,7 @@ class RobotSession:
     camera: dict[str, Any]
     tag_size_m: float
     last_acked_seq: int
-    rate: TokenBucket
+    limits: RateLimits
     send_lock: asyncio.Lock = field(default_factory=asyncio.Lock)
     mission_id: int | None = None
     mission_checked_at: float = 0.0
@@ -120,12 +121,16 @@ async def _resolve_camera(session: AsyncSession, robot_id: int, hello: protocol.
     return {**camera, "T_base_camera": record.T_base_camera}
 
 
-def _rate_limits(websocket: WebSocket) -> RobotRateLimits:
-    """This API process's message buckets, one per robot (made with the first stream)."""
+def _rate_limits(websocket: WebSocket) -> RateLimits:
+    """The robots' message buckets (made with the first stream): this process's in the embedded mode, shared
+    through Redis by every API process in the distributed one."""
     state = websocket.app.state
     if not hasattr(state, "robot_rate_limits"):
-        settings = state.ctx.settings
-        state.robot_rate_limits = RobotRateLimits(settings.robot_messages_per_s, settings.robot_message_burst)
+        ctx: ServiceContext = state.ctx
+        settings = ctx.settings
+        state.robot_rate_limits = create_rate_limits(
+            ctx.broker, settings.key_prefix, settings.robot_messages_per_s, settings.robot_message_burst
+        )
     return state.robot_rate_limits
 
 
@@ -161,11 +166,11 @@ async def _open_session(ctx: ServiceContext, websocket: WebSocket, robot_id: int
         camera = await _resolve_camera(session, robot_id, hello)
     last_acked = _resume_after(await ctx.frame_bus.last_acked(robot_id), int(robot.state.get("last_acked_seq", -1)))
     tag_size_m = hello.tag_size_m or ctx.settings.default_tag_size_m
-    rate = _rate_limits(websocket).bucket(robot_id)
-    stream = RobotSession(ctx, websocket, robot, camera, tag_size_m, last_acked, rate)
+    limits = _rate_limits(websocket)
+    stream = RobotSession(ctx, websocket, robot, camera, tag_size_m, last_acked, limits)
     stream.telemetry = {"capabilities": hello.capabilities}
     settings = ctx.settings
-    welcome = protocol.welcome(robot_id, last_acked, HEARTBEAT_S, settings.max_frame_bytes, rate.rate_per_s)
+    welcome = protocol.welcome(robot_id, last_acked, HEARTBEAT_S, settings.max_frame_bytes, limits.rate_per_s)
     await stream.send(welcome)
     return stream
 
@@ -255,14 +260,14 @@ async def _on_text(stream: RobotSession, text: str) -> None:
 async def _over_rate(stream: RobotSession) -> bool:
     """Whether this message is over the robot's rate: then it is dropped, the robot is told (once a second),
     and its socket is not read until the rate allows the next message."""
-    now = time.monotonic()
-    if stream.rate.admit(now):
+    verdict = await stream.limits.check(stream.robot.id)
+    if verdict.admitted:
         return False
-    dropped = stream.rate.notice(now)
-    if dropped is not None:
-        detail = f"over {stream.rate.rate_per_s:g} messages a second: {dropped} dropped unread since the last notice"
+    if verdict.notice is not None:
+        rate = stream.limits.rate_per_s
+        detail = f"over {rate:g} messages a second: {verdict.notice} dropped unread since the last notice"
         await stream.send(protocol.ProtocolError("rate-limited", detail).to_message())
-    await asyncio.sleep(stream.rate.wait_s())
+    await asyncio.sleep(verdict.wait_s)
     return True
 
 
