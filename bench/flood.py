@@ -2,12 +2,14 @@
 
     python -m bench.flood --seconds 30 --fps 5 --flood-rate 1000 [--unlimited] --json
 
-Starts ``insitu serve --embedded`` (``bench.load.embedded_server``) and runs three phases of ``seconds`` each
+Starts ``insitu serve --embedded`` (``bench.load.embedded_server``) and runs four phases of ``seconds`` each
 on it: the good robot alone (1280 x 960 tag-wall JPEGs at ``fps`` through the real protocol), the good robot
-while a second robot, from a process of its own, sends ``flood-rate`` messages a second (pings, telemetry and
-small frames in turn), and the good robot alone again. The good robot's frame-to-result latency (p50, p95)
-of the flooded phase is compared with the two unflooded ones around it (so a change of the host's load
-during the run shows). ``--unlimited`` runs the same on a second server whose rate limit is out of reach
+beside a second robot that sends, from a process of its own, the default limit's rate (50 messages a second:
+what the limit lets any robot cost), the same second robot sending ``flood-rate`` messages a second (pings,
+telemetry and small frames in turn), and the good robot alone again. The good robot's frame-to-result
+latency (p50, p95) of the flooded phase is compared with the two unflooded ones around it (so a change of
+the host's load during the run shows) and with the at-the-limit one (what the flood costs beyond what the
+limit admits). ``--unlimited`` runs the same on a second server whose rate limit is out of reach
 (``INSITU_ROBOT_MESSAGES_PER_S`` 1e9): what the limit buys. Prints one JSON object (``--json``) or a line per
 server.
 """
@@ -32,12 +34,14 @@ import numpy as np
 from websockets.asyncio.client import connect
 from websockets.exceptions import ConnectionClosed
 
+from app.core.settings import Settings
 from app.streaming import protocol
 from bench.load import CAMERA, FRAMES_PER_ROBOT, Target, _cpu_s, _make_robots, _percentile_ms, embedded_server
 from sim.robot_client import WALL_TAG_SIZE_M, RobotClient, tag_wall_frames
 
 FLOOD_CAMERA = {"K": [[50.0, 0.0, 32.0], [0.0, 50.0, 24.0], [0.0, 0.0, 1.0]], "width": 64, "height": 48}
 UNLIMITED_PER_S = 1e9
+DEFAULT_LIMIT_PER_S = float(Settings.model_fields["robot_messages_per_s"].default)  # the second robot's control rate
 FLOODER_NICE = 19
 
 
@@ -110,7 +114,7 @@ async def _good_phase(
 
 
 async def _phases(
-    target: Target, fps: float, flood_rate: float, seconds: float, kinds: tuple[str, ...]
+    target: Target, fps: float, flood_rate: float, control_rate: float, seconds: float, kinds: tuple[str, ...]
 ) -> dict[str, Any]:
     url = target.url
     async with httpx.AsyncClient(base_url=url, headers={"Authorization": f"Bearer {target.admin_token}"}) as http:
@@ -119,22 +123,31 @@ async def _phases(
     client = await RobotClient(url, good_robot[0], good_robot[1], CAMERA.to_json(), WALL_TAG_SIZE_M).start()
     await _good_phase(client, frames, fps, 3.0, target.pid)  # warm-up: the estimator's first frames
     before = await _good_phase(client, frames, fps, seconds, target.pid)
-    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
-        flooding = asyncio.get_running_loop().run_in_executor(
-            pool, flood_process, url, flooder[0], flooder[1], flood_rate, seconds + 1.0, kinds
-        )
-        await asyncio.sleep(1.0)  # the flooder's process started and flooding
-        flooded = await _good_phase(client, frames, fps, seconds, target.pid)
-        flood = await flooding
+
+    async def beside(rate_per_s: float) -> tuple[dict[str, Any], dict[str, int]]:
+        """The good robot's phase while the second robot sends ``rate_per_s`` messages a second."""
+        with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+            sending = asyncio.get_running_loop().run_in_executor(
+                pool, flood_process, url, flooder[0], flooder[1], rate_per_s, seconds + 1.0, kinds
+            )
+            await asyncio.sleep(1.0)  # the second robot's process started and sending
+            phase = await _good_phase(client, frames, fps, seconds, target.pid)
+            return phase, await sending
+
+    at_limit, at_limit_sent = await beside(control_rate)
+    flooded, flood = await beside(flood_rate)
     after = await _good_phase(client, frames, fps, seconds, target.pid)
     await client.close()
     unflooded_p95 = (before["latency_ms"]["p95"] + after["latency_ms"]["p95"]) / 2
     return {
         "unflooded_before": before,
+        "beside_a_robot_at_the_limit": at_limit,
         "flooded": flooded,
         "unflooded_after": after,
+        "at_limit_robot": at_limit_sent,
         "flood": flood,
         "p95_flooded_over_unflooded": round(flooded["latency_ms"]["p95"] / unflooded_p95, 3),
+        "p95_flooded_over_at_limit": round(flooded["latency_ms"]["p95"] / at_limit["latency_ms"]["p95"], 3),
     }
 
 
@@ -147,7 +160,7 @@ def _served(
         os.environ["INSITU_ROBOT_MESSAGES_PER_S"] = str(limit_per_s)
     try:
         with embedded_server() as target:
-            return asyncio.run(_phases(target, fps, flood_rate, seconds, kinds))
+            return asyncio.run(_phases(target, fps, flood_rate, DEFAULT_LIMIT_PER_S, seconds, kinds))
     finally:
         if saved is None:
             os.environ.pop("INSITU_ROBOT_MESSAGES_PER_S", None)
@@ -186,10 +199,12 @@ def main(argv: list[str] | None = None) -> int:
         for name in ("limited", "unlimited"):
             if name in result:
                 r = result[name]
-                p95 = [r[p]["latency_ms"]["p95"] for p in ("unflooded_before", "flooded", "unflooded_after")]
+                phases = ("unflooded_before", "beside_a_robot_at_the_limit", "flooded", "unflooded_after")
+                p95 = " / ".join(str(r[p]["latency_ms"]["p95"]) for p in phases)
                 print(
-                    f"{name}: good robot p95 {p95[0]} / {p95[1]} / {p95[2]} ms (before / flooded / after), "
-                    f"flooded/unflooded {r['p95_flooded_over_unflooded']}, flood {r['flood']}"
+                    f"{name}: good robot p95 {p95} ms (alone / beside a robot at the limit / flooded / alone), "
+                    f"flooded/alone {r['p95_flooded_over_unflooded']}, flooded/at-limit "
+                    f"{r['p95_flooded_over_at_limit']}, flood {r['flood']}"
                 )
     return 0
 
