@@ -36,10 +36,12 @@ from app.inspection.models import InspectionMission, ItemStatus, Report
 from app.main import create_app
 from app.robots.models import Robot
 from app.streaming.frame_bus import create_frame_bus
+from sim.render import Renderer
 from sim.robot_client import RobotClient
 from tests.bim.test_api import SAMPLE_FLAT
 from tests.e2e.conftest import Watched
 from tests.inspection.sample_report import STARTED_AT, sample_report
+from tests.vision.conftest import FIREFLY, render_rig_pngs
 from workers import load_worker
 
 pytestmark = pytest.mark.browser  # a skip without chromium, a failure under INSITU_REQUIRE_SERVICES=1
@@ -368,6 +370,50 @@ def test_a_supervisor_builds_the_demo_wall_in_3d_stops_it_and_downloads_a_report
     }
     (artefacts / "live.json").write_text(json.dumps(measured, indent=2))
     print(f"dashboard artefacts in {artefacts}: {measured}")
+
+
+def test_a_supervisor_calibrates_a_camera_from_rig_images(service, browser, artefacts, tmp_path):
+    body = {
+        "name": "base camera",
+        "robot_id": service.demo.robot_id,
+        "K": FIREFLY.K.tolist(),
+        "width": 1280,
+        "height": 960,
+    }
+    camera = service.api("POST", "/api/v1/cameras", json=body).json()
+    images = []
+    for name, png in render_rig_pngs(Renderer(FIREFLY)):
+        (tmp_path / name).write_bytes(png)
+        images.append(str(tmp_path / name))
+    watched = Watched()
+    page = browser.new_page(viewport={"width": 1200, "height": 900})
+    watched.attach(page)
+    page.goto(service.url + "/")
+    log_in(page, service, "supervisor")
+    page.wait_for_selector("#calibration-panel:not([hidden]) #intrinsics tbody tr")
+    page.select_option("#camera", str(camera["id"]))
+    page.set_input_files("#rig-images", images)
+    page.click("#calibrate")
+    page.wait_for_selector("#calibration-status[data-job-status]", timeout=120_000)
+    assert page.get_attribute("#calibration-status", "data-job-status") == "succeeded", page.text_content(
+        "#calibration-status"
+    )
+    calibrated = service.api("GET", f"/api/v1/cameras/{camera['id']}").json()
+    report = calibrated["intrinsics_report"]
+    rows = {
+        r[0]: r[1:] for r in (tr.locator("td").all_text_contents() for tr in page.locator("#intrinsics tbody tr").all())
+    }
+    (fx, _, cx), (_, fy, cy), _ = calibrated["K"]
+    for name, value in {"fx": fx, "fy": fy, "cx": cx, "cy": cy, "k1": calibrated["dist"][0]}.items():
+        shown, std = float(rows[name][0]), float(rows[name][1].removeprefix("± "))
+        assert shown == pytest.approx(value, rel=1e-5) and std == pytest.approx(report["std"][name], rel=0.05), name
+    assert abs(fx - FIREFLY.K[0, 0]) < 0.01 * FIREFLY.K[0, 0]  # the rig's images give back the camera they came from
+    summary = page.text_content("#calibration-summary")
+    assert f"reprojection RMS {report['rms_px']:.3f} px over {len(images)} images" in summary, summary
+    page.locator("#calibration-panel").screenshot(path=artefacts / "calibration.png")
+    page.close()
+    assert watched.errors == []
+    assert watched.off_loopback() == []
 
 
 # The controls a viewer may use: they read, choose what to read, pick items (in the page) or plan goal points
