@@ -36,6 +36,7 @@ POLICY: dict[tuple[str, str], str | set[str]] = {
     ("GET", "/assembly.js"): PUBLIC,
     ("GET", "/calibration.js"): PUBLIC,
     ("GET", "/reports.js"): PUBLIC,
+    ("GET", "/plan.js"): PUBLIC,
     ("GET", "/vendor/three.module.js"): PUBLIC,
     ("GET", "/vendor/three.core.js"): PUBLIC,
     ("GET", "/dashboard-actions.json"): PUBLIC,
