@@ -1,14 +1,24 @@
 """The dashboard's files as the service serves them: the page's modules, three.js at its stable /vendor/ URL
-exactly as package-lock.json pins it (never a CDN), and the actions runs and missions allow per status."""
+exactly as package-lock.json pins it (never a CDN), and the actions runs and missions allow per status; and the
+page's reading of a building plan, run by node, against the achiever's."""
 
 from __future__ import annotations
 
 import json
 import re
+import shutil
+import subprocess
 
+from app.assembly.achiever import placed_blocks
+from app.assembly.demo import DEMO_DESIGN_PATH
+from app.assembly.design import parse_design
+from app.assembly.layout import lay_out
+from app.assembly.plan_format import emit, parse
 from app.assembly.runs import TRANSITIONS as RUN_TRANSITIONS
+from app.assembly.sequence import assembly_sequence, generate_plan
 from app.core.dashboard import ROOT, THREE_BUILD
 from app.inspection.missions import TRANSITIONS as MISSION_TRANSITIONS
+from tests.conftest import require_service
 
 
 async def test_three_js_is_served_at_its_stable_url_as_the_lock_file_pins_it(client):
@@ -35,3 +45,25 @@ async def test_the_actions_offered_are_the_domains_transitions(client):
     assert actions["runs"] == {a: sorted(allowed) for a, (allowed, _) in RUN_TRANSITIONS.items()}
     assert actions["missions"] == {a: sorted(allowed) for a, (allowed, _) in MISSION_TRANSITIONS.items()}
     assert actions["runs"]["resume"] == ["paused"]
+
+
+def test_the_page_reads_a_plan_as_the_achiever_does():
+    """web/plan.js, run by node on the demo's plan text: after every step, the blocks it says are placed are the
+    achiever's ``placed_blocks``, each named by its design block in the layout's building order."""
+    require_service("node", shutil.which("node") is not None)
+    design = parse_design(json.loads(DEMO_DESIGN_PATH.read_text()))
+    layout = lay_out(design)
+    text = emit(generate_plan(design, layout))
+    steps = parse(text).steps
+    script = f"""import {{ planBlocks }} from {json.dumps((ROOT / "web" / "plan.js").as_uri())};
+        import {{ readFileSync }} from "node:fs";
+        const {{ steps, blocks }} = planBlocks(readFileSync(0, "utf8"));
+        const placed = k => blocks.filter(b => b.placedAtStep <= k).map(b => b.frame).sort();
+        const after = Array.from({{ length: steps.length + 1 }}, (_, i) => placed(i - 1));
+        console.log(JSON.stringify({{ steps: steps.length, names: blocks.map(b => b.name), placed: after }}));"""
+    ran = subprocess.run(["node", "--input-type=module", "-e", script], input=text, capture_output=True, text=True)
+    assert ran.returncode == 0, ran.stderr
+    read = json.loads(ran.stdout)
+    assert read["steps"] == len(steps) == 216
+    assert read["names"] == [layout.names[i] for i in assembly_sequence(layout)]
+    assert read["placed"] == [sorted(placed_blocks(steps, k)) for k in range(-1, len(steps))]

@@ -5,51 +5,12 @@
 // first time a run is shown; the scene is drawn on demand (a change or a drag), never in a loop.
 
 import { get, post } from "./api.js";
+import { blockStates, planBlocks } from "./plan.js";
 
 const $ = id => document.getElementById(id);
-const BUILDING = "building";  // the plan's building frame (app/assembly/achiever.py BUILDING_FRAME)
 const BLOCK_COLOURS = { planned: 0xc8c8c8, colliding: 0xd01010, placed: 0x0a7d2c };
 const BASE_RADIUS_M = 0.12, BASE_HEIGHT_M = 0.25, TAG_SIZE_M = 0.056;
 const PLAN_CONTEXT = 4;  // plan lines shown before and after the current step
-
-/**
- * What a stored plan builds (docs/plan-format.md): its instructions in step order (comments and blank lines
- * are no steps) and, per block, the step that places it: the gripper opening after it closed at a frame other
- * than the building's, as app/assembly/achiever.py placed_blocks says. A block is named by the comment the
- * plan generator writes before its steps (``# c0b0 from block100``), else by the frame it was picked at.
- */
-export function planBlocks(text) {
-  const steps = [], blocks = [];
-  let named = null, at = null, held = null;
-  text.split("\n").forEach((raw, index) => {
-    const [code, comment = ""] = raw.split(/#(.*)/s);
-    const words = code.trim().split(/\s+/);
-    const name = /^\s*(\S+) from \S+/.exec(comment)?.[1];
-    if (!code.trim()) { if (name) named = name; return; }
-    const step = steps.length;
-    steps.push({ line: index + 1, text: code.trim() });
-    if (words[0] === "Goto") at = words[1];
-    else if (words[0] === "Gripper" && Number(words[1]) === 1) held = at !== BUILDING ? at : null;
-    else if (words[0] === "Gripper" && held !== null) {
-      blocks.push({ name: named ?? held, frame: held, placedAtStep: step });
-      held = null;
-      named = null;
-    }
-  });
-  return { steps, blocks };
-}
-
-/** Each design block's state after ``lastCompletedStep``: placed once its release completed, else colliding
- *  when the layout found it in a collision, else planned. */
-export function blockStates(design, blocks, lastCompletedStep) {
-  const placedAt = new Map(blocks.map(b => [b.name, b.placedAtStep]));
-  const colliding = new Set(design.collisions.flatMap(c => [c.a, c.b]));
-  return new Map(design.blocks.map(b => {
-    const step = placedAt.get(b.name);
-    const state = step !== undefined && step <= lastCompletedStep ? "placed" : colliding.has(b.name) ? "colliding" : "planned";
-    return [b.name, state];
-  }));
-}
 
 let THREE = null;  // the module, once loaded
 
