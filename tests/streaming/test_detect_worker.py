@@ -29,7 +29,7 @@ from app.streaming.frame_bus import FRAMES_QUEUED
 from sim.robot_client import RobotClient
 from tests.streaming.ppe import PPE_CAMERA, assert_same_boxes, direct_boxes, ppe_frames, seed_mission, with_detector
 from tests.streaming.stack import serve, service_context
-from workers.detect import DetectWorker
+from workers.detect import Batcher, DetectWorker
 
 
 async def _until(predicate, timeout_s: float = 30.0) -> None:
@@ -189,3 +189,32 @@ async def test_frames_of_several_robots_waiting_together_run_in_batches(
             found = [{"class_name": d.class_name, "confidence": d.confidence, "box_px": d.box_px} for d in rows]
             assert_same_boxes(found, direct_boxes(settings, jpeg))
         assert len(stored) > 0
+
+
+async def test_the_batcher_runs_frames_that_wait_together_and_a_failed_batch_fails_its_frames() -> None:
+    """A frame at an idle detector runs at once; the five arriving meanwhile go three, then two; a batch whose
+    run fails (its detector process died) fails each of its frames' handlers, and the next batch still runs."""
+    runs: list[list[bytes]] = []
+    first_running = asyncio.Event()
+    go_on = asyncio.Event()
+
+    async def run(images: list[bytes]) -> list[dict[str, Any]]:
+        runs.append(images)
+        first_running.set()
+        await go_on.wait()
+        if b"poison" in images:
+            raise RuntimeError("the detector process died")
+        return [{"boxes": [], "image": image} for image in images]
+
+    batcher = Batcher(run, size=3, runners=1)
+    first = asyncio.create_task(batcher.submit(b"a"))
+    await first_running.wait()
+    later = [asyncio.create_task(batcher.submit(image)) for image in (b"b", b"poison", b"c", b"d", b"e")]
+    await asyncio.sleep(0)  # they are waiting now
+    go_on.set()
+    results = await asyncio.gather(first, *later, return_exceptions=True)
+    assert runs == [[b"a"], [b"b", b"poison", b"c"], [b"d", b"e"]]
+    assert results[0] == {"boxes": [], "image": b"a"}
+    assert all(isinstance(r, RuntimeError) for r in results[1:4])
+    assert [r["image"] for r in results[4:]] == [b"d", b"e"]
+    assert batcher.running == 0 and batcher.waiting == []
