@@ -69,3 +69,20 @@ def artefacts(request: pytest.FixtureRequest) -> Path:
     shutil.rmtree(folder, ignore_errors=True)
     folder.mkdir(parents=True)
     return folder
+
+
+def watched_page(browser: Any, url: str, **options: Any) -> tuple[Any, Watched]:
+    """A new page (Playwright's ``new_page`` options) watched from its first request, opened at ``url``."""
+    watched = Watched()
+    page = browser.new_page(**options)
+    watched.attach(page)
+    page.goto(url)
+    return page, watched
+
+
+def log_in(page: Any, token: str, role: str) -> None:
+    """Use ``token`` on the page and wait until the live board is online and the controls offered are ``role``'s."""
+    page.fill("#token", token)
+    page.click("#save")
+    page.wait_for_function("document.querySelector('#connection').dataset.state === 'online'")
+    page.wait_for_selector(f"body[data-role='{role}']")

@@ -39,7 +39,7 @@ from app.streaming.frame_bus import create_frame_bus
 from sim.render import Renderer
 from sim.robot_client import RobotClient
 from tests.bim.test_api import SAMPLE_FLAT
-from tests.e2e.conftest import Watched
+from tests.e2e.conftest import log_in, watched_page
 from tests.inspection.sample_report import STARTED_AT, sample_report
 from tests.vision.conftest import FIREFLY, render_rig_pngs
 from workers import load_worker
@@ -172,13 +172,6 @@ def service(tmp_path_factory: pytest.TempPathFactory, migrated_template: Path) -
         yield service
 
 
-def log_in(page, service: Service, role: str) -> None:
-    page.fill("#token", service.tokens[role])
-    page.click("#save")
-    page.wait_for_function("document.querySelector('#connection').dataset.state === 'online'")
-    page.wait_for_selector(f"body[data-role='{role}']")
-
-
 class Telemetry(threading.Thread):
     """The Scouts' streams, each sending its odometry at ``TELEMETRY_HZ`` for ``STREAM_S`` (a loop of its own:
     this thread runs the browser's)."""
@@ -239,13 +232,10 @@ def is_placed(rgb: list[int]) -> bool:
 
 
 def test_a_supervisor_builds_the_demo_wall_in_3d_stops_it_and_downloads_a_report(service, browser, artefacts):
-    watched = Watched()
-    page = browser.new_page(viewport={"width": 1400, "height": 1000}, accept_downloads=True)
-    watched.attach(page)
     started = time.perf_counter()
-    page.goto(service.url + "/")
+    page, watched = watched_page(browser, service.url + "/", viewport={"width": 1400, "height": 1000})
     load_s = time.perf_counter() - started
-    log_in(page, service, "supervisor")
+    log_in(page, service.tokens["supervisor"], "supervisor")
     page.wait_for_selector("#missions tbody tr")
     assert page.is_hidden("#estop")  # nothing moves yet
 
@@ -385,11 +375,8 @@ def test_a_supervisor_calibrates_a_camera_from_rig_images(service, browser, arte
     for name, png in render_rig_pngs(Renderer(FIREFLY)):
         (tmp_path / name).write_bytes(png)
         images.append(str(tmp_path / name))
-    watched = Watched()
-    page = browser.new_page(viewport={"width": 1200, "height": 900})
-    watched.attach(page)
-    page.goto(service.url + "/")
-    log_in(page, service, "supervisor")
+    page, watched = watched_page(browser, service.url + "/", viewport={"width": 1200, "height": 900})
+    log_in(page, service.tokens["supervisor"], "supervisor")
     page.wait_for_selector("#calibration-panel:not([hidden]) #intrinsics tbody tr")
     page.select_option("#camera", str(camera["id"]))
     page.set_input_files("#rig-images", images)
@@ -442,11 +429,8 @@ READING = {
 
 
 def test_a_viewer_sees_the_wall_and_the_report_and_no_control_that_changes_anything(service, browser, artefacts):
-    watched = Watched()
-    page = browser.new_page(viewport={"width": 1024, "height": 768}, accept_downloads=True)
-    watched.attach(page)
-    page.goto(service.url + "/")
-    log_in(page, service, "viewer")
+    page, watched = watched_page(browser, service.url + "/", viewport={"width": 1024, "height": 768})
+    log_in(page, service.tokens["viewer"], "viewer")
     page.wait_for_selector("#wall3d[data-blocks='24'] canvas", timeout=30_000)
     page.click(f"#missions tbody tr[data-mission-id='{service.mission_id}'] button[data-action=report]")
     page.wait_for_selector(f"#report-panel[data-mission-id='{service.mission_id}']")
