@@ -77,11 +77,10 @@ export class StoreyMap {
   itemAt(clientX, clientY) {
     const box = this.canvas.getBoundingClientRect();
     if (!this.image || !box.width) return null;
-    const perPagePixel = this.canvas.width / box.width;
-    const u = (clientX - box.left) * perPagePixel, v = (clientY - box.top) * perPagePixel;
-    let nearest = null, within = FINGERTIP_PX * perPagePixel;
-    for (const [guid, [, du, dv]] of Object.entries(this.statusPixels ?? {})) {
-      const distance = Math.hypot(du - u, dv - v);
+    const across = box.width / this.canvas.width, down = box.height / this.canvas.height;  // page px per canvas px
+    let nearest = null, within = FINGERTIP_PX;
+    for (const [guid, [, u, v]] of Object.entries(this.statusPixels ?? {})) {
+      const distance = Math.hypot(box.left + u * across - clientX, box.top + v * down - clientY);
       if (distance <= within) { nearest = guid; within = distance; }
     }
     return nearest;
