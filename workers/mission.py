@@ -19,6 +19,7 @@ the simulated Scout through its gateway, the simulated detector, labelled as suc
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import logging
 from collections.abc import Callable
 from datetime import UTC, timedelta
@@ -36,10 +37,21 @@ from app.bim.models import BimComponent, BimModel, ChecklistItem
 from app.bim.service import building_dir
 from app.core.context import ServiceContext
 from app.core.models import utcnow
-from app.inspection.mission import GoalOutcome, InspectionSite, MissionPlanner, goal_of_json, item_reports, visit_goal
+from app.inspection.findings import Finding
+from app.inspection.mission import (
+    GoalOutcome,
+    InspectionSite,
+    MissionPlanner,
+    finding_reports,
+    goal_of_json,
+    item_reports,
+    merged_findings,
+    visit_goal,
+    worker_reports,
+)
 from app.inspection.missions import item_status_event
 from app.inspection.models import InspectionMission, ItemStatus, Report
-from app.inspection.report import ItemReport, MissionReport
+from app.inspection.report import ItemReport, MissionReport, WorkerPpeReport
 from app.inspection.service import mission_items, publish, publish_progress
 from app.robots.models import Robot
 from app.robots.scout.drive import Pose2D
@@ -49,6 +61,7 @@ from workers.achiever import CLAIM_POLL_S, LeaseLostError, RunLease, obey_emerge
 log = logging.getLogger(__name__)
 
 ITEM_REPORT = TypeAdapter(ItemReport)
+WORKER_REPORT = TypeAdapter(WorkerPpeReport)
 SiteFactory = Callable[[Building, str, Pose2D, int], InspectionSite]
 """Makes the site a mission runs on: (building, storey, the Scout's start, the mission's id)."""
 
@@ -78,6 +91,7 @@ class MissionDriver:
     ) -> None:
         self.ctx, self.mission_id, self.make_site, self.lease, self.poll_s = ctx, mission_id, make_site, lease, poll_s
         self.sessionmaker: async_sessionmaker[AsyncSession] = ctx.sessionmaker
+        self.tasks: frozenset[str] = frozenset()  # the checklist's tasks besides installation
 
     async def _load(self) -> tuple[InspectionMission, Building, dict[str, Component], dict[str, ItemStatus]]:
         async with self.sessionmaker() as session:
@@ -86,13 +100,15 @@ class MissionDriver:
                 raise LookupError(f"mission {self.mission_id} or its BIM model is gone")
             model = await session.get(BimModel, mission.bim_model_id)
             rows = await session.execute(
-                select(ItemStatus, BimComponent)
+                select(ItemStatus, BimComponent, ChecklistItem.inspect_for)
                 .join(ChecklistItem, ChecklistItem.id == ItemStatus.checklist_item_id)
                 .join(BimComponent, BimComponent.id == ChecklistItem.component_id)
                 .where(ItemStatus.mission_id == self.mission_id)
                 .order_by(ChecklistItem.id)
             )
-            pairs = [tuple(r) for r in rows.all()]
+            found = rows.all()
+            pairs = [(r[0], r[1]) for r in found]
+            self.tasks = frozenset(t for r in found for t in (r[2] or [])) - {"installation"}
             session.expunge_all()
         building = await asyncio.to_thread(load_building, building_dir(Path(self.ctx.settings.data_dir), model.sha256))
         by_guid = {c.guid: c for c in building.components}
@@ -133,9 +149,9 @@ class MissionDriver:
             status = await self._status()
         return status
 
-    async def _store(self, rows: dict[str, ItemStatus], lines: list[ItemReport], goals_done: int, plan: dict) -> None:
-        """One goal's item statuses and report lines, its false detections and the goals done: one commit.
-        Never over an abort or pause the API set meanwhile (the status is left as it is)."""
+    async def _store(self, rows: dict[str, ItemStatus], lines: list[ItemReport], goals_done: int, plan: dict) -> dict:
+        """One goal's item statuses and report lines, its false detections and the goals done: one commit;
+        the plan as stored. Never over an abort or pause the API set meanwhile (the status is left as it is)."""
         items = [line for line in lines if line.guid in rows]
         false_lines = [ITEM_REPORT.dump_python(line, mode="json") for line in lines if line.guid not in rows]
         plan = {**plan, "false_detections": [*plan.get("false_detections", []), *false_lines]}
@@ -157,6 +173,7 @@ class MissionDriver:
             await publish(
                 self.ctx, item_status_event(self.mission_id, rows[line.guid].checklist_item_id, line.guid, body)
             )
+        return plan
 
     async def drive(self) -> str:
         """Run the mission until it is over; its final status."""
@@ -172,7 +189,7 @@ class MissionDriver:
         if plan is None:
             plan = (await asyncio.to_thread(planner.plan, items, planner.start_xy(items))).to_json()
             plan["start_xy"] = [float(v) for v in planner.start_xy(items)]
-            await self._store(rows, self._unreachable_lines(plan, components), 0, plan)
+            plan = await self._store(rows, self._unreachable_lines(plan, components), 0, plan)
             await self._tell("planned")
         async with self.sessionmaker() as session:
             await session.execute(
@@ -198,7 +215,7 @@ class MissionDriver:
                 await asyncio.gather(control, return_exceptions=True)
         if status != "running":
             return status
-        return await self._finish(plan)
+        return await self._finish()
 
     async def _visit(
         self,
@@ -221,11 +238,18 @@ class MissionDriver:
                 return status
             goal = goals[index]
             outcome: GoalOutcome = await asyncio.to_thread(
-                visit_goal, site, index, goal, [components[g] for g in goal.items], closer, recess_m=recess
+                visit_goal,
+                site,
+                index,
+                goal,
+                [components[g] for g in goal.items],
+                closer,
+                recess_m=recess,
+                tasks=self.tasks,
             )
             observed = outcome.window.captured_at if outcome.window is not None else utcnow()
             lines = item_reports(outcome, [components[g] for g in goal.items], observed)
-            await self._store(rows, lines, index + 1, plan)
+            plan = await self._store(rows, lines, index + 1, _with_findings(plan, outcome))
             await self._tell("goal_done")
         return "running"
 
@@ -240,10 +264,11 @@ class MissionDriver:
             lines.append(item_report(components[entry["guid"]], verdict, utcnow()))
         return lines
 
-    async def _finish(self, plan: dict) -> str:
+    async def _finish(self) -> str:
         """Store the report and complete the mission (unless the API ended it meanwhile)."""
         async with self.sessionmaker() as session:
             mission = await session.get(InspectionMission, self.mission_id)
+            plan = mission.goal_plan or {}
             site = await session.get(Site, mission.site_id)
             model = await session.get(BimModel, mission.bim_model_id) if mission.bim_model_id else None
             robot = await session.get(Robot, mission.robot_id) if mission.robot_id else None
@@ -262,6 +287,8 @@ class MissionDriver:
                 ended_at=_aware(ended),
                 items=tuple(ITEM_REPORT.validate_python(row.evidence) for row, _ in rows),
                 false_detections=tuple(ITEM_REPORT.validate_python(x) for x in plan.get("false_detections", [])),
+                **finding_reports(_findings_of(plan)),
+                workers=tuple(WORKER_REPORT.validate_python(w) for w in plan.get("workers", [])),
             )
             result = await session.execute(
                 update(InspectionMission)
@@ -276,6 +303,28 @@ class MissionDriver:
         await self._tell("completed")
         log.info("mission %s completed", self.mission_id)
         return "completed"
+
+
+def _findings_of(plan: dict) -> dict[str, list[Finding]]:
+    """The defects and materials found so far, as the plan stores them (per section, Finding fields)."""
+    return {
+        section: [Finding(**{**f, "position_building_m": tuple(f["position_building_m"])}) for f in found]
+        for section, found in plan.get("findings", {}).items()
+    }
+
+
+def _with_findings(plan: dict, outcome: GoalOutcome) -> dict:
+    """``plan`` with a goal's defects and materials merged into the mission's and its workers added: stored
+    with the goal, so a resumed mission carries on with what it had found."""
+    if outcome.found is None:
+        return plan
+    findings = merged_findings(_findings_of(plan), outcome)
+    workers = worker_reports(outcome, len(plan.get("workers", [])) + 1)
+    return {
+        **plan,
+        "findings": {s: [dataclasses.asdict(f) for f in found] for s, found in findings.items()},
+        "workers": [*plan.get("workers", []), *(WORKER_REPORT.dump_python(w, mode="json") for w in workers)],
+    }
 
 
 def _aware(value: Any) -> Any:

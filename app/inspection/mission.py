@@ -22,13 +22,24 @@ from app.bim.building import Building, Component, Element
 from app.bim.goals import Goal, GoalPlan, ViewingCamera, goal_points
 from app.bim.goals import default_start as goals_start
 from app.bim.maps import occupancy_grid
+from app.detection.detector import Box
 from app.geometry.transforms import inv
 from app.inspection.bim_filter import FilterThresholds, face_recess_m, unreachable
+from app.inspection.findings import Finding, Sighting, merge_findings
 from app.inspection.goal_point import GoalInspection, inspect_goal
-from app.inspection.localise import FrontalFan
+from app.inspection.localise import FrontalFan, depth_from_frontal_range_m, localise
 from app.inspection.manoeuvre import FineManoeuvre, fine_manoeuvre, manoeuvre_done
-from app.inspection.report import Evidence, ItemReport, item_report
-from app.inspection.stabilise import DetectedFrame
+from app.inspection.ppe import WorkerPpe, locate_worker, workers_ppe
+from app.inspection.report import (
+    Evidence,
+    FindingReport,
+    ItemReport,
+    WorkerPpeReport,
+    finding_report,
+    item_report,
+    worker_report,
+)
+from app.inspection.stabilise import DetectedFrame, stabilise
 from app.inspection.verdicts import ItemVerdict
 from app.navigation.grid import OccupancyGrid
 from app.robots.scout.drive import Pose2D
@@ -110,7 +121,8 @@ class FrameWindow:
     camera in the lidar's frame, the base's pose as the robot believes it (building frame) with the camera
     in the base's frame (what the fine manoeuvre moves), one frame as evidence (JPEG, taken by
     ``evidence_camera`` at the same pose) with its capture time, and the lidar's rays ahead (their directions
-    in the lidar's frame, one reading per frame) for the range toward each object."""
+    in the lidar's frame, one reading per frame) for the range toward each object; ``task_frames``: per
+    other inspection task whose model ran on the same frames (``wall_defects``, ``ppe``...), its boxes."""
 
     frames: list[DetectedFrame]
     frontal_ranges_m: list[float]
@@ -124,6 +136,7 @@ class FrameWindow:
     captured_at: datetime
     fan_angles_rad: Sequence[float] = ()
     fan_ranges_m: Sequence[Sequence[float]] = ()
+    task_frames: Mapping[str, Sequence[DetectedFrame]] = field(default_factory=dict)
 
     def fan(self) -> FrontalFan | None:
         """The lidar's rays ahead over the window (None when the robot sent only the frontal range)."""
@@ -150,8 +163,8 @@ CloserGoals = Callable[[Sequence[Component]], Sequence[Goal]]
 @dataclass(frozen=True)
 class GoalOutcome:
     """One goal's result: a verdict per item it serves (in its order), false detections, the window each
-    verdict was judged from (by GUID; ``window``: the last one taken, None when the goal was not reached)
-    and how many fine manoeuvres were driven."""
+    verdict was judged from (by GUID; ``window``: the last one taken, None when the goal was not reached),
+    how many fine manoeuvres were driven, and what the other tasks' models found there (``found``)."""
 
     goal_index: int
     verdicts: list[ItemVerdict]
@@ -159,6 +172,7 @@ class GoalOutcome:
     window: FrameWindow | None
     windows: Mapping[str, FrameWindow] = field(default_factory=dict)
     fine_steps: int = 0
+    found: TaskSightings | None = None
 
     def window_of(self, verdict: ItemVerdict) -> FrameWindow | None:
         return self.windows.get(verdict.guid, self.window)
@@ -172,16 +186,18 @@ def visit_goal(
     closer: CloserGoals | None = None,
     window_frames: int = WINDOW_FRAMES,
     recess_m: Mapping[str, float] | None = None,
+    tasks: frozenset[str] = frozenset(),
 ) -> GoalOutcome:
     """Drive to ``goal`` and judge ``items`` (the components it serves) from a window of frames there, after
     the fine manoeuvre (:func:`look_closely`). Items left ``needs_review`` get one closer look: ``closer``
     plans goals for them alone (each as near as its face fits the image) and their verdicts there replace
     the first ones. ``recess_m``: per item, how far its face lies behind its host wall's
-    (:meth:`MissionPlanner.recess_m`)."""
+    (:meth:`MissionPlanner.recess_m`). ``tasks``: the checklist's other tasks (:data:`FINDING_SECTIONS`,
+    ``ppe``), whose sightings at the goal's last window come with the outcome (:func:`task_sightings`)."""
     outcome = look_closely(site, goal_index, goal, items, window_frames, recess_m)
     review = [c for c, v in zip(items, outcome.verdicts, strict=True) if v.status == "needs_review"]
     if closer is None or not review:
-        return outcome
+        return _with_tasks(outcome, tasks)
     verdicts = {v.guid: v for v in outcome.verdicts}
     windows = {v.guid: outcome.window_of(v) for v in outcome.verdicts}
     false_detections = list(outcome.false_detections)
@@ -196,7 +212,13 @@ def visit_goal(
         window, steps = look.window or window, steps + look.fine_steps
     verdict_list = [verdicts[c.guid] for c in items]
     kept = {g: w for g, w in windows.items() if w is not None}
-    return GoalOutcome(goal_index, verdict_list, false_detections, window, kept, steps)
+    return _with_tasks(GoalOutcome(goal_index, verdict_list, false_detections, window, kept, steps), tasks)
+
+
+def _with_tasks(outcome: GoalOutcome, tasks: frozenset[str]) -> GoalOutcome:
+    if not tasks or outcome.window is None:
+        return outcome
+    return replace(outcome, found=task_sightings(outcome.window, tasks))
 
 
 def look_closely(
@@ -275,6 +297,83 @@ def _look(
         thresholds=MISSION_THRESHOLDS,
     )
     return window, inspection
+
+
+FINDING_SECTIONS = {"wall_defects": "defects", "tile_defects": "defects", "materials": "materials"}
+"""The tasks whose finds the BIM does not hold, and the report's section for each."""
+PPE_TASK = "ppe"
+
+
+@dataclass(frozen=True)
+class TaskSightings:
+    """What the other tasks' models found in one window: per report section (``defects``, ``materials``) the
+    localised, time-stamped sightings, and the workers with their PPE, located."""
+
+    sightings: dict[str, list[Sighting]]
+    workers: list[WorkerPpe]
+
+
+def task_sightings(window: FrameWindow, tasks: frozenset[str]) -> TaskSightings:
+    """The window's boxes of the checklist's other ``tasks``, stabilised as the installation model's are, each
+    stable box placed in the building (eqs. 6-7) at the range of the lidar's ray toward it (a crack's wall, a
+    worker's body), or at D without one: defects and materials as sightings at the window's time, PPE boxes
+    paired into workers (:func:`app.inspection.ppe.workers_ppe`)."""
+    depth_m = depth_from_frontal_range_m(window.frontal_ranges_m, window.T_lidar_camera)
+    fan, eye = window.fan(), window.T_building_camera[:3, 3]
+
+    def depth_toward(box_px: Sequence[float]) -> float:
+        centre = localise("probe", 1.0, box_px, depth_m, window.camera, window.T_building_camera).centre_building_m
+        hit = None if fan is None else fan.return_toward(centre - eye)
+        if hit is None:
+            return depth_m
+        along = float((hit - eye) @ window.T_building_camera[:3, 2])
+        return along if along > 0 else depth_m
+
+    sightings: dict[str, list[Sighting]] = {}
+    workers: list[WorkerPpe] = []
+    for task, frames in window.task_frames.items():
+        if task not in tasks:
+            continue
+        stable = stabilise(frames)
+        if task == PPE_TASK:
+            boxes = [Box(b.class_name, b.confidence, b.box_px) for b in stable]
+            for worker in workers_ppe(boxes):
+                located = locate_worker(worker, depth_toward(worker.box_px), window.camera, window.T_building_camera)
+                workers.append(located)
+        elif task in FINDING_SECTIONS:
+            for b in stable:
+                box = localise(
+                    b.class_name, b.confidence, b.box_px, depth_toward(b.box_px), window.camera,
+                    window.T_building_camera, b.frame_seq,
+                )  # fmt: skip
+                sightings.setdefault(FINDING_SECTIONS[task], []).append(Sighting(box, window.captured_at.timestamp()))
+    return TaskSightings(sightings, workers)
+
+
+def merged_findings(findings: Mapping[str, Sequence[Finding]], outcome: GoalOutcome) -> dict[str, list[Finding]]:
+    """``findings`` (per section, from the goals before) with this goal's sightings merged in: a crack seen
+    again from the next goal is one finding (:func:`app.inspection.findings.merge_findings`)."""
+    merged = {section: list(found) for section, found in findings.items()}
+    if outcome.found is not None:
+        for section, sightings in outcome.found.sightings.items():
+            merged[section] = merge_findings(merged.get(section, []), sightings)
+    return merged
+
+
+def finding_reports(findings: Mapping[str, Sequence[Finding]]) -> dict[str, tuple[FindingReport, ...]]:
+    """The report's ``defects`` and ``materials`` lines, each keyed ``<class>:<n>`` within its section."""
+    return {
+        section: tuple(finding_report(f, f"{f.class_name}:{n}") for n, f in enumerate(findings.get(section, [])))
+        for section in ("defects", "materials")
+    }
+
+
+def worker_reports(outcome: GoalOutcome, first_person: int) -> list[WorkerPpeReport]:
+    """The report lines of the workers seen at a goal, numbered on from ``first_person``."""
+    if outcome.found is None or outcome.window is None:
+        return []
+    seen = outcome.window.captured_at
+    return [worker_report(first_person + n, w, seen) for n, w in enumerate(outcome.found.workers)]
 
 
 def evidence_of(verdict: ItemVerdict, window: FrameWindow | None) -> Evidence | None:

@@ -5,12 +5,14 @@ from __future__ import annotations
 from tests.bim.test_api import INSPECTABLE, SAMPLE_FLAT, all_components, imported
 
 
-async def sample_checklist(app, client, tokens) -> tuple[int, list[str]]:
-    """A checklist of every door, window and wall-mounted item of the imported sample flat; its id and the
-    GUIDs in order."""
+async def sample_checklist(app, client, tokens, count: int | None = None, tasks=None) -> tuple[int, list[str]]:
+    """A checklist of every door, window and wall-mounted item of the imported sample flat (its first ``count``
+    of them, each inspected for ``tasks`` when given); its id and the GUIDs in order."""
     model_id = (await imported(app, client, tokens, SAMPLE_FLAT))["id"]
     guids = [c["guid"] for c in await all_components(client, tokens, model_id) if c["ifc_class"] in INSPECTABLE]
-    body = {"bim_model_id": model_id, "name": "the flat", "items": [{"guid": g} for g in guids]}
+    guids = guids[:count]
+    items = [{"guid": g} if tasks is None else {"guid": g, "inspect_for": list(tasks)} for g in guids]
+    body = {"bim_model_id": model_id, "name": "the flat", "items": items}
     created = await client.post(
         f"/api/v1/sites/{tokens.site_id}/checklists", json=body, headers=tokens.header("supervisor")
     )

@@ -3,22 +3,29 @@
 from __future__ import annotations
 
 import math
-from datetime import UTC, datetime
 
 import numpy as np
 import pytest
 
 from app.bim.goals import Goal
 from app.core.problems import InputError
-from app.detection.detector import Box
 from app.geometry.transforms import inv
 from app.inspection.localise import T_base_lidar, depth_from_frontal_range_m
 from app.inspection.manoeuvre import fine_goal, fine_manoeuvre, manoeuvre_done, max_move_m, move_m, yaw_rad
-from app.inspection.mission import FINE_STEPS, FrameWindow, look_closely, visit_goal
-from app.inspection.stabilise import DetectedFrame, StableBox
-from app.robots.scout.drive import Pose2D, T_from_pose
+from app.inspection.mission import FINE_STEPS, look_closely, visit_goal
+from app.inspection.stabilise import StableBox
+from app.robots.scout.drive import Pose2D
 from app.vision.camera import Camera
-from tests.inspection.wall_site import CAMERA, LIDAR, PTZ, WALL_X_M, box_px, frontal_range_m, on_wall
+from tests.inspection.wall_site import (
+    CAMERA,
+    LIDAR,
+    PTZ,
+    WALL_X_M,
+    WallInspectionSite,
+    box_px,
+    frontal_range_m,
+    on_wall,
+)
 
 IDEAL = Camera.from_intrinsics(1000.0, 1000.0, 640.0, 480.0, 1280, 960)
 T_BASE_CAMERA = PTZ.T_base_camera()  # 0.25 m ahead of the base centre, 1 m up
@@ -93,28 +100,6 @@ def test_stops_under_2_degrees_and_5_cm_and_refuses_unknown_classes():
     np.testing.assert_allclose(T_BASE_CAMERA[:3, 3], (0.25, 0.0, 1.0))
 
 
-class _WallSite:
-    """The wall as an :class:`~app.inspection.mission.InspectionSite`: the Scout is set where it is driven,
-    a window of frames gives the board's outline with 1.5 px noise per edge and the lidar's noisy range."""
-
-    def __init__(self, item, rng):
-        self.item, self.rng, self.pose, self.visits = item, rng, None, []
-
-    def drive_to(self, pose):
-        self.pose = Pose2D(*pose)
-        self.visits.append(self.pose)
-        return None
-
-    def take_window(self, count):
-        boxes = [box_px(self.item, self.pose, self.rng, 1.5) for _ in range(count)]
-        frames = [DetectedFrame(k, [Box("board", 0.9, b)]) for k, b in enumerate(boxes)]
-        ranges = [frontal_range_m(self.pose, self.rng) for _ in range(count)]
-        T = T_from_pose(self.pose) @ T_BASE_CAMERA
-        now = datetime(2026, 12, 17, tzinfo=UTC)
-        T_lidar_camera = inv(T_base_lidar(LIDAR)) @ T_BASE_CAMERA
-        return FrameWindow(frames, ranges, CAMERA, T, T_lidar_camera, self.pose, T_BASE_CAMERA, CAMERA, b"", now)
-
-
 def test_a_goal_offset_from_its_planned_view_is_corrected_by_the_fine_manoeuvre():
     """The goal planned the board 300 px tall, centred, from 1.5 m; navigation left the Scout 0.8 m further
     back, 0.3 m aside and turned 10 degrees. visit_goal's fine manoeuvres turn and move it until under
@@ -126,9 +111,9 @@ def test_a_goal_offset_from_its_planned_view_is_corrected_by_the_fine_manoeuvre(
     assert planned_px == pytest.approx(300.0, rel=0.1)
     offset = (ideal.x_m - 0.8, ideal.y_m + 0.3, math.radians(10.0))
     goal = Goal(offset, ["board"], {"board": 1.0}, {"board": planned_px})
-    site = _WallSite(board, np.random.default_rng(4))
+    site = WallInspectionSite(board, np.random.default_rng(4))
     first = look_closely(site, 0, goal, [board], max_steps=0)
-    outcome = visit_goal(_WallSite(board, np.random.default_rng(4)), 0, goal, [board])
+    outcome = visit_goal(WallInspectionSite(board, np.random.default_rng(4)), 0, goal, [board])
     assert 1 <= outcome.fine_steps <= FINE_STEPS
     (verdict,) = outcome.verdicts
     assert verdict.status == "installed" and verdict.localisation_error_m < 0.02

@@ -6,12 +6,15 @@ against the buildingSMART schemas), item_status events heard live, pause and abo
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import io
 import zipfile
 
 import pytest
 
+from app.detection.detector import Box
 from app.inspection.models import InspectionMission
+from app.inspection.stabilise import DetectedFrame
 from app.live.topics import live_topic
 from sim.bim_world import bim_world, site_truth
 from sim.inspection_data import scout_camera
@@ -159,3 +162,34 @@ async def test_a_restarted_runner_resumes_at_the_first_goal_not_done(app, client
     state = (await client.get(f"/api/v1/missions/{mission_id}", headers=supervisor)).json()
     assert state["goals_done"] == len(goals) and state["report_id"] is not None
     assert "pending" not in {i["status"] for i in state["items"]}
+
+
+class _SiteWithTaskModels(SimulatedInspectionSite):
+    """The placed site, whose wall-defect and PPE models see a crack and a worker without a helmet in every
+    frame (the simulated site draws neither: the boxes stand for those models' output)."""
+
+    def take_window(self, count):
+        window = super().take_window(count)
+        crack = [Box("crack", 0.8, (600.0, 500.0, 700.0, 512.0))]
+        worker = [Box("no_helmet", 0.9, (300.0, 200.0, 360.0, 260.0)), Box("wear", 0.85, (280.0, 262.0, 380.0, 420.0))]
+        seen = {"wall_defects": crack, "ppe": worker}
+        frames = {task: [DetectedFrame(f.frame_seq, boxes) for f in window.frames] for task, boxes in seen.items()}
+        return dataclasses.replace(window, task_frames=frames)
+
+
+async def test_a_mission_reports_defects_and_ppe_when_its_checklist_asks(app, client, tokens):
+    def site(building, storey, start, mission_id):
+        world = bim_world(building, storey, truth_of(building, storey, mission_id))
+        return _SiteWithTaskModels(world, start, scout_camera(1.0), SimulatedDetector(), mission_id, "placed")
+
+    tasks = ["installation", "wall_defects", "ppe"]
+    checklist_id, _ = await sample_checklist(app, client, tokens, count=2, tasks=tasks)
+    await create_mission(client, tokens, checklist_id)
+    mission_id, lease = await _claimed(app)
+    assert await MissionDriver(app.state.ctx, mission_id, site, lease).drive() == "completed"
+    report = (await client.get(f"/api/v1/missions/{mission_id}/report", headers=tokens.header("viewer"))).json()
+    assert report["defects"] and {d["class_name"] for d in report["defects"]} == {"crack"}
+    assert all(d["position_building_m"] and d["sightings"] >= 1 for d in report["defects"])
+    assert report["workers"] and {(w["helmet"], w["vest"]) for w in report["workers"]} == {(False, True)}
+    assert [w["person"] for w in report["workers"]] == list(range(1, len(report["workers"]) + 1))
+    assert report["materials"] == []

@@ -5,12 +5,18 @@ lidar's frontal range D, ray-cast against the grid."""
 
 from __future__ import annotations
 
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
 
-from app.bim.building import Component
+from app.bim.building import Component, component_kind
 from app.bim.visibility import face_of, pixels_of
+from app.detection.detector import Box
+from app.geometry.transforms import inv
+from app.inspection.localise import T_base_lidar
+from app.inspection.mission import FrameWindow
+from app.inspection.stabilise import DetectedFrame
 from app.navigation.grid import OccupancyGrid
 from app.robots.scout.drive import Pose2D, T_from_pose
 from app.robots.scout.lidar import PlanarLidar, RayCaster
@@ -59,3 +65,31 @@ def box_px(
 def frontal_range_m(pose: Pose2D, rng: np.random.Generator | None = None) -> float:
     """The lidar's ray 0 from ``pose``, with the RS-LiDAR-16's range noise when ``rng`` is given."""
     return float(LIDAR.scan(CASTER, pose, rng)[0])
+
+
+class WallInspectionSite:
+    """The wall as an :class:`~app.inspection.mission.InspectionSite`: the Scout is set where it is driven; a
+    window of frames gives ``item``'s outline as a box of its kind with 1.5 px noise per edge and the lidar's
+    noisy range, and ``task_boxes(pose)`` (when given) per other task the boxes its model would see."""
+
+    def __init__(self, item: Component, rng: np.random.Generator, task_boxes=None) -> None:
+        self.item, self.rng, self.task_boxes = item, rng, task_boxes
+        self.pose: Pose2D | None = None
+
+    def drive_to(self, pose) -> str | None:
+        self.pose = Pose2D(*pose)
+        return None
+
+    def take_window(self, count: int) -> FrameWindow:
+        kind = component_kind(self.item.ifc_class)
+        boxes = [box_px(self.item, self.pose, self.rng, 1.5) for _ in range(count)]
+        frames = [DetectedFrame(k, [Box(kind, 0.9, b)]) for k, b in enumerate(boxes)]
+        ranges = [frontal_range_m(self.pose, self.rng) for _ in range(count)]
+        T_base_camera = PTZ.T_base_camera()
+        T_lidar_camera = inv(T_base_lidar(LIDAR)) @ T_base_camera
+        tasks = {}
+        for task, task_box in (self.task_boxes(self.pose) if self.task_boxes else {}).items():
+            tasks[task] = [DetectedFrame(k, task_box) for k in range(count)]
+        now = datetime(2026, 12, 17, 9, tzinfo=UTC)
+        return FrameWindow(frames, ranges, CAMERA, T_building_camera(self.pose), T_lidar_camera, self.pose,
+                           T_base_camera, CAMERA, b"", now, task_frames=tasks)  # fmt: skip
