@@ -4,9 +4,13 @@ The mission runner (``workers.mission``) and ``insitu sim inspect`` share this c
 components on one storey, their goal points (``app.bim.goals.goal_points``, in visit order) and, per goal, a
 visit: the robot is driven to the goal through an :class:`InspectionSite` (the Scout's gateway), takes a
 window of frames with the installation model's detections and the lidar's frontal ranges, and
-:func:`app.inspection.goal_point.inspect_goal` turns them into verdicts. A goal the robot could not reach
-makes its items ``unreachable`` with navigation's reason. What a visit decided is a :class:`GoalOutcome`,
-which the runner stores before it drives on, so a mission resumes at the first goal without one.
+:func:`app.inspection.goal_point.inspect_goal` turns them into verdicts; then the fine manoeuvre (eqs. 8-12,
+:func:`look_closely`) turns and moves the robot toward the view the goal was planned for and detects again,
+until under 2 degrees and 5 cm. A goal the robot could not reach makes its items ``unreachable`` with
+navigation's reason. The checklist's other tasks (defects, materials, PPE) are found in the same windows
+(:func:`task_sightings`) and merged across goals (:func:`merged_findings`). What a visit decided is a
+:class:`GoalOutcome`, which the runner stores before it drives on, so a mission resumes at the first goal
+without one. A mission is one storey's (:func:`storey_legs`): the Scout takes no stairs.
 """
 
 from __future__ import annotations
