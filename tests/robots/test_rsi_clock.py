@@ -254,5 +254,8 @@ def test_the_gateway_drives_the_controller_with_axis_corrections():
         held = controller.q.copy()
         step(controller, gateway.handle, 20)  # holding: the last AK again, the arm stays
         assert np.degrees(np.abs(controller.q - held)).max() < 1e-3
+        controller.rsi_on()  # a new session: ASPos where the arm stands, so the same axes are another AK
+        step(controller, gateway.handle, 20)
+        assert controller.fault is None and np.degrees(np.abs(controller.q - held)).max() < 1e-3
     finally:
         gateway.close()

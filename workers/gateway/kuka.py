@@ -114,7 +114,7 @@ class KukaRsiGateway:
         self._estopped = False
         self._state: RobotState | None = None
         self._axis_reference: np.ndarray | None = None  # AK's zero when the controller reports no ASPos
-        self._axis_correction: np.ndarray | None = None  # the AK sent last: holding it holds the arm
+        self._axis_command: np.ndarray | None = None  # the axes commanded last: holding them holds the arm
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind((self.config.host, self.config.port))
         self._sock.settimeout(0.2)
@@ -245,19 +245,13 @@ class KukaRsiGateway:
         return self._axis_reference
 
     def _hold(self, state: RobotState) -> Correction:
-        """The reply that leaves the commanded pose as it is: zero RKorr, or the AK sent last (at first the
-        one of where the arm is)."""
+        """The reply that leaves the commanded pose as it is: zero RKorr, or AK toward the axes commanded last
+        (at first where the arm is)."""
         if self.config.correction_mode == CorrectionMode.cartesian:
             return Correction(state.ipoc, digital_outputs=self._gripper_bits)
-        if self._axis_correction is None:
-            self._axis_correction = np.asarray(state.axes_rad, dtype=float) - self._reference(state)
-        return Correction(
-            state.ipoc, digital_outputs=self._gripper_bits, axis_correction_rad=tuple(self._axis_correction)
-        )
-
-    def _axis_reply(self, ipoc: int) -> Correction:
-        assert self._axis_correction is not None
-        return Correction(ipoc, digital_outputs=self._gripper_bits, axis_correction_rad=tuple(self._axis_correction))
+        if self._axis_command is None:
+            self._axis_command = np.asarray(state.axes_rad, dtype=float)
+        return self._axis_reply(state)
 
     def _axis_correction_for(self, state: RobotState, tool_step: np.ndarray) -> Correction:
         """The AK reply that moves the tool by ``tool_step`` (metres; base-frame rotation vector) from where
@@ -266,10 +260,14 @@ class KukaRsiGateway:
         step = damped_axis_step(
             self.config.arm, q, self.config.T_flange_tcp, state.T_base_tcp, tool_step, self.config.ik_damping
         )
-        self._axis_correction = q + step - self._reference(state)
-        return Correction(
-            state.ipoc, digital_outputs=self._gripper_bits, axis_correction_rad=tuple(self._axis_correction)
-        )
+        self._axis_command = q + step
+        return self._axis_reply(state)
+
+    def _axis_reply(self, state: RobotState) -> Correction:
+        """AK toward the commanded axes from this session's reference (a restarted RSI session has a new one)."""
+        assert self._axis_command is not None
+        correction = tuple(self._axis_command - self._reference(state))
+        return Correction(state.ipoc, digital_outputs=self._gripper_bits, axis_correction_rad=correction)
 
     def _finish(self, command: _Command, status: CommandStatus) -> None:
         command.status = status
