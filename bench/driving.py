@@ -1,11 +1,11 @@
 """Benchmark: the simulated Scout 2.0 driven to random reachable goals on real storeys, past random pallets.
 
 For each storey (the sample flat, millimetres in the file; the duplex's Level 1, feet) ``--goals`` drives
-from the storey's BIM map, seeded: a start indoors where the Scout can turn in place and a goal indoors
-at least 2 m away that it can reach (on the map inflated by its route radius, with the pallet in place), a random goal
-heading, and one pallet (1.2 x 0.8 m) the map lacks, dropped on the planned route between them. A drive
-succeeds when the gateway reports it reached and the truth agrees (within 5 cm and 2 degrees). The map
-(and the simulated world) is closed outside the building's outer walls.
+from the storey's BIM map, seeded: a start indoors where the Scout can turn in place and a goal pose indoors
+at least 2 m away, at a random heading, that its rectangle (0.93 x 0.70 m, grown by 2.5 cm) can reach through
+the world's free poses with the pallet in place, and one pallet (1.2 x 0.8 m) the map lacks, dropped on the
+planned route between them. A drive succeeds when the gateway reports it reached and the truth agrees (within
+5 cm and 2 degrees). The map (and the simulated world) is closed outside the building's outer walls.
 
     python -m bench.driving [--goals 25] [--seed 0] [--storeys flat,duplex] [--route-radius M]
 
@@ -30,7 +30,8 @@ import numpy as np
 
 from app.bim.ifc import read_ifc
 from app.bim.maps import occupancy_grid
-from app.navigation.costmap import inflate, reachable_from
+from app.navigation.costmap import inflate
+from app.navigation.footprint import PoseSpace
 from app.navigation.grid import OccupancyGrid
 from app.navigation.planner import PlanningMap
 from app.robots.scout.drive import SCOUT_2, Pose2D
@@ -45,6 +46,9 @@ STOREYS = {
 }
 PALLET_M = (1.2, 0.8)
 MIN_GOAL_DISTANCE_M = 2.0
+REACH_MARGIN_M = 0.025
+"""A goal counts as reachable when the Scout's rectangle grown by this (half a map cell: the map's own
+rounding) gets there from the start through the world's free poses (`app.navigation.footprint.PoseSpace`)."""
 
 
 def _free_cell(rng: np.random.Generator, grid: OccupancyGrid, mask: np.ndarray) -> np.ndarray:
@@ -71,9 +75,15 @@ def indoors_only(grid: OccupancyGrid) -> OccupancyGrid:
     return OccupancyGrid(grid.occupied | ~indoors(grid), grid.resolution_m, grid.origin_xy)
 
 
-def draw_case(rng: np.random.Generator, planning: PlanningMap) -> tuple[Pose2D, Pose2D, Box]:
-    """A start and a goal indoors, the goal reachable from the start with the pallet in place, and the
-    pallet on the route between."""
+def pose_space(grid: OccupancyGrid) -> PoseSpace:
+    """The Scout's free poses on `grid`, as the goals' reachability counts them."""
+    return PoseSpace(grid, SCOUT_2.length_m, SCOUT_2.width_m, margin_m=REACH_MARGIN_M)
+
+
+def draw_case(rng: np.random.Generator, planning: PlanningMap, mapped: PoseSpace) -> tuple[Pose2D, Pose2D, Box]:
+    """A start indoors where the Scout can turn in place, a goal pose indoors that its rectangle can reach
+    from there with the pallet in place, and the pallet on the route between; `mapped`: the free poses of
+    `planning`'s grid, a first test before the world's."""
     grid = planning.grid
     turn_radius_m = SCOUT_2.circumscribed_radius_m + 0.05
     largest = planning.labels == np.bincount(planning.labels.ravel())[1:].argmax() + 1
@@ -91,15 +101,13 @@ def draw_case(rng: np.random.Generator, planning: PlanningMap) -> tuple[Pose2D, 
         width, depth = PALLET_M if rng.random() < 0.5 else PALLET_M[::-1]
         pallet = Box(float(point[0]), float(point[1]), width, depth, "pallet")
         world = with_boxes(grid, [pallet])
-        (si, sj), (gi, gj) = grid.cell_of(start_xy), grid.cell_of(goal_xy)
+        si, sj = grid.cell_of(start_xy)
         if inflate(world, turn_radius_m).occupied[si, sj]:
             continue
-        routable = inflate(world, planning.robot_radius_m)
-        if routable.occupied[gi, gj] or not reachable_from(routable, start_xy)[gi, gj]:
-            continue
-        yaw = float(rng.uniform(-math.pi, math.pi))
-        start = Pose2D(float(start_xy[0]), float(start_xy[1]), 0.0)
-        return start, Pose2D(float(goal_xy[0]), float(goal_xy[1]), yaw), pallet
+        start = np.array([start_xy[0], start_xy[1], 0.0])
+        goal = np.array([goal_xy[0], goal_xy[1], rng.uniform(-math.pi, math.pi)])
+        if mapped.reachable(start, goal) and pose_space(world).reachable(start, goal):
+            return Pose2D(*map(float, start)), Pose2D(*map(float, goal)), pallet
 
 
 def summarise(name: str, results: list[DriveResult], wall_s: float) -> dict:
@@ -144,11 +152,12 @@ def main() -> None:
         path, storey = STOREYS[name]
         grid = indoors_only(occupancy_grid(read_ifc(path), storey))
         planning = PlanningMap(grid, robot_radius_m=config.route_radius_m)
+        mapped = pose_space(grid)
         rng = np.random.default_rng([args.seed, len(name)])
         results = []
         t0 = time.perf_counter()
         for k in range(args.goals):
-            start, goal, pallet = draw_case(rng, planning)
+            start, goal, pallet = draw_case(rng, planning, mapped)
             result = drive(grid, goal, start, [pallet], seed=args.seed * 1000 + k, config=config)
             results.append(result)
             print(json.dumps({"storey": name, "drive": k, **result.summary()}), file=sys.stderr, flush=True)

@@ -12,15 +12,19 @@ pose into a velocity command and a status:
   `contact_margin_m`; the scan's ranges median-filtered first), and the rest are scored
   by how far along the route the arc's end gets, how far off the route it is, how far its heading is from
   the way to a carrot `lookahead_m` further on the route (or the sharp corner before it, which is driven to
-  and turned at on the spot), and the arc's clearance over the whole horizon. Speeds are
-  capped so the robot can stop at the goal. All arcs and points are evaluated at once in NumPy.
+  and turned at on the spot until the carrot is within `aligned_rad`: a long base must enter a door
+  straight), and the arc's clearance over the whole horizon. Speeds are capped so the robot can stop at the
+  goal, and so it can brake to `narrow_speed_mps` before an arc's footprint comes within `comfortable_m` of a
+  point. Where the route goes on behind the base and it cannot turn round (a passage narrower than its turning
+  circle), it backs along the route. All arcs and points are evaluated at once in NumPy.
 - Near the goal (`approach_m`) a **final approach** faces the goal point, drives onto it (backing onto it
   when it overshot) and turns in place to the goal's yaw; **reached** once within `position_tolerance_m`
   and `yaw_tolerance_rad`, at rest.
 - **Escape** when it stalls (no admissible arc, or no progress along the route for `stall_s`): turn in
-  place toward the carrot if that is clear, else back off, for `escape_s`; then **replan** once (the caller
-  plans a new route, best with the live obstacles marked: `app.navigation.costmap.with_points`). After
-  `max_escapes` escapes without progress it reports **stalled** and holds still.
+  place toward the carrot if that is clear, else back off turning toward it, else straight back, for
+  `escape_s`; then **replan** once (the caller plans a new route, best with the live obstacles marked:
+  `app.navigation.costmap.with_points`). After `max_escapes` escapes without progress it reports **stalled**
+  and holds still.
 """
 
 from __future__ import annotations
@@ -37,14 +41,15 @@ Status = Literal["driving", "reached", "stalled", "replan"]
 
 @dataclass(frozen=True)
 class DriveLimits:
-    """A differential base's limits and its rectangular footprint, centred on the base frame (x forward)."""
+    """A differential base's limits and its rectangular footprint, centred on the base frame (x forward); a
+    robot's model gives them (the Scout's: `app.robots.scout.gateway.drive_limits`)."""
 
-    max_speed_mps: float = 1.5
-    max_yaw_rate_radps: float = 0.785
-    max_accel_mps2: float = 1.0
-    max_yaw_accel_radps2: float = 2.0
-    footprint_length_m: float = 0.93
-    footprint_width_m: float = 0.70
+    max_speed_mps: float
+    max_yaw_rate_radps: float
+    max_accel_mps2: float
+    max_yaw_accel_radps2: float
+    footprint_length_m: float
+    footprint_width_m: float
 
     @property
     def circumscribed_radius_m(self) -> float:
@@ -69,6 +74,7 @@ class ControllerConfig:
     lookahead_m: float = 0.6
     approach_m: float = 0.5
     turn_in_place_rad: float = math.radians(30)  # the carrot this far off the heading: turn in place first
+    aligned_rad: float = math.radians(4)  # ... until it is this close (a long base must enter a door straight)
     approach_speed_mps: float = 0.3
     position_tolerance_m: float = 0.05
     yaw_tolerance_rad: float = math.radians(2.0)
@@ -213,6 +219,7 @@ class LocalController:
         self._final_turn = False
         self._approaching = False
         self._turning = False  # turning in place toward the route this cycle: not a stall, however long
+        self._aligning = False  # turning in place until the carrot is within `aligned_rad`
         self._stalled = False
 
     def command(
@@ -289,12 +296,17 @@ class LocalController:
         return self._stuck_cycles * self.config.period_s > self.config.stall_s
 
     # ---- driving ----------------------------------------------------------------------------------------------
-    def _window(self, velocity: np.ndarray, v_cap: float) -> tuple[np.ndarray, np.ndarray]:
-        """Sampled (v, w) pairs (S,) reachable within one cycle, forward only, v at most `v_cap`."""
+    def _window(self, velocity: np.ndarray, v_cap: float, reverse: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Sampled (v, w) pairs (S,) reachable within one cycle, forward only (`reverse`: backward only), |v| at
+        most `v_cap`."""
         cfg, lim = self.config, self.limits
         dv, dw = lim.max_accel_mps2 * cfg.period_s, lim.max_yaw_accel_radps2 * cfg.period_s
-        v_lo = max(velocity[0] - dv, 0.0)
-        v_hi = max(min(velocity[0] + dv, lim.max_speed_mps, v_cap), v_lo)
+        if reverse:
+            v_hi = min(velocity[0] + dv, 0.0)
+            v_lo = min(max(velocity[0] - dv, -v_cap), v_hi)
+        else:
+            v_lo = max(velocity[0] - dv, 0.0)
+            v_hi = max(min(velocity[0] + dv, lim.max_speed_mps, v_cap), v_lo)
         w_lo = max(velocity[1] - dw, -lim.max_yaw_rate_radps)
         w_hi = min(velocity[1] + dw, lim.max_yaw_rate_radps)
         v, w = np.meshgrid(np.linspace(v_lo, v_hi, cfg.speed_samples), np.linspace(w_lo, w_hi, cfg.yaw_rate_samples))
@@ -303,8 +315,9 @@ class LocalController:
         return v[moving], w[moving]
 
     def _clearances(self, pose: np.ndarray, v: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Rolled-out poses (S, T, 3), and per arc (S,) the least footprint clearance until the robot could
-        have stopped on it (a cycle, then braking at the limits) and over the whole horizon."""
+        """Rolled-out poses (S, T, 3), per arc (S,) the least footprint clearance until the robot could have
+        stopped on it (a cycle, then braking at the limits) and over the whole horizon, and the distance (S,)
+        it drives on the arc before its clearance first falls under `comfortable_m` (inf: never)."""
         cfg, lim = self.config, self.limits
         t = np.concatenate([[cfg.period_s], np.linspace(0.0, cfg.horizon_s, cfg.rollout_steps + 1)[1:]])
         poses = arcs(pose, v, w, t)
@@ -312,7 +325,9 @@ class LocalController:
         stop_s = cfg.period_s + np.maximum(np.abs(v) / lim.max_accel_mps2, np.abs(w) / lim.max_yaw_accel_radps2)
         # the first sample past the stop too: the arc overestimates the braking path, never misses it
         until_stop = t[None, :] <= (stop_s[:, None] + cfg.horizon_s / cfg.rollout_steps)
-        return poses, np.where(until_stop, clearance, np.inf).min(axis=1), clearance.min(axis=1)
+        narrow = clearance < cfg.comfortable_m
+        narrow_in_m = np.where(narrow.any(axis=1), np.abs(v) * t[np.argmax(narrow, axis=1)], np.inf)
+        return poses, np.where(until_stop, clearance, np.inf).min(axis=1), clearance.min(axis=1), narrow_in_m
 
     def _clearance_now_m(self, pose: np.ndarray) -> float:
         return float(footprint_clearance_m(pose[None], self._points, self.limits, signed=True)[0])
@@ -343,22 +358,34 @@ class LocalController:
         if turn is not None:
             self._turning = True
             return turn
-        v, w = self._window(velocity, v_cap)
+        # the route goes on behind the base and it cannot turn round here (a passage narrower than the turning
+        # circle): it backs along the route, slowly, until it can
+        carrot = self._carrot()
+        behind = abs(float(wrap_rad(math.atan2(carrot[1] - pose[1], carrot[0] - pose[0]) - pose[2]))) > math.pi / 2
+        reverse = self._aligning and behind and velocity[0] < cfg.approach_speed_mps
+        if reverse:
+            v_cap = min(v_cap, cfg.narrow_speed_mps)
+        v, w = self._window(velocity, v_cap, reverse)
         if len(v) == 0:
             return None
-        poses, stop_clearance, clearance = self._clearances(pose, v, w)
+        poses, stop_clearance, clearance, narrow_in_m = self._clearances(pose, v, w)
         ok = self._admissible(pose, stop_clearance)
         if not ok.any():
             return None
+        # no faster than it can brake to the narrow speed before the footprint gets narrow (a door ahead)
+        braked = np.abs(v) <= np.sqrt(cfg.narrow_speed_mps**2 + 2 * 0.5 * lim.max_accel_mps2 * narrow_in_m)
+        ok &= braked if (ok & braked).any() else np.abs(v) <= np.abs(v[ok]).min() + 1e-9
         v, w, poses, clearance = v[ok], w[ok], poses[ok], clearance[ok]
         end = poses[:, -1]
         reach_m = lim.max_speed_mps * cfg.horizon_s + 1.0
         _, s_end = route.nearest(end[:, :2], self._s - 0.5, self._s + reach_m)
-        along = poses[:, 1::4, :2]  # the arc's worst distance off the route, not only its end's
+        along = poses[:, 1::4, :2]  # the arc's mean distance off the route: every arc starts where the robot
+        # is, so the worst would be the present offset on every arc, and none would be preferred for closing it
         off_route_m = route.nearest(along.reshape(-1, 2), self._s - 0.5, self._s + reach_m)[0]
-        off_route_m = off_route_m.reshape(along.shape[:2]).max(axis=1)
+        off_route_m = off_route_m.reshape(along.shape[:2]).mean(axis=1)
         to_carrot = route.carrots(self._s, s_end, cfg.lookahead_m, cfg.turn_in_place_rad) - end[:, :2]
-        heading_error = np.abs(wrap_rad(np.arctan2(to_carrot[:, 1], to_carrot[:, 0]) - end[:, 2]))
+        facing = end[:, 2] + (math.pi if reverse else 0.0)  # backing: its rear leads
+        heading_error = np.abs(wrap_rad(np.arctan2(to_carrot[:, 1], to_carrot[:, 0]) - facing))
         near_carrot = np.linalg.norm(to_carrot, axis=1) < 0.1  # on top of it: no heading to keep
         cost = (
             -cfg.weight_progress * (s_end - self._s)
@@ -381,11 +408,12 @@ class LocalController:
         assert route is not None
         carrot = self._carrot()
         error = float(wrap_rad(math.atan2(carrot[1] - pose[1], carrot[0] - pose[0]) - pose[2]))
-        if abs(error) < cfg.turn_in_place_rad or abs(velocity[0]) > cfg.approach_speed_mps:
+        self._aligning = abs(error) >= (cfg.aligned_rad if self._aligning else cfg.turn_in_place_rad)
+        if not self._aligning or abs(velocity[0]) > cfg.approach_speed_mps:
             return None
         command = self._limited(velocity, 0.0, self._turn_rate(error))
         w = math.copysign(self.limits.max_yaw_rate_radps, error) * min(abs(error) / cfg.horizon_s, 1.0)
-        _, _, clearance = self._clearances(pose, np.array([0.0]), np.array([w]))  # the whole turn
+        _, _, clearance, _ = self._clearances(pose, np.array([0.0]), np.array([w]))  # the whole turn
         return command if self._admissible(pose, clearance)[0] else None
 
     def _approach(self, pose: np.ndarray, velocity: np.ndarray, goal: np.ndarray) -> Command | None:
@@ -412,7 +440,7 @@ class LocalController:
         v = math.copysign(min(cfg.approach_speed_mps, v_stop, 1.5 * abs(forward_m)), forward_m)
         v *= max(0.0, math.cos(heading_error)) ** 4  # turn first when far off the line
         command = self._limited(velocity, v, self._turn_rate(heading_error))
-        _, stop_clearance, _ = self._clearances(pose, np.array([command.v_mps]), np.array([command.w_radps]))
+        _, stop_clearance, _, _ = self._clearances(pose, np.array([command.v_mps]), np.array([command.w_radps]))
         return command if self._admissible(pose, stop_clearance)[0] else None
 
     def _turn_rate(self, angle_rad: float) -> float:
@@ -444,7 +472,8 @@ class LocalController:
         return self._escape(pose, velocity, progress)
 
     def _escape(self, pose: np.ndarray, velocity: np.ndarray, progress: float) -> Command:
-        """Turn toward the carrot where turning is clear, else back off where that is clear; then ask to replan."""
+        """Turn toward the carrot where turning is clear, else back off turning toward it, else straight back, where
+        that is clear; then ask to replan."""
         self._escape_cycles -= 1
         if self._escape_cycles == 0:
             self._best_progress, self._stuck_cycles = progress, 0
@@ -454,12 +483,14 @@ class LocalController:
         carrot = self._carrot()
         error = float(wrap_rad(math.atan2(carrot[1] - pose[1], carrot[0] - pose[0]) - pose[2]))
         turn = math.copysign(lim.max_yaw_rate_radps, error if abs(error) > 1e-3 else 1.0)
-        candidates = [(0.0, turn), (0.0, -turn), (-cfg.escape_speed_mps, 0.0)]
+        back = -cfg.escape_speed_mps
+        # backing while turning toward the carrot swings a long base round a corner it cannot turn at on the spot
+        candidates = [(0.0, turn), (back, turn), (back, 0.0), (0.0, -turn)]
         if abs(error) < math.radians(20):
-            candidates = candidates[2:] + candidates[:2]  # facing the way already: the way is blocked, back off
+            candidates = [(back, 0.0), (back, turn), (0.0, turn), (0.0, -turn)]  # the way ahead is blocked
         v = np.array([c[0] for c in candidates])
         w = np.array([c[1] for c in candidates])
-        _, _, clearance = self._clearances(pose, v, w * 0.5)  # the whole horizon at half the rate: a second's turn
+        _, _, clearance, _ = self._clearances(pose, v, w * 0.5)  # the whole horizon at half the rate: a second's turn
         ok = self._admissible(pose, clearance)
         if not ok.any():
             return self._hold(velocity, "driving")

@@ -9,10 +9,19 @@ import pytest
 
 from app.navigation.follow import follow
 from app.navigation.grid import OccupancyGrid
-from app.navigation.local import Command, DriveLimits, LocalController, arcs, footprint_clearance_m
+from app.navigation.local import Command, DriveLimits, LocalController, arcs, footprint_clearance_m, wrap_rad
+from app.robots.scout.drive import SCOUT_2
+from app.robots.scout.gateway import drive_limits
 
 RES = 0.05
-LIMITS = DriveLimits(footprint_length_m=0.5, footprint_width_m=0.4)
+LIMITS = DriveLimits(
+    max_speed_mps=1.5,
+    max_yaw_rate_radps=0.785,
+    max_accel_mps2=1.0,
+    max_yaw_accel_radps2=2.0,
+    footprint_length_m=0.5,
+    footprint_width_m=0.4,
+)
 ROUTE_RADIUS_M = 0.3
 
 
@@ -110,7 +119,7 @@ def test_a_reached_goal_stays_reached_and_commands_stop():
 
 def test_the_scout_passes_a_door_5_cm_wider_each_side_without_touching_it():
     """A 0.70 m wide, 0.93 m long base through a 0.8 m door in a wall across the room, off the straight line."""
-    scout = DriveLimits()  # the Scout 2.0's footprint
+    scout = drive_limits(SCOUT_2)
     occupied = room()
     occupied[:, 118:122] = True  # a wall 0.2 m thick at x = 5.9-6.1
     occupied[52:68, 118:122] = False  # the door: y = 2.6-3.4
@@ -124,3 +133,24 @@ def test_the_scout_passes_a_door_5_cm_wider_each_side_without_touching_it():
     assert result.min_clearance_m > 0.0  # never touched a jamb
     through = result.poses[(result.poses[:, 0] > 5.9) & (result.poses[:, 0] < 6.1)]
     assert len(through) and np.all(np.abs(through[:, 1] - 3.0) < 0.05)  # through the door, within its 5 cm
+
+
+def test_the_scout_backs_out_of_a_passage_too_narrow_to_turn_round_in():
+    """A dead end 1.0 m wide (the Scout turning in place sweeps 1.16 m), the goal behind it: it reverses out."""
+    occupied = room(6.0, 4.0)
+    occupied[28:30, 60:] = occupied[50:52, 60:] = True  # walls at y = 1.4-1.5 and 2.5-2.6 from x = 3.0 on
+    world = grid(occupied)
+    result = follow(
+        world,
+        world,
+        (4.8, 2.0, 0.0),  # facing the dead end
+        (1.8, 2.0, math.pi),
+        drive_limits(SCOUT_2),
+        route_radius_m=0.36,
+        clearance_weight=10.0,
+        clearance_falloff_m=1.0,
+    )
+    assert result.reached and result.position_error_m <= 0.05
+    assert result.min_clearance_m > 0.0
+    in_passage = result.poses[(result.poses[:, 0] > 3.2) & (result.poses[:, 0] < 4.6)]
+    assert len(in_passage) and np.all(np.abs(wrap_rad(in_passage[:, 2])) < math.radians(20))  # backing, not turning
