@@ -3,17 +3,22 @@
 Extrinsics (eq. 1): the robot pinpoints >= 4 non-collinear points of the marker, so rigid registration of
 ``X_base`` to ``X_marker`` gives ``T_marker_base``; the marker's homography with ``K`` gives
 ``T_camera_marker``, refined on the reprojection error of its corners; ``T_base_camera =
-inv(T_camera_marker @ T_marker_base)``. Validation (eq. 2) is the RMS distance between pinpointed points
-and the same points seen by the camera and mapped to the base.
+inv(T_camera_marker @ T_marker_base)``. Given several placements of the marker, one registration of all
+their points fixes ``T_base_camera`` over the workspace they span. Validation (eq. 2) is the RMS distance
+between pinpointed points and the same points seen by the camera and mapped to the base.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import cv2
 import numpy as np
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+from threadpoolctl import threadpool_limits
 
 from app.core.problems import InputError, InputProblem
 from app.geometry.registration import Registration, point_pairs, register_points
@@ -23,14 +28,25 @@ from app.vision.camera import Camera
 from app.vision.poses import refine_pose, reprojection_rms
 from app.vision.tags import TagDetector
 
+# Noise floors of the placements' adjustment: pinpointing is never better than this per axis, nor corners
+# better than this per image axis.
+MIN_PINPOINT_SIGMA_M = 5e-5
+MIN_CORNER_SIGMA_PX = 0.02
+
 
 @dataclass(frozen=True)
 class MarkerView:
-    """The marker's pose in one image from its visible corners, and the reprojection RMS (pixels)."""
+    """The marker's pose in one image from its visible corners, and the reprojection RMS (pixels); the
+    corners as ``object_points`` (N x 3, marker frame) seen at ``ideal_points`` (N x 2, ideal pixels)."""
 
     T_camera_marker: np.ndarray
     reprojection_rms_px: float
-    corner_count: int
+    object_points: np.ndarray
+    ideal_points: np.ndarray
+
+    @property
+    def corner_count(self) -> int:
+        return len(self.object_points)
 
 
 def homography_pose(object_points: np.ndarray, ideal_points: np.ndarray, K: np.ndarray) -> np.ndarray:
@@ -72,7 +88,7 @@ def observe_marker(gray: np.ndarray, camera: Camera, marker: TagBundle, detector
     T_camera_plane = refine_pose(in_plane, ideal_points, camera.K, T_camera_plane)
     T_camera_marker = T_camera_plane @ inv(T_marker_plane)
     rms = reprojection_rms(object_points, ideal_points, camera.K, T_camera_marker)
-    return MarkerView(T_camera_marker, rms, len(object_points))
+    return MarkerView(T_camera_marker, rms, object_points, ideal_points)
 
 
 def _plane_frame(points: np.ndarray) -> np.ndarray:
@@ -84,15 +100,26 @@ def _plane_frame(points: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class MarkerPlacement:
+    """One placement of the marker: an image of it (8-bit gray, observed pixels) and the points the robot
+    pinpointed on it, ``X_base`` <-> ``X_marker`` (N x 3, metres)."""
+
+    gray: np.ndarray
+    X_base: np.ndarray
+    X_marker: np.ndarray
+
+
+@dataclass(frozen=True)
 class ExtrinsicCalibration:
-    """``T_base_camera`` and how well it fits: the marker's corners' reprojection RMS (pixels) and the
-    registration RMS of the pinpointed points (millimetres)."""
+    """``T_base_camera`` and how well it fits, over ``placements`` marker placements: the marker's corners'
+    reprojection RMS (pixels, over every image) and the RMS distance (millimetres) between the pinpointed
+    points and the same points seen by the camera, mapped to the base (with one placement: the registration
+    RMS of the pinpointed points)."""
 
     T_base_camera: np.ndarray
-    T_camera_marker: np.ndarray
-    T_marker_base: np.ndarray
     reprojection_rms_px: float
     registration_rms_mm: float
+    placements: int = 1
 
     def to_json(self) -> dict:
         return {
@@ -112,16 +139,78 @@ def calibrate_extrinsics(
 ) -> ExtrinsicCalibration:
     """``T_base_camera`` from pinpointed points (``X_base`` <-> ``X_marker``, N x 3 metres) and one image
     of the marker."""
-    registration = register_points(X_base, X_marker)
-    view = observe_marker(gray, camera, marker, detector or TagDetector())
-    T_marker_base = registration.T_to_from
-    return ExtrinsicCalibration(
-        inv(view.T_camera_marker @ T_marker_base),
-        view.T_camera_marker,
-        T_marker_base,
-        view.reprojection_rms_px,
-        registration.rms_m * 1e3,
-    )
+    return calibrate_extrinsics_placements([MarkerPlacement(gray, X_base, X_marker)], camera, marker, detector)
+
+
+def calibrate_extrinsics_placements(
+    placements: Sequence[MarkerPlacement], camera: Camera, marker: TagBundle, detector: TagDetector | None = None
+) -> ExtrinsicCalibration:
+    """``T_base_camera`` from one or more placements of the marker.
+
+    Each image gives ``T_camera_marker``, hence that placement's pinpointed marker points in the camera
+    frame; one rigid registration of every placement's camera-frame points onto their pinpointed ``X_base``
+    gives ``T_base_camera``. With one placement that is the paper's ``inv(T_camera_marker @
+    T_marker_base)`` exactly. With one small marker, the pinpoint noise tilts ``T_marker_base`` (0.2 mm
+    over a 140 mm marker: about 1 mrad, a millimetre at a metre from it); placements spread over the
+    workspace fix the rotation over their whole spread instead.
+    """
+    if not placements:
+        raise InputError.at("Cannot calibrate", "at least one marker placement is needed", "placements")
+    detector = detector or TagDetector()
+    views, pairs = [], []
+    for placement in placements:
+        pairs.append(point_pairs(placement.X_marker, placement.X_base, min_points=1))
+        views.append(observe_marker(placement.gray, camera, marker, detector))
+    X_camera = [apply(view.T_camera_marker, X_marker) for view, (X_marker, _) in zip(views, pairs, strict=True)]
+    X_base = np.concatenate([X_base for _, X_base in pairs])
+    T_base_camera = register_points(np.concatenate(X_camera), X_base).T_to_from
+    if len(placements) > 1:
+        T_base_camera = _adjust_placements(T_base_camera, views, pairs, camera.K)
+    registration = Registration.of(T_base_camera, np.concatenate(X_camera), X_base)
+    corner_count = sum(view.corner_count for view in views)
+    reprojection = np.sqrt(sum(view.reprojection_rms_px**2 * view.corner_count for view in views) / corner_count)
+    return ExtrinsicCalibration(T_base_camera, float(reprojection), registration.rms_m * 1e3, len(placements))
+
+
+def _adjust_placements(
+    T_base_camera: np.ndarray,
+    views: Sequence[MarkerView],
+    pairs: Sequence[tuple[np.ndarray, np.ndarray]],
+    K: np.ndarray,
+) -> np.ndarray:
+    """``T_base_camera`` by maximum likelihood over several placements: unknowns ``T_base_camera`` and each
+    placement's ``T_base_marker``; residuals each pinpointed point in the base frame and each corner in
+    the image, each over its own noise (estimated from that placement's registration and reprojection
+    RMS). A camera sees a small marker's depth far less well than its direction; the image residuals
+    weigh that in, where a registration of the camera-frame points would take depth errors at face value."""
+    marker_poses = [register_points(X_marker, X_base) for X_marker, X_base in pairs]
+    pinpoint_sigma_m = [max(r.rms_m / np.sqrt(3.0), MIN_PINPOINT_SIGMA_M) for r in marker_poses]
+    corner_sigma_px = [max(view.reprojection_rms_px / np.sqrt(2.0), MIN_CORNER_SIGMA_PX) for view in views]
+    start = np.concatenate([_pose_vector(T_base_camera), *(_pose_vector(r.T_to_from) for r in marker_poses)])
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        T_camera_base = inv(_pose_matrix(x[:6]))
+        out = []
+        for i, (view, (X_marker, X_base)) in enumerate(zip(views, pairs, strict=True)):
+            T_base_marker = _pose_matrix(x[6 + 6 * i : 12 + 6 * i])
+            out.append(((apply(T_base_marker, X_marker) - X_base) / pinpoint_sigma_m[i]).ravel())
+            seen = apply(T_camera_base @ T_base_marker, view.object_points)
+            projected = (seen @ K.T)[:, :2] / seen[:, 2:3]
+            out.append(((projected - view.ideal_points) / corner_sigma_px[i]).ravel())
+        return np.concatenate(out)
+
+    with threadpool_limits(1):
+        result = least_squares(residuals, start, method="lm", x_scale="jac")
+    return _pose_matrix(result.x[:6])
+
+
+def _pose_vector(T: np.ndarray) -> np.ndarray:
+    """(rotation vector (rad), translation (m)) of a rigid transform."""
+    return np.concatenate((Rotation.from_matrix(T[:3, :3]).as_rotvec(), T[:3, 3]))
+
+
+def _pose_matrix(x: np.ndarray) -> np.ndarray:
+    return make_T(Rotation.from_rotvec(x[:3]).as_matrix(), x[3:6])
 
 
 def validation_residual_mm(

@@ -12,10 +12,15 @@ from app.geometry.transforms import T_from_xyzabc, apply, inv, make_T
 from app.vision.bundles import calibration_rig, tag_grid
 from app.vision.calibration import Correspondences, calibrate_planar, calibrate_rig, dlt, find_correspondences
 from app.vision.camera import Camera
-from app.vision.extrinsics import calibrate_extrinsics, validation_residual_mm
+from app.vision.extrinsics import (
+    MarkerPlacement,
+    calibrate_extrinsics,
+    calibrate_extrinsics_placements,
+    validation_residual_mm,
+)
 from app.vision.tags import TagDetector
 from sim.fiducials import bundle_quads
-from sim.render import Renderer, Scene
+from sim.render import Imaging, Renderer, Scene
 from tests.vision.conftest import IMAGING, FloorMarker
 
 RIG = calibration_rig()
@@ -159,3 +164,47 @@ def test_extrinsics_refuses_degenerate_input(camera: Camera, floor_marker: Floor
         calibrate_extrinsics(image, camera, RIG, X_base, corners)
     with pytest.raises(InputError, match="not seen"):
         validation_residual_mm(blank, camera, floor_marker.T_base_camera, marker, X_base, corners)
+
+
+# A small extrinsic calibration marker: 4 tags of 60 mm, 80 mm apart (140 mm across), about 1.1 m from the
+# camera, at three placements over the view and a fourth for validation (T_camera_marker: xyz m, abc deg).
+SMALL_MARKER = tag_grid("small-marker", 2, 2, 0.06, 0.08)
+SMALL_PLACEMENTS = [
+    ((-0.3, -0.15, 1.1), (20, -35, 10)),
+    ((0.3, 0.1, 1.1), (-15, 30, -20)),
+    ((0.0, 0.2, 1.05), (40, 10, 5)),
+]
+SMALL_VALIDATION = ((0.15, -0.2, 1.15), (-30, -20, 15))
+
+
+def test_several_placements_of_a_small_marker_validate_under_0_9_mm(camera: Camera, renderer: Renderer) -> None:
+    """One placement of a 140 mm marker pinpointed to 0.2 mm leaves its tilt uncertain by about 1 mrad:
+    1.1 mm at the validation placement (the paper's eq. 2). Three placements, adjusted together, reach
+    the residual the true extrinsics give (the pinpoint and corner noise of the validation itself)."""
+    T_base_camera = T_from_xyzabc((0.2, 0.1, 0.8), (-90, 0, -110))
+    corners = np.vstack([t.corners_bundle() for t in SMALL_MARKER.tags])
+    imaging = Imaging(noise_sigma=2.0, defocus_sigma_px=1.0)
+    rng = np.random.default_rng(6)
+
+    def placement(xyz_abc: tuple, seed: int) -> MarkerPlacement:
+        T_base_marker = T_base_camera @ T_from_xyzabc(*xyz_abc)
+        image = renderer.render(Scene(bundle_quads(SMALL_MARKER, T_base_marker), 90), inv(T_base_camera), imaging, seed)
+        return MarkerPlacement(image, apply(T_base_marker, corners) + rng.normal(0, 2e-4, corners.shape), corners)
+
+    placements = [placement(xyz_abc, seed) for seed, xyz_abc in enumerate(SMALL_PLACEMENTS)]
+    validation = placement(SMALL_VALIDATION, 9)
+
+    def residual_mm(T: np.ndarray) -> float:
+        return validation_residual_mm(validation.gray, camera, T, SMALL_MARKER, validation.X_base, corners)
+
+    floor_mm = residual_mm(T_base_camera)
+    assert 0.25 < floor_mm < 0.5  # 0.2 mm per axis of pinpoint noise: 0.35 mm
+    one = calibrate_extrinsics_placements(placements[:1], camera, SMALL_MARKER)
+    assert one.placements == 1 and 0.1 < one.registration_rms_mm < 0.6
+    assert residual_mm(one.T_base_camera) > 1.0
+    three = calibrate_extrinsics_placements(placements, camera, SMALL_MARKER)
+    assert three.placements == 3 and three.reprojection_rms_px < 0.2
+    assert residual_mm(three.T_base_camera) < min(0.9, floor_mm + 0.1)
+    assert np.linalg.norm(three.T_base_camera[:3, 3] - T_base_camera[:3, 3]) < 1.5e-3
+    with pytest.raises(InputError, match="at least one"):
+        calibrate_extrinsics_placements([], camera, SMALL_MARKER)
