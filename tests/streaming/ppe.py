@@ -12,7 +12,8 @@ from PIL import Image
 
 from app.core.settings import Settings
 from app.detection.dataset import SHARED_DATASET
-from app.detection.detector import SHIPPED_WEIGHTS, Detector
+from app.detection.detector import IMAGE_SIZE_PX, SHIPPED_WEIGHTS, Detector
+from app.detection.onnx_detector import cached_export
 from app.inspection.models import InspectionMission
 from tests.conftest import shared_data
 from tests.streaming.stack import Seeded, seed, service_context
@@ -44,6 +45,7 @@ def with_detector(settings: Settings, tmp_path: Path, frames: list[bytes], **ove
     threshold lies in the widest gap between the confidences, so that no box is near it."""
     weights = tmp_path / "ppe.pt"
     shutil.copyfile(SHIPPED_WEIGHTS, weights)
+    cached_export(weights, IMAGE_SIZE_PX)  # the worker's ONNX export, made here the first time, not in its deadline
     detector = Detector(weights, min_confidence=0.001)
     found = sorted((box.confidence for jpeg in frames for box in _one_thread(detector).detect(jpeg)), reverse=True)
     gaps = [(found[i - 1] - found[i], i) for i in KEPT_BOXES if i < len(found) and found[i - 1] > found[i]]
