@@ -148,11 +148,14 @@ def _obey_api_restarts(controller: SimulatedKukaController, robot_id: int) -> No
     settings = get_settings()
     topic = controller_topic(settings.key_prefix, robot_id)
 
-    def follow() -> None:
-        asyncio.run(obey_restarts(create_broker(settings.broker_url), topic, controller))
+    async def follow() -> None:
+        subscribed = asyncio.Event()
+        obeying = asyncio.create_task(obey_restarts(create_broker(settings.broker_url), topic, controller, subscribed))
+        await subscribed.wait()
+        print(f"insitu: RSI restarts of robot {robot_id} obeyed from {topic}", flush=True)
+        await obeying
 
-    threading.Thread(target=follow, name="sim-kuka-api-restarts", daemon=True).start()
-    print(f"insitu: RSI restarts of robot {robot_id} obeyed from {topic}", flush=True)
+    threading.Thread(target=lambda: asyncio.run(follow()), name="sim-kuka-api-restarts", daemon=True).start()
 
 
 def _drive(args: argparse.Namespace) -> int:
