@@ -13,7 +13,10 @@ placed again on that item's face (:func:`at_its_face`, the BIM's :func:`face_rec
 compared with it there: it must lie near the face (``plane_tolerance_m``: the wall the lidar measured is
 the item's host wall where the BIM has it), and its IoU with the item's rectangle is taken on the face.
 Boxes and items are paired one to one by IoU (the Hungarian assignment, SciPy); a pair at IoU of at least
-``iou_threshold`` confirms the item ``installed``, localised where it was placed on its face. A box matching no
+``iou_threshold`` confirms the item ``installed``, localised where it was placed on its face. Where the
+lidar's ray toward a box stops well before the item (something between, which the camera sees over), the
+box is compared with the item's face projected into the image instead and, confirmed, is not localised. A
+box matching no
 item is a ``false_detection`` (kept, listed apart). An item with no matching box is ``not_installed`` when
 the goal's view of it was good, and ``needs_review`` when it was poor: its expected box in the image (the
 BIM face projected from the camera's pose) covers less than ``min_coverage`` of the image, less than
@@ -33,6 +36,7 @@ from scipy.optimize import linear_sum_assignment
 from app.bim.building import Component, Element, component_kind
 from app.bim.visibility import face_of, fills_opening, inside_image, pixels_of
 from app.inspection.localise import FrontalFan, LocalisedBox, localise_on_plane
+from app.inspection.stabilise import iou_matrix
 from app.inspection.verdicts import ItemVerdict
 from app.vision.camera import Camera
 
@@ -126,8 +130,10 @@ def filter_by_bim(
     GUID, :func:`face_recess_m` of it and its host wall; an item without one gets the host-less rule.
     ``fan``: the lidar's rays ahead, for the range toward each box (:func:`at_its_face`)."""
     recess = [(recess_m or {}).get(item.guid, face_recess_m(item, None)) for item in items]
+    views = [expected_view(item, camera, T_building_camera) for item in items]
     iou = np.zeros((len(boxes), len(items)))
     placed: dict[tuple[int, int], LocalisedBox] = {}
+    blocked: dict[tuple[int, int], float] = {}
     for i, box in enumerate(boxes):
         for j, item in enumerate(items):
             if box.class_name != component_kind(item.ifc_class) or not _facing(box, item, thresholds):
@@ -136,14 +142,23 @@ def filter_by_bim(
             if _on_plane(on_face, item, thresholds):
                 placed[i, j] = on_face
                 iou[i, j] = rectangle_iou(on_face, item)
+                continue
+            ahead_m = _lidar_blocked_m(box, item, recess[j], T_building_camera, fan, thresholds)
+            if ahead_m is not None and views[j].box_px is not None:
+                blocked[i, j] = ahead_m
+                iou[i, j] = float(iou_matrix([box.box_px], [views[j].box_px])[0, 0])
     rows, cols = linear_sum_assignment(-iou) if iou.size else (np.array([], int), np.array([], int))
     matched = {int(j): int(i) for i, j in zip(rows, cols, strict=True) if iou[i, j] >= thresholds.iou_threshold}
     verdicts = []
     for j, item in enumerate(items):
         if j in matched and boxes[matched[j]].confidence >= thresholds.min_confidence:
-            verdicts.append(_installed(placed[matched[j], j], item, float(iou[matched[j], j]), camera))
+            i = matched[j]
+            if (i, j) in blocked:
+                verdicts.append(_seen_not_localised(boxes[i], item, float(iou[i, j]), blocked[i, j], camera))
+            else:
+                verdicts.append(_installed(placed[i, j], item, float(iou[i, j]), camera))
             continue
-        view = expected_view(item, camera, T_building_camera)
+        view = views[j]
         share = min(view.visible_share, (visible_share or {}).get(item.guid, 1.0))
         near = [i for i in range(len(boxes)) if (i not in matched.values() or matched.get(j) == i) and iou[i, j] > 0]
         verdicts.append(_unmatched(item, view, share, [(boxes[i], float(iou[i, j])) for i in near], thresholds))
@@ -164,6 +179,42 @@ def filter_by_bim(
             )
         )
     return verdicts
+
+
+def _lidar_blocked_m(
+    box: LocalisedBox,
+    item: Component,
+    recess_m: float,
+    T_building_camera: np.ndarray,
+    fan: FrontalFan | None,
+    thresholds: FilterThresholds,
+) -> float | None:
+    """How far before the item's face the lidar's ray toward ``box`` stopped, when that is farther than its
+    host wall's face and the plane tolerance (something stands between: a counter before a floor-length
+    window, which the camera sees over); None otherwise, or without a ray that way."""
+    hit = None if fan is None else fan.return_toward(box.centre_building_m - T_building_camera[:3, 3])
+    if hit is None:
+        return None
+    face = face_of(item, samples_per_side=1)
+    ahead_m = float((hit - face.centre) @ face.normal)
+    return ahead_m if ahead_m > max(recess_m, 0.0) + thresholds.plane_tolerance_m else None
+
+
+def _seen_not_localised(box: LocalisedBox, item: Component, iou: float, ahead_m: float, camera: Camera) -> ItemVerdict:
+    """An item confirmed in the image alone: the box against the BIM face projected from the camera's pose,
+    since the lidar's ray toward it stopped ``ahead_m`` before it (no range, so neither position nor error)."""
+    return ItemVerdict(
+        item.guid,
+        "installed",
+        box.confidence,
+        box_coverage(box.box_px, camera),
+        None,
+        None,
+        box.box_px,
+        box.frame_seq,
+        f"{box.class_name} at IoU {iou:.2f} with the BIM face in the image; not localised: the lidar's ray"
+        f" toward it stops {ahead_m:.2f} m before it",
+    )
 
 
 def _xyz(v: np.ndarray) -> tuple[float, float, float]:

@@ -155,7 +155,8 @@ class ItemReport:
     matched no item: `guid` is then the verdict's synthetic key and `ifc_class` the class the detector named).
 
     `coverage` is the box area over the image area; `position_building_m` the localised box centre and
-    `localisation_error_m` its distance to the item's BIM rectangle centre, both None without a detection;
+    `localisation_error_m` its distance to the item's BIM rectangle centre, both None without a detection
+    (or for one confirmed in the image alone, the lidar's ray toward it blocked);
     `observed_at` when the verdict was reached (its frame's capture time when it has one); `evidence` the
     frame, None when the robot never saw the item (unreachable).
     """

@@ -23,7 +23,8 @@ class ItemVerdict:
     `confidence` is the stable box's mean detector confidence (0 when nothing was detected); `coverage` the
     box area over the image area (the paper's measure of how well the view shows the item);
     `position_building_m` the localised box centre in the building frame (eqs. 6-7) and
-    `localisation_error_m` its distance to the BIM rectangle's centre, both None without a detection;
+    `localisation_error_m` its distance to the BIM rectangle's centre, both None without a detection (or when
+    the lidar's ray toward it was blocked, so it was confirmed in the image alone);
     `box_px` the stable box `(x1, y1, x2, y2)`; `frame_seq` the frame it was best seen in; `reason` one line
     in words, for the report.
     """

@@ -173,3 +173,24 @@ def test_the_lidar_ray_toward_a_floor_length_window_hits_its_pane_and_under_a_hi
         assert np.linalg.norm(placed.centre_building_m - face_of(pane, samples_per_side=1).centre) < 0.015
     outside = _fan_to(wall_site.WALL_X_M, pose).return_toward(np.array([0.0, 1.0, 0.0]))  # 82 degrees off
     assert outside is None
+
+
+def test_a_window_behind_a_counter_is_confirmed_in_the_image_and_not_localised():
+    """The lidar's rays stop at a counter 1 m before a floor-length window the camera sees over: no range
+    reaches the pane, so the box is compared with the pane projected into the image (confirmed, IoU about
+    1) and given no position; a box of its class elsewhere in the image still matches nothing."""
+    pose = Pose2D(wall_site.WALL_X_M - 2.5, 0.2, 0.0)
+    T = wall_site.T_building_camera(pose)
+    pane, wall = _window_in_wall(0.18)
+    pane = dataclasses.replace(pane, position=np.array([pane.position[0], 0.4, 0.0]))
+    counter = _fan_to(wall_site.WALL_X_M - 1.0, pose)
+    depth = depth_from_frontal_range_m([1.5 + 0.25 - LIDAR.mount_x_m], T_LIDAR_CAMERA)  # D on the counter
+    seen = localise("window", 0.9, box_px(pane, pose), depth, CAMERA, T)
+    elsewhere = localise("window", 0.9, (20.0, 20.0, 120.0, 140.0), depth, CAMERA, T)
+    recess = {"win": face_recess_m(pane, wall)}
+    verdict, false = filter_by_bim([seen, elsewhere], [pane], CAMERA, T, recess_m=recess, fan=counter)
+    assert verdict.status == "installed" and verdict.position_building_m is None
+    assert verdict.localisation_error_m is None and "stops 1.18 m before it" in verdict.reason
+    assert false.status == "false_detection"
+    (on_plane,) = filter_by_bim([seen], [pane], CAMERA, T, recess_m=recess, fan=_fan_to(5.18, pose))
+    assert on_plane.localisation_error_m < 0.015  # with the pane in the lidar's reach: localised
