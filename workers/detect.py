@@ -79,20 +79,22 @@ def detect(weights: str | None, min_confidence: float, images: list[bytes], thre
 class Batcher:
     """Runs the frames handed in while the detector is busy together: a frame arriving at an idle detector runs
     at once; those arriving meanwhile (from any robot) wait for it and then go, up to ``size`` at a time, in one
-    call of ``run``. At most ``runners`` batches run at once (one per detector process)."""
+    call of ``run``. At most ``runners`` batches run at once (one per detector process). A frame submitted
+    ``alone`` (one delivered again: it may be the one that killed a detector process) runs in a batch of its
+    own, so the frames it would have shared one with are not charged with its failures."""
 
     def __init__(self, run: Callable[[list[bytes]], Awaitable[list[dict[str, Any]]]], size: int, runners: int) -> None:
         self.run = run
         self.size = size
         self.runners = runners
         self.running = 0
-        self.waiting: list[tuple[bytes, asyncio.Future[dict[str, Any]]]] = []
+        self.waiting: list[tuple[bytes, asyncio.Future[dict[str, Any]], bool]] = []
         self._drains: set[asyncio.Task[None]] = set()
 
-    async def submit(self, image: bytes) -> dict[str, Any]:
+    async def submit(self, image: bytes, alone: bool = False) -> dict[str, Any]:
         """What the detector finds in ``image``, once its batch has run."""
         future = asyncio.get_running_loop().create_future()
-        self.waiting.append((image, future))
+        self.waiting.append((image, future, alone))
         if self.running < self.runners:
             self.running += 1
             drain = asyncio.create_task(self._drain())
@@ -103,19 +105,27 @@ class Batcher:
     async def _drain(self) -> None:
         try:
             while self.waiting:
-                batch, self.waiting = self.waiting[: self.size], self.waiting[self.size :]
+                batch, self.waiting = self._next_batch()
                 try:
-                    found = await self.run([image for image, _ in batch])
+                    found = await self.run([image for image, _, _ in batch])
                 except Exception as exc:  # the detector process died, say: each frame's handler fails with it
-                    for _, future in batch:
+                    for _, future, _ in batch:
                         if not future.done():
                             future.set_exception(exc)
                     continue
-                for (_, future), result in zip(batch, found, strict=True):
+                for (_, future, _), result in zip(batch, found, strict=True):
                     if not future.done():  # its handler was cancelled meanwhile
                         future.set_result(result)
         finally:
             self.running -= 1
+
+    def _next_batch(self) -> tuple[list, list]:
+        """The next batch and what waits after it: a frame alone, or the frames up to ``size`` or to one alone."""
+        size = 1
+        if not self.waiting[0][2]:
+            while size < min(self.size, len(self.waiting)) and not self.waiting[size][2]:
+                size += 1
+        return self.waiting[:size], self.waiting[size:]
 
 
 class DetectWorker(FrameWorker):
@@ -130,6 +140,7 @@ class DetectWorker(FrameWorker):
         # Enough frames in flight to fill a batch per process while another batch runs.
         self.in_flight = max(self.in_flight, (batch_frames + 1) * processes)
         self.batcher = Batcher(self._run_batch, batch_frames, processes)
+        self.delivered_again: set[str] = set()  # deliveries of the frames being handled again, which run alone
 
     async def _run_batch(self, images: list[bytes]) -> list[dict[str, Any]]:
         return await asyncio.get_running_loop().run_in_executor(self.pool, detect, *self.config, images)
@@ -138,7 +149,7 @@ class DetectWorker(FrameWorker):
         """Detect (in a batch with the other frames waiting), store once, publish, acknowledge. A frame that
         cannot be decoded is answered with an error and acknowledged; a store that fails (database away) leaves
         it unacknowledged for redelivery."""
-        found = await self.batcher.submit(frame.image)
+        found = await self.batcher.submit(frame.image, alone=frame.delivery in self.delivered_again)
         if "error" in found:
             await self.reject_image(frame, found["error"])
             return
@@ -147,6 +158,13 @@ class DetectWorker(FrameWorker):
         await self.store_and_publish(
             frame, lambda session: store_detections(session, frame, body, found["boxes"]), body
         )
+
+    async def redelivered(self, frame: QueuedFrame) -> None:
+        self.delivered_again.add(frame.delivery)
+        try:
+            await super().redelivered(frame)
+        finally:
+            self.delivered_again.discard(frame.delivery)
 
     def event(self, frame: QueuedFrame, body: dict[str, Any]) -> dict[str, Any]:
         return {

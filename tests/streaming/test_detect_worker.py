@@ -218,3 +218,14 @@ async def test_the_batcher_runs_frames_that_wait_together_and_a_failed_batch_fai
     assert all(isinstance(r, RuntimeError) for r in results[1:4])
     assert [r["image"] for r in results[4:]] == [b"d", b"e"]
     assert batcher.running == 0 and batcher.waiting == []
+
+    runs.clear()  # the poison frame delivered again runs alone: the frames beside it are not charged with it
+    go_on.clear()
+    first = asyncio.create_task(batcher.submit(b"a"))
+    await asyncio.sleep(0)
+    later = [asyncio.create_task(batcher.submit(image, alone=image == b"poison")) for image in (b"b", b"poison", b"c")]
+    await asyncio.sleep(0)
+    go_on.set()
+    results = await asyncio.gather(first, *later, return_exceptions=True)
+    assert runs == [[b"a"], [b"b"], [b"poison"], [b"c"]]
+    assert [isinstance(r, RuntimeError) for r in results] == [False, False, True, False]
