@@ -304,8 +304,11 @@ async def drive_on_simulated_site(
     """Drive run ``run_id`` on the simulated site of ``design_json`` (``sim.assembly``): the one stored with
     the run when it has completed a step before (in this process or another), else a fresh one. The site's
     gateway obeys the emergency stop of the run's robot (``gateway.<robot_id>.control``) as the gateway
-    worker would; ``on_start`` (a test hook) gets the simulation once it runs."""
+    worker would, and its controller the operator's RSI restart (``controller.<robot_id>.operator``) as a KR C4
+    its pendant; ``on_start`` (a test hook) gets the simulation once it runs."""
+    from app.robots.arm.rsi import controller_topic
     from sim.assembly import AssemblySimulation, SimulationConfig
+    from sim.kuka import obey_restarts
     from sim.site_state import restore_site, site_snapshot
 
     config = config or SimulationConfig()
@@ -319,10 +322,12 @@ async def drive_on_simulated_site(
         if sim_world is not None:
             restore_site(simulation, sim_world)
         await asyncio.to_thread(simulation.start)
-        control = None
+        control = restarts = None
         try:
             if robot_id is not None:
                 control = await obey_emergency_stop(ctx, robot_id, simulation.gateway)
+                topic = controller_topic(ctx.settings.key_prefix, robot_id)
+                restarts = asyncio.create_task(obey_restarts(ctx.broker, topic, simulation.controller))
             else:
                 log.warning("run %s names no robot: no emergency stop reaches its simulated gateway", run_id)
             if on_start is not None:
@@ -340,9 +345,10 @@ async def drive_on_simulated_site(
             )
             return await driver.drive()
         finally:
-            if control is not None:
-                control.cancel()
-                await asyncio.gather(control, return_exceptions=True)
+            listeners = [task for task in (control, restarts) if task is not None]
+            for task in listeners:
+                task.cancel()
+            await asyncio.gather(*listeners, return_exceptions=True)
             await asyncio.to_thread(simulation.close)
 
 
