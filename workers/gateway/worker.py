@@ -19,6 +19,7 @@ from typing import Any
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from app.robots.arm.rsi import CorrectionMode
 from app.robots.estop_latch import stored_latch
 from workers.gateway.bus import GatewayService
 from workers.gateway.control import MotionLimits
@@ -39,6 +40,10 @@ class GatewaySettings(BaseSettings):
     rsi_port: int = Field(DEFAULT_RSI_PORT, description="UDP port the controller sends its RSI datagrams to.")
     cycle_s: float = Field(0.012, description="The controller's RSI cycle, seconds (0.004 or 0.012).")
     move_timeout_s: float = Field(60.0, description="A move not complete by then is stopped, seconds.")
+    correction: CorrectionMode = Field(
+        CorrectionMode.cartesian,
+        description="What the controller's RSI configuration reads: Cartesian RKorr, or axis AK from ASPos.",
+    )
     workspace_min_m: tuple[float, float, float] = Field(
         MotionLimits.workspace_min_m, description="Lower corner of the allowed tool box, robot base frame, m."
     )
@@ -56,6 +61,7 @@ class GatewaySettings(BaseSettings):
         return GatewayConfig(
             cycle_s=self.cycle_s,
             move_timeout_s=self.move_timeout_s,
+            correction_mode=self.correction,
             host=self.rsi_host,
             port=self.rsi_port,
             limits=limits,
