@@ -11,12 +11,19 @@ RUN python -m venv /opt/insitu \
  && /opt/insitu/bin/pip install --no-cache-dir --force-reinstall --no-deps \
       "opencv-python-headless==$(/opt/insitu/bin/pip show opencv-python-headless | sed -n 's/^Version: //p')"
 
+# The dashboard's browser libraries (three.js) exactly as package-lock.json pins them, served from node_modules/.
+FROM node:20-slim AS web
+WORKDIR /web
+COPY package.json package-lock.json ./
+RUN npm ci --ignore-scripts --no-audit --no-fund
+
 FROM python:3.11-slim AS runtime
 RUN apt-get update && apt-get install -y --no-install-recommends libgl1 libglib2.0-0 && rm -rf /var/lib/apt/lists/*
 COPY --from=build /opt/insitu /opt/insitu
 # The source tree itself, installed in place: the code finds migrations/, web/, models/ and examples/ beside it.
 WORKDIR /srv/insitu
 COPY . .
+COPY --from=web /web/node_modules ./node_modules
 RUN /opt/insitu/bin/pip install --no-cache-dir --no-deps -e .
 ENV PATH=/opt/insitu/bin:$PATH \
     YOLO_OFFLINE=1 \

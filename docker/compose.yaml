@@ -54,9 +54,10 @@ services:
       INSITU_GATEWAY_ROBOT_ID: "1"
       INSITU_GATEWAY_RSI_HOST: 127.0.0.1
       INSITU_GATEWAY_RSI_PORT: "49152"
-  sim-kuka:  # the simulated KR 120 controller; shares the gateway's network so RSI stays on loopback
+  sim-kuka:  # the simulated KR 120 controller; shares the gateway's network so RSI stays on loopback; robot 1's
+    # operator restart (POST /api/v1/robots/1/rsi/restart) reaches it over Redis after an RSI timeout
     <<: *insitu
-    command: ["insitu", "sim", "kuka", "--rsi-host", "127.0.0.1", "--rsi-port", "49152"]
+    command: ["insitu", "sim", "kuka", "--rsi-host", "127.0.0.1", "--rsi-port", "49152", "--robot-id", "1"]
     network_mode: "service:gateway"
     depends_on: [gateway]
 
