@@ -4,6 +4,10 @@ Runs ``sim.assembly`` on ``examples/curved-wall.json`` (24 blocks, 216 plan step
 RSI on loopback, base camera rendered and estimated in its own process, gateway PID, plan achiever.
 
     python -m bench.assembly [--time-scale 8] [--seed 0] [--fresh-frame-per-step] [--stream] [--blocks N]
+        [--arc RADIUS_M START_DEG END_DEG COURSES] [--move-block NAME] [--timeout-s S]
+
+``--arc``: instead, an arc wall about the building origin (the robot's base) as a new user designs it:
+the paper's blocks, 10 mm joints, no staging area (the simulator's default one).
 
 ``--stream``: the base camera streams its frames over the robot WebSocket to an embedded insitu started
 for the run (temporary SQLite, every worker inside), and the achiever's poses come from its pose worker.
@@ -58,8 +62,27 @@ def streaming_service(data_dir: Path, design: dict) -> Iterator[StreamTarget]:
         yield StreamTarget(server.url, robot_id, token)
 
 
-def run(time_scale: float, seed: int, fresh_frame_per_step: bool, stream: bool, blocks: int | None) -> dict:
-    design = json.loads(DESIGN_PATH.read_text())
+def arc_design(radius_m: float, start_deg: float, end_deg: float, courses: int) -> dict:
+    """An arc wall about the building origin: the paper's blocks, 10 mm joints, no staging area."""
+    return {
+        "name": f"arc r={radius_m} m, {start_deg}..{end_deg} deg, {courses} courses",
+        "gap_m": 0.01,
+        "guide": {"kind": "arc", "center_m": [0, 0], "radius_m": radius_m, "start_deg": start_deg, "end_deg": end_deg},
+        "height_m": 0.02 * courses,
+    }
+
+
+def run(
+    time_scale: float,
+    seed: int,
+    fresh_frame_per_step: bool,
+    stream: bool,
+    blocks: int | None,
+    design: dict | None = None,
+    move_block: str | None = None,
+    timeout_s: float = SimulationConfig.timeout_s,
+) -> dict:
+    design = design or json.loads(DESIGN_PATH.read_text())
     with tempfile.TemporaryDirectory() as tmp, ExitStack() as stack:
         target = stack.enter_context(streaming_service(Path(tmp), design)) if stream else None
         config = SimulationConfig(
@@ -69,11 +92,14 @@ def run(time_scale: float, seed: int, fresh_frame_per_step: bool, stream: bool, 
             block_limit=blocks,
             stream=target,
             max_pose_age_s=8.0 if stream else SimulationConfig.max_pose_age_s,
+            move_block=move_block,
+            timeout_s=timeout_s,
         )
         simulation = AssemblySimulation(design, config, Path(tmp) / "run.json")
         result = simulation.run()
     wait_share = simulation.pose_wait_s / max(result.simulated_s, 1e-9)
     return {
+        "design": design["name"],
         **result.summary(),
         "time_scale": time_scale,
         "fresh_frame_per_step": fresh_frame_per_step,
@@ -97,8 +123,22 @@ def main() -> None:
         "--stream", action="store_true", help="stream the camera to an embedded insitu; poses from its pose worker"
     )
     parser.add_argument("--blocks", type=int, help="only the first N blocks")
+    parser.add_argument("--arc", nargs=4, type=float, metavar=("RADIUS_M", "START_DEG", "END_DEG", "COURSES"))
+    parser.add_argument("--move-block", help="move this staged block while the one before it is placed")
+    parser.add_argument("--timeout-s", type=float, default=SimulationConfig.timeout_s, help="wall seconds")
     args = parser.parse_args()
-    print(json.dumps(run(args.time_scale, args.seed, args.fresh_frame_per_step, args.stream, args.blocks)))
+    design = None if args.arc is None else arc_design(*args.arc[:3], int(args.arc[3]))
+    result = run(
+        args.time_scale,
+        args.seed,
+        args.fresh_frame_per_step,
+        args.stream,
+        args.blocks,
+        design,
+        args.move_block,
+        args.timeout_s,
+    )
+    print(json.dumps(result))
 
 
 if __name__ == "__main__":

@@ -27,9 +27,10 @@ import numpy as np
 from app.assembly.achiever import AchieverConfig, PlanAchiever, RunState, RunStatus, StepRecord
 from app.assembly.design import WallDesign, parse_design
 from app.assembly.layout import lay_out
-from app.assembly.plan_format import Blank, Comment, Goto, Instruction, Plan
-from app.assembly.sequence import assembly_sequence, generate_plan, staged_blocks
-from app.geometry.transforms import T_from_xyzabc, inv
+from app.assembly.plan_format import Blank, Comment, Goto, Instruction, Plan, emit_instruction
+from app.assembly.sequence import APPROACH_M, assembly_sequence, generate_plan, staged_blocks
+from app.assembly.site import free_place, reach_reason, site_for_wall
+from app.geometry.transforms import T_from_xyzabc, inv, rotation_angle_rad
 from app.robots.arm.kinematics import KR_ARM, KR_GRIPPER
 from sim.base_camera import BaseCameraPoses, StreamedCameraPoses, StreamTarget
 from sim.kuka import ControllerConfig, SimulatedKukaController
@@ -41,7 +42,9 @@ from workers.gateway.kuka import GatewayConfig, KukaRsiGateway
 START_T_BASE_TCP = T_from_xyzabc([1.2, -0.5, 0.6], [0.0, 0.0, 0.0])
 """Where the tool waits before the run: gripper down, above the middle of the work area."""
 MOVED_BLOCK_T_BUILDING = T_from_xyzabc([1.1, -0.78, 0.01], [35.0, 0.0, 0.0])
-"""Where the ``move_block`` hook puts the block: a free spot between the marker and the staging area."""
+"""Where the ``move_block`` hook puts the block when that spot is free (the paper's wall: between the marker
+and the staging area); otherwise the nearest usable free place (:func:`app.assembly.site.free_place`)."""
+JOINT_LIMIT_MARGIN_DEG = 1.0  # an axis this close to its limit is reported as at it
 SITE_LIMITS = MotionLimits(
     workspace_min_m=(-0.5, -2.0, -0.02),
     workspace_max_m=(2.6, 1.5, 1.5),
@@ -65,6 +68,8 @@ class SimulationConfig:
     block_limit: int | None = None  # build only the first N blocks of the sequence (shorter tests)
     stream: StreamTarget | None = None  # send the base camera's frames to this API instead of estimating here
     timeout_s: float = 900.0  # wall seconds before the run is given up
+    pose_timeout_s: float = 30.0  # simulated seconds a step waits for a frame's pose before the run pauses
+    rsi_restarts: int = 20  # times the simulation's operator restarts RSI after it stopped (then the run pauses)
 
 
 @dataclass
@@ -109,6 +114,7 @@ class AssemblyResult:
     simulated_s: float = 0.0
     camera_frames: int = 0
     late_rsi_replies: int = 0
+    rsi_restarts: int = 0  # times RSI stopped (late replies) and the simulation's operator restarted it
     per_block: list[dict[str, Any]] = field(default_factory=list)
 
     def summary(self) -> dict[str, Any]:
@@ -163,6 +169,31 @@ def placement_errors(design: WallDesign, site: AssemblySite, block_limit: int | 
     return rows
 
 
+def explain_stopped_move(command: dict[str, Any], q: np.ndarray, T_base_tcp: np.ndarray, fault: str | None) -> str:
+    """Why the arm (axes ``q``, tool at ``T_base_tcp``) did not complete ``command`` (an achiever command:
+    ``{"kind": "move", "T_base_tcp"}``): RSI stopped (``fault``), the pose is out of reach or beyond the
+    joint limits, an axis stands at its limit, or else how far from the target the tool stopped."""
+    if fault is not None:
+        return fault
+    if command.get("kind") != "move":
+        return ""
+    T_target = np.asarray(command["T_base_tcp"], dtype=float)
+    unreachable = reach_reason(KR_ARM, KR_GRIPPER, T_target)
+    if unreachable:
+        return f"unreachable pose: {unreachable}"
+    limits = KR_ARM.joint_limits_rad
+    at_limit = [
+        f"A{i + 1} at {math.degrees(q[i]):.1f} deg (limit {math.degrees(limits[i, k]):.0f})"
+        for i in range(6)
+        for k in (0, 1)
+        if abs(q[i] - limits[i, k]) < math.radians(JOINT_LIMIT_MARGIN_DEG)
+    ]
+    off_mm = float(np.linalg.norm(T_base_tcp[:3, 3] - T_target[:3, 3]) * 1000.0)
+    off_deg = math.degrees(rotation_angle_rad(T_base_tcp[:3, :3], T_target[:3, :3]))
+    where = f"the tool stopped {off_mm:.1f} mm and {off_deg:.2f} deg from the target"
+    return f"joint limit: {', '.join(at_limit)}; {where}" if at_limit else where
+
+
 class AssemblySimulation:
     """One simulated assembly: site, controller, gateway, camera poses and achiever, wired together."""
 
@@ -193,6 +224,8 @@ class AssemblySimulation:
         )
         self.achiever = self._new_achiever(RunState())
         self.pose_wait_s = 0.0
+        self.rsi_faults: list[str] = []  # when RSI stopped and why, each time the operator restarted it
+        self.earlier_late_replies = 0  # late replies of the RSI sessions before the current one
         self._moved = False
 
     def _new_gateway(self, port: int) -> KukaRsiGateway:
@@ -201,11 +234,24 @@ class AssemblySimulation:
 
     def _new_achiever(self, run: RunState) -> PlanAchiever:
         achiever_config = AchieverConfig(
-            max_pose_age_s=self.config.max_pose_age_s, pose_after_step_start=self.config.pose_after_step_start
+            max_pose_age_s=self.config.max_pose_age_s,
+            pose_after_step_start=self.config.pose_after_step_start,
+            pose_timeout_s=self.config.pose_timeout_s,
         )
         return PlanAchiever(
-            self.steps, run, self.poses, self.gateway, self.clock.now_s, achiever_config, self.store.save
+            self.steps,
+            run,
+            self.poses,
+            self.gateway,
+            self.clock.now_s,
+            achiever_config,
+            self.store.save,
+            explain_stop=self.explain_stop,
         )
+
+    def explain_stop(self, command: dict[str, Any]) -> str:
+        """Why the simulated arm did not complete a command the gateway stopped (:func:`explain_stopped_move`)."""
+        return explain_stopped_move(command, self.controller.q, self.controller.T_base_tcp(), self.controller.fault)
 
     def _move_block_hook(self) -> None:
         """Move the chosen staged block while the robot is still busy with the block before it."""
@@ -214,8 +260,21 @@ class AssemblySimulation:
             return
         first_pick = next(i for i, s in enumerate(self.steps) if isinstance(s, Goto) and s.frame == name)
         if self.achiever.run.last_completed_step >= max(first_pick - 6, 0):
-            self.site.world.move_block(name, MOVED_BLOCK_T_BUILDING)
+            self.site.world.move_block(name, self.moved_block_T_building())
             self._moved = True
+
+    def moved_block_T_building(self) -> np.ndarray:
+        """Where the ``move_block`` hook puts the block (its centre, building frame)."""
+        layout = lay_out(self.design)
+        wall = (layout.names, layout.boxes())
+        site = site_for_wall(wall[1])
+        taken = [T[:2, 3] for n, (T, state) in self.site.world.block_poses().items() if n != self.config.move_block]
+        yaw = math.degrees(math.atan2(MOVED_BLOCK_T_BUILDING[1, 0], MOVED_BLOCK_T_BUILDING[0, 0]))
+        h = self.design.block.height_m
+        T_marker = free_place(
+            site, wall, np.array(taken), self.design.block, APPROACH_M, MOVED_BLOCK_T_BUILDING[:2, 3], yaw
+        )
+        return T_marker @ T_from_xyzabc([0.0, 0.0, -h / 2], [0.0, 0.0, 0.0])
 
     def _crash_and_restart(self) -> None:
         """Kill the achiever and the gateway mid-run; new ones resume from the stored run."""
@@ -258,13 +317,43 @@ class AssemblySimulation:
                 if not crashed and self.achiever.run.last_completed_step >= self.config.crash_after_step:
                     crashed = True
                     self._crash_and_restart()
+                self._operator_watches_rsi()
                 if self.achiever.run.status == RunStatus.paused:
                     break
                 time.sleep(0.002)
+            else:
+                if not self.achiever.done:
+                    self.achiever.run.error = self._given_up()
         finally:
             self.close()
         self.pose_wait_s += self.achiever.pose_wait_s
         return self.result(time.monotonic() - started, str(self.achiever.run.status), self.achiever.run.error)
+
+    def _operator_watches_rsi(self) -> None:
+        """RSI stays stopped until an operator restarts it (the move in flight never completes): the
+        simulation's operator restarts it up to ``rsi_restarts`` times (a starved host, not the robot, is
+        what misses 100 replies in a row here), then the run pauses with the fault as its error."""
+        fault = self.controller.fault
+        if fault is None or self.achiever.run.status != RunStatus.running:
+            return
+        if len(self.rsi_faults) < self.config.rsi_restarts:
+            self.rsi_faults.append(f"{self.clock.now_s():.1f} s: {fault}")
+            self.earlier_late_replies += self.controller.late_replies  # a new session counts from 0
+            self.controller.start()
+            return
+        self.achiever.run.status = RunStatus.paused
+        self.achiever.run.error = f"step {self.achiever.next_step_index + 1}: {fault}"
+
+    def _given_up(self) -> str:
+        """What the run was doing when its wall-clock limit ran out."""
+        index = self.achiever.next_step_index
+        doing = "between steps"
+        if index < len(self.steps):
+            step = emit_instruction(self.steps[index])
+            waiting = self.achiever.waiting_since_s
+            doing = f"waiting {self.clock.now_s() - waiting:.1f} s for a pose" if waiting is not None else "in flight"
+            doing = f"step {index + 1} ({step}) {doing}"
+        return f"given up after {self.config.timeout_s:.0f} s (wall clock), {doing}"
 
     def result(self, wall_clock_s: float, status: str, error: str | None = None) -> AssemblyResult:
         """The placement errors of the wall as it stands, with the run's timings."""
@@ -282,7 +371,8 @@ class AssemblySimulation:
             pose_wait_wall_s=wall_clock_s * self.pose_wait_s / max(self.clock.now_s(), 1e-9),
             simulated_s=self.clock.now_s(),
             camera_frames=self.poses.frames_processed,
-            late_rsi_replies=self.controller.late_replies,
+            late_rsi_replies=self.earlier_late_replies + self.controller.late_replies,
+            rsi_restarts=len(self.rsi_faults),
             per_block=rows,
         )
 

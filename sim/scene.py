@@ -21,8 +21,9 @@ import numpy as np
 
 from app.assembly.design import WallDesign
 from app.assembly.layout import lay_out
-from app.assembly.sequence import staged_blocks
-from app.geometry.transforms import T_from_xyzabc, apply, euler_zyx_deg_to_R, inv, make_T
+from app.assembly.sequence import staged_poses
+from app.assembly.site import DEFAULT_SITE, SiteGeometry, site_for_wall
+from app.geometry.transforms import apply, inv, make_T
 from app.vision.bundles import TagBundle, block_marker, building_marker
 from app.vision.camera import Camera
 from sim.fiducials import bundle_quads, plain_quad, tag_quad
@@ -47,8 +48,6 @@ def block_bundle(name: str, marker_id: int) -> TagBundle:
     return block_marker(name, block_tag_ids(marker_id))
 
 
-# The base camera: a 1280 x 960 camera with a mildly distorting wide lens.
-BASE_CAMERA = Camera.from_intrinsics(1150.0, 1150.0, 639.5, 479.5, 1280, 960, dist=(-0.06, 0.02, 0.0, 0.0, 0.0))
 BASE_CAMERA_IMAGING = Imaging(exposure=1.0, vignetting=0.15, defocus_sigma_px=0.6, noise_sigma=2.0)
 
 
@@ -60,7 +59,7 @@ class AssemblySite:
     T_building_marker: np.ndarray
     T_base_camera: np.ndarray
     block_bundles: dict[str, TagBundle]
-    camera: Camera = BASE_CAMERA
+    camera: Camera = DEFAULT_SITE.camera
     imaging: Imaging = BASE_CAMERA_IMAGING
     marker: TagBundle = field(default_factory=building_marker)
     floor_half_size_m: float = 4.0
@@ -111,48 +110,21 @@ class AssemblySite:
         return self._renderer.render(self.scene(), T_camera_building, self.imaging, seed=seed)
 
 
-def look_at(position_m: np.ndarray, target_m: np.ndarray, image_up_m: np.ndarray) -> np.ndarray:
-    """``T_frame_camera`` of an optical camera at ``position_m`` looking at ``target_m``, with the image's
-    up direction as close to ``image_up_m`` as the view allows (all in one frame)."""
-    z = np.asarray(target_m, float) - np.asarray(position_m, float)
-    z /= np.linalg.norm(z)
-    x = np.cross(-np.asarray(image_up_m, float), z)  # image y points down: x = y cross z with y = -up
-    x /= np.linalg.norm(x)
-    return make_T(np.column_stack((x, np.cross(z, x), z)), position_m)
-
-
-# Where things stand on the simulated site (building frame, metres): the robot a little off the building
-# origin the design assumes; the building marker on the floor beside the robot, away from the paths of
-# carried blocks (a block carried over it would hide part of a tag); the base camera's boom looking
-# straight down on the whole work area from 2.4 m.
-SITE_T_BUILDING_BASE = T_from_xyzabc([0.02, -0.015, 0.0], [1.5, 0.0, 0.0])
-SITE_T_BUILDING_MARKER = make_T(np.diag([1.0, -1.0, -1.0]), [0.74, 0.45, 0.0005])
-SITE_CAMERA_POSITION_M = np.array([1.2, -0.4, 2.4])
-SITE_CAMERA_TARGET_M = np.array([1.21, -0.4, 0.0])
-
-
-def staging_grid(count: int, block_size_m: tuple[float, float, float]) -> list[np.ndarray]:
-    """Default staged block poses (building frame, block centres) for designs that give none: rows of
-    six along -y from (0.6, -1.0), 0.25 m between rows."""
-    return [make_T(t=(0.6 + 0.25 * (i // 6), -1.0 - 0.12 * (i % 6), block_size_m[2] / 2)) for i in range(count)]
-
-
-def site_for_design(design: WallDesign) -> AssemblySite:
+def site_for_design(design: WallDesign, site: SiteGeometry = DEFAULT_SITE) -> AssemblySite:
     """The simulated site for a checked wall design: its staged blocks where the design says (marker
-    frame on the top face) or on :func:`staging_grid`; a design without a staging area gets one block per
-    wall block, marker ids 0, 1, 2, ... (as the plan assumes, ``app.assembly.sequence``)."""
+    frame on the top face), the others on the default staging area the plan check assumes too
+    (:func:`app.assembly.site.default_staging`: sized to the block count, clear of the wall, within reach
+    and in the camera's view; ``InputError`` when the wall leaves no room for it). A design without a
+    staging area gets one block per wall block, marker ids 0, 1, 2, ... (as the plan assumes,
+    ``app.assembly.sequence``). The building marker lies where the wall leaves it room
+    (:func:`app.assembly.site.site_for_wall`)."""
     size = (design.block.length_m, design.block.depth_m, design.block.height_m)
-    world = AssemblyWorld(SITE_T_BUILDING_BASE.copy())
-    staging = design.staging or staged_blocks(design, len(lay_out(design)))
-    grid = staging_grid(len(staging), size)
+    layout = lay_out(design)
+    site = site_for_wall(layout.boxes(), site)
+    world = AssemblyWorld(site.T_building_base.copy())
+    staging = staged_poses(design, layout, site=site)
     bundles = {}
-    for i, staged in enumerate(staging):
-        if staged.position_m is None:
-            T = grid[i]
-        else:
-            top = np.asarray(staged.position_m, float)
-            T = make_T(euler_zyx_deg_to_R(staged.yaw_deg or 0.0, 0.0, 0.0), top - [0.0, 0.0, size[2] / 2])
-        world.add_block(staged.frame, T, size)
+    for staged, T_building_marker in staging:
+        world.add_block(staged.frame, T_building_marker @ make_T(t=(0.0, 0.0, -size[2] / 2)), size)
         bundles[staged.frame] = block_bundle(staged.frame, staged.marker_id)
-    T_building_camera = look_at(SITE_CAMERA_POSITION_M, SITE_CAMERA_TARGET_M, np.array([1.0, 0.0, 0.0]))
-    return AssemblySite(world, SITE_T_BUILDING_MARKER.copy(), inv(world.T_building_base) @ T_building_camera, bundles)
+    return AssemblySite(world, site.T_building_marker.copy(), site.T_base_camera.copy(), bundles, camera=site.camera)

@@ -93,11 +93,13 @@ class AchieverConfig:
     """``max_pose_age_s``: the oldest pose a step may use (simulated/robot seconds);
     ``pose_after_step_start``: also require a pose measured after the step started waiting, so a block
     moved meanwhile is picked where it is now; ``speed_m_s``: tool speed asked of the gateway (None: its
-    maximum)."""
+    maximum); ``pose_timeout_s``: a step that has waited this long for a pose pauses the run, saying which
+    frame was not seen and for how long (None: it waits)."""
 
     max_pose_age_s: float = 1.0
     pose_after_step_start: bool = False
     speed_m_s: float | None = None
+    pose_timeout_s: float | None = None
 
 
 def _as_list(T: np.ndarray) -> list[list[float]]:
@@ -142,7 +144,10 @@ class PlanAchiever:
         now_s: Callable[[], float],
         config: AchieverConfig | None = None,
         on_step_completed: Callable[[RunState, StepRecord], None] | None = None,
+        explain_stop: Callable[[dict[str, Any]], str] | None = None,
     ) -> None:
+        """``explain_stop``: given a command the gateway stopped, why ("" when it cannot tell): the shell
+        that knows the robot (its axes and limits) says what the gateway's status does not."""
         self.steps = list(steps)
         self.run = run
         self.poses = poses
@@ -150,6 +155,7 @@ class PlanAchiever:
         self.now_s = now_s
         self.config = config or AchieverConfig()
         self.on_step_completed = on_step_completed
+        self.explain_stop = explain_stop
         self._in_flight: _InFlight | None = None
         self._waiting_since: float | None = None
         self.pose_wait_s = 0.0  # time spent in step 2 (waiting for vision), simulated/robot seconds
@@ -158,6 +164,11 @@ class PlanAchiever:
     @property
     def next_step_index(self) -> int:
         return self.run.last_completed_step + 1
+
+    @property
+    def waiting_since_s(self) -> float | None:
+        """When the next step began waiting for its poses (None: it is not waiting)."""
+        return self._waiting_since
 
     @property
     def done(self) -> bool:
@@ -206,6 +217,7 @@ class PlanAchiever:
         try:
             poses_used = self._poses_for(step, now)
             if poses_used is None:
+                self._pause_when_unseen(index, step, now)
                 return self.run.status
             self.pose_wait_s += now - self._waiting_since
             self._waiting_since = None
@@ -231,6 +243,20 @@ class PlanAchiever:
         if self.config.pose_after_step_start and pose.stamp_s < started:
             return None
         return {frame: pose}
+
+    def _pause_when_unseen(self, index: int, step: Instruction, now: float) -> None:
+        """Pause the run once a step has waited ``pose_timeout_s`` for its frame, saying for how long the
+        frame has not been seen (fresh enough)."""
+        timeout = self.config.pose_timeout_s
+        if timeout is None or self._waiting_since is None or now - self._waiting_since < timeout:
+            return
+        assert isinstance(step, Goto)
+        pose = self.poses.latest(step.frame)
+        seen = "never seen" if pose is None else f"last seen {now - pose.stamp_s:.1f} s ago"
+        self.pose_wait_s += now - self._waiting_since
+        self._waiting_since = None
+        self.run.status = RunStatus.paused
+        self.run.error = f"step {index + 1}: {step.frame} not seen for {timeout:.1f} s ({seen})"
 
     def _target(self, step: Goto | Shift, poses: dict[str, StampedPose]) -> np.ndarray:
         """Step 3: the tool pose in the robot base frame."""
@@ -267,8 +293,10 @@ class PlanAchiever:
         self._in_flight = None
         if status != "done":
             if self.run.status == RunStatus.running:
+                why = self.explain_stop(flight.command) if self.explain_stop is not None else ""
                 self.run.status = RunStatus.paused
                 self.run.error = f"step {flight.step_index + 1}: the gateway stopped the command ({status})"
+                self.run.error += f": {why}" if why else ""
             return False
         record = StepRecord(flight.step_index, flight.command, flight.poses_used)
         self.run.records.append(record)

@@ -2,8 +2,10 @@
 
 ``insitu design layout DESIGN.json --json`` prints the layout report (courses, blocks, collisions,
 unsupported); ``insitu design plan DESIGN.json -o PLAN.txt`` writes the building plan (refused, exit 2,
-when blocks collide, unless ``--allow-collisions``); ``insitu plan check PLAN.txt --base-pose x y z a b c``
-simulates it (exit 1 when a step fails). Bad input: a message on stderr and exit 2.
+when blocks collide, unless ``--allow-collisions``); ``insitu plan check PLAN.txt [--design DESIGN.json]
+[--base-pose x y z a b c]`` simulates it on the simulator's site (its base pose, marker board and camera boom;
+a design without staging on the simulator's default staging area, and says so), exit 1 when a step fails.
+Bad input: a message on stderr and exit 2.
 """
 
 from __future__ import annotations
@@ -59,12 +61,15 @@ def _check(args: argparse.Namespace) -> int:
     plan = parse(Path(args.plan).read_text())
     wall = build_wall(_read_json(args.design)) if args.design else None
     staging = _read_json(args.staging) if args.staging else None
-    report = simulate(plan, base_pose(list(args.base_pose)), wall, staging)
+    T_building_base = None if args.base_pose is None else base_pose(list(args.base_pose))
+    report = simulate(plan, T_building_base, wall, staging)
     if args.json:
         emit_json(report)
     else:
+        print(f"checked on {report['site']}")
         for f in report["failures"]:
-            print(f"line {f['line']}: {f['instruction']}: {f['reason']}: {f['detail']}")
+            where = f" [{f['block']} at {' '.join(f'{v:g}' for v in f['pose_mm_deg'])}]" if f["pose_mm_deg"] else ""
+            print(f"line {f['line']}: {f['instruction']}: {f['reason']}{where}: {f['detail']}")
         print(f"{report['steps_checked']} steps checked, {len(report['failures'])} failing, {report['placed']} placed")
     return 0 if report["ok"] else 1
 
@@ -93,11 +98,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--base-pose",
         nargs=6,
         type=float,
-        default=[0.0] * 6,
         metavar=("X", "Y", "Z", "A", "B", "C"),
-        help="robot base pose in the building frame: mm and degrees (default: at the origin)",
+        help="robot base pose in the building frame: mm and degrees (default: the simulator's site)",
     )
-    check.add_argument("--design", metavar="DESIGN.json", help="take block size, frame and staging from it")
+    check.add_argument(
+        "--design",
+        metavar="DESIGN.json",
+        help="take block size, frame and staging from it (no staging: the simulator's default staging area)",
+    )
     check.add_argument("--staging", metavar="STAGING.json", help='staged blocks: {"blocks": [{"marker_id", ...}]}')
     check.add_argument("--json", action="store_true", help="print the report as JSON")
     check.set_defaults(handler=_check)

@@ -4,7 +4,8 @@ The robot base stands at ``T_building_base``; staged blocks at ``T_building_mark
 (``block<id>``: the marker frame on the block's top face, z up). Walking the plan's instructions:
 
 * every ``Goto``/``Shift`` pose of the tcp must have an inverse-kinematics solution within the joint
-  limits (seeded with the previous step's, so the arm moves continuously);
+  limits (seeded with the previous step's, so the arm moves continuously), every axis at least
+  ``app.assembly.site.JOINT_MARGIN_DEG`` from its limit (the simulated controller stalls nearer);
 * at that pose neither the upper arm's nor the forearm's capsule may reach into a block already placed by
   more than ``tolerance_m``; and on the straight tcp move to it (checked every ``SWEEP_STEP_M`` and
   ``SWEEP_STEP_DEG``) neither may the capsules rigid with the tcp (gripper, and the wrist from its centre
@@ -29,9 +30,10 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from app.assembly.design import PAPER_BLOCK_SIZE, BlockSize
 from app.assembly.plan_format import Goto, Gripper, Instruction, Plan, emit_instruction, line_pose, shifted_pose
+from app.assembly.site import limit_reason, reach_reason
 from app.geometry.capsules import capsule_box_clearance_m, segment_point_distance_m
 from app.geometry.obb import OrientedBoxes, overlap_depth_m
-from app.geometry.transforms import apply, inv, make_T, rotation_angle_rad
+from app.geometry.transforms import T_to_xyzabc, apply, inv, make_T, rotation_angle_rad
 from app.robots.arm.kinematics import KR_ARM, KR_GRIPPER, ArmModel, GripperModel
 
 TOLERANCE_M = 1e-4
@@ -44,14 +46,18 @@ _SWEPT_PARTS = ("gripper body", "gripper crossbar", "finger", "finger", "wrist")
 
 @dataclass(frozen=True)
 class StepFailure:
-    """One failing step: ``reason`` is ``unreachable``, ``collision``, ``unknown_frame``, ``no_pose`` or
-    ``nothing_to_grasp``; ``detail`` says it in words."""
+    """One failing step: ``reason`` is ``unreachable``, ``collision``, ``unknown_frame``, ``no_pose``,
+    ``nothing_to_grasp`` or ``staging``; ``detail`` says it in words. ``block``: the staged block the step
+    picks or carries (its plan frame; "" when none); ``pose_mm_deg``: the tool pose the step asks for, in
+    the building frame (x, y, z mm; A, B, C deg), None when it is not known."""
 
     index: int
     line: int
     instruction: str
     reason: str
     detail: str
+    block: str = ""
+    pose_mm_deg: tuple[float, float, float, float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -73,6 +79,7 @@ class _State:
     carried: tuple[str, np.ndarray] | None = None  # (block frame, T_tcp_block)
     placed_names: list[str] = field(default_factory=list)
     placed_T: list[np.ndarray] = field(default_factory=list)  # T_building_block (block centre)
+    block: str = ""  # the staged block picked last (the frame of the last Goto not in the building frame)
 
 
 def _boxes(T_list: list[np.ndarray], block: BlockSize) -> OrientedBoxes:
@@ -91,8 +98,11 @@ def check_plan(
     arm: ArmModel = KR_ARM,
     gripper: GripperModel = KR_GRIPPER,
     tolerance_m: float = TOLERANCE_M,
+    obstacles: tuple[list[str], OrientedBoxes] | None = None,
 ) -> PlanCheckReport:
-    """Walk the plan and report every step that cannot be executed (see the module doc)."""
+    """Walk the plan and report every step that cannot be executed (see the module doc). ``obstacles``:
+    named boxes besides the wall (building frame) that nothing may reach into, e.g. the site's
+    (:meth:`app.assembly.site.SiteGeometry.obstacles`)."""
     frames = {building_frame: np.eye(4), **T_building_marker}
     T_marker_centre = make_T(None, [0.0, 0.0, -block.height_m / 2])
     waiting = {name: T @ T_marker_centre for name, T in T_building_marker.items()}
@@ -102,8 +112,12 @@ def check_plan(
     failures: list[StepFailure] = []
     steps = plan.steps
 
-    def fail(i: int, step: Instruction, reason: str, detail: str) -> None:
-        failures.append(StepFailure(i, step.line, emit_instruction(step), reason, detail))
+    def fail(i: int, step: Instruction, reason: str, detail: str, target: np.ndarray | None = None) -> None:
+        pose = None
+        if target is not None:
+            xyz, abc = T_to_xyzabc(target)
+            pose = tuple(round(v, 2) for v in (*(np.asarray(xyz) * 1000.0), *abc))
+        failures.append(StepFailure(i, step.line, emit_instruction(step), reason, detail, state.block, pose))
 
     for i, step in enumerate(steps):
         if isinstance(step, Gripper):
@@ -116,6 +130,8 @@ def check_plan(
                 continue
             target = frames[step.frame] @ line_pose(step)
             state.frame = step.frame
+            if step.frame != building_frame and state.carried is None:
+                state.block = step.frame
         else:
             if state.T_building_tcp is None or state.frame is None:
                 fail(i, step, "no_pose", "Shift needs a known pose from an earlier Goto")
@@ -126,12 +142,18 @@ def check_plan(
         T_base_flange = T_base_building @ target @ T_tcp_flange
         q = arm.ik(T_base_flange, state.q)
         if q is None:
-            fail(i, step, "unreachable", _unreachable_detail(arm, T_base_flange))
+            fail(i, step, "unreachable", reach_reason(arm, gripper, T_base_building @ target), target)
             continue
         state.q = q
+        at_limit = limit_reason(arm, q)
+        if at_limit:
+            fail(i, step, "unreachable", f"{at_limit}: the controller cannot follow there", target)
         detail = _collision_detail(arm, gripper, q, moves, state, block, T_building_base, tolerance_m)
+        if obstacles is not None:
+            fixed = _fixed_hits(arm, gripper, q, moves, state.carried, obstacles, block, T_building_base, tolerance_m)
+            detail = "; ".join(d for d in (detail, fixed) if d)
         if detail:
-            fail(i, step, "collision", detail)
+            fail(i, step, "collision", detail, target)
     return PlanCheckReport(len(steps), failures, len(state.placed_T))
 
 
@@ -158,17 +180,6 @@ def _grip(step: Gripper, state: _State, waiting: dict[str, np.ndarray], fail: Ca
     state.carried = (name, inv(state.T_building_tcp) @ waiting.pop(name))
 
 
-def _unreachable_detail(arm: ArmModel, T_base_flange: np.ndarray) -> str:
-    wrist = T_base_flange[:3, 3] - arm.dh[5, 2] * T_base_flange[:3, 2]
-    shoulder = arm.fk_frames(arm.home_rad)[1][:3, 3]
-    reach = arm.dh[1, 0] + float(np.hypot(arm.dh[2, 0], arm.dh[3, 2]))
-    horizontal = float(np.hypot(wrist[0], wrist[1])) - arm.dh[0, 0]
-    distance = float(np.hypot(horizontal, wrist[2] - shoulder[2]))
-    if distance > reach:
-        return f"out of reach: the wrist would be {distance:.3f} m from the shoulder, the arm reaches {reach:.3f} m"
-    return "no inverse-kinematics solution within the joint limits"
-
-
 def _move_poses(T_from: np.ndarray | None, T_to: np.ndarray) -> np.ndarray:
     """(S, 4, 4) tcp poses along a straight move (position linear, rotation slerp), the end pose last."""
     if T_from is None:
@@ -192,7 +203,9 @@ def _swept_capsules(arm: ArmModel, gripper: GripperModel) -> list[tuple[np.ndarr
 
 
 def _into(part: str, other: str, clearance_m: float) -> str:
-    return f"{part} reaches into placed {other} (clearance {clearance_m * 1000:.1f} mm)"
+    """``other``: a placed block's name, or an obstacle's description (which starts with "the")."""
+    what = other if other.startswith("the ") else f"placed {other}"
+    return f"{part} reaches into {what} (clearance {clearance_m * 1000:.1f} mm)"
 
 
 def _arm_hits(
@@ -282,3 +295,68 @@ def _collision_detail(
     if first < len(moves) - 1:
         sweep_hits = [f"{hit} on the way, {100 * (first + 1) / len(moves):.0f} % into the move" for hit in sweep_hits]
     return "; ".join(hits + sweep_hits)
+
+
+def _fixed_hits(
+    arm: ArmModel,
+    gripper: GripperModel,
+    q: np.ndarray,
+    moves: np.ndarray,
+    carried: tuple[str, np.ndarray] | None,
+    obstacles: tuple[list[str], OrientedBoxes],
+    block: BlockSize,
+    T_building_base: np.ndarray,
+    tol: float,
+) -> str:
+    """What reaches into the site's fixed obstacles ("" when nothing): the upper arm and forearm at the
+    step's pose, the capsules rigid with the tcp and the carried block at the first pose along the move
+    where any does (``moves``: tcp poses, the step's pose last). The obstacles are few: every pair is
+    tested (the capsule test skips far pairs by their bounding spheres)."""
+    names, boxes = obstacles
+    n_k = len(boxes)
+    links = arm.forearm_capsules(q)[:2]
+    ends = [apply(T_building_base, np.array([c[e] for c in links])) for e in (0, 1)]
+    pair_link, pair_box = np.divmod(np.arange(len(links) * n_k), n_k)
+    radius = np.array([c[2] for c in links])[pair_link]
+    arm_clear = capsule_box_clearance_m(ends[0][pair_link], ends[1][pair_link], radius, boxes.take(pair_box))
+    hits = [
+        _into(_ARM_PARTS[a], names[b], c) for a, b, c in zip(pair_link, pair_box, arm_clear, strict=True) if c < -tol
+    ]
+    swept = _swept_capsules(arm, gripper)
+    R, t = moves[:, :3, :3], moves[:, :3, 3]
+    n_s, n_c = len(moves), len(swept)
+    # Only (pose, obstacle) pairs whose bounding spheres meet are searched: the tcp's reach (capsules and
+    # carried block) plus the obstacle's half diagonal.
+    half_block = float(np.linalg.norm([block.length_m, block.depth_m, block.height_m])) / 2
+    reach = max(max(float(np.linalg.norm(end)) + c[2] for c in swept for end in c[:2]), 2 * half_block)
+    bound = np.linalg.norm(t[:, None] - boxes.centres_m[None], axis=2) - np.linalg.norm(boxes.half_extents_m, axis=1)
+    s_near, k_near = np.nonzero(bound < reach)
+    cap_ends = [np.einsum("sij,cj->sci", R[s_near], np.array([c[e] for c in swept])) + t[s_near, None] for e in (0, 1)]
+    pair, c_idx = np.divmod(np.arange(len(s_near) * n_c), n_c)
+    clear = np.full((n_s, n_c, n_k), np.inf)
+    clear[s_near[pair], c_idx, k_near[pair]] = capsule_box_clearance_m(
+        cap_ends[0][pair, c_idx],
+        cap_ends[1][pair, c_idx],
+        np.array([c[2] for c in swept])[c_idx],
+        boxes.take(k_near[pair]),
+    )
+    depth = np.full((n_s, n_k), -np.inf)
+    if carried is not None and len(s_near):
+        carried_T = moves[s_near] @ carried[1]
+        depth[s_near, k_near] = overlap_depth_m(_boxes(list(carried_T), block), boxes.take(k_near))
+    bad = (clear < -tol).any(axis=(1, 2)) | (depth > tol).any(axis=1)
+    if bad.any():
+        first = int(np.argmax(bad))
+        sweep = [
+            _into(_SWEPT_PARTS[c], names[k], clear[first, c, k])
+            for c, k in zip(*np.nonzero(clear[first] < -tol), strict=True)
+        ]
+        if carried is not None:
+            sweep += [
+                f"carried {carried[0]} reaches into {names[k]} by {depth[first, k] * 1000:.1f} mm"
+                for k in np.flatnonzero(depth[first] > tol)
+            ]
+        if first < n_s - 1:
+            sweep = [f"{hit} on the way, {100 * (first + 1) / n_s:.0f} % into the move" for hit in sweep]
+        hits += sweep
+    return "; ".join(hits)

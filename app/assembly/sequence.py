@@ -27,7 +27,9 @@ import numpy as np
 from app.assembly.design import TITLE, StagedBlock, WallDesign
 from app.assembly.layout import Layout
 from app.assembly.plan_format import Comment, Goto, Gripper, Instruction, Plan, Shift
+from app.assembly.site import DEFAULT_SITE, SiteGeometry, default_staging
 from app.core.problems import InputError
+from app.geometry.transforms import T_from_xyzabc
 
 APPROACH_M = 0.3
 _LEVEL = (0.0, 0.0, 0.0)
@@ -46,6 +48,21 @@ def staged_blocks(design: WallDesign, count: int) -> tuple[StagedBlock, ...]:
             TITLE, f"the wall needs {count} blocks, the staging area has {len(staging)}", "staging", "blocks"
         )
     return staging[:count]
+
+
+def staged_poses(
+    design: WallDesign, layout: Layout, approach_m: float = APPROACH_M, site: SiteGeometry = DEFAULT_SITE
+) -> list[tuple[StagedBlock, np.ndarray]]:
+    """The staged blocks the plan uses with their ``T_building_marker`` (marker frame on the top face, z
+    up): where the design puts them, the others on the site's default staging area
+    (:func:`app.assembly.site.default_staging`, refused when it has no room for them)."""
+    staging = staged_blocks(design, len(layout))
+    unplaced = [s for s in staging if s.position_m is None]
+    slots = iter(default_staging(len(unplaced), design.block, (layout.names, layout.boxes()), approach_m, site))
+    return [
+        (s, next(slots) if s.position_m is None else T_from_xyzabc(s.position_m, (s.yaw_deg or 0.0, 0.0, 0.0)))
+        for s in staging
+    ]
 
 
 def generate_plan(design: WallDesign, layout: Layout, approach_m: float = APPROACH_M) -> Plan:

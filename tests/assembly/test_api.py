@@ -54,7 +54,9 @@ async def test_generated_plan_text_round_trips_and_checks_clean(client, tokens):
         f"/api/v1/plans/{plan['id']}/check", json={"base_pose": [-3000, 0, 0, 0, 0, 0]}, headers=tokens.header("viewer")
     )
     failures = far.json()["failures"]
-    assert not far.json()["ok"] and failures[0]["line"] == 3 and failures[0]["reason"] == "unreachable"
+    # The base camera stands on the robot's base: 3 m away it sees no staged block (reported first).
+    assert [f["reason"] for f in failures[:24]] == ["staging"] * 24
+    assert not far.json()["ok"] and failures[24]["line"] == 3 and failures[24]["reason"] == "unreachable"
 
 
 async def test_colliding_design_is_planned_only_when_asked(client, tokens):

@@ -26,9 +26,10 @@ def test_design_plan_writes_a_plan_that_checks_clean(tmp_path, capsys):
     assert len(parse(plan.read_text()).steps) == 9 * 24
     assert main(["plan", "check", str(plan), "--design", str(EXAMPLE), "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
-    assert report == {"ok": True, "steps_checked": 216, "placed": 24, "failures": []}
+    site = "base pose: the simulator's site; staging: the design's"
+    assert report == {"ok": True, "steps_checked": 216, "placed": 24, "failures": [], "site": site}
     assert main(["plan", "check", str(plan), "--design", str(EXAMPLE)]) == 0
-    assert capsys.readouterr().out == "216 steps checked, 0 failing, 24 placed\n"
+    assert capsys.readouterr().out == f"checked on {site}\n216 steps checked, 0 failing, 24 placed\n"
 
 
 def test_plan_check_from_too_far_names_steps_and_exits_1(tmp_path, capsys):
@@ -54,9 +55,15 @@ def test_plan_check_from_too_far_names_steps_and_exits_1(tmp_path, capsys):
     report = json.loads(capsys.readouterr().out)
     assert code == 1 and not report["ok"]
     main(["plan", "check", str(plan), "--design", str(EXAMPLE), "--base-pose", "-3000", "0", "0", "0", "0", "0"])
-    first = capsys.readouterr().out.splitlines()[0]
-    assert first.startswith("line 3: Goto block100 0.00 0.00 300.00 0.00 0.00 0.00: unreachable: out of reach")
-    assert report["failures"][0]["line"] == 3 and report["failures"][0]["reason"] == "unreachable"
+    lines = capsys.readouterr().out.splitlines()
+    # The camera is on the robot's base: moved 3 m away, it sees no staged block; those come first.
+    staging = [f for f in report["failures"] if f["reason"] == "staging"]
+    assert len(staging) == 24 and "outside the base camera's view" in staging[0]["detail"]
+    first = next(f for f in report["failures"] if f["reason"] != "staging")
+    assert first["line"] == 3 and first["reason"] == "unreachable" and first["block"] == "block100"
+    assert lines[1 + 24].startswith(
+        "line 3: Goto block100 0.00 0.00 300.00 0.00 0.00 0.00: unreachable [block100 at 600 -1000 320 0 0 0]: out of"
+    )
 
 
 def test_colliding_design_is_not_planned_unless_allowed(tmp_path, capsys):
