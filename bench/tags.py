@@ -18,6 +18,10 @@ Recall counts tags found with the right id; errors are over the tags a method fo
 relative to the tag's range, rotation error in degrees; time is detection plus poses, per frame.
 
     python -m bench.tags --frames 60
+
+``--second-look`` instead compares tag recall and detection time of AprilTag 3 at decimate 1, at decimate 2,
+and at decimate 2 followed by ``TagDetector(second_look=True)``'s look at decimate 1 around small dark
+blobs (``app.vision.small_tags``), all three interleaved frame by frame.
 """
 
 from __future__ import annotations
@@ -36,7 +40,7 @@ import pupil_apriltags
 from app.geometry.transforms import make_T, rotation_angle_rad
 from app.vision.camera import Camera
 from app.vision.pipeline import FramePoseEstimator
-from app.vision.tags import ARUCO_TO_APRILTAG_CORNERS, tag_corners
+from app.vision.tags import ARUCO_TO_APRILTAG_CORNERS, TagDetector, tag_corners
 from sim.fiducials import plain_quad, tag_quad
 from sim.render import Imaging, Renderer, Scene
 
@@ -220,6 +224,60 @@ def evaluate(frames: list[Frame], repeat: int = 1) -> dict[str, dict[str, float]
     }
 
 
+SECOND_LOOK_DETECTORS: dict[str, Callable[[], TagDetector]] = {
+    "AprilTag 3, decimate 2": lambda: TagDetector(decimate=2.0),
+    "AprilTag 3, decimate 1": lambda: TagDetector(decimate=1.0),
+    "decimate 2 + second look": lambda: TagDetector(decimate=2.0, second_look=True),
+}
+
+
+def second_look_recall(frames: list[Frame], repeat: int = 1) -> dict[str, dict[str, float]]:
+    """Recall, false detections and detection time (best of ``repeat`` per frame, detectors interleaved
+    frame by frame) of each of ``SECOND_LOOK_DETECTORS``; time also as the median over frames of the ratio
+    to decimate 2 on the same frame."""
+    detectors = {name: make() for name, make in SECOND_LOOK_DETECTORS.items()}
+    found = dict.fromkeys(detectors, 0)
+    false = dict.fromkeys(detectors, 0)
+    ms: dict[str, list[float]] = {name: [] for name in detectors}
+    for frame in frames:
+        for name, detector in detectors.items():
+            best = np.inf
+            for _ in range(repeat):
+                start = time.perf_counter()
+                ids = {d.id for d in detector.detect(frame.gray)}
+                best = min(best, (time.perf_counter() - start) * 1e3)
+            ms[name].append(best)
+            found[name] += len(ids & frame.truth.keys())
+            false[name] += len(ids - frame.truth.keys())
+    present = sum(len(f.truth) for f in frames)
+    reference = np.array(ms["AprilTag 3, decimate 2"])
+    return {
+        name: {
+            "recall": found[name] / present,
+            "false_detections": false[name],
+            "ms_per_frame": float(np.median(ms[name])),
+            "time_ratio_median": float(np.median(np.array(ms[name]) / reference)),
+            "time_ratio_total": float(np.sum(ms[name]) / np.sum(reference)),
+        }
+        for name in detectors
+    }
+
+
+def second_look_markdown(results: dict[str, dict[str, float]], frames: int, tags: int) -> str:
+    lines = [
+        f"{frames} frames, {tags} tags; detection only, one thread, best of repeats per frame, interleaved.",
+        "",
+        "| detector | recall | false | ms/frame (median) | time / decimate 2 (median of frames) | total time ratio |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, r in results.items():
+        lines.append(
+            f"| {name} | {r['recall']:.3f} | {r['false_detections']} | {r['ms_per_frame']:.1f} |"
+            f" {r['time_ratio_median']:.3f}x | {r['time_ratio_total']:.3f}x |"
+        )
+    return "\n".join(lines)
+
+
 def markdown(results: dict[str, dict[str, float]], frames: int, tags: int) -> str:
     raw_ms = results["raw apriltag-python"]["ms_per_frame"]
     lines = [
@@ -246,13 +304,18 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeat", type=int, default=3, help="time each method this many times per frame (best)")
     parser.add_argument("--json", action="store_true", help="print JSON instead of the markdown table")
+    parser.add_argument("--second-look", action="store_true", help="recall and time of the small-tag second look")
     args = parser.parse_args()
     cv2.setNumThreads(1)
     renderer = Renderer(CAMERA)
     rng = np.random.default_rng(args.seed)
     frames = [make_frame(renderer, rng, args.seed * 100000 + i) for i in range(args.frames)]
-    results = evaluate(frames, args.repeat)
     tags = sum(len(f.truth) for f in frames)
+    if args.second_look:
+        results = second_look_recall(frames, args.repeat)
+        print(json.dumps(results) if args.json else second_look_markdown(results, len(frames), tags))
+        return
+    results = evaluate(frames, args.repeat)
     print(json.dumps(results) if args.json else markdown(results, len(frames), tags))
 
 

@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from app.core.problems import InputError
+from app.vision.small_tags import second_look
 from app.vision.tag_images import FAMILY
 
 Backend = Literal["apriltag", "aruco"]
@@ -90,12 +91,18 @@ class TagDetector:
     """Finds tag36h11 tags in 8-bit grayscale images with the chosen backend.
 
     For AprilTag 3, ``decimate`` trades recall of small tags for speed (the quad search runs on an image
-    that much smaller; edges are refined on the full one) and ``threads`` is its worker count; the aruco
-    backend has neither.
+    that much smaller; edges are refined on the full one) and ``threads`` is its worker count; with
+    ``second_look``, a decimated search is followed by one at decimate 1 around the dark blobs of a small
+    tag's size it did not explain (``app.vision.small_tags``). The aruco backend has none of these.
     """
 
     def __init__(
-        self, backend: Backend = "apriltag", family: str = FAMILY, decimate: float = DEFAULT_DECIMATE, threads: int = 1
+        self,
+        backend: Backend = "apriltag",
+        family: str = FAMILY,
+        decimate: float = DEFAULT_DECIMATE,
+        threads: int = 1,
+        second_look: bool = False,
     ) -> None:
         if backend not in BACKENDS:
             raise InputError.at("Invalid tag detector", f"backend must be one of {list(BACKENDS)}", "backend")
@@ -107,6 +114,7 @@ class TagDetector:
         self.family = family
         self.decimate = float(decimate)
         self.threads = int(threads)
+        self.second_look = bool(second_look)
 
     def detect(self, gray: np.ndarray) -> list[TagDetection]:
         """Every tag36h11 tag found in ``gray`` (H x W uint8) with its corners inside the image, by id."""
@@ -114,16 +122,16 @@ class TagDetector:
         if gray.ndim != 2 or gray.dtype != np.uint8:
             raise InputError.at("Invalid image", "expected an 8-bit grayscale image (H x W)", "image")
         if self.backend == "apriltag":
-            found = _apriltag_detector(self.family, self.decimate, self.threads).detect(np.ascontiguousarray(gray))
+            gray = np.ascontiguousarray(gray)
+            found = [(d, np.asarray(d["lb-rb-rt-lt"], dtype=float)) for d in self._apriltag().detect(gray)]
+            if self.second_look and self.decimate > 1.0:
+                full = _apriltag_detector(self.family, 1.0, self.threads)
+                ids = {int(d["id"]) for d, _ in found}
+                more = second_look(gray, [corners for _, corners in found], full.detect)
+                found += [(d, corners) for d, corners in more if int(d["id"]) not in ids]
             # AprilTag 3 puts the top-left pixel's centre at (0.5, 0.5); this project puts it at (0, 0).
             detections = [
-                TagDetection(
-                    int(d["id"]),
-                    np.asarray(d["lb-rb-rt-lt"], dtype=float) - 0.5,
-                    int(d["hamming"]),
-                    float(d["margin"]),
-                )
-                for d in found
+                TagDetection(int(d["id"]), corners - 0.5, int(d["hamming"]), float(d["margin"])) for d, corners in found
             ]
         else:
             corners, ids, _ = _aruco_detector().detectMarkers(gray)
@@ -139,3 +147,6 @@ class TagDetector:
             )
         height, width = gray.shape
         return sorted((d for d in detections if _inside(d.corners_px, width, height)), key=lambda d: d.id)
+
+    def _apriltag(self) -> apriltag.apriltag:
+        return _apriltag_detector(self.family, self.decimate, self.threads)

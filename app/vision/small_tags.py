@@ -1,0 +1,74 @@
+"""A second look at full resolution for tags too small for a decimated quad search.
+
+AprilTag 3 at decimate 2 misses tags about 20 px across (their quads are 10 px in the decimated image);
+at decimate 1 it finds them but costs about 4x. Small tags show as compact dark blobs of a tag's size
+on a brighter surround, which a local-contrast threshold of a quarter-size image finds in a fraction of
+the decimated search's time: only the blobs of a small tag's size, not inside a tag already found, are
+searched again, each on a crop of the full image at decimate 1.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import cv2
+import numpy as np
+
+# Blob sizes, in pixels of the full image: the black square of a tag the decimated search may miss.
+MIN_SIDE_PX = 12.0
+MAX_SIDE_PX = 44.0
+CONTRAST = 12  # grey levels below the local mean for a pixel to count as dark
+SHRINK = 4  # blobs are looked for in an image this many times smaller (noise averaged, 1/16 of the pixels)
+MEAN_WINDOW_PX = 9  # in the shrunk image: about twice the largest black square it looks for
+MIN_FILL = 0.35  # of its bounding box a tag's dark pixels cover at least (the black border alone: 0.44)
+MAX_ASPECT = 3.0  # a tag tilted up to ~70 degrees
+MARGIN = 0.6  # a crop reaches this fraction of the blob's size beyond it on every side (white border, blur)
+MAX_CROPS = 24  # a cluttered frame gets at most this many second looks (largest blobs first)
+
+
+def candidate_boxes(gray: np.ndarray, found_corners: Sequence[np.ndarray]) -> list[tuple[int, int, int, int]]:
+    """Crops ``(x0, y0, x1, y1)`` (full-image pixels, exclusive ends) around dark blobs of a small tag's
+    size that no tag in ``found_corners`` (each 4 x 2 pixels) covers."""
+    small = cv2.resize(gray, (gray.shape[1] // SHRINK, gray.shape[0] // SHRINK), interpolation=cv2.INTER_AREA)
+    mean = cv2.blur(small, (MEAN_WINDOW_PX, MEAN_WINDOW_PX))
+    dark = cv2.compare(cv2.subtract(mean, small), CONTRAST, cv2.CMP_GE)
+    count, _, stats, _ = cv2.connectedComponentsWithStats(dark, connectivity=8)
+    x, y, w, h, area = (stats[1:, i].astype(float) for i in range(5))
+    side = np.maximum(w, h)
+    keep = (
+        (side >= MIN_SIDE_PX / SHRINK)
+        & (side <= MAX_SIDE_PX / SHRINK)
+        & (area >= MIN_FILL * w * h)
+        & (np.maximum(w, h) <= MAX_ASPECT * np.minimum(w, h))
+    )
+    centres = np.column_stack((x + w / 2, y + h / 2)) * SHRINK
+    covered = np.zeros(count - 1, bool)
+    for corners in found_corners:
+        lo, hi = corners.min(axis=0) - 2.0, corners.max(axis=0) + 2.0
+        covered |= np.all((centres >= lo) & (centres <= hi), axis=1)
+    boxes = []
+    height, width = gray.shape
+    for i in np.flatnonzero(keep & ~covered)[np.argsort(-side[keep & ~covered])][:MAX_CROPS]:
+        reach = side[i] * SHRINK * (0.5 + MARGIN)  # full-image pixels from the blob's centre
+        cx, cy = centres[i]
+        boxes.append(
+            (
+                max(int(cx - reach), 0),
+                max(int(cy - reach), 0),
+                min(int(np.ceil(cx + reach)) + 1, width),
+                min(int(np.ceil(cy + reach)) + 1, height),
+            )
+        )
+    return boxes
+
+
+def second_look(
+    gray: np.ndarray, found_corners: Sequence[np.ndarray], detect_full: Callable[[np.ndarray], list[dict]]
+) -> list[tuple[dict, np.ndarray]]:
+    """Each tag that ``detect_full`` (AprilTag 3 at decimate 1 on a crop) finds around a candidate blob: its
+    raw detection and its ``lb-rb-rt-lt`` corners in the full image (AprilTag's pixel convention)."""
+    out = []
+    for x0, y0, x1, y1 in candidate_boxes(gray, found_corners):
+        for d in detect_full(np.ascontiguousarray(gray[y0:y1, x0:x1])):
+            out.append((d, np.asarray(d["lb-rb-rt-lt"], float) + np.array([x0, y0])))
+    return out
