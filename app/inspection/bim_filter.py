@@ -145,8 +145,9 @@ def filter_by_bim(
                 continue
             ahead_m = _lidar_blocked_m(box, item, recess[j], T_building_camera, fan, thresholds)
             if ahead_m is not None and views[j].box_px is not None:
-                blocked[i, j] = ahead_m
-                iou[i, j] = float(iou_matrix([box.box_px], [views[j].box_px])[0, 0])
+                in_image = float(iou_matrix([box.box_px], [views[j].box_px])[0, 0])
+                if in_image >= thresholds.iou_threshold:  # a box merely overlapping it in the image is no evidence
+                    blocked[i, j], iou[i, j] = ahead_m, in_image
     rows, cols = linear_sum_assignment(-iou) if iou.size else (np.array([], int), np.array([], int))
     matched = {int(j): int(i) for i, j in zip(rows, cols, strict=True) if iou[i, j] >= thresholds.iou_threshold}
     verdicts = []
