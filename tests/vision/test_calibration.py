@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from app.core.problems import InputError
+from app.geometry.registration import register_points
 from app.geometry.transforms import T_from_xyzabc, apply, inv, make_T
 from app.vision.bundles import calibration_rig, tag_grid
 from app.vision.calibration import Correspondences, calibrate_planar, calibrate_rig, dlt, find_correspondences
@@ -16,6 +17,7 @@ from app.vision.extrinsics import (
     MarkerPlacement,
     calibrate_extrinsics,
     calibrate_extrinsics_placements,
+    observe_marker,
     validation_residual_mm,
 )
 from app.vision.tags import TagDetector
@@ -201,6 +203,10 @@ def test_several_placements_of_a_small_marker_validate_under_0_9_mm(camera: Came
     assert 0.25 < floor_mm < 0.5  # 0.2 mm per axis of pinpoint noise: 0.35 mm
     one = calibrate_extrinsics_placements(placements[:1], camera, SMALL_MARKER)
     assert one.placements == 1 and 0.1 < one.registration_rms_mm < 0.6
+    # One placement: the paper's composition, inv(T_camera_marker @ T_marker_base).
+    view = observe_marker(placements[0].gray, camera, SMALL_MARKER, TagDetector())
+    T_marker_base = register_points(placements[0].X_base, corners).T_to_from
+    np.testing.assert_allclose(one.T_base_camera, inv(view.T_camera_marker @ T_marker_base), atol=1e-9)
     assert residual_mm(one.T_base_camera) > 1.0
     three = calibrate_extrinsics_placements(placements, camera, SMALL_MARKER)
     assert three.placements == 3 and three.reprojection_rms_px < 0.2
