@@ -116,7 +116,7 @@ def check_plan(
         pose = None
         if target is not None:
             xyz, abc = T_to_xyzabc(target)
-            pose = tuple(round(v, 2) for v in (*(np.asarray(xyz) * 1000.0), *abc))
+            pose = tuple(round(float(v), 2) for v in (*(np.asarray(xyz) * 1000.0), *abc))
         failures.append(StepFailure(i, step.line, emit_instruction(step), reason, detail, state.block, pose))
 
     for i, step in enumerate(steps):

@@ -38,7 +38,7 @@ STAGING_REACH_M = (1.0, 1.9)  # default staging: from the A1 axis, where the arm
 ROBOT_FOOT_HALF_M = 0.35  # half the side of the floor the robot's base stands on, about the A1 axis
 TAG_OFFSET_M = 0.0425  # a block's two tags sit this far either side of its centre, along its length
 GRID_ORIGIN_M = (0.6, -1.0)  # the default staging grid: rows along -y from here, further rows along +x
-GRID_PITCH_M = (0.25, 0.12)  # between rows (x), between blocks in a row (y)
+GRID_PITCH_M = (0.21, 0.11)  # between rows (x), between blocks in a row (y): 40 and 40 mm free floor
 MARKER_BOARD_HALF_M = 0.19 + 0.138 + 0.03  # half the board's side: half the pitch, half a tag, the margin
 
 

@@ -123,7 +123,7 @@ def _staging_failures(
         if reason and s.frame in first:
             i, step = first[s.frame]
             xyz, abc = T_to_xyzabc(T_marker)
-            pose = tuple(round(v, 2) for v in (*(np.asarray(xyz) * 1000.0), *abc))
+            pose = tuple(round(float(v), 2) for v in (*(np.asarray(xyz) * 1000.0), *abc))
             detail = f"staged {s.frame} at ({xyz[0]:.3f}, {xyz[1]:.3f}) m: {reason}"
             out.append(StepFailure(i, step.line, emit_instruction(step), "staging", detail, s.frame, pose))
     return out
@@ -155,13 +155,9 @@ def simulate(
         staged = _explicit_staging(parse_staging(staging))
         notes.append("staging: given")
     elif wall is not None:
-        try:
-            staged = staged_poses(wall.design, wall.layout, approach_m, site)
-            default = len(staged) - sum(s.position_m is not None for s in wall.design.staging)
-            where = f"the simulator's default staging area for {default} block(s)" if default else "the design's"
-        except InputError as exc:  # no room for the default staging area: its blocks' frames stay unknown
-            staged = _explicit_staging(wall.design.staging)
-            where = exc.problems[0].msg
+        staged = staged_poses(wall.design, wall.layout, approach_m, site)  # refused when there is no room
+        default = len(staged) - sum(s.position_m is not None for s in wall.design.staging)
+        where = f"the simulator's default staging area for {default} block(s)" if default else "the design's"
         notes.append(f"staging: {where}")
     if wall is not None:
         block, frame = wall.design.block, wall.design.frame
