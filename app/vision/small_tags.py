@@ -24,6 +24,7 @@ MIN_FILL = 0.35  # of its bounding box a tag's dark pixels cover at least (the b
 MAX_ASPECT = 3.0  # a tag tilted up to ~70 degrees
 MARGIN = 0.6  # a crop reaches this fraction of the blob's size beyond it on every side (white border, blur)
 MAX_CROPS = 24  # a cluttered frame gets at most this many second looks (largest blobs first)
+CROP_BORDER_PX = 3.0  # a tag found with a corner this close to its crop's edge may be a larger one cut by it
 
 
 def candidate_boxes(gray: np.ndarray, found_corners: Sequence[np.ndarray]) -> list[tuple[int, int, int, int]]:
@@ -65,10 +66,15 @@ def candidate_boxes(gray: np.ndarray, found_corners: Sequence[np.ndarray]) -> li
 def second_look(
     gray: np.ndarray, found_corners: Sequence[np.ndarray], detect_full: Callable[[np.ndarray], list[dict]]
 ) -> list[tuple[dict, np.ndarray]]:
-    """Each tag that ``detect_full`` (AprilTag 3 at decimate 1 on a crop) finds around a candidate blob: its
-    raw detection and its ``lb-rb-rt-lt`` corners in the full image (AprilTag's pixel convention)."""
+    """Each tag that ``detect_full`` (AprilTag 3 at decimate 1 on a crop) finds well inside a crop around a
+    candidate blob: its raw detection and its ``lb-rb-rt-lt`` corners in the full image (AprilTag's pixel
+    convention)."""
     out = []
     for x0, y0, x1, y1 in candidate_boxes(gray, found_corners):
         for d in detect_full(np.ascontiguousarray(gray[y0:y1, x0:x1])):
-            out.append((d, np.asarray(d["lb-rb-rt-lt"], float) + np.array([x0, y0])))
+            corners = np.asarray(d["lb-rb-rt-lt"], float)
+            if corners.min() >= CROP_BORDER_PX and np.all(
+                corners.max(axis=0) <= (x1 - x0 - CROP_BORDER_PX, y1 - y0 - CROP_BORDER_PX)
+            ):
+                out.append((d, corners + np.array([x0, y0])))
     return out
