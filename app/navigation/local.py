@@ -412,9 +412,14 @@ class LocalController:
         if not self._aligning or abs(velocity[0]) > cfg.approach_speed_mps:
             return None
         command = self._limited(velocity, 0.0, self._turn_rate(error))
-        w = math.copysign(self.limits.max_yaw_rate_radps, error) * min(abs(error) / cfg.horizon_s, 1.0)
+        return command if self._turn_clear(pose, error) else None
+
+    def _turn_clear(self, pose: np.ndarray, turn_rad: float) -> bool:
+        """Whether turning in place by `turn_rad` (its sign the direction; up to the horizon's worth) is admissible."""
+        cfg = self.config
+        w = math.copysign(self.limits.max_yaw_rate_radps, turn_rad) * min(abs(turn_rad) / cfg.horizon_s, 1.0)
         _, _, clearance, _ = self._clearances(pose, np.array([0.0]), np.array([w]))  # the whole turn
-        return command if self._admissible(pose, clearance)[0] else None
+        return bool(self._admissible(pose, clearance)[0])
 
     def _approach(self, pose: np.ndarray, velocity: np.ndarray, goal: np.ndarray) -> Command | None:
         """Face the goal point, drive onto it (backing when it is just behind), then turn to the goal's yaw."""
@@ -430,7 +435,11 @@ class LocalController:
             at_rest = abs(velocity[0]) < 0.01 and abs(velocity[1]) < 0.02
             if abs(yaw_error) < 0.75 * cfg.yaw_tolerance_rad and at_rest:
                 return Command(0.0, 0.0, "reached")
-            return self._limited(velocity, 0.0, self._turn_rate(yaw_error))
+            # the shorter way round unless its sweep meets something, else the longer (else: no command, escape)
+            for turn_rad in (yaw_error, yaw_error - math.copysign(2 * math.pi, yaw_error)):
+                if abs(turn_rad) < math.radians(10) or self._turn_clear(pose, turn_rad):
+                    return self._limited(velocity, 0.0, self._turn_rate(turn_rad))
+            return None
         bearing = float(wrap_rad(math.atan2(offset[1], offset[0]) - pose[2]))
         forward_m = math.cos(bearing) * distance_m
         heading_error = bearing if forward_m >= 0 or distance_m > 0.3 else float(wrap_rad(bearing + math.pi))
@@ -485,12 +494,14 @@ class LocalController:
         turn = math.copysign(lim.max_yaw_rate_radps, error if abs(error) > 1e-3 else 1.0)
         back = -cfg.escape_speed_mps
         # backing while turning toward the carrot swings a long base round a corner it cannot turn at on the spot
-        candidates = [(0.0, turn), (back, turn), (back, 0.0), (0.0, -turn)]
+        candidates = [(0.0, turn), (back, turn / 2), (back, 0.0), (0.0, -turn)]
         if abs(error) < math.radians(20):
-            candidates = [(back, 0.0), (back, turn), (0.0, turn), (0.0, -turn)]  # the way ahead is blocked
+            candidates = [(back, 0.0), (back, turn / 2), (0.0, turn), (0.0, -turn)]  # the way ahead is blocked
         v = np.array([c[0] for c in candidates])
         w = np.array([c[1] for c in candidates])
-        _, _, clearance, _ = self._clearances(pose, v, w * 0.5)  # the whole horizon at half the rate: a second's turn
+        # checked over the whole horizon: a turn in place at half its rate (a second's turn), a backing arc as
+        # commanded (the sweep of an arc depends on its rate)
+        _, _, clearance, _ = self._clearances(pose, v, np.where(v == 0.0, w * 0.5, w))
         ok = self._admissible(pose, clearance)
         if not ok.any():
             return self._hold(velocity, "driving")
