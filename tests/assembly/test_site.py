@@ -6,12 +6,14 @@ of arc walls on that site, the achiever's pose timeout and why a stopped move st
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
 from app.assembly.achiever import AchieverConfig, PlanAchiever, RunState, RunStatus
 from app.assembly.plan_check import check_plan
-from app.assembly.sequence import generate_plan, staged_poses
+from app.assembly.sequence import TRANSFER_MIN_M, generate_plan, staged_poses, waypoints_around_base
 from app.assembly.site import (
     DEFAULT_SITE,
     WALL_ROOM_M,
@@ -144,3 +146,20 @@ def test_a_stopped_move_says_why():
     assert explain_stopped_move(near, at_limit, T_reach, None).startswith("joint limit: A5 at 130.0 deg (limit 130)")
     fault = "RSI stopped: 100 late replies in a row"
     assert explain_stopped_move(near, q, T_reach, fault) == fault
+
+
+def test_a_carry_that_would_pass_by_the_robots_axis_goes_round_it():
+    base = np.array([0.02, -0.015])
+    start, end = np.array([0.6, -1.0, 0.32]), np.array([0.5, 0.87, 0.38])  # 1.15 m and 1.0 m out
+    via = waypoints_around_base(start, end, base)
+    path = [start[:2] - base, *(p - base for p in via), end[:2] - base]
+    assert len(via) == 4  # 121 deg round: five legs of at most 30 deg
+    for a, b in itertools.pairwise(path):  # every straight leg stays 1 m from the axis
+        t = np.clip(-np.dot(a, b - a) / np.dot(b - a, b - a), 0, 1)
+        assert np.linalg.norm(a + t * (b - a)) >= TRANSFER_MIN_M
+    assert waypoints_around_base(start, np.array([1.5, -0.3, 0.3]), base) == []
+    # The quarter arc at 1 m: carries from the staging area to its far end go round.
+    wall = build_wall(arc(1.0, 0, 90, 2))
+    plan = generate_plan(wall.design, wall.layout)
+    assert len(plan.steps) > 9 * len(wall.layout)
+    assert simulate(plan, None, wall)["ok"]
