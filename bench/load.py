@@ -33,7 +33,7 @@ import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from typing import Any
+from typing import IO, Any
 
 import httpx
 import numpy as np
@@ -81,8 +81,9 @@ def _wait_for_workers(url: str, timeout_s: float = 120.0) -> None:
 
 
 @contextlib.contextmanager
-def embedded_server() -> Iterator[Target]:
-    """``insitu serve --embedded`` on a free loopback port in a scratch data directory."""
+def embedded_server(log: IO[str] | None = None) -> Iterator[Target]:
+    """``insitu serve --embedded`` on a free loopback port in a scratch data directory; its log (stderr) goes
+    to ``log`` when given."""
     with tempfile.TemporaryDirectory(prefix="insitu-bench-") as data_dir:
         env = {**os.environ, "INSITU_DATA_DIR": data_dir, "INSITU_DATABASE_URL": "", "INSITU_BROKER_URL": "memory://"}
         env["INSITU_LOG_LEVEL"] = "WARNING"
@@ -92,7 +93,7 @@ def embedded_server() -> Iterator[Target]:
             [sys.executable, "-m", "app.cli", "serve", "--embedded", "--port", str(port)],
             env=env,
             stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL if log is None else log,
             text=True,
         )
         try:

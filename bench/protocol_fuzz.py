@@ -19,6 +19,7 @@ import asyncio
 import json
 import random
 import sys
+import tempfile
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -178,7 +179,7 @@ async def _fuzz(seconds: float, connections: int, seed: int) -> dict[str, Any]:
     from sim.robot_client import WALL_TAG_SIZE_M, RobotClient, tag_wall_frames
 
     frames = [jpeg for jpeg, _ in tag_wall_frames(CAMERA, 6, seed=seed)]
-    with embedded_server() as target:
+    with tempfile.TemporaryFile("w+") as log, embedded_server(log) as target:
         async with httpx.AsyncClient(
             base_url=target.url, headers={"Authorization": f"Bearer {target.admin_token}"}
         ) as http:
@@ -195,8 +196,12 @@ async def _fuzz(seconds: float, connections: int, seed: int) -> dict[str, Any]:
             await asyncio.sleep(0.1)
         fresh = await pong_on_a_fresh_connection(target.url, fuzzed[0], fuzzed[1], CAMERA.to_json())
         await robot.close()
+        log.seek(0)  # the server's log (stderr), to its end
+        tracebacks = log.read().split("Traceback (most recent call last):")[1:]
     return {
         "seconds": seconds,
+        "server_log_tracebacks": len(tracebacks),
+        "first_traceback": tracebacks[0][-2000:] if tracebacks else None,
         "connections": heard,
         "good_frames_sent": robot.frames_sent,
         "good_results": len(robot.record.results),
@@ -216,7 +221,11 @@ def main(argv: list[str] | None = None) -> int:
     os.environ["INSITU_ROBOT_MESSAGES_PER_S"] = "1e9"  # every message parsed, none dropped by the limit
     result = asyncio.run(_fuzz(args.seconds, args.connections, args.seed))
     print(json.dumps(result, indent=2) if args.json else result)
-    ok = result["fuzzed_robot_answered_afresh"] and result["good_results"] == result["good_frames_sent"]
+    ok = (
+        result["fuzzed_robot_answered_afresh"]
+        and result["good_results"] == result["good_frames_sent"]
+        and result["server_log_tracebacks"] == 0
+    )
     return 0 if ok else 1
 
 
