@@ -19,7 +19,13 @@ from app.core.problems import InputError
 from app.vision.bundles import TagBundle
 from app.vision.calibration import calibrate_planar, calibrate_rig, find_correspondences
 from app.vision.camera import Camera
-from app.vision.extrinsics import calibrate_extrinsics, parse_extrinsics, parse_point_pairs, validation_residual_mm
+from app.vision.extrinsics import (
+    MarkerPlacement,
+    calibrate_extrinsics_placements,
+    parse_extrinsics,
+    parse_point_pairs,
+    validation_residual_mm,
+)
 from app.vision.pipeline import FramePoseEstimator
 from app.vision.tag_images import tag_image
 from app.vision.tags import BACKENDS, TagDetector
@@ -92,11 +98,13 @@ def _intrinsics(args: argparse.Namespace) -> int:
 def _extrinsics(args: argparse.Namespace) -> int:
     camera = Camera.from_json(_read_json(args.camera))
     marker = TagBundle.from_json(_read_json(args.marker))
-    X_base, X_marker = parse_point_pairs(_read_json(args.points))
-    result = calibrate_extrinsics(_read_gray(args.image), camera, marker, X_base, X_marker, TagDetector(args.backend))
+    views = [(args.image, args.points), *args.placement]
+    placements = [MarkerPlacement(_read_gray(image), *parse_point_pairs(_read_json(points))) for image, points in views]
+    result = calibrate_extrinsics_placements(placements, camera, marker, TagDetector(args.backend))
     summary = (
-        f"T_base_camera t = {np.round(result.T_base_camera[:3, 3], 4).tolist()} m;"
-        f" reprojection {result.reprojection_rms_px:.3f} px; registration {result.registration_rms_mm:.3f} mm"
+        f"T_base_camera t = {np.round(result.T_base_camera[:3, 3], 4).tolist()} m from {result.placements}"
+        f" placement(s); reprojection {result.reprojection_rms_px:.3f} px;"
+        f" registration {result.registration_rms_mm:.3f} mm"
     )
     _emit(args, result.to_json(), summary)
     return 0
@@ -155,6 +163,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     intrinsics.set_defaults(handler=_intrinsics)
 
     extrinsics = _marker_command(cal_sub, "extrinsics", "T_base_camera from pinpointed marker points and an image")
+    extrinsics.add_argument(
+        "--placement",
+        nargs=2,
+        action="append",
+        default=[],
+        metavar=("IMAGE", "POINTS.json"),
+        help="another placement of the marker, adjusted together with the first (repeatable)",
+    )
     extrinsics.set_defaults(handler=_extrinsics)
     validate = _marker_command(cal_sub, "validate", "the paper's eq. 2 residual at a new marker pose")
     validate.add_argument("--extrinsics", required=True, metavar="EXTRINSICS.json")

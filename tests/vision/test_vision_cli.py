@@ -114,6 +114,14 @@ def test_calibrate_commands(
     validate = ["calibrate", "validate", *common, "--extrinsics", str(extrinsics_path), "--points", files["new"][1]]
     code, (validation,), _ = _run(capsys, *validate, files["new"][0], "--json")
     assert code == 0 and set(validation) == {"residual_mm"} and validation["residual_mm"] < 1.0
+    # Two placements of the marker, adjusted together.
+    placed_twice = [*common, "--points", files["cal"][1], files["cal"][0], "--placement", *files["new"]]
+    code, (both,), _ = _run(capsys, "calibrate", "extrinsics", *placed_twice, "--json")
+    assert code == 0
+    np.testing.assert_allclose(np.array(both["T_base_camera"])[:3, 3], floor_marker.T_base_camera[:3, 3], atol=5e-3)
+    with pytest.raises(SystemExit, match="2"):  # a placement needs its image and its points
+        _run(capsys, "calibrate", "extrinsics", *placed_twice[:-1])
+    assert "--placement" in capsys.readouterr().err
 
     # Degenerate: three pinpointed points; a planar marker as the rig for DLT; too few images.
     three = tmp_path / "three.json"
