@@ -81,8 +81,12 @@ class StepFailureOut(OrmModel):
     index: int
     line: int
     instruction: str
-    reason: str = Field(description="unreachable | collision | unknown_frame | no_pose | nothing_to_grasp")
+    reason: str = Field(description="unreachable | collision | unknown_frame | no_pose | nothing_to_grasp | staging")
     detail: str
+    block: str = Field("", description="The staged block the step picks or carries (its plan frame); '' if none")
+    pose_mm_deg: list[float] | None = Field(
+        None, description="The tool pose the step asks for in the building frame: x, y, z (mm), a, b, c (deg)"
+    )
 
 
 class PlanCheckOut(OrmModel):
@@ -90,3 +94,4 @@ class PlanCheckOut(OrmModel):
     steps_checked: int
     placed: int
     failures: list[StepFailureOut]
+    site: str = Field("", description="The site it was checked on: base pose, staging and marker as used")

@@ -56,6 +56,7 @@ async def test_generated_plan_text_round_trips_and_checks_clean(client, tokens):
     failures = far.json()["failures"]
     # The base camera stands on the robot's base: 3 m away it sees no staged block (reported first).
     assert [f["reason"] for f in failures[:24]] == ["staging"] * 24
+    assert failures[0]["block"] and len(failures[24]["pose_mm_deg"]) == 6 and "staging" in far.json()["site"]
     assert not far.json()["ok"] and failures[24]["line"] == 3 and failures[24]["reason"] == "unreachable"
 
 
