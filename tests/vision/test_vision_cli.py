@@ -116,8 +116,9 @@ def test_calibrate_commands(
     assert code == 0 and set(validation) == {"residual_mm"} and validation["residual_mm"] < 1.0
     # Two placements of the marker, adjusted together.
     placed_twice = [*common, "--points", files["cal"][1], files["cal"][0], "--placement", *files["new"]]
-    code, (both,), _ = _run(capsys, "calibrate", "extrinsics", *placed_twice, "--json")
-    assert code == 0
+    code, found, err = _run(capsys, "calibrate", "extrinsics", *placed_twice, "--json")
+    assert code == 0 and len(found) == 1, err
+    [both] = found
     np.testing.assert_allclose(np.array(both["T_base_camera"])[:3, 3], floor_marker.T_base_camera[:3, 3], atol=5e-3)
     with pytest.raises(SystemExit, match="2"):  # a placement needs its image and its points
         _run(capsys, "calibrate", "extrinsics", *placed_twice[:-1])
