@@ -35,9 +35,9 @@ from app.navigation.footprint import PoseSpace
 from app.navigation.grid import OccupancyGrid
 from app.navigation.planner import PlanningMap
 from app.robots.scout.drive import SCOUT_2, Pose2D
+from app.robots.scout.gateway import ScoutGatewayConfig
 from sim.driving import DriveResult, drive
 from sim.scout import Box, with_boxes
-from workers.gateway.scout import ScoutGatewayConfig
 
 REPO = Path(__file__).resolve().parents[1]
 STOREYS = {

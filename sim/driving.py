@@ -1,7 +1,7 @@
 """The Scout driven headless to one goal on a storey: the simulated robot, its gateway, and what happened.
 
 :func:`drive` puts a :class:`~sim.scout.SimulatedScout` in the world (the storey's map plus the obstacles
-the map lacks), gives its :class:`~workers.gateway.scout.ScoutGateway` the map alone, and runs both in
+the map lacks), gives its :class:`~app.robots.scout.gateway.ScoutGateway` the map alone, and runs both in
 lockstep on simulated time (a control cycle, then the robot's physics until the next one) as fast as the
 host allows, until the gateway reports the goal reached or failed. :class:`DriveResult` is measured in
 the simulation's truth: the distance the base really drove, the least clearance between its footprint
@@ -20,8 +20,8 @@ from app.core.problems import InputError
 from app.navigation.costmap import clearance_m, inflate, reachable_from
 from app.navigation.grid import OccupancyGrid
 from app.robots.scout.drive import SCOUT_2, Pose2D, wrap_angle_rad
+from app.robots.scout.gateway import GoalStatus, ScoutGateway, ScoutGatewayConfig
 from sim.scout import Box, SimulatedScout, with_boxes
-from workers.gateway.scout import GoalStatus, ScoutGateway, ScoutGatewayConfig
 
 ROOMY_M = 1.0
 """A default start this far from every wall, where the storey has such room."""

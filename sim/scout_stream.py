@@ -1,7 +1,7 @@
 """The simulated Scout as a robot on the stream protocol (docs/robot-protocol.md, "A Scout's stream").
 
 :class:`ScoutStream` joins a :class:`~sim.scout.SimulatedScout` and its
-:class:`~workers.gateway.scout.ScoutGateway` to a :class:`~sim.robot_client.RobotClient`: each control
+:class:`~app.robots.scout.gateway.ScoutGateway` to a :class:`~sim.robot_client.RobotClient`: each control
 cycle it obeys the commands the robot has heard (``goal``: navigate there; ``stop``: brake and drop the
 goal), runs one gateway cycle and the robot's physics until the next (on the simulation's clock, so at
 its pace), sends telemetry (the localised pose, the lidar's frontal range and the goal's status) every
@@ -21,12 +21,12 @@ import cv2
 
 from app.core.problems import ConflictError
 from app.robots.scout.drive import Pose2D
+from app.robots.scout.gateway import ScoutGateway
 from app.robots.scout.lidar import frontal_range_m
 from app.vision.camera import Camera
 from sim.bim_world import BimWorld, render_view
 from sim.robot_client import RobotClient
 from sim.scout import SimulatedScout
-from workers.gateway.scout import ScoutGateway
 
 log = logging.getLogger(__name__)
 

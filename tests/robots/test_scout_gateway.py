@@ -16,11 +16,11 @@ from app.core.problems import ConflictError
 from app.navigation.grid import OccupancyGrid
 from app.robots.gateway_bus import ESTOP, RELEASE, control_message, control_topic
 from app.robots.scout.drive import SCOUT_2, Pose2D
+from app.robots.scout.gateway import GoalStatus, ScoutGateway
 from sim.driving import default_start, drive
 from sim.scout import Box, SimulatedScout, with_boxes
 from tests.conftest import shared_data
 from workers.gateway.bus import follow_control
-from workers.gateway.scout import GoalStatus, ScoutGateway
 
 RES_M = 0.05
 REPO = Path(__file__).resolve().parents[2]

@@ -13,12 +13,12 @@ import pytest
 from app.bim.ifc import read_ifc
 from app.bim.maps import occupancy_grid
 from app.robots.scout.drive import Pose2D
+from app.robots.scout.gateway import ScoutGateway
 from sim.bim_world import bim_world
 from sim.robot_client import RobotClient
 from sim.scout import SimulatedScout
 from sim.scout_stream import ScoutStream
 from tests.streaming.stack import CAMERA, mode_settings, seed, serve
-from workers.gateway.scout import ScoutGateway
 
 FLAT = Path(__file__).resolve().parents[2] / "examples" / "sample-flat.ifc"
 
