@@ -23,11 +23,11 @@ from tests.streaming.test_poison_frames import _dead_letters, _until
 from workers.frames import DIED, FrameWorker
 
 
-def forked_estimators(processes: int, name: str) -> Executor:
-    """Estimator processes forked from a server that has the estimator imported: as the spawned ones, but a
-    replacement starts in milliseconds, not the seconds an import of OpenCV takes on a loaded machine."""
-    context = multiprocessing.get_context("forkserver")
-    context.set_forkserver_preload(["tests.streaming.crash_estimator"])
+def spawned_estimators(processes: int, name: str) -> Executor:
+    """Estimator processes spawned as the worker's own are, running the estimator that dies on the poison frame.
+    Not from multiprocessing's fork server: that server is one per process, and the IFC import's may already
+    run with IfcOpenShell loaded, which an estimator process forked from it does not survive."""
+    context = multiprocessing.get_context("spawn")
     return ProcessPoolExecutor(max(1, processes), mp_context=context, initializer=os.nice, initargs=(5,))
 
 
@@ -35,13 +35,15 @@ async def test_a_frame_that_kills_its_estimator_process_is_a_dead_letter_after_i
     deployment, wall_frames, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     settings = deployment.model_copy(
-        update={"pose_processes": 1, "frame_redeliver_after_s": 0.5, "frame_max_attempts": 2}
+        # Redelivered after longer than a spawned estimator takes to start, or a frame held by one still
+        # starting would be reclaimed (and counted) while it runs.
+        update={"pose_processes": 1, "frame_redeliver_after_s": 4.0, "frame_max_attempts": 2}
     )
     seeded = await seed(settings)
     robot_id = seeded.robot_ids[0]
     monkeypatch.setattr(workers.pose, "estimate", estimate_or_die)  # pickled by name: the child imports it
-    monkeypatch.setattr(workers.frames, "estimator_pool", forked_estimators)
-    with forked_estimators(1, "warm-up") as pool:  # the fork server up, the estimator imported in it
+    monkeypatch.setattr(workers.frames, "estimator_pool", spawned_estimators)
+    with spawned_estimators(1, "warm-up") as pool:  # the estimator's imports warm in the page cache
         pool.submit(int).result(timeout=120)
     with serve(settings) as server:
         robot = await RobotClient(
