@@ -9,15 +9,11 @@ from __future__ import annotations
 
 import asyncio
 import json
-import os
-import shutil
-import tempfile
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from urllib.parse import urlsplit
 
 import httpx
 import pytest
@@ -33,10 +29,10 @@ from app.streaming.frame_bus import create_frame_bus
 from sim.robot_client import RobotClient
 from tests.bim.test_api import DUPLEX, SAMPLE_FLAT
 from tests.conftest import shared_data
+from tests.e2e.conftest import Watched, log_in
 from workers import load_worker
 
 pytestmark = pytest.mark.browser  # a skip without chromium, a failure under INSITU_REQUIRE_SERVICES=1
-LOOPBACK = {"127.0.0.1", "localhost"}
 GOAL_RGB, ROBOT_RGB, PENDING_RGB = (230, 0, 126), (31, 95, 209), (140, 140, 140)  # web/map.js colours
 IMPORT_TIMEOUT_MS = 300_000
 
@@ -114,41 +110,6 @@ def service(settings: Settings, seeded: tuple[int, dict[str, str]]) -> Iterator[
         worker.stop()
 
 
-@pytest.fixture
-def artefacts(request) -> Path:
-    """This test's artefacts folder, emptied (what the last run left is replaced)."""
-    root = Path(os.environ.get("INSITU_ARTEFACTS_DIR", tempfile.gettempdir())) / "insitu-dashboard"
-    folder = root / request.node.name
-    shutil.rmtree(folder, ignore_errors=True)
-    folder.mkdir(parents=True)
-    return folder
-
-
-@dataclass
-class Watched:
-    """Everything a page asked for (requests and WebSockets) and every console error or uncaught exception."""
-
-    urls: list[str] = field(default_factory=list)
-    errors: list[str] = field(default_factory=list)
-
-    def attach(self, page) -> None:
-        page.on("request", lambda request: self.urls.append(request.url))
-        page.on("websocket", lambda socket: self.urls.append(socket.url))
-        page.on("console", lambda message: message.type == "error" and self.errors.append(message.text))
-        page.on("pageerror", lambda error: self.errors.append(str(error)))
-        page.on("response", lambda r: r.status >= 400 and self.errors.append(f"{r.status} {r.url}"))
-
-    def off_loopback(self) -> list[str]:
-        return [u for u in self.urls if urlsplit(u).scheme != "data" and urlsplit(u).hostname not in LOOPBACK]
-
-
-def log_in(page, service: Service, role: str) -> None:
-    page.fill("#token", service.tokens[role])
-    page.click("#save")
-    page.wait_for_function("document.querySelector('#connection').dataset.state === 'online'")
-    page.wait_for_selector(f"body[data-role='{role}']")
-
-
 def upload(page, path: Path) -> list[float]:
     """Upload ``path`` through the page and wait for its components; the import progress the page showed."""
     page.set_input_files("#ifc-file", str(path))
@@ -211,7 +172,7 @@ def test_a_supervisor_uploads_browses_picks_a_checklist_and_sees_its_goal_points
     load_s = time.perf_counter() - started
     navigation = page.evaluate("performance.getEntriesByType('navigation')[0].toJSON()")
     started = time.perf_counter()
-    log_in(page, service, "supervisor")
+    log_in(page, service.tokens["supervisor"], "supervisor")
     page.wait_for_selector("#sites tbody tr")
     logged_in_s = time.perf_counter() - started
     assert page.text_content("#role") == "supervisor"
@@ -325,7 +286,7 @@ def test_a_viewer_sees_the_components_and_no_control_that_changes_anything(servi
     page = browser.new_page(viewport={"width": 1024, "height": 768})
     watched.attach(page)
     page.goto(service.url + "/")
-    log_in(page, service, "viewer")
+    log_in(page, service.tokens["viewer"], "viewer")
     page.wait_for_selector("#components tbody tr")
     assert page.text_content("#role") == "viewer: read only"
     page.locator("#components tbody tr").first.locator("input[type=checkbox]").check()
@@ -358,7 +319,7 @@ def test_the_page_says_when_the_api_is_offline_and_reconnects_by_itself(settings
         page = browser.new_page()
         watched.attach(page)
         page.goto(server.url + "/")
-        log_in(page, service, "viewer")
+        log_in(page, service.tokens["viewer"], "viewer")
     page.wait_for_function(
         "document.querySelector('#connection').textContent.startsWith('API offline: reconnecting in')"
     )
