@@ -4,16 +4,17 @@
 # sites (sim/inspection_data.py: components installed and not, look-alike distractors, varied pose and imaging).
 # Each building's views are rendered with a seed of their own.
 #
-# Long on two CPU cores (one epoch of 1680 images at 416 px took over an hour on a shared 2-core machine): run it
-# under nohup (e.g. `nohup nice -n 10 models/train-installation.sh &`), or where a GPU is lent. Stopped, it
+# At 416 px in batches of 16 with one epoch of warm-up. Long on two CPU cores (about ten minutes an epoch of the
+# 1440 train images beside another training): run it under nohup (`nohup models/train-installation.sh &`), or
+# where a GPU is lent. Stopped, it
 # resumes from var/train-installation/installation/weights/last.pt when started again. Copy best.pt to
 # models/installation-yolov3-tinyu.pt and fill the registry's checkpoint and card.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export YOLO_OFFLINE=1
 OUT=${OUT:-var/synth}
-IMAGES=${IMAGES:-700}
-HOURS=${HOURS:-1.4}
+IMAGES=${IMAGES:-600}
+HOURS=${HOURS:-1.6}
 PY=.venv/bin/python
 
 declare -A IFC=(
@@ -34,4 +35,4 @@ names=("${!IFC[@]}")
 $PY -m sim.inspection_data --out "$OUT/installation.yaml" --merge "${names[@]/#/$OUT/}"
 
 .venv/bin/insitu detect train --task installation --data "$OUT/installation.yaml" \
-  --out var/train-installation --hours "$HOURS"
+  --out var/train-installation --hours "$HOURS" --batch 16 --warmup-epochs 1

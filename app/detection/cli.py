@@ -45,7 +45,7 @@ def _train(args: argparse.Namespace) -> int:
     size = args.image_size or task.model.image_size_px
     best = train(
         data, out, args.hours, architecture=architecture, name=task.name, image_size_px=size,
-        batch=args.batch, warmup_epochs=args.warmup_epochs,
+        batch=args.batch, warmup_epochs=args.warmup_epochs, initial=args.initial,
     )  # fmt: skip
     print(f"best weights: {best} (copy them under models/ and set {task.model.name}'s checkpoint and card)")
     return 0
@@ -154,6 +154,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     train.add_argument("--image-size", type=int, help="training image size in pixels (default: the registry's)")
     train.add_argument("--batch", type=int, default=32, help="images per optimizer step")
     train.add_argument("--warmup-epochs", type=float, default=3.0, help="epochs the learning rate ramps up over")
+    train.add_argument(
+        "--from", dest="initial", type=Path, help="weights a new run starts from (fine-tuning) instead of random ones"
+    )
     train.set_defaults(handler=_train)
     evaluate = _task_command(detect_sub, "eval", "mAP of a task's detector on the val images of a YOLO data.yaml")
     evaluate.add_argument("--data", required=True, help="YOLO data.yaml with a val folder of images and labels")

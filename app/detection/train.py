@@ -32,11 +32,14 @@ def train(
     epochs: int = 300,
     batch: int = 32,
     warmup_epochs: float = 3.0,
+    initial: Path | None = None,
 ) -> Path:
     """Train (or resume) ``architecture`` under ``out_dir / name``; the best checkpoint's path. ``data`` is a
     split YOLO ``data.yaml``, or a dataset folder (``data.yaml``, ``images``, ``labels``) split here, seeded.
     A budget of a few epochs wants a smaller ``batch`` (more steps) and a shorter ``warmup_epochs`` (the
-    learning rate ramps up over them: Ultralytics' default of 3 would be most of the run)."""
+    learning rate ramps up over them: Ultralytics' default of 3 would be most of the run). ``initial``: the
+    weights a new run starts from (fine-tuning, e.g. the shipped model at a larger image size) instead of the
+    architecture's random ones."""
     os.environ.setdefault("YOLO_OFFLINE", "1")
     from ultralytics import YOLO
 
@@ -46,7 +49,8 @@ def train(
         return out_dir / name / "weights" / "best.pt"
     data_yaml = data if data.is_file() else write_split(split(data), out_dir / "split")
     # A finished run (its time budget spent) goes on from its last weights for another ``hours``.
-    model = YOLO(str(last)) if last.is_file() else YOLO(f"{architecture}.yaml")
+    start = last if last.is_file() else initial
+    model = YOLO(str(start)) if start is not None else YOLO(f"{architecture}.yaml")
     model.train(
         data=str(data_yaml.resolve()),
         epochs=epochs,
@@ -58,7 +62,7 @@ def train(
         project=str(out_dir.resolve()),  # a relative project goes under Ultralytics' runs folder
         name=name,
         exist_ok=True,
-        pretrained=last.is_file(),
+        pretrained=start is not None,
         amp=False,
         plots=False,
         seed=0,
