@@ -5,55 +5,32 @@ does, until a supervisor restarts RSI through the API; then the run goes on and 
 from __future__ import annotations
 
 import asyncio
-import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from app.assembly.design import parse_design
-from app.assembly.layout import lay_out
-from app.assembly.plan_format import emit
-from app.assembly.sequence import generate_plan
 from app.robots.arm.rsi import Correction
-from sim.assembly import SimulationConfig, first_blocks_steps
-from tests.e2e.test_estop import wait_for
-from workers.achiever import RunLease, claim_run, drive_on_simulated_site
-
-DESIGN = json.loads((Path(__file__).parents[2] / "examples" / "curved-wall.json").read_text())
+from sim.assembly import SimulationConfig
+from tests.e2e.first_block import claimed_first_block_run, first_move_under_way, wait_for
+from workers.achiever import drive_on_simulated_site
 
 
 @pytest.mark.slow
 async def test_the_simulated_site_stays_stopped_until_the_api_restarts_rsi(app, client, tokens):
-    supervisor = tokens.header("supervisor")
-    design = parse_design(DESIGN)
-    plan_text = emit(type(plan := generate_plan(design, lay_out(design)))(tuple(first_blocks_steps(plan, 1))))
-    design_id = (await client.post("/api/v1/designs", json=DESIGN, headers=supervisor)).json()["id"]
-    body = {"name": "first block", "text": plan_text, "wall_design_id": design_id}
-    plan_id = (await client.post("/api/v1/plans", json=body, headers=supervisor)).json()["id"]
-    arm = {"site_id": tokens.site_id, "name": "kuka", "kind": "kuka"}
-    arm_id = (await client.post("/api/v1/robots", json=arm, headers=supervisor)).json()["id"]
-    run = await client.post("/api/v1/runs", json={"plan_id": plan_id, "robot_id": arm_id}, headers=supervisor)
-    run_id = run.json()["id"]
-    claimed_id, design_json = await claim_run(app.state.sessionmaker, RunLease("rsi restart test"))
-    assert claimed_id == run_id
+    run = await claimed_first_block_run(app, client, tokens, "rsi restart test")
+    run_id, arm_id, supervisor = run.run_id, run.arm_id, run.supervisor
     sites = []
     config = SimulationConfig(block_limit=1)
     driver = asyncio.create_task(
-        drive_on_simulated_site(app.state.ctx, run_id, design_json, config, on_start=sites.append)
+        drive_on_simulated_site(app.state.ctx, run_id, run.design_json, config, on_start=sites.append)
     )
 
     async def run_state() -> dict:
         return (await client.get(f"/api/v1/runs/{run_id}", headers=supervisor)).json()
 
     try:
-        await wait_for(lambda: asyncio.sleep(0, bool(sites)), 30.0, "the simulated site is up")
+        await first_move_under_way(client, run, sites)
         controller = sites[0].controller
-
-        async def moving() -> bool:  # step 2, the approach of block100, under way
-            return (await run_state())["last_completed_step"] == 0 and float(np.linalg.norm(controller.qd)) > 0.05
-
-        await wait_for(moving, 30.0, "the first move under way")
         controller.receive(Correction(0, stop=True))  # the sensor's Stop, as a KR C4 hears it
         assert controller.fault == "RSI stopped by the sensor"
         held, cycles = controller.T_base_tcp()[:3, 3].copy(), controller.cycles

@@ -4,26 +4,12 @@ simulated site of its plan's design, stored step by step in the database."""
 from __future__ import annotations
 
 import asyncio
-import json
-from pathlib import Path
 
 import pytest
 
-from app.assembly.design import parse_design
-from app.assembly.layout import lay_out
-from app.assembly.plan_format import emit
-from app.assembly.sequence import generate_plan
-from sim.assembly import SimulationConfig, first_blocks_steps
+from sim.assembly import SimulationConfig
+from tests.e2e.first_block import DESIGN, first_block_plan_text
 from workers.achiever import RunLease, claim_run, run
-
-DESIGN = json.loads((Path(__file__).parents[2] / "examples" / "curved-wall.json").read_text())
-
-
-def first_block_plan_text() -> str:
-    design = parse_design(DESIGN)
-    plan = generate_plan(design, lay_out(design))
-    steps = first_blocks_steps(plan, 1)
-    return emit(type(plan)(tuple(steps)))
 
 
 async def test_claim_takes_interrupted_runs_first_then_the_oldest_pending(app, client, tokens):

@@ -5,33 +5,17 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from app.assembly.design import parse_design
-from app.assembly.layout import lay_out
-from app.assembly.plan_format import emit
-from app.assembly.sequence import generate_plan
 from app.core.broker import MemoryBroker
 from app.core.problems import ConflictError
-from sim.assembly import first_blocks_steps
 from tests.assembly.test_achiever_runs import live_events
-from workers.achiever import RunLease, claim_run, drive_on_simulated_site, obey_emergency_stop
+from tests.e2e.first_block import claimed_first_block_run, first_move_under_way, wait_for
+from workers.achiever import drive_on_simulated_site, obey_emergency_stop
 from workers.gateway.kuka import GatewayConfig, KukaRsiGateway
-
-DESIGN = json.loads((Path(__file__).parents[2] / "examples" / "curved-wall.json").read_text())
-
-
-async def wait_for(condition, wall_s: float, what: str) -> None:
-    for _ in range(int(wall_s / 0.01)):
-        if await condition():
-            return
-        await asyncio.sleep(0.01)
-    raise AssertionError(f"not within {wall_s} s: {what}")
 
 
 @pytest.fixture
@@ -42,33 +26,17 @@ async def told(app):
 
 
 async def test_estop_holds_the_arm_and_pauses_the_run_and_release_lets_it_go_on(app, client, tokens, told):
-    supervisor = tokens.header("supervisor")
-    design = parse_design(DESIGN)
-    plan_text = emit(type(plan := generate_plan(design, lay_out(design)))(tuple(first_blocks_steps(plan, 1))))
-    design_id = (await client.post("/api/v1/designs", json=DESIGN, headers=supervisor)).json()["id"]
-    body = {"name": "first block", "text": plan_text, "wall_design_id": design_id}
-    plan_id = (await client.post("/api/v1/plans", json=body, headers=supervisor)).json()["id"]
-    arm = {"site_id": tokens.site_id, "name": "kuka", "kind": "kuka"}  # a run needs an arm
-    arm_id = (await client.post("/api/v1/robots", json=arm, headers=supervisor)).json()["id"]
-    run_id = (
-        await client.post("/api/v1/runs", json={"plan_id": plan_id, "robot_id": arm_id}, headers=supervisor)
-    ).json()["id"]
-    claimed_id, design_json = await claim_run(app.state.sessionmaker, RunLease("estop test"))
-    assert claimed_id == run_id
+    run = await claimed_first_block_run(app, client, tokens, "estop test")
+    run_id, arm_id, supervisor = run.run_id, run.arm_id, run.supervisor
     sites = []
-    driver = asyncio.create_task(drive_on_simulated_site(app.state.ctx, run_id, design_json, on_start=sites.append))
+    driver = asyncio.create_task(drive_on_simulated_site(app.state.ctx, run_id, run.design_json, on_start=sites.append))
 
     async def run_state() -> dict:
         return (await client.get(f"/api/v1/runs/{run_id}", headers=supervisor)).json()
 
     try:
-        await wait_for(lambda: asyncio.sleep(0, bool(sites)), 30.0, "the simulated site is up")
+        await first_move_under_way(client, run, sites)
         controller = sites[0].controller
-
-        async def moving() -> bool:  # step 1, the approach of block100, under way
-            return (await run_state())["last_completed_step"] == 0 and float(np.linalg.norm(controller.qd)) > 0.05
-
-        await wait_for(moving, 30.0, "the first move under way")
         stop = await client.post(f"/api/v1/robots/{arm_id}/estop", headers=supervisor)
         assert stop.status_code == 200, stop.text
         assert stop.json()["paused_runs"] == [run_id]

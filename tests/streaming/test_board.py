@@ -13,7 +13,7 @@ from websockets.asyncio.client import connect
 from app.core.broker import MemoryBroker
 from app.live.board import LiveBoard, matches
 from app.live.topics import publish_live
-from tests.e2e.test_achiever_worker import DESIGN, first_block_plan_text
+from tests.e2e.first_block import DESIGN, first_block_plan_text
 from tests.streaming.stack import seed, serve
 from tests.streaming.test_stream_integration import _ws
 
