@@ -28,9 +28,12 @@ class MissionOut(ApiModel):
     bim_model_id: int | None
     robot_id: int | None
     name: str
-    status: str = Field(description="pending | running | paused | completed | aborted | failed")
-    goals_done: int
-    goal_count: int | None = Field(description="Goals of its plan (None until planned)")
+    status: str = Field(
+        description="pending | running | paused | awaiting_placement (a real Scout to set down at the next leg's"
+        " start, then resume) | completed | aborted | failed"
+    )
+    goals_done: int = Field(description="Goals visited, over all the plan's legs")
+    goal_count: int | None = Field(description="Goals of its plan, over all its legs (None until planned)")
     items: list[MissionItemOut]
     report_id: int | None = Field(description="Its report once completed")
     error: str | None

@@ -1,7 +1,13 @@
-"""Helpers of the mission tests: the sample flat imported, a checklist of all its components, a mission."""
+"""Helpers of the mission tests: the sample flat imported, a checklist of all its components, a mission, the
+live events heard meanwhile."""
 
 from __future__ import annotations
 
+import asyncio
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from app.live.topics import live_topic
 from tests.bim.test_api import INSPECTABLE, SAMPLE_FLAT, all_components, imported
 
 
@@ -28,3 +34,22 @@ async def create_mission(client, tokens, checklist_id: int) -> dict:
     )
     assert created.status_code == 201, created.text
     return created.json()
+
+
+@asynccontextmanager
+async def heard_events(app) -> AsyncIterator[list[dict]]:
+    """The live events published while the block runs, in a list filled meanwhile."""
+    ctx = app.state.ctx
+    heard: list[dict] = []
+    async with ctx.broker.subscribe(live_topic(ctx.settings.key_prefix)) as messages:
+
+        async def listen():
+            async for event in messages:
+                heard.append(event)
+
+        listener = asyncio.create_task(listen())
+        try:
+            yield heard
+        finally:
+            await asyncio.sleep(0.05)
+            listener.cancel()

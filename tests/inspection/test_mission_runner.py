@@ -15,11 +15,10 @@ import pytest
 from app.detection.detector import Box
 from app.inspection.models import InspectionMission
 from app.inspection.stabilise import DetectedFrame
-from app.live.topics import live_topic
 from sim.bim_world import bim_world, site_truth
 from sim.inspection_data import scout_camera
 from sim.inspection_mission import SimulatedDetector, SimulatedInspectionSite
-from tests.inspection.missions import create_mission, sample_checklist
+from tests.inspection.missions import create_mission, heard_events, sample_checklist
 from tests.inspection.test_bcf import schema_name, schemas  # noqa: F401  (the module's schema fixture)
 from workers.achiever import RunLease
 from workers.mission import MissionDriver, claim_mission
@@ -46,19 +45,9 @@ async def _claimed(app) -> tuple[int, RunLease]:
 async def test_a_mission_on_the_sample_flat_finds_every_status_and_reports_it(app, client, tokens, schemas):  # noqa: F811
     checklist_id, guids = await sample_checklist(app, client, tokens)
     mission = await create_mission(client, tokens, checklist_id)
-    ctx = app.state.ctx
-    heard: list[dict] = []
-    async with ctx.broker.subscribe(live_topic(ctx.settings.key_prefix)) as messages:
-
-        async def listen():
-            async for event in messages:
-                heard.append(event)
-
-        listener = asyncio.create_task(listen())
+    async with heard_events(app) as heard:
         mission_id, lease = await _claimed(app)
-        assert await MissionDriver(ctx, mission_id, placed_site, lease).drive() == "completed"
-        await asyncio.sleep(0.05)
-        listener.cancel()
+        assert await MissionDriver(app.state.ctx, mission_id, placed_site, lease).drive() == "completed"
     viewer = tokens.header("viewer")
     done = (await client.get(f"/api/v1/missions/{mission_id}", headers=viewer)).json()
     assert done["status"] == "completed" and done["goals_done"] == done["goal_count"] > 0
