@@ -7,13 +7,14 @@ the world's free poses with the pallet in place, and one pallet (1.2 x 0.8 m) th
 planned route between them. A drive succeeds when the gateway reports it reached and the truth agrees (within
 5 cm and 2 degrees). The map (and the simulated world) is closed outside the building's outer walls.
 
-    python -m bench.driving [--goals 25] [--seed 0] [--storeys flat,duplex] [--route-radius M]
+    python -m bench.driving [--goals 25] [--seed 0] [--storeys flat,duplex] [--route-radius M] [--drives 1,3]
 
 Prints each drive on stderr as it ends, then one JSON line per storey and one for all on stdout: success
 rate, the failures' reasons, and the median and worst time, driven length over the planned route, least
 clearance and final errors; plus the wall time per simulated second (the drives run on simulated time as
 fast as the host goes). The baseline each drive's time is read against is the planned route at the
-Scout's top speed, from the same run.
+Scout's top speed, from the same run. ``--drives``: drive only these of each storey's drives (numbered from 0
+as printed; the others are drawn, not driven, so each is the same drive as in the whole run).
 """
 
 from __future__ import annotations
@@ -144,7 +145,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--storeys", default=",".join(STOREYS), help="comma-separated: " + ", ".join(STOREYS))
     parser.add_argument("--route-radius", type=float, help="the gateway's route radius, m (default: its own)")
+    parser.add_argument("--drives", help="comma-separated drive numbers to run, of --goals (default: all)")
     args = parser.parse_args()
+    only = None if args.drives is None else {int(k) for k in args.drives.split(",")}
     config = ScoutGatewayConfig() if args.route_radius is None else ScoutGatewayConfig(route_radius_m=args.route_radius)
     everything: list[DriveResult] = []
     wall_total_s = 0.0
@@ -158,6 +161,8 @@ def main() -> None:
         t0 = time.perf_counter()
         for k in range(args.goals):
             start, goal, pallet = draw_case(rng, planning, mapped)
+            if only is not None and k not in only:
+                continue
             result = drive(grid, goal, start, [pallet], seed=args.seed * 1000 + k, config=config)
             results.append(result)
             print(json.dumps({"storey": name, "drive": k, **result.summary()}), file=sys.stderr, flush=True)

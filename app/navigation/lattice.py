@@ -258,6 +258,11 @@ class PoseLattice:
         layer, cell = np.divmod(np.array(nodes[::-1]), rows * cols)
         return self._pose_path(np.column_stack([layer, *np.divmod(cell, cols)]))
 
+    def leaves(self, pose: np.ndarray) -> bool:
+        """Whether a route can start from `pose` (x, y, yaw): a step leaves its lattice pose or one within a
+        cell and a heading of it (see `plan`)."""
+        return bool(len(self._roots(np.asarray(pose, dtype=float))))
+
     def _roots(self, pose: np.ndarray) -> np.ndarray:
         """Raveled nodes to start from: the lattice pose nearest `pose` when a step leaves it; else those within
         a cell and a heading of it that a step leaves (a base that has come closer than the margin to something,

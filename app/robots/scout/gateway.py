@@ -8,17 +8,21 @@ every ``local.period_s`` of simulated time: the pose from wheel odometry correct
 to the map (:class:`~app.robots.scout.localize.MapLocalizer`), the lidar's returns in the building frame
 as the live obstacles (the walls, and what the map lacks), and the pose tracker
 (``app.navigation.track``) that drives the route's legs, every command guarded by the returns. A cell
-where returns fell in ``unmapped_min_returns`` rings, away from the map's walls, is something the map
-lacks: it goes on this goal's pose space, and when it blocks the rest of the route, or the tracker is
-blocked, the route is planned again from where the base stands. Where the pose space holds no route (or
-``pose_routes`` is off), the disc route is followed by the local controller (``app.navigation.local``:
-DWA, the final approach, an escape when it stalls), replanned after an escape on the map with every
-unmapped cell marked (but those right at the base, which would block its own start). A goal ends
+where returns fell in ``unmapped_min_returns`` rings (and more than rays crossed it), away from the map's
+walls, is something the map lacks: it goes on this goal's pose space, and when it blocks the rest of the
+route, or the tracker is blocked, the route is planned again from where the base stands (blocked twice at
+the same pose, it first backs or turns away). Where the pose space holds no route at ``lattice_margin_m``,
+it is sought at ``tight_lattice_margin_m``; where neither holds one (or ``pose_routes`` is off), the disc
+route is followed by the local controller (``app.navigation.local``: DWA, the final approach, an escape when
+it stalls), replanned after an escape on the map with every unmapped cell marked (but those right at the
+base, which would block its own start). A goal ends
 
 - ``reached`` once the controller has it within 5 cm and 2 degrees (``ControllerConfig``), at rest;
 - ``failed`` with its reason: ``no path: <reason>`` (the planner's: ``goal_in_collision``,
-  ``goal_unreachable``, ``outside_map``, ``start_in_collision``), ``stalled`` (no way on after the
-  controller's escapes and ``max_replans`` new routes, or ``max_pose_replans`` blocked pose routes),
+  ``goal_unreachable``, ``outside_map``, ``start_in_collision``; ``goal_unreachable`` also where the disc
+  route exists but the rectangle's pose space at the tight margin, on the map alone, holds none: a corner the
+  0.93 m base cannot turn, where the local controller only stalled, or touched the walls), ``stalled`` (no
+  way on after the controller's escapes and ``max_replans`` new routes, or ``max_pose_replans`` blocked pose routes),
   ``timeout`` (not there after ``timeout_base_s`` plus ``timeout_slack`` times the route at half the top
   speed, turns on the spot at half the top yaw rate included), ``emergency stop``, ``stopped`` (a
   stop command), or ``replaced`` (a newer goal came).
@@ -49,8 +53,8 @@ from app.core.problems import ConflictError
 from app.navigation.costmap import with_points
 from app.navigation.footprint import footprint_meets_cells
 from app.navigation.grid import OccupancyGrid
-from app.navigation.lattice import PosePath, lattice_for
-from app.navigation.local import ControllerConfig, DriveLimits, LocalController
+from app.navigation.lattice import PoseLattice, PosePath, lattice_for
+from app.navigation.local import ControllerConfig, DriveLimits, LocalController, arcs, footprint_clearance_m, wrap_rad
 from app.navigation.planner import NoPathError, Path, PlanningMap
 from app.navigation.track import PoseTracker, TrackerConfig
 from app.robots.scout.drive import SCOUT_2, Pose2D, ScoutBody
@@ -95,7 +99,16 @@ class ScoutGatewayConfig:
     most ``pose_route_max_cells`` cells (36 heading layers of a storey: a 30 x 30 m floor at 5 cm);
     ``max_pose_replans``: new pose routes after the tracker was blocked before the goal fails ``stalled``
     (those for news from the lidar are not counted); ``unmapped_min_returns``: rings with a return in a cell
-    before it counts as an obstacle the map lacks (one stray return does not close a door)."""
+    before it counts as an obstacle the map lacks (one stray return does not close a door), each return
+    taken ``unmapped_push_m`` beyond where it fell (see :meth:`ScoutGateway._note_unmapped`);
+    ``tight_lattice_margin_m``: where the pose space at ``lattice_margin_m`` holds no route, the route is
+    sought in the pose space at this margin (the map's 0.75 m doors and passages leave the 0.70 m base
+    2.5 cm a side, which the swept rectangle at 2 cm does not pass; at 0 its turns touched walls in the
+    simulation), followed with the same guard; None: not; ``escape_s``, ``escape_speed_mps``,
+    ``escape_yaw_rate_radps``: where the tracker is blocked again within 5 cm and 3 degrees of where it was
+    blocked before (in contact, or a start off the lattice's pose closer to a wall than the margin), the base
+    first backs, drives or turns slowly for ``escape_s``, whichever gains most clearance from the lidar's
+    points, then plans anew."""
 
     local: ControllerConfig = field(default_factory=ControllerConfig)
     scan_every: int = 1
@@ -110,6 +123,11 @@ class ScoutGatewayConfig:
     lattice_margin_m: float = 0.02
     max_pose_replans: int = 12
     unmapped_min_returns: int = 3
+    unmapped_push_m: float = 0.03
+    tight_lattice_margin_m: float | None = 0.01
+    escape_s: float = 1.5
+    escape_speed_mps: float = 0.1
+    escape_yaw_rate_radps: float = 0.2
     pose_route_max_cells: int = 400_000
 
     @property
@@ -163,16 +181,19 @@ class ScoutGateway:
         self.local = LocalController(drive_limits(body), self.config.local)
         self.tracker = PoseTracker(drive_limits(body), self.config.tracker)
         self.lattice = (
-            lattice_for(grid, body.length_m, body.width_m, margin_m=self.config.lattice_margin_m)
+            self._lattice(self.config.lattice_margin_m)
             if self.config.pose_routes and grid.occupied.size <= self.config.pose_route_max_cells
             else None
         )
+        self._tight: PoseLattice | None = None  # the pose space at the tight margin, once it was needed
+        self._route_lattice = self.lattice  # the one the pose route in progress was planned on
         self._fresh = np.zeros((0, 2), dtype=np.int64)  # unmapped cells not yet on the lattice
         self._points_building: np.ndarray = np.zeros((0, 2))  # the latest ring's returns
         # cells where a return fell this goal, away from the map's own walls (returns off a wall's face
         # land in its cell or the next, noise included): what the map lacks
         self._unmapped = np.zeros(grid.shape, dtype=bool)
         self._returns = np.zeros(grid.shape, dtype=np.int32)  # rings with a return in the cell, this goal
+        self._crossings = np.zeros(grid.shape, dtype=np.int32)  # rings with a ray crossing it just before its return
         self._walls = ndimage.binary_dilation(grid.occupied, iterations=2)
         self.pose = self.localizer.pose
         self.ranges: np.ndarray | None = None  # the latest lidar ring (ray 0 ahead: the frontal range D)
@@ -183,6 +204,8 @@ class ScoutGateway:
         self._goals: dict[int, NavigationGoal] = {}
         self._active: NavigationGoal | None = None
         self._held = _Held()
+        self._blocked_at: Pose2D | None = None  # where the tracker was last blocked, this goal
+        self._escape: tuple[float, float, int] | None = None  # the escape move (v, w) and its cycles left
 
     # ---- commands ---------------------------------------------------------------------------------
     def navigate(self, goal: Pose2D) -> int:
@@ -198,13 +221,14 @@ class ScoutGateway:
             self._active = target
             self._unmapped[:] = False
             self._returns[:] = 0
+            self._crossings[:] = 0
             self.local.reset()
             self.tracker.reset()
             if self.lattice is not None:  # this goal's obstacles on a fresh copy
-                self.lattice = lattice_for(
-                    self.grid, self.body.length_m, self.body.width_m, margin_m=self.config.lattice_margin_m
-                )
+                self.lattice = self._route_lattice = self._lattice(self.config.lattice_margin_m)
+                self._tight = None
             self._fresh = np.zeros((0, 2), dtype=np.int64)
+            self._blocked_at, self._escape = None, None
             self._plan(target)
             return target.id
 
@@ -275,20 +299,7 @@ class ScoutGateway:
         if points_base is not None:
             self._points_building = points_base @ _rotation(self.pose.yaw_rad).T + np.array(self.pose[:2])
             if self._active is not None:
-                # the obstacles the map lacks from the ring's ranges median-filtered over neighbouring rays
-                # (the range noise halved, edges kept): fewer noise returns a cell in front of a face
-                ranges = ndimage.median_filter(self.ranges, size=5, mode="wrap")
-                ranges[~np.isfinite(self.ranges)] = np.inf
-                points = self.robot.lidar.points_xy(Pose2D(0.0, 0.0, 0.0), ranges)
-                cells = self.grid.cell_of(points @ _rotation(self.pose.yaw_rad).T + np.array(self.pose[:2]))
-                cells = cells[self.grid.inside(cells)]
-                cells = cells[~self._walls[cells[:, 0], cells[:, 1]]]
-                cells = np.unique(cells, axis=0)
-                self._returns[cells[:, 0], cells[:, 1]] += 1
-                seen = self._returns[cells[:, 0], cells[:, 1]] >= self.config.unmapped_min_returns
-                new = cells[seen & ~self._unmapped[cells[:, 0], cells[:, 1]]]
-                self._unmapped[new[:, 0], new[:, 1]] = True
-                self._fresh = np.concatenate([self._fresh, new])
+                self._note_unmapped(self.ranges)
         self.cycles += 1
         self.time_s = self.cycles * cfg.control_period_s
         goal = self._active
@@ -326,13 +337,46 @@ class ScoutGateway:
                 self._plan(goal, with_live_obstacles=True)
         self.robot.command_velocity(command.v_mps, command.w_radps)
 
+    def _note_unmapped(self, ranges: np.ndarray) -> None:
+        """Count the ring's returns per cell away from the map's walls, and the cells its rays crossed just
+        before their return; a cell with returns in ``unmapped_min_returns`` rings, and in more rings than
+        rays crossed it, is something the map lacks. Each return is taken ``unmapped_push_m`` beyond where it
+        fell: a face on a cell's edge (a pallet's, exactly so in the simulation) otherwise sends half its
+        returns into the free cell in front, which then closes a passage the rectangle fits through; with
+        the push most go into the face's own cell, and the cell in front is crossed more often than hit.
+        The ranges are taken raw: median-filtered over neighbouring rays, a grazing ray past a wall's end
+        takes a farther neighbour's range, a phantom return up to 15 cm off the wall that closed a passage
+        (the driving bench's duplex drive 1)."""
+        cfg, lidar = self.config, self.robot.lidar
+        rotation, here = _rotation(self.pose.yaw_rad), np.array(self.pose[:2])
+        origin = Pose2D(0.0, 0.0, 0.0)
+        hits = self._cells_away_from_walls(lidar.points_xy(origin, ranges + cfg.unmapped_push_m) @ rotation.T + here)
+        crossed = lidar.points_xy(origin, ranges + cfg.unmapped_push_m - self.grid.resolution_m)
+        crossed = self._cells_away_from_walls(crossed @ rotation.T + here)
+        self._returns[hits[:, 0], hits[:, 1]] += 1
+        self._crossings[crossed[:, 0], crossed[:, 1]] += 1
+        returns = self._returns[hits[:, 0], hits[:, 1]]
+        seen = (returns >= cfg.unmapped_min_returns) & (returns > self._crossings[hits[:, 0], hits[:, 1]])
+        new = hits[seen & ~self._unmapped[hits[:, 0], hits[:, 1]]]
+        self._unmapped[new[:, 0], new[:, 1]] = True
+        self._fresh = np.concatenate([self._fresh, new])
+
+    def _cells_away_from_walls(self, points_xy: np.ndarray) -> np.ndarray:
+        """The distinct cells (N, 2) of ``points_xy`` on the map and away from its walls."""
+        cells = self.grid.cell_of(points_xy)
+        cells = cells[self.grid.inside(cells)]
+        return np.unique(cells[~self._walls[cells[:, 0], cells[:, 1]]], axis=0).reshape(-1, 2)
+
     def _track(self, goal: NavigationGoal, scanned: bool) -> None:
         """A cycle on the pose route: a new route when what the lidar has seen newly blocks the rest of this
         one, or the tracker is blocked; the goal fails ``stalled`` after ``max_pose_replans`` new routes."""
         assert goal.pose_path is not None
+        if self._escape is not None:
+            self._escape_cycle(goal)
+            return
         if len(self._fresh) and self._mark_fresh():
             vertex = min(self.tracker.leg, len(goal.pose_path.vertex_nodes) - 1)
-            if not self.lattice.still_free(goal.pose_path, int(goal.pose_path.vertex_nodes[vertex])):
+            if not self._route_lattice.still_free(goal.pose_path, int(goal.pose_path.vertex_nodes[vertex])):
                 self._replan_pose(goal, counted=False)  # news, not a failure
                 if goal.status is not GoalStatus.running or goal.pose_path is None:
                     self.robot.command_velocity(0.0, 0.0)
@@ -348,8 +392,43 @@ class ScoutGateway:
             self._finish(goal, GoalStatus.reached, None)
         elif command.status == "replan":
             self._mark_fresh()
-            self._replan_pose(goal)
+            moved_m, turned_rad = _moved(self._blocked_at or Pose2D(math.inf, math.inf, 0.0), self.pose)
+            stuck = moved_m < 0.05 and turned_rad < math.radians(3)
+            self._blocked_at = self.pose
+            escape = self._escape_move() if stuck else None
+            if escape is not None:  # blocked again where it was blocked before: back off first, then a new route
+                self._escape = (*escape, round(self.config.escape_s / self.config.control_period_s))
+            else:
+                self._replan_pose(goal)
         self.robot.command_velocity(command.v_mps, command.w_radps)
+
+    def _escape_move(self) -> tuple[float, float] | None:
+        """The slow move (backing, forward, turning either way, backing while turning) whose footprint over
+        ``escape_s`` gains most clearance from the lidar's points, if one gains any."""
+        cfg, limits = self.config, drive_limits(self.body)
+        v, w = cfg.escape_speed_mps, cfg.escape_yaw_rate_radps
+        moves = np.array([(-v, 0.0), (v, 0.0), (0.0, w), (0.0, -w), (-v, w), (-v, -w)])
+        pose, points = np.array(self.pose), self._points_building
+        if not len(points):
+            return None
+        points = points[np.linalg.norm(points - pose[:2], axis=1) < 3.0]
+        rollout = arcs(pose, moves[:, 0], moves[:, 1], np.linspace(0.1, cfg.escape_s, 10))
+        gained = footprint_clearance_m(rollout, points, limits, signed=True).min(axis=1)
+        gained -= footprint_clearance_m(pose[None], points, limits, signed=True)[0]
+        best = int(np.argmax(gained))
+        return (float(moves[best, 0]), float(moves[best, 1])) if gained[best] > 0.005 else None
+
+    def _escape_cycle(self, goal: NavigationGoal) -> None:
+        """A cycle of the escape move; when it is done, a new route (counted) from where the base is."""
+        assert self._escape is not None
+        v, w, cycles = self._escape
+        if cycles <= 0:
+            self._escape = None
+            self.robot.command_velocity(0.0, 0.0)
+            self._replan_pose(goal)
+            return
+        self._escape = (v, w, cycles - 1)
+        self.robot.command_velocity(v, w)
 
     def _mark_fresh(self) -> bool:
         """Put the unmapped cells seen since the last time on the lattice, but those the base's own footprint
@@ -364,6 +443,8 @@ class ScoutGateway:
         )
         cells, self._fresh = self._fresh[~own], self._fresh[own]  # those under the base: when it has left
         self.lattice.update(cells)
+        if self._tight is not None:
+            self._tight.update(cells)
         return bool(len(cells))
 
     def _replan_pose(self, goal: NavigationGoal, *, counted: bool = True) -> None:
@@ -377,19 +458,33 @@ class ScoutGateway:
             self._plan(goal, with_live_obstacles=True)
 
     def _plan_pose(self, goal: NavigationGoal) -> None:
-        """The pose route from the present pose (None when the lattice holds none: the disc route is followed)."""
+        """The pose route from the present pose, at the lattice's margin, else at the tight margin (None when
+        neither holds one: the disc route is followed)."""
         assert self.lattice is not None
         self.tracker.reset()
         # a search bound: the disc route's length four times over, and ten metres for turns and detours
         limit_m = 10.0 + 4.0 * (
             goal.path.length_m if goal.path is not None else math.dist(self.pose[:2], goal.goal[:2])
         )
-        goal.pose_path = self.lattice.plan(np.array(self.pose), np.array(goal.goal), limit_m=limit_m)
+        pose, target = np.array(self.pose), np.array(goal.goal)
+        self._route_lattice = self.lattice
+        goal.pose_path = self.lattice.plan(pose, target, limit_m=limit_m)
+        margin_m = self.config.tight_lattice_margin_m
+        if goal.pose_path is None and margin_m is not None:
+            if self._tight is None:  # with what the lidar marked so far
+                self._tight = self._lattice(margin_m)
+                self._tight.update(np.argwhere(self.lattice.occupied & ~self.grid.occupied))
+            self._route_lattice = self._tight
+            goal.pose_path = self._tight.plan(pose, target, limit_m=limit_m)
         if goal.pose_path is not None:
             body, cfg = self.body, self.config
             drive_s = goal.pose_path.length_m / (0.5 * body.max_linear_speed_m_s)
             turn_s = goal.pose_path.turn_rad / (0.5 * body.max_angular_speed_rad_s)
             goal.deadline_s = self.time_s + cfg.timeout_base_s + cfg.timeout_slack * (drive_s + turn_s)
+
+    def _lattice(self, margin_m: float) -> PoseLattice:
+        """This map's pose space for the base at ``margin_m``, a copy of its own (for this goal's marks)."""
+        return lattice_for(self.grid, self.body.length_m, self.body.width_m, margin_m=margin_m)
 
     # ---- goals ------------------------------------------------------------------------------------------
     def _plan(self, goal: NavigationGoal, with_live_obstacles: bool = False) -> None:
@@ -418,6 +513,11 @@ class ScoutGateway:
         goal.deadline_s = self.time_s + cfg.timeout_base_s + cfg.timeout_slack * route_s
         if self.lattice is not None and not with_live_obstacles:
             self._plan_pose(goal)
+            tight = self._tight
+            unmarked = tight is not None and not (tight.occupied & ~self.grid.occupied).any()
+            if goal.pose_path is None and unmarked and tight.leaves(np.array(self.pose)):
+                # the map alone holds no way there for the base's rectangle: the local controller would stall
+                self._finish(goal, GoalStatus.failed, "no path: goal_unreachable")
 
     def _planning_map(self, grid: OccupancyGrid) -> PlanningMap:
         cfg = self.config
@@ -447,6 +547,11 @@ def drive_limits(body: ScoutBody) -> DriveLimits:
         footprint_length_m=body.length_m,
         footprint_width_m=body.width_m,
     )
+
+
+def _moved(before: Pose2D, after: Pose2D) -> tuple[float, float]:
+    """How far (m) and how much (rad) the base moved between two poses."""
+    return math.dist(before[:2], after[:2]), abs(float(wrap_rad(after.yaw_rad - before.yaw_rad)))
 
 
 def _rotation(yaw_rad: float) -> np.ndarray:
