@@ -268,16 +268,21 @@ class SimulatedInspectionSite:
         self.seq = 0
         self.started_at = started_at or datetime.now(UTC)
         self.evidence_camera = scout_camera(EVIDENCE_SCALE * camera.width / scout_camera(1.0).width)
-        self.T_lidar_camera = inv(T_base_lidar(self.scout.lidar)) @ self.scout.ptz.T_base_camera()
         self.looks: list[tuple[FrameWindow, list[ComponentView]]] = []  # every window taken, with its truth
         self.T_building_map = np.eye(4)  # the navigation map lies on the storey's floor
         self.T_building_map[2, 3] = world.storey.elevation_m
+
+    def point_camera(self, tilt_rad: float) -> None:
+        """Tilt the Scout's PTZ camera by ``tilt_rad`` (positive: down); a Scout placed anew keeps it."""
+        self.scout.tilt_rad = tilt_rad
 
     def drive_to(self, pose: Pose2D) -> str | None:
         if self.navigation == "placed":
             if not self._room_at(pose):
                 return "no path: goal_in_collision"
+            tilt_rad = self.scout.tilt_rad
             self.scout = SimulatedScout(self.scout.world, pose, seed=int(self.rng.integers(2**31)))
+            self.scout.tilt_rad = tilt_rad
             self.gateway = ScoutGateway(self.scout, self.map, pose)
             return None
         outcome = self.gateway.run_goal(pose, self.scout.advance)
@@ -292,8 +297,10 @@ class SimulatedInspectionSite:
         return bool(self._clearance_m[tuple(cell)] >= self.gateway.config.route_radius_m)
 
     def take_window(self, count: int) -> FrameWindow:
+        """A window of ``count`` frames from where the Scout stands, its camera at the present pan and tilt."""
+        T_base_camera = self.scout.ptz.T_base_camera(self.scout.pan_rad, self.scout.tilt_rad)
         T_true = self.T_building_map @ self.scout.T_building_camera()
-        T_believed = self.T_building_map @ T_from_pose(self.gateway.pose) @ self.scout.ptz.T_base_camera()
+        T_believed = self.T_building_map @ T_from_pose(self.gateway.pose) @ T_base_camera
         views = project_components(self.world, self.camera, T_true)
         T_building_lidar = self.T_building_map @ self.scout.T_building_base() @ T_base_lidar(self.scout.lidar)
         fan = self.surface_lidar.fan(T_building_lidar)
@@ -320,9 +327,9 @@ class SimulatedInspectionSite:
             ranges,
             self.camera,
             T_believed,
-            self.T_lidar_camera,
+            inv(T_base_lidar(self.scout.lidar)) @ T_base_camera,
             self.gateway.pose,
-            self.scout.ptz.T_base_camera(),
+            T_base_camera,
             self.evidence_camera,
             jpeg.tobytes(),
             captured,

@@ -14,6 +14,16 @@ with the reason. `storey_regions` says where on a storey the robot must be set d
 only by stairs, such as two flats, are separate regions), with a start in each. A greedy set cover then
 picks the fewest goals that see every reachable item (eq. 5 generalised: any goal may serve any items it
 sees), and the visit order minimises travel (nearest neighbour, then 2-opt).
+
+What the level camera cannot frame from anywhere the robot fits (a tall door or a high window facing a
+shallow room: its face's angular height needs a distance the room lacks) is placed again with the PTZ's tilt
+(`ViewingCamera.tilt_min_deg` .. `tilt_max_deg`, positive looking down as `PtzMount` has it): each candidate
+pose gets the tilt that centres the face, enlarged by s, between the image's top and bottom edges, when that
+tilt is within the range, and is kept on the same checks. A goal carries its tilt (`Goal.tilt_rad`); items a
+level pose frames keep their level goals, and an item no tilted pose frames either keeps its level reason. A
+tilt gains little for a tall door: the vertical field of view (49 degrees on the Scout) must hold the whole
+door enlarged by s whichever way the camera points. A skylight stays unreachable (`LIES_FLAT`): a tilted
+camera might frame it, but faces here are upright and eqs. 6-7 need the planar lidar's range to the face.
 """
 
 from __future__ import annotations
@@ -50,6 +60,9 @@ STEP_M = 0.1  # spacing of the candidate poses along the normal and on the arcs
 ARC_STEP_RAD = math.radians(10.0)
 ARC_MAX_RAD = math.radians(70.0)  # beyond this the face is seen too obliquely to inspect
 MAX_VIEWING_DISTANCE_M = 8.0
+# The Scout's PTZ tilt range (positive: looking down), an assumption: the paper gives no numbers.
+SCOUT_TILT_MIN_DEG, SCOUT_TILT_MAX_DEG = -30.0, 30.0
+TILT_STEP_DEG = 0.1  # a goal's tilt is planned to this resolution, which its JSON (two decimals) holds exactly
 _CHUNK = 96  # candidate poses whose views are computed at once, nearest first
 
 
@@ -74,8 +87,9 @@ class ViewingCamera:
     the robot's centre it sits; `scaling_factor` is s, `sharing_radius_m` is Tr; `footprint_radius_m`
     inflates the map (where the robot's centre may go), and its `footprint_length_m` x `footprint_width_m`
     rectangle must be clear of obstacles at the goal's heading; an item must appear at least `min_height_px`
-    tall (this bounds how far a goal may move away) and `min_coverage` of its face must be seen. The defaults
-    are the Scout's.
+    tall (this bounds how far a goal may move away) and `min_coverage` of its face must be seen.
+    `tilt_min_deg` .. `tilt_max_deg` is the PTZ's tilt range (degrees, positive looking down; 0 must be in
+    it), which goals use where the level camera frames an item from nowhere. The defaults are the Scout's.
     """
 
     camera: Camera
@@ -88,6 +102,8 @@ class ViewingCamera:
     footprint_width_m: float = SCOUT_WIDTH_M
     min_height_px: float = 24.0
     min_coverage: float = 0.95
+    tilt_min_deg: float = SCOUT_TILT_MIN_DEG
+    tilt_max_deg: float = SCOUT_TILT_MAX_DEG
 
     @classmethod
     def from_json(cls, source: str | bytes | dict[str, Any]) -> ViewingCamera:
@@ -112,13 +128,30 @@ class ViewingCamera:
         }
         if values["min_coverage"] > 1:
             problems.append(InputProblem("must be at most 1", ("min_coverage",)))
+        tilts = {name: source.get(name, getattr(defaults, name)) for name in ("tilt_min_deg", "tilt_max_deg")}
+        for name, value in tilts.items():
+            if isinstance(value, bool) or not isinstance(value, int | float) or not -90.0 < value < 90.0:
+                problems.append(InputProblem("must be a number of degrees between -90 and 90", (name,)))
+            elif (value > 0) if name == "tilt_min_deg" else (value < 0):
+                problems.append(InputProblem("the level camera (tilt 0) must be in the tilt range", (name,)))
+            else:
+                values[name] = float(value)
         if problems:
             raise InputError("Invalid camera", problems)
         return replace(defaults, **values)
 
+    @property
+    def tilt_range_rad(self) -> tuple[float, float]:
+        return math.radians(self.tilt_min_deg), math.radians(self.tilt_max_deg)
+
+    def T_base_camera(self, tilt_rad: float = 0.0) -> np.ndarray:
+        """The camera's optical frame in the robot's base frame, pan 0, at `tilt_rad` (positive: down)."""
+        return PtzMount((self.forward_m, 0.0, self.height_m)).T_base_camera(0.0, tilt_rad)
+
     def T_building_camera(self, poses: np.ndarray, floor_z_m: float) -> np.ndarray:
-        """The camera's optical frame (P, 4, 4), pan and tilt 0, with the robot at each of `poses` (P, 3:
-        x, y, yaw) on the floor at `floor_z_m`; one pose (3,) gives one (4, 4)."""
+        """The camera's optical frame (P, 4, 4), pan 0, with the robot at each of `poses` (P, 3: x, y, yaw,
+        the camera level; or P, 4: x, y, yaw, tilt in radians) on the floor at `floor_z_m`; one pose (3,)
+        or (4,) gives one (4, 4)."""
         poses = np.asarray(poses, dtype=float)
         c, s = np.cos(poses[..., 2]), np.sin(poses[..., 2])
         T_building_base = np.zeros((*poses.shape[:-1], 4, 4))
@@ -126,7 +159,11 @@ class ViewingCamera:
         T_building_base[..., 1, 0], T_building_base[..., 1, 1] = s, c
         T_building_base[..., 2, 2] = T_building_base[..., 3, 3] = 1.0
         T_building_base[..., :3, 3] = np.stack([poses[..., 0], poses[..., 1], np.full_like(c, floor_z_m)], -1)
-        return T_building_base @ PtzMount((self.forward_m, 0.0, self.height_m)).T_base_camera()
+        if poses.shape[-1] == 3:
+            return T_building_base @ self.T_base_camera()
+        tilts = poses[..., 3].ravel()
+        T_base_camera = np.array([self.T_base_camera(float(t)) for t in tilts]).reshape(*poses.shape[:-1], 4, 4)
+        return T_building_base @ T_base_camera
 
     @property
     def half_fov_h_rad(self) -> float:
@@ -215,25 +252,39 @@ def paper_goal_points(components: Sequence[Component], camera: ViewingCamera, fl
 
 @dataclass
 class Goal:
-    """One stop of the robot: its pose (x, y, yaw) and, for each item it serves, the share of the face it sees
-    and the face's height in pixels."""
+    """One stop of the robot: its pose (x, y, yaw), the camera's tilt there (radians, positive looking down;
+    0: level) and, for each item it serves, the share of the face it sees and the face's height in pixels."""
 
     pose: tuple[float, float, float]
     items: list[str]
     coverage: dict[str, float]
     height_px: dict[str, float]
+    tilt_rad: float = 0.0
 
     def T_building_camera(self, camera: ViewingCamera, floor_z_m: float) -> np.ndarray:
-        """The camera's optical frame at this goal (pan and tilt 0)."""
-        return camera.T_building_camera(np.array(self.pose), floor_z_m)
+        """The camera's optical frame at this goal (pan 0, the goal's tilt)."""
+        return camera.T_building_camera(np.array([*self.pose, self.tilt_rad]), floor_z_m)
 
     def to_json(self) -> dict[str, Any]:
+        """The goal as JSON: `tilt_deg` in degrees, as rotations are in files and APIs."""
         return {
             "pose": [round(v, 4) for v in self.pose],
+            "tilt_deg": round(math.degrees(self.tilt_rad), 2),
             "items": list(self.items),
             "coverage": {g: round(v, 3) for g, v in self.coverage.items()},
             "height_px": {g: round(v, 1) for g, v in self.height_px.items()},
         }
+
+    @classmethod
+    def from_json(cls, source: dict[str, Any]) -> Goal:
+        """A goal as `to_json` wrote it; one stored without `tilt_deg` (before goals had a tilt) is level."""
+        return cls(
+            tuple(source["pose"]),  # type: ignore[arg-type]
+            list(source["items"]),
+            dict(source["coverage"]),
+            dict(source["height_px"]),
+            math.radians(float(source.get("tilt_deg", 0.0))),
+        )
 
 
 @dataclass
@@ -284,7 +335,7 @@ NO_FREE_POSE = "no free pose in front"
 NOT_REACHABLE = "not reachable from start"
 OCCLUDED = "occluded"
 NO_ROOM = "no room in front to frame it"
-LIES_FLAT = "lies flat (a skylight): a level camera cannot face it"
+LIES_FLAT = "lies flat (a skylight): inspection takes upright faces, the planar lidar cannot range a flat one"
 OUTSIDE_M = 30.0  # a face whose horizontal ray meets nothing this far looks out of the building
 
 
@@ -327,7 +378,8 @@ class _Site:
     def standable(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(free, reachable) for robot poses (P, 3): free when the centre is free on the inflated map and
         the robot's rectangle at that heading covers no occupied cell of the map."""
-        poses = np.asarray(poses, dtype=float).reshape(-1, 3)
+        poses = np.asarray(poses, dtype=float)
+        poses = poses.reshape(-1, poses.shape[-1])[:, :3]  # a tilt beside the pose changes nothing here
         centre = _cells(self.inflated, poses[:, :2])
         free = _free(self.inflated, centre)
         c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
@@ -344,8 +396,9 @@ class _Site:
         return body.footprint_xy(Pose2D(0.0, 0.0, 0.0), per_side=per_side)
 
     def cameras(self, poses: np.ndarray) -> np.ndarray:
-        """T_building_camera (P, 4, 4) of robot poses (P, 3)."""
-        return self.camera.T_building_camera(np.asarray(poses, dtype=float).reshape(-1, 3), self.floor_z_m)
+        """T_building_camera (P, 4, 4) of robot poses (P, 3; or P, 4 with the camera's tilt)."""
+        poses = np.asarray(poses, dtype=float)
+        return self.camera.T_building_camera(poses.reshape(-1, poses.shape[-1]), self.floor_z_m)
 
     def sees(self, items: Sequence[Component], poses: np.ndarray) -> np.ndarray:
         """(P,) whether each pose frames every item and sees at least `min_coverage` of each face."""
@@ -371,13 +424,14 @@ def _free(grid: OccupancyGrid, ij: np.ndarray) -> np.ndarray:
     return on_map & ~grid.occupied[np.where(on_map, ij[..., 0], 0), np.where(on_map, ij[..., 1], 0)]
 
 
-def _candidates(items: Sequence[Component], site: _Site) -> np.ndarray:
+def _candidates(items: Sequence[Component], site: _Site, tilted: bool = False) -> np.ndarray:
     """Robot poses (P, 3) to try for a group of coplanar items, nearest first: the camera on the normal, then
-    on arcs around the group, facing it.
+    on arcs around the group, facing it; `tilted`: (P, 4), each with the camera's tilt (:func:`_tilts`),
+    those no tilt in range frames left out.
 
     The first is the closest pose whose level camera fits the group's face with the paper's margin s (eq. 3
-    from the actual top and bottom of the face instead of H >= 2 d0); the farthest still shows the smallest
-    item `min_height_px` tall.
+    from the actual top and bottom of the face instead of H >= 2 d0); tilted, the closest whose width fits
+    (the tilt decides the rest). The farthest still shows the smallest item `min_height_px` tall.
     """
     camera = site.camera
     faces = [face_of(c) for c in items]
@@ -393,9 +447,10 @@ def _candidates(items: Sequence[Component], site: _Site) -> np.ndarray:
     below = site.camera_z_m - corners[:, 2].min()
     s = camera.scaling_factor
     near = (1 + s) * max(
-        above / math.tan(camera.half_fov_v_rad),
-        below / math.tan(camera.half_fov_v_rad),
+        0.0 if tilted else above / math.tan(camera.half_fov_v_rad),
+        0.0 if tilted else below / math.tan(camera.half_fov_v_rad),
         half_width / math.tan(camera.half_fov_h_rad),
+        STEP_M if tilted else 0.0,
     )
     smallest_m = min(c.height_m for c in items)
     far = min(MAX_VIEWING_DISTANCE_M, camera.camera.fy * smallest_m / camera.min_height_px)
@@ -414,7 +469,41 @@ def _candidates(items: Sequence[Component], site: _Site) -> np.ndarray:
     on_arcs = on_arcs[np.argsort(np.linalg.norm(on_arcs[:, :2] - first, axis=1), kind="stable")]
     cameras = np.concatenate([on_normal, on_arcs])
     ahead = camera.forward_m * np.column_stack([np.cos(cameras[:, 2]), np.sin(cameras[:, 2])])
-    return np.column_stack([cameras[:, :2] - ahead, cameras[:, 2]])  # the robot's centre behind its camera
+    poses = np.column_stack([cameras[:, :2] - ahead, cameras[:, 2]])  # the robot's centre behind its camera
+    if not tilted:
+        return poses
+    tilts = _tilts(corners, cameras, site)
+    return np.column_stack([poses, tilts])[np.isfinite(tilts)]
+
+
+def _tilts(corners: np.ndarray, cameras: np.ndarray, site: _Site) -> np.ndarray:
+    """The camera's tilt (P,) at each camera position and heading `cameras` (P, 3: x, y, yaw) that centres
+    the faces' `corners` (K, 3), enlarged by the margin s about their middle, between the image's top and
+    bottom edges; NaN where no tilt in the PTZ's range keeps them inside.
+
+    Tilting about the camera's x axis turns every point's angle in the camera's y-z plane by the tilt, so a
+    point at `beta = atan2(drop, ahead)` below the level axis (ahead: its distance along the horizontal
+    heading) images at `tan(beta - tilt) fy` from the principal row: it stays inside while
+    `-phi_up <= beta - tilt <= phi_down`, the half fields of view above and below the principal point.
+    The tilt is rounded to `TILT_STEP_DEG`; the visibility checks decide the rest (the face's width, lens
+    distortion, occlusion).
+    """
+    camera = site.camera
+    k = camera.camera
+    phi_up = math.atan((k.cy + 0.5) / k.fy)
+    phi_down = math.atan((k.height - 0.5 - k.cy) / k.fy)
+    middle = (corners.min(axis=0) + corners.max(axis=0)) / 2
+    enlarged = middle + (corners - middle) * (1 + camera.scaling_factor)
+    heading = np.column_stack([np.cos(cameras[:, 2]), np.sin(cameras[:, 2])])
+    ahead = np.einsum("pkj,pj->pk", enlarged[None, :, :2] - cameras[:, None, :2], heading)
+    drop = site.camera_z_m - enlarged[None, :, 2]
+    beta = np.arctan2(drop, ahead)
+    low, high = beta.max(axis=1) - phi_down, beta.min(axis=1) + phi_up  # the tilts that keep every corner in
+    tilt_min, tilt_max = camera.tilt_range_rad
+    step = math.radians(TILT_STEP_DEG)
+    tilt = np.clip(np.round((low + high) / 2 / step) * step, tilt_min, tilt_max)
+    ok = (ahead > 0).all(axis=1) & (low <= tilt + 1e-9) & (tilt <= high + 1e-9)
+    return np.where(ok, tilt, np.nan)
 
 
 def _first_seeing(items: Sequence[Component], poses: np.ndarray, site: _Site) -> int | None:
@@ -426,10 +515,13 @@ def _first_seeing(items: Sequence[Component], poses: np.ndarray, site: _Site) ->
     return None
 
 
-def _place(items: Sequence[Component], site: _Site, explain: bool = True) -> tuple[np.ndarray | None, str]:
-    """The nearest passing pose for `items`, or None and (with `explain`) why there is none: the poses that
-    would see them are unreachable, or none of them is free, or there are none."""
-    poses = _candidates(items, site)
+def _place(
+    items: Sequence[Component], site: _Site, explain: bool = True, tilted: bool = False
+) -> tuple[np.ndarray | None, str]:
+    """The nearest passing pose for `items` (x, y, yaw; `tilted`: with the camera's tilt, x, y, yaw, tilt),
+    or None and (with `explain`) why there is none: the poses that would see them are unreachable, or none
+    of them is free, or there are none."""
+    poses = _candidates(items, site, tilted)
     free, reachable = site.standable(poses)
     found = _first_seeing(items, poses[reachable], site)
     if found is not None:
@@ -440,6 +532,8 @@ def _place(items: Sequence[Component], site: _Site, explain: bool = True) -> tup
         return None, NOT_REACHABLE
     if _first_seeing(items, poses[~free], site) is not None:
         return None, NO_FREE_POSE
+    if not len(poses):
+        return None, NO_ROOM
     return None, NO_ROOM if _no_room_in_front(items, poses[0], site) else OCCLUDED
 
 
@@ -705,6 +799,27 @@ def default_start(grid: OccupancyGrid, camera: ViewingCamera, components: Sequen
     return max(regions, key=lambda region: len(region[1]))[0]
 
 
+def _views(
+    poses: np.ndarray, components: Sequence[Component], site: _Site
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(sees, coverage, height_px), each (poses, items), for robot poses (P, 4: x, y, yaw, tilt): whether
+    the pose frames the item with the margin s and sees `min_coverage` of its face, the share it sees and
+    its height in pixels (0 where it does not see it)."""
+    sees = np.zeros((len(poses), len(components)), dtype=bool)
+    coverage = np.zeros(sees.shape)
+    height_px = np.zeros(sees.shape)
+    if len(poses):
+        T = site.cameras(poses)
+        camera = site.camera
+        for j, item in enumerate(components):
+            for side in sides_of(item):  # a pose faces one side at most: it sees the item by that side
+                views = views_of(side, T, camera.camera, site.occluders, camera.scaling_factor)
+                ok = views.framed & (views.coverage >= camera.min_coverage)
+                sees[:, j] |= ok
+                coverage[ok, j], height_px[ok, j] = views.coverage[ok], views.height_px[ok]
+    return sees, coverage, height_px
+
+
 def goal_points(
     building: Building,
     components: Sequence[Component],
@@ -753,26 +868,29 @@ def goal_points(
                 reasons.setdefault(target[0], []).append((side, reason))
     paper_checks = [_check_paper_goal(goal, components, site) for goal in paper]
     poses.extend(np.array(c.goal.pose) for c in paper_checks if c.reachable)  # the paper's goals compete too
-    poses_arr = np.array(poses, dtype=float).reshape(-1, 3)
+    poses_arr = np.column_stack([np.array(poses, dtype=float).reshape(-1, 3), np.zeros(len(poses))])
+    sees, coverage, height_px = _views(poses_arr, components, site)
 
-    sees = np.zeros((len(poses_arr), len(components)), dtype=bool)
-    coverage = np.zeros(sees.shape)
-    height_px = np.zeros(sees.shape)
-    if len(poses_arr):
-        T = site.cameras(poses_arr)
-        for j, item in enumerate(components):
-            for side in sides_of(item):  # a pose faces one side at most: it sees the item by that side
-                views = views_of(side, T, camera.camera, site.occluders, camera.scaling_factor)
-                ok = views.framed & (views.coverage >= camera.min_coverage)
-                sees[:, j] |= ok
-                coverage[ok, j], height_px[ok, j] = views.coverage[ok], views.height_px[ok]
+    # What no level pose frames: each item alone again with the camera tilted (an item no tilted pose serves
+    # either keeps its level reason).
+    tilted = []
+    if camera.tilt_min_deg < 0 or camera.tilt_max_deg > 0:
+        for j in np.flatnonzero(~sees.any(axis=0)):
+            if j not in flat:
+                placed = (_place([side], site, explain=False, tilted=True)[0] for side in sides_of(components[j]))
+                tilted += [pose for pose in placed if pose is not None]
+    if tilted:
+        more = _views(np.array(tilted), components, site)
+        poses_arr = np.vstack([poses_arr, tilted])
+        sees, coverage, height_px = (np.vstack(pair) for pair in zip((sees, coverage, height_px), more, strict=True))
 
     goals = [
         Goal(
-            tuple(float(v) for v in poses_arr[p]),  # type: ignore[arg-type]
+            tuple(float(v) for v in poses_arr[p, :3]),  # type: ignore[arg-type]
             [components[j].guid for j in served],
             {components[j].guid: float(coverage[p, j]) for j in served},
             {components[j].guid: float(height_px[p, j]) for j in served},
+            float(poses_arr[p, 3]),
         )
         for p, served in _set_cover(sees, height_px)
     ]

@@ -61,9 +61,11 @@ def inspect_goal(
 ) -> GoalInspection:
     """The verdicts on ``items`` from ``frames`` taken standing at one pose, ``frontal_ranges_m`` the lidar's
     ray 0 at each frame (their median is D), ``T_building_camera`` eq. 7's chain at the goal and
-    ``T_lidar_camera`` the camera in the lidar's frame (the mounts); ``recess_m``: per item GUID, how far its
-    face lies behind its host wall's (:func:`app.inspection.bim_filter.face_recess_m`); ``fan``: the lidar's
-    rays ahead, for the range toward each box once matched. A door or window is judged by the face the
+    ``T_lidar_camera`` the camera in the lidar's frame (the mounts, the PTZ's tilt included: D is then the
+    wall's distance along the tilted axis, :func:`~app.inspection.localise.depth_from_frontal_range_m`);
+    ``recess_m``: per item GUID, how far its face lies behind its host wall's
+    (:func:`app.inspection.bim_filter.face_recess_m`); ``fan``: the lidar's rays ahead, for the range toward
+    each box once matched. A door or window is judged by the face the
     camera looks at (goal points may see it from either side of its wall: :func:`app.bim.goals.sides_of`)."""
     items = [facing(item, T_building_camera[:3, 3]) for item in items]
     stable = stabilise(frames, method=method, min_support=min_support)

@@ -19,18 +19,26 @@ Scout the camera sits 0.25 m ahead of the base centre, the lidar ``mount_x_m``; 
 every box that much behind the wall). The box's size follows from the same depth: ``width_m = w_px z / f_x``.
 Once the BIM says which plane a box's face lies on, :func:`localise_on_plane` places it there exactly, the
 face seen obliquely included (each edge at its own depth).
+
+The PTZ camera may be tilted at a goal (a high window: ``app.bim.goals``), and its tilt is in eq. 7's
+``T_lidar_camera``. The lidar stays planar and level, so its range is no longer a depth along the camera's
+axis: the frontal return gives the wall as a vertical plane (square to the camera's horizontal heading, as a
+goal faces its wall), D is the distance along the camera's axis to that plane, and each pixel's ray is
+intersected with it. For a level camera this is eq. 6 exactly; :func:`localise_on_plane` solves a tilted
+view's rectangle on the BIM's plane from the box (the face's vertical edges converge in the image).
 """
 
 from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.optimize import least_squares
 
 from app.core.problems import InputError
-from app.geometry.transforms import inv, make_T
+from app.geometry.transforms import make_T
 from app.robots.scout.drive import SCOUT_2
 from app.robots.scout.lidar import PlanarLidar
 from app.vision.camera import Camera
@@ -52,15 +60,33 @@ def T_building_camera(
 
 
 def depth_from_frontal_range_m(range_m: float | Sequence[float], T_lidar_camera: np.ndarray) -> float:
-    """The depth along the camera's axis of the lidar's frontal return at ``range_m``: the D of eq. 6 for a
-    wall square to the camera, measured from the camera rather than the lidar. Several ranges (one per frame
-    of the stabilisation window) give their median: one ring's +-2 cm noise would be most of the error."""
+    """The distance along the camera's axis to the wall through the lidar's frontal return at ``range_m``, the
+    wall a vertical plane square to the camera's horizontal heading: the D of eq. 6, measured from the camera
+    rather than the lidar (a level camera: the return's depth along its axis; tilted: its axis meets the wall
+    farther, at the horizontal distance over the cosine of the tilt). Several ranges (one per frame of the
+    stabilisation window) give their median: one ring's +-2 cm noise would be most of the error."""
     ranges = np.atleast_1d(np.asarray(range_m, dtype=float))
     ranges = ranges[np.isfinite(ranges) & (ranges > 0)]
     if not len(ranges):
         raise InputError.at("Invalid range", "the lidar's frontal range must be a positive, finite number", "range_m")
-    point_camera = inv(T_lidar_camera) @ np.array([float(np.median(ranges)), 0.0, 0.0, 1.0])
-    return float(point_camera[2])
+    return depth_along_axis_m(np.array([float(np.median(ranges)), 0.0, 0.0]), T_lidar_camera)
+
+
+def horizontal_heading(T_a_camera: np.ndarray) -> np.ndarray:
+    """The camera's horizontal heading (unit, z = 0) in frame ``a`` (z up: the building, the base, the lidar)."""
+    heading = np.array([T_a_camera[0, 2], T_a_camera[1, 2], 0.0])
+    norm = float(np.linalg.norm(heading))
+    if norm < 1e-9:
+        raise InputError.at("Invalid camera pose", "the camera looks straight up or down", "T_building_camera")
+    return heading / norm
+
+
+def depth_along_axis_m(point_a: Sequence[float], T_a_camera: np.ndarray) -> float:
+    """The distance along the camera's axis to the vertical plane through ``point_a`` (frame ``a``, z up)
+    square to the camera's horizontal heading: how far ahead eq. 6 puts the wall that point lies on."""
+    heading = horizontal_heading(T_a_camera)
+    ahead_m = float((np.asarray(point_a, dtype=float) - T_a_camera[:3, 3]) @ heading)
+    return ahead_m / float(T_a_camera[:3, 2] @ heading)
 
 
 @dataclass(frozen=True)
@@ -151,20 +177,22 @@ def localise(
     T_building_camera: np.ndarray,
     frame_seq: int | None = None,
 ) -> LocalisedBox:
-    """The box ``box_px`` (x1, y1, x2, y2) of a detection, its wall at ``depth_m`` along the camera's axis,
-    placed in the building frame by eqs. 6 and 7 (``T_building_camera`` is eq. 7's chain)."""
+    """The box ``box_px`` (x1, y1, x2, y2) of a detection placed in the building frame by eqs. 6 and 7
+    (``T_building_camera`` is eq. 7's chain), its wall the vertical plane square to the camera's horizontal
+    heading that the camera's axis meets at ``depth_m`` (:func:`depth_from_frontal_range_m`). A level
+    camera's plane is ``z = depth_m`` in the camera frame: eq. 6 as the paper writes it; a tilted camera's
+    rectangle on that plane is solved from the box (:func:`_tilted_on_plane`)."""
     x1, y1, x2, y2 = _checked_box(box_px)
     if not np.isfinite(depth_m) or depth_m <= 0:
         raise InputError.at("Invalid depth", "must be a positive, finite number (metres)", "depth_m")
-    rectangle = undistorted_box((x1, y1, x2, y2), camera) * depth_m
-    centre_camera = np.array([(rectangle[0] + rectangle[2]) / 2.0, (rectangle[1] + rectangle[3]) / 2.0, depth_m])
-    centre = (T_building_camera @ np.append(centre_camera, 1.0))[:3]
-    toward_camera = -T_building_camera[:3, 2].copy()
-    toward_camera[2] = 0.0
-    norm = float(np.linalg.norm(toward_camera))
-    if norm < 1e-9:
-        raise InputError.at("Invalid camera pose", "the camera looks straight up or down", "T_building_camera")
-    width_m, height_m = float(rectangle[2] - rectangle[0]), float(rectangle[3] - rectangle[1])
+    heading = horizontal_heading(T_building_camera)
+    on_axis = T_building_camera[:3, 3] + depth_m * T_building_camera[:3, 2]
+    if abs(float(T_building_camera[2, 2])) > 1e-6:
+        placed = _tilted_on_plane(
+            class_name, confidence, box_px, on_axis, heading, camera, T_building_camera, frame_seq
+        )
+        return replace(placed, depth_m=float(depth_m))
+    centre, width_m, height_m = _rays_on_plane((x1, y1, x2, y2), on_axis, heading, camera, T_building_camera)
     return LocalisedBox(
         class_name,
         float(confidence),
@@ -172,7 +200,7 @@ def localise(
         centre,
         width_m,
         height_m,
-        toward_camera / norm,
+        -heading,
         float(depth_m),
         frame_seq,
     )
@@ -194,7 +222,13 @@ def localise_on_plane(
     vertical edges as the box's sides, so each side's ray meets the plane at that edge; the box's top and
     bottom are the face's top and bottom edges where they reach farthest from the image's centre row: at
     the nearer edge for a part of the face beyond the camera's height on that side, else at the farther
-    one. ``normal`` may point either way; the box's ``normal_building`` points toward the camera."""
+    one. ``normal`` may point either way; the box's ``normal_building`` points toward the camera.
+
+    A tilted camera (its axis off the horizontal) images the face's vertical edges converging, so the box's
+    sides are no edge's image: :func:`_tilted_on_plane` solves for the rectangle whose image's box is
+    ``box_px``."""
+    if abs(float(T_building_camera[2, 2])) > 1e-6:
+        return _tilted_on_plane(class_name, confidence, box_px, point_m, normal, camera, T_building_camera, frame_seq)
     x1, y1, x2, y2 = undistorted_box(_checked_box(box_px), camera)
     R, eye = T_building_camera[:3, :3], T_building_camera[:3, 3]
     n_camera = R.T @ np.asarray(normal, dtype=float)
@@ -221,6 +255,81 @@ def localise_on_plane(
         float(bottom - top),
         toward_camera / np.linalg.norm(toward_camera),
         float(centre_camera[2]),
+        frame_seq,
+    )
+
+
+def _rays_on_plane(
+    box_px: Sequence[float], point_m: np.ndarray, normal: np.ndarray, camera: Camera, T_building_camera: np.ndarray
+) -> tuple[np.ndarray, float, float]:
+    """The box's centre (building frame) and its width and height (metres) where the rays of its centre and
+    of the middles of its sides (undistorted: :func:`undistorted_box`) meet the plane through ``point_m``
+    with ``normal``: eq. 6 for a plane square to the camera's axis."""
+    R, eye = T_building_camera[:3, :3], T_building_camera[:3, 3]
+    n_camera = R.T @ np.asarray(normal, dtype=float)
+    offset = float(n_camera @ (R.T @ (np.asarray(point_m, dtype=float) - eye)))
+    left, top, right, bottom = undistorted_box(box_px, camera)
+    xm, ym = (left + right) / 2.0, (top + bottom) / 2.0
+    rays = np.array([[xm, ym, 1.0], [left, ym, 1.0], [right, ym, 1.0], [xm, top, 1.0], [xm, bottom, 1.0]])
+    with np.errstate(divide="ignore"):
+        scale = offset / (rays @ n_camera)
+    if not (np.isfinite(scale).all() and (scale > 0).all()):
+        raise InputError.at("Invalid box", "its rays do not meet the wall ahead of the camera", "box_px")
+    points = rays * scale[:, None]  # each ray where it meets the plane
+    centre = (T_building_camera @ np.append(points[0], 1.0))[:3]
+    return centre, float(np.linalg.norm(points[2] - points[1])), float(np.linalg.norm(points[4] - points[3]))
+
+
+OUTLINE_SAMPLES = 9  # points per edge of a face's outline: lens distortion bends its straight edges
+
+
+def _tilted_on_plane(
+    class_name: str,
+    confidence: float,
+    box_px: Sequence[float],
+    point_m: Sequence[float],
+    normal: Sequence[float],
+    camera: Camera,
+    T_building_camera: np.ndarray,
+    frame_seq: int | None,
+) -> LocalisedBox:
+    """:func:`localise_on_plane` for a tilted camera: the upright rectangle (centre along the plane and in
+    height, width, height) on the plane whose outline, projected with the camera's distortion, has the
+    pixel box ``box_px``; four equations in four unknowns, solved by least squares from the rectangle where
+    the rays of the box's centre and sides meet the plane (:func:`_rays_on_plane`)."""
+    box = np.array(_checked_box(box_px))
+    eye = T_building_camera[:3, 3]
+    normal = np.asarray(normal, dtype=float)
+    normal = normal / np.linalg.norm(normal)
+    point = np.asarray(point_m, dtype=float)
+    toward_camera = normal if float((eye - point) @ normal) > 0 else -normal
+    right = np.array([-toward_camera[1], toward_camera[0], 0.0])  # seen from the camera, to its right
+    start, first_width_m, first_height_m = _rays_on_plane(box, point, normal, camera, T_building_camera)
+    steps = np.linspace(-0.5, 0.5, OUTLINE_SAMPLES)
+    edge = np.concatenate([np.column_stack([steps, np.full_like(steps, v)]) for v in (-0.5, 0.5)])
+    outline = np.concatenate([edge, edge[:, ::-1]])  # (r, z) in units of the width and height
+    T_camera_building = np.linalg.inv(T_building_camera)
+
+    def box_of(unknowns: np.ndarray) -> np.ndarray:
+        r, z, width, height = unknowns
+        points = start + (r + outline[:, :1] * width) * right + (z + outline[:, 1:] * height) * np.array([0, 0, 1.0])
+        uv = camera.project(points @ T_camera_building[:3, :3].T + T_camera_building[:3, 3])
+        return np.concatenate([uv.min(axis=0), uv.max(axis=0)]) - box
+
+    solved = least_squares(box_of, np.array([0.0, 0.0, first_width_m, first_height_m]), method="lm", xtol=1e-12)
+    r, z, width, height = solved.x
+    if not (np.isfinite(solved.x).all() and width > 0 and height > 0):
+        raise InputError.at("Invalid plane", "no rectangle on the plane images as the box", "point_m")
+    centre = start + r * right + z * np.array([0.0, 0.0, 1.0])
+    return LocalisedBox(
+        class_name,
+        float(confidence),
+        tuple(float(v) for v in box_px),  # type: ignore[arg-type]
+        centre,
+        float(width),
+        float(height),
+        toward_camera,
+        depth_along_axis_m(point, T_building_camera),
         frame_seq,
     )
 

@@ -15,6 +15,15 @@ detections and the camera's intrinsic parameters for fine-grain rotation and lin
 - eqs. 11-12: the move as a displacement ``(Md cos dtheta, Md sin dtheta)`` (forward, left) in the
   camera's horizontal frame, turned by the robot's heading into a fine goal in the building frame.
 
+A goal may tilt the PTZ camera (a high window, ``app.bim.goals``); the manoeuvre keeps that tilt and
+makes the equations exact for it (at tilt 0 they are the paper's): eq. 8 takes the horizontal bearing of the
+box centre's ray, ``atan(x / (cos t - y sin t))`` with ``(x, y)`` its normalized image point and ``t`` the
+tilt (positive: down); D becomes the wall's horizontal distance ahead of the camera (``depth_m cos t``, the
+camera's axis meeting the wall at ``depth_m``), eq. 9 moves by it; and eq. 10 keeps each box's top and
+bottom rows inside the image's height as the camera comes closer: a row at angle ``b`` below the horizontal
+(``atan((v - c_y) / f_y) + t``), on the wall ``Y = D tan b`` below the camera, stays in view while
+``atan(Y / (D - Md)) - t`` is within the half field of view, which at ``t = 0`` is eq. 10.
+
 Unlike the paper, which rotates about the robot's centre and turns it back to face the wall (``psi_F =
 alpha - 180``), the fine goal here keeps the yaw of eq. 8 and moves the camera (0.25 m ahead of the base
 centre on the Scout) rather than the base centre, so the objects end up centred. :func:`manoeuvre_done` is
@@ -38,9 +47,18 @@ YAW_TOLERANCE_DEG = 2.0  # the paper's thresholds for a fine manoeuvre to be don
 MOVE_TOLERANCE_M = 0.05
 
 
-def yaw_rad(centre_u_px: float, camera: Camera) -> float:
-    """Eq. 8: the yaw that brings a box centred at column ``centre_u_px`` to the image centre."""
-    return math.atan((camera.cx - centre_u_px) / camera.fx)
+def yaw_rad(centre_u_px: float, camera: Camera, centre_v_px: float | None = None, tilt_rad: float = 0.0) -> float:
+    """Eq. 8: the yaw that brings a box centred at column ``centre_u_px`` (row ``centre_v_px``) to the image
+    centre, the camera tilted by ``tilt_rad`` (positive: down; 0: the paper's level camera)."""
+    x = (centre_u_px - camera.cx) / camera.fx
+    y = 0.0 if centre_v_px is None else (centre_v_px - camera.cy) / camera.fy
+    return math.atan(-x / (math.cos(tilt_rad) - y * math.sin(tilt_rad)))
+
+
+def tilt_of(T_base_camera: np.ndarray) -> float:
+    """The camera's tilt below the horizontal (radians, positive: down) from its optical axis in the base frame."""
+    axis = T_base_camera[:3, 2]
+    return math.atan2(-float(axis[2]), math.hypot(float(axis[0]), float(axis[1])))
 
 
 def move_m(height_px: float, anchor_height_px: float, depth_m: float) -> float:
@@ -49,11 +67,20 @@ def move_m(height_px: float, anchor_height_px: float, depth_m: float) -> float:
     return depth_m * (1.0 - height_px / anchor_height_px)
 
 
-def max_move_m(boxes: Sequence[StableBox], camera: Camera, depth_m: float) -> float:
-    """Eq. 10: the farthest forward move that keeps every box inside the image's height."""
-    beta = max(abs((b.box_px[1] + b.box_px[3]) / 2.0 - camera.cy) + (b.box_px[3] - b.box_px[1]) / 2.0 for b in boxes)
+def max_move_m(boxes: Sequence[StableBox], camera: Camera, depth_m: float, tilt_rad: float = 0.0) -> float:
+    """Eq. 10: the farthest forward move that keeps every box inside the image's height, the wall
+    ``depth_m`` ahead horizontally and the camera tilted by ``tilt_rad`` (positive: down). Level, each row
+    ``v`` caps it at ``D (1 - |v - c_y| / (I_h / 2))``: the paper's ``D (1 - beta / (I_h / 2))`` for the row
+    farthest from the centre."""
     half_height_px = min(camera.cy + 0.5, camera.height - 0.5 - camera.cy)
-    return depth_m * (1.0 - beta / half_height_px)
+    phi = math.atan(half_height_px / camera.fy)
+    cap = math.inf
+    for row in (v for b in boxes for v in (b.box_px[1], b.box_px[3])):
+        below = math.atan((row - camera.cy) / camera.fy) + tilt_rad  # the row's angle below the horizontal
+        limit = tilt_rad + phi if below > 0 else phi - tilt_rad  # how far from the horizontal it may go
+        if below != 0.0 and limit < math.pi / 2:
+            cap = min(cap, depth_m - depth_m * abs(math.tan(below)) / math.tan(limit))
+    return cap
 
 
 @dataclass(frozen=True)
@@ -77,15 +104,18 @@ def fine_manoeuvre(
 ) -> FineManoeuvre:
     """Eqs. 8-12 for the ``boxes`` seen from ``pose`` (the base in the building frame), their wall at
     ``depth_m`` along the camera's axis: mean yaw, the largest move capped by eq. 10, and the fine goal.
-    ``anchor_height_px``: per class, the box height the detector is most confident at."""
+    ``anchor_height_px``: per class, the box height the detector is most confident at. The camera's tilt
+    comes from ``T_base_camera``; tilted, ``depth_m`` is where its axis meets the wall."""
     if not boxes:
         raise InputError.at("Invalid fine manoeuvre", "needs at least one detection", "boxes")
     missing = sorted({b.class_name for b in boxes} - set(anchor_height_px))
     if missing:
         raise InputError.at("Invalid fine manoeuvre", f"no anchor height for {', '.join(missing)}", "anchor_height_px")
-    yaw = float(np.mean([yaw_rad(b.centre_px[0], camera) for b in boxes]))
-    move = max(move_m(b.box_px[3] - b.box_px[1], anchor_height_px[b.class_name], depth_m) for b in boxes)
-    cap = max_move_m(boxes, camera, depth_m)
+    tilt = tilt_of(T_base_camera)
+    ahead_m = depth_m * math.cos(tilt)  # the wall's horizontal distance ahead of the camera
+    yaw = float(np.mean([yaw_rad(b.centre_px[0], camera, b.centre_px[1], tilt) for b in boxes]))
+    move = max(move_m(b.box_px[3] - b.box_px[1], anchor_height_px[b.class_name], ahead_m) for b in boxes)
+    cap = max_move_m(boxes, camera, ahead_m, tilt)
     capped = move > cap
     move = min(move, cap)
     return FineManoeuvre(yaw, move, capped, fine_goal(pose, yaw, move, T_base_camera))

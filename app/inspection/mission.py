@@ -32,7 +32,7 @@ from app.geometry.transforms import inv
 from app.inspection.bim_filter import FilterThresholds, face_recess_m, unreachable
 from app.inspection.findings import Finding, Sighting, merge_findings
 from app.inspection.goal_point import GoalInspection, inspect_goal
-from app.inspection.localise import FrontalFan, depth_from_frontal_range_m, localise
+from app.inspection.localise import FrontalFan, depth_along_axis_m, depth_from_frontal_range_m, localise
 from app.inspection.manoeuvre import FineManoeuvre, fine_manoeuvre, manoeuvre_done
 from app.inspection.ppe import WorkerPpe, locate_worker, workers_ppe
 from app.inspection.report import (
@@ -108,7 +108,8 @@ class MissionPlanner:
             own = [g for g in own if min(g.height_px.values()) > max(goal.height_px[i] for i in g.items)]
             moved = {i for g in own for i in g.items}
             kept = [i for i in goal.items if i not in moved]
-            out.append(Goal(goal.pose, kept, {i: goal.coverage[i] for i in kept}, {i: goal.height_px[i] for i in kept}))
+            coverage, height_px = {i: goal.coverage[i] for i in kept}, {i: goal.height_px[i] for i in kept}
+            out.append(replace(goal, items=kept, coverage=coverage, height_px=height_px))
             out += own
         return out
 
@@ -168,8 +169,8 @@ def region_legs(building: Building, items: Sequence[Component], camera: Camera) 
 
 
 def goal_of_json(source: dict) -> Goal:
-    """A goal as ``Goal.to_json`` wrote it (a stored mission's plan)."""
-    return Goal(tuple(source["pose"]), list(source["items"]), dict(source["coverage"]), dict(source["height_px"]))
+    """A goal as ``Goal.to_json`` wrote it (a stored mission's plan), its camera tilt included."""
+    return Goal.from_json(source)
 
 
 @dataclass(frozen=True)
@@ -206,6 +207,10 @@ class FrameWindow:
 
 class InspectionSite(Protocol):
     """The robot at work as the runner needs it (``sim.inspection_mission.SimulatedInspectionSite``)."""
+
+    def point_camera(self, tilt_rad: float) -> None:
+        """Tilt the PTZ camera by ``tilt_rad`` (a goal's: positive looking down, 0 level); it stays so."""
+        ...
 
     def drive_to(self, pose: Pose2D) -> str | None:
         """Drive to ``pose`` (building frame); None once reached, else navigation's reason."""
@@ -288,12 +293,13 @@ def look_closely(
     recess_m: Mapping[str, float] | None = None,
     max_steps: int = FINE_STEPS,
 ) -> GoalOutcome:
-    """Drive to ``goal``, detect, then the fine manoeuvre (eqs. 8-12) on the goal's items' stable boxes:
-    yaw and move toward the view the goal was planned for (each box as tall as ``goal.height_px`` says, the
-    anchor height), drive to the fine goal and detect again, until the manoeuvre is under 2 degrees and
-    5 cm (at most ``max_steps`` times). Each item keeps the latest view's verdict, unless that view left it
-    ``needs_review`` where an earlier one decided it; false detections are the last view's. A fine goal the
-    robot cannot reach ends the manoeuvre where it stands."""
+    """Drive to ``goal``, the camera at its tilt, detect, then the fine manoeuvre (eqs. 8-12) on the goal's
+    items' stable boxes: yaw and move toward the view the goal was planned for (each box as tall as
+    ``goal.height_px`` says, the anchor height; the tilt kept), drive to the fine goal and detect again, until
+    the manoeuvre is under 2 degrees and 5 cm (at most ``max_steps`` times). Each item keeps the latest
+    view's verdict, unless that view left it ``needs_review`` where an earlier one decided it; false
+    detections are the last view's. A fine goal the robot cannot reach ends the manoeuvre where it stands."""
+    site.point_camera(goal.tilt_rad)
     reason = site.drive_to(Pose2D(*goal.pose))
     if reason is not None:
         return GoalOutcome(goal_index, unreachable(items, f"goal not reached: {reason}"), [], None)
@@ -384,7 +390,7 @@ def task_sightings(window: FrameWindow, tasks: frozenset[str]) -> TaskSightings:
         hit = None if fan is None else fan.return_toward(centre - eye)
         if hit is None:
             return depth_m
-        along = float((hit - eye) @ window.T_building_camera[:3, 2])
+        along = depth_along_axis_m(hit, window.T_building_camera)
         return along if along > 0 else depth_m
 
     sightings: dict[str, list[Sighting]] = {}

@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +18,7 @@ from app.bim.goals import (
     NO_ROOM,
     NOT_REACHABLE,
     OCCLUDED,
+    Goal,
     GoalPlan,
     ViewingCamera,
     alpha_rad,
@@ -35,6 +37,7 @@ from app.bim.maps import occupancy_grid
 from app.bim.sample_flat import write_sample_flat
 from app.cli import main
 from app.core.problems import InputError
+from app.inspection.mission import goal_of_json
 from app.navigation.costmap import inflate, reachable_from
 from app.robots.scout.drive import Pose2D, T_from_pose
 from app.robots.scout.ptz import PtzMount
@@ -129,6 +132,14 @@ def test_the_goal_camera_is_the_simulated_scouts_ptz_camera_at_pan_and_tilt_0() 
     assert np.allclose(CAMERA.T_building_camera(np.array([pose, pose]), 3.0), [expected, expected])
 
 
+def test_a_tilted_goal_camera_is_the_ptz_camera_at_that_tilt() -> None:
+    pose = (1.0, 2.0, 0.7, math.radians(-20.0))
+    expected = T_from_pose(Pose2D(*pose[:3]), 3.0) @ PtzMount((0.25, 0.0, 1.0)).T_base_camera(0.0, pose[3])
+    assert np.allclose(CAMERA.T_building_camera(np.array(pose), 3.0), expected)
+    assert np.allclose(CAMERA.T_building_camera(np.array([pose, pose]), 3.0), [expected, expected])
+    assert expected[2, 2] == pytest.approx(math.sin(math.radians(20.0)))  # looking up
+
+
 def test_the_viewing_camera_reads_the_camera_json_with_scout_defaults_and_refuses_bad_fields() -> None:
     source = Camera.from_intrinsics(500, 500, 499.5, 399.5, 1000, 800).to_json()
     camera = ViewingCamera.from_json(source)
@@ -140,6 +151,16 @@ def test_the_viewing_camera_reads_the_camera_json_with_scout_defaults_and_refuse
     with pytest.raises(InputError) as error:
         ViewingCamera.from_json({**source, "height_m": -1, "min_coverage": 2})
     assert {tuple(p.loc) for p in error.value.problems} == {("height_m",), ("min_coverage",)}
+    assert (camera.tilt_min_deg, camera.tilt_max_deg) == (-30.0, 30.0)
+    assert ViewingCamera.from_json({**source, "tilt_min_deg": -45, "tilt_max_deg": 0}).tilt_range_rad == (
+        pytest.approx(math.radians(-45.0)),
+        0.0,
+    )
+    with pytest.raises(InputError) as error:
+        ViewingCamera.from_json({**source, "tilt_min_deg": 10, "tilt_max_deg": 95})
+    assert {tuple(p.loc) for p in error.value.problems} == {("tilt_min_deg",), ("tilt_max_deg",)}
+    example = json.loads((EXAMPLES / "camera.json").read_text())
+    assert (example["tilt_min_deg"], example["tilt_max_deg"]) == (-30.0, 30.0)
 
 
 # --- better than the paper: checked goals ---------------------------------------------------------------------
@@ -154,14 +175,16 @@ def face_corners(c: Component) -> np.ndarray:
     return np.array([base + s * c.width_m / 2 * along + np.array([0, 0, h]) for s in (-1, 1) for h in (0, c.height_m)])
 
 
-def pinhole_pixels(points: np.ndarray, pose, camera: ViewingCamera, floor_z_m: float) -> np.ndarray:
-    """Pixels of building points from the level camera `forward_m` ahead of the robot at the goal (optical
-    frame: x right, y down, z forward)."""
+def pinhole_pixels(points: np.ndarray, pose, camera: ViewingCamera, floor_z_m: float, tilt_rad: float = 0.0):
+    """Pixels of building points from the camera `forward_m` ahead of the robot at the goal, tilted down by
+    `tilt_rad` about its x axis (optical frame: x right, y down, z forward)."""
     x, y, yaw = pose
-    forward = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    level = np.array([math.cos(yaw), math.sin(yaw), 0.0])
     right = np.array([math.sin(yaw), -math.cos(yaw), 0.0])
-    down = np.array([0.0, 0.0, -1.0])
-    rel = points - (np.array([x, y, floor_z_m + camera.height_m]) + camera.forward_m * forward)
+    c, s = math.cos(tilt_rad), math.sin(tilt_rad)
+    forward = c * level + s * np.array([0.0, 0.0, -1.0])
+    down = c * np.array([0.0, 0.0, -1.0]) - s * level
+    rel = points - (np.array([x, y, floor_z_m + camera.height_m]) + camera.forward_m * level)
     p = np.stack([rel @ right, rel @ down, rel @ forward], axis=1)
     assert (p[:, 2] > 0).all()
     return (p @ camera.camera.K.T)[:, :2] / p[:, 2:]
@@ -173,7 +196,7 @@ def assert_goals_frame_their_items(plan: GoalPlan, building: Building, camera: V
     w, h = camera.camera.width, camera.camera.height
     for goal in plan.goals:
         for guid in goal.items:
-            uv = pinhole_pixels(face_corners(components[guid]), goal.pose, camera, floor)
+            uv = pinhole_pixels(face_corners(components[guid]), goal.pose, camera, floor, goal.tilt_rad)
             assert (uv >= -0.5).all() and (uv[:, 0] <= w - 0.5).all() and (uv[:, 1] <= h - 0.5).all(), (guid, uv)
             assert goal.coverage[guid] >= camera.min_coverage
             assert goal.height_px[guid] == pytest.approx(np.ptp(uv[:, 1]), abs=1.0)
@@ -328,6 +351,65 @@ def test_a_tall_door_facing_a_shallow_room_is_seen_from_its_other_side_unless_th
     assert [g.items for g in plan.goals] == [["switch"]]  # the switch is small enough
 
 
+def high_window_in_a_shallow_room() -> Building:
+    """A 0.8 x 0.76 m window 1.75 m up in the wall of `wall_with_door` (closed behind), a room 2.4 m deep in
+    front of it (y 0.6..3.0): the level camera (phi_v = atan 0.8) needs its top, 1.59 m above the camera
+    with the margin s, 2.19 m from its pane (midway through the wall, 0.1 m in); the robot's camera gets no
+    farther than about 1.7 m from it. Looking up steeply from nearer, the wall's face below hides the pane's
+    bottom."""
+    building = closed_behind(wall_with_door())
+    building.elements.append(box("front", (0.0, 0.4, 0.0), (6.0, 0.6, 2.7)))
+    window = Component("window", "IfcWindow", "window", "Ground", np.array([4.4, 3.1, 1.75]), 0.8, 0.76, 0.2,
+                       np.array([0.0, -1.0, 0.0]), "wall-right")  # fmt: skip
+    building.components.append(window)
+    return building
+
+
+def test_a_high_window_in_a_shallow_room_gets_a_goal_looking_up_that_frames_it_with_the_margin() -> None:
+    building = high_window_in_a_shallow_room()
+    level = replace(CAMERA, tilt_min_deg=0.0, tilt_max_deg=0.0)
+    grid = occupancy_grid(building, "Ground")
+    (window,) = [c for c in building.components if c.guid == "window"]
+    plan = goal_points(building, [window], grid, level, start_xy=(4.5, 1.9), storey="Ground")
+    (unreachable,) = plan.unreachable
+    assert plan.goals == [] and reason_parts(unreachable["reason"]) <= {NO_ROOM, NO_FREE_POSE}
+    plan = plan_for(building, ["window"], start=(4.5, 1.9))  # the default range: -30 .. 30 degrees
+    (goal,) = plan.goals
+    assert plan.unreachable == [] and goal.items == ["window"]
+    assert math.radians(-30.0) <= goal.tilt_rad < math.radians(-5.0)  # looking up
+    assert goal.tilt_rad == pytest.approx(math.radians(round(math.degrees(goal.tilt_rad), 1)), abs=1e-12)
+    assert 0.6 + CAMERA.footprint_length_m / 2 < goal.pose[1] < 3.0 and angle_error(goal.pose[2], math.pi / 2) < 0.01
+    # The face enlarged by s about its centre, projected by the pinhole at the goal's tilt: inside the image.
+    corners = face_corners(window)
+    enlarged = corners.mean(axis=0) + (corners - corners.mean(axis=0)) * (1 + CAMERA.scaling_factor)
+    uv = pinhole_pixels(enlarged, goal.pose, CAMERA, 0.0, goal.tilt_rad)
+    w, h = CAMERA.camera.width, CAMERA.camera.height
+    assert (uv >= -0.5).all() and (uv[:, 0] <= w - 0.5).all() and (uv[:, 1] <= h - 0.5).all(), uv
+    level_uv = pinhole_pixels(enlarged, goal.pose, CAMERA, 0.0)
+    assert (level_uv[:, 1] < -0.5).any()  # the same pose, level: its top is out of the image
+
+
+def test_a_goal_round_trips_through_json_with_its_tilt_and_a_stored_goal_without_one_is_level() -> None:
+    goal = Goal((1.25, -2.5, 1.5708), ["window"], {"window": 0.96}, {"window": 212.5}, math.radians(-25.5))
+    written = json.loads(json.dumps(goal.to_json()))
+    assert written["tilt_deg"] == -25.5
+    again = goal_of_json(written)
+    assert again == replace(goal, tilt_rad=again.tilt_rad) and again.tilt_rad == pytest.approx(goal.tilt_rad, abs=1e-12)
+    del written["tilt_deg"]
+    assert goal_of_json(written).tilt_rad == 0.0
+
+
+def test_level_goals_are_unchanged_where_the_level_camera_frames_every_item() -> None:
+    building = closed_behind(wall_with_door())
+    items = building.components
+    grid = occupancy_grid(building, "Ground")
+    with_tilt = goal_points(building, items, grid, CAMERA, start_xy=(3.0, 0.5), storey="Ground")
+    level = replace(CAMERA, tilt_min_deg=0.0, tilt_max_deg=0.0)
+    without = goal_points(building, items, grid, level, start_xy=(3.0, 0.5), storey="Ground")
+    assert with_tilt.to_json() == without.to_json() and with_tilt.goals
+    assert all(g.tilt_rad == 0.0 for g in with_tilt.goals)
+
+
 def test_a_window_facing_out_is_seen_from_inside_and_a_skylight_is_unreachable_lying_flat() -> None:
     building = closed_room(door=True)
     building.elements.append(box("bank", (4.0, 7.0, 0.0), (7.0, 7.6, 2.7)))  # nowhere to stand outside it
@@ -468,10 +550,11 @@ def test_every_goal_on_the_sample_flat_duplex_and_ifcopenhouse_frames_its_items(
     if name == "sample-flat":
         assert served == total == 14  # the project's own flat: every item can be seen from its hall and rooms
     else:
-        # Measured: duplex 24 of 38 with this camera (the Scout's: 26), the robot set down in each flat of Level 2
-        # (the others: tall doors and high windows facing rooms too shallow for a level camera to frame them, and
-        # two skylights; before both faces of doors and windows and the flats: 16), IfcOpenHouse 6 of 6.
-        assert served >= min(total, 24), (served, total)
+        # Measured: duplex 24 of 38 with this camera level (the Scout's: 26), the robot set down in each flat of
+        # Level 2 (the others: tall doors and high windows facing rooms too shallow for a level camera to frame
+        # them, and two skylights; before both faces of doors and windows and the flats: 16); with the PTZ's
+        # tilt the two high windows too. IfcOpenHouse 6 of 6.
+        assert served >= min(total, 26), (served, total)
 
 
 def test_the_goals_command_prints_the_plan_and_refuses_an_unknown_item(capsys: pytest.CaptureFixture[str]) -> None:
@@ -503,7 +586,8 @@ def test_the_simulated_camera_at_each_goal_shows_its_items_whole(model) -> None:
                 assert 0 < u0 < u1 < camera.camera.width - 1 and 0 < v0 < v1 < camera.camera.height - 1, guid
                 assert views[guid].visible_share >= 0.95, (guid, views[guid].visible_share)
                 checked += 1
-    assert checked == {"sample-flat": 14, "duplex": 26, "IfcOpenHouse_IFC4": 6}[name]
+    # duplex: 26 with a level camera, and two windows 1.75 m up facing shallow landings with the PTZ tilted up
+    assert checked == {"sample-flat": 14, "duplex": 28, "IfcOpenHouse_IFC4": 6}[name]
 
 
 def test_the_sample_flat_in_feet_gets_the_goals_it_gets_in_millimetres(tmp_path: Path) -> None:

@@ -42,20 +42,25 @@ def on_wall(
     return Component(guid, ifc_class, guid, "Level 1", position, width_m, height_m, depth_m, np.array([-1.0, 0.0, 0.0]))
 
 
-def T_building_camera(pose: Pose2D) -> np.ndarray:
-    return T_from_pose(pose) @ PTZ.T_base_camera()
+def T_building_camera(pose: Pose2D, tilt_rad: float = 0.0) -> np.ndarray:
+    """The PTZ camera's optical frame with the Scout at ``pose``, tilted by ``tilt_rad`` (positive: down)."""
+    return T_from_pose(pose) @ PTZ.T_base_camera(0.0, tilt_rad)
 
 
 def box_px(
-    component: Component, pose: Pose2D, rng: np.random.Generator | None = None, noise_px: float = 0.0
+    component: Component,
+    pose: Pose2D,
+    rng: np.random.Generator | None = None,
+    noise_px: float = 0.0,
+    tilt_rad: float = 0.0,
 ) -> tuple[float, ...]:
-    """The component's face as the camera images it (its outline, distortion included), with per-coordinate
-    Gaussian noise of ``noise_px``."""
+    """The component's face as the camera (tilted by ``tilt_rad``) images it (its outline, distortion
+    included), with per-coordinate Gaussian noise of ``noise_px``."""
     face = face_of(component, samples_per_side=1)
     t = np.linspace(0.0, 1.0, 33)[:, None]
     c = face.corners
     outline = np.vstack([c[k] + t * (c[(k + 1) % 4] - c[k]) for k in range(4)])
-    uv = pixels_of(outline, T_building_camera(pose), CAMERA)[0]
+    uv = pixels_of(outline, T_building_camera(pose, tilt_rad), CAMERA)[0]
     box = np.concatenate([uv.min(axis=0), uv.max(axis=0)])
     if rng is not None:
         box = box + rng.normal(0.0, noise_px, 4)
@@ -75,6 +80,10 @@ class WallInspectionSite:
     def __init__(self, item: Component, rng: np.random.Generator, task_boxes=None) -> None:
         self.item, self.rng, self.task_boxes = item, rng, task_boxes
         self.pose: Pose2D | None = None
+        self.tilt_rad = 0.0
+
+    def point_camera(self, tilt_rad: float) -> None:
+        self.tilt_rad = tilt_rad
 
     def drive_to(self, pose) -> str | None:
         self.pose = Pose2D(*pose)
@@ -82,14 +91,15 @@ class WallInspectionSite:
 
     def take_window(self, count: int) -> FrameWindow:
         kind = component_kind(self.item.ifc_class)
-        boxes = [box_px(self.item, self.pose, self.rng, 1.5) for _ in range(count)]
+        boxes = [box_px(self.item, self.pose, self.rng, 1.5, self.tilt_rad) for _ in range(count)]
         frames = [DetectedFrame(k, [Box(kind, 0.9, b)]) for k, b in enumerate(boxes)]
         ranges = [frontal_range_m(self.pose, self.rng) for _ in range(count)]
-        T_base_camera = PTZ.T_base_camera()
+        T_base_camera = PTZ.T_base_camera(0.0, self.tilt_rad)
         T_lidar_camera = inv(T_base_lidar(LIDAR)) @ T_base_camera
         tasks = {}
         for task, task_box in (self.task_boxes(self.pose) if self.task_boxes else {}).items():
             tasks[task] = [DetectedFrame(k, task_box) for k in range(count)]
         now = datetime(2026, 12, 17, 9, tzinfo=UTC)
-        return FrameWindow(frames, ranges, CAMERA, T_building_camera(self.pose), T_lidar_camera, self.pose,
-                           T_base_camera, CAMERA, b"", now, task_frames=tasks)  # fmt: skip
+        T = T_building_camera(self.pose, self.tilt_rad)
+        return FrameWindow(frames, ranges, CAMERA, T, T_lidar_camera, self.pose, T_base_camera, CAMERA, b"", now,
+                           task_frames=tasks)  # fmt: skip

@@ -9,11 +9,14 @@ import numpy as np
 import pytest
 import yaml
 
+from app.bim.building import Component
+from app.bim.goals import Goal
 from app.cli import main
 from app.core.problems import InputError
 from app.detection.detector import Box
 from app.detection.registry import REGISTRY_PATH, parse_registry
 from app.inspection.findings import Finding
+from app.inspection.mission import visit_goal
 from app.robots.scout.drive import Pose2D
 from sim.bim_world import ComponentView, SiteTruth, bim_world, site_truth
 from sim.inspection_data import SAMPLE_FLAT, scout_camera
@@ -144,3 +147,28 @@ def test_a_storey_of_two_disconnected_regions_is_inspected_in_two_legs():
     assert (inside["region"], inside["items"], outside["region"], outside["items"]) == (0, 1, 1, 1)
     assert 4.2 < inside["start_xy"][0] < 6.8 and outside["start_xy"][0] < 4.0
     assert [(i["guid"], i["status"]) for i in result["items"]] == [("switch", "installed"), ("out", "installed")]
+
+
+def test_a_high_board_is_inspected_from_a_tilted_goal_on_the_simulated_site_within_3_cm():
+    """A distribution board 1.8-2.2 m up, the goal 1.9 m before it with the PTZ tilted up at it: the site
+    tilts the Scout's camera (kept when the fine manoeuvre sets the Scout down again), renders and ranges
+    from there, and the mission places the board within 3 cm, its window's camera at the goal's tilt."""
+    building = wall_with_door()
+    board = Component("board", "IfcElectricDistributionBoard", "board", "Ground", np.array([4.4, 2.99, 1.8]), 0.4,
+                      0.4, 0.02, np.array([0.0, -1.0, 0.0]), "wall-right")  # fmt: skip
+    building.components.append(board)
+    world = bim_world(building, "Ground", SiteTruth({"door": True, "switch": True, "board": True}))
+    camera = scout_camera(1.0)
+    tilt = -math.atan2(2.0 - 1.0, 1.88)  # the board's centre 1 m above the camera, 1.88 m ahead
+    pose = (4.4, 2.98 - 1.88 - 0.25, math.pi / 2)
+    site = SimulatedInspectionSite(world, Pose2D(4.4, 0.5, math.pi / 2), camera, SimulatedDetector(), seed=3,
+                                   navigation="placed")  # fmt: skip
+    level_px = camera.fy * 0.4 / 1.88
+    outcome = visit_goal(site, 0, Goal(pose, ["board"], {"board": 1.0}, {"board": level_px}, tilt), [board])
+    (verdict,) = outcome.verdicts
+    assert verdict.status == "installed" and verdict.localisation_error_m < 0.03
+    assert site.scout.tilt_rad == tilt
+    axis = outcome.window.T_building_camera[:3, 2]
+    assert math.atan2(axis[2], math.hypot(axis[0], axis[1])) == pytest.approx(-tilt, abs=1e-9)  # looking up
+    lidar = outcome.window.T_building_camera @ np.linalg.inv(outcome.window.T_lidar_camera)
+    assert lidar[2, 2] == pytest.approx(1.0)  # the lidar stays level
