@@ -13,16 +13,17 @@ models:
   ppe-yolov8n:
     checkpoint: ppe-yolov8n.pt
     architecture: yolov8n
-    image_size_px: 320
+    image_size_px: 480
     classes: [helmet, no_helmet, no_wear, wear]
+    # models/train-ppe.sh: 21 epochs from scratch at 320 px (0.9 h), then 5 fine-tuning epochs at 480 px (0.8 h).
     card:
       data: ../shared/data/ppe-hardhat-workwear (1634 images, 15 % held out by file)
       split_seed: 0
-      epochs: 21
-      training_hours: 0.9
+      epochs: 26
+      training_hours: 1.7
       machine: 2 CPU cores, no GPU
-      mAP50: 0.429
-      mAP50_95: 0.214
+      mAP50: 0.531
+      mAP50_95: 0.260
   installation-yolov3-tinyu:
     checkpoint: null
     architecture: yolov3-tinyu

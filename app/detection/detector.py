@@ -20,7 +20,7 @@ from app.core.problems import InputError
 from app.vision.pipeline import decode_image
 
 SHIPPED_WEIGHTS = Path(__file__).resolve().parents[2] / "models" / "ppe-yolov8n.pt"
-IMAGE_SIZE_PX = 320  # what the shipped model was trained at
+IMAGE_SIZE_PX = 480  # what the shipped model was fine-tuned at (models/train-ppe.sh)
 MIN_CONFIDENCE = 0.25
 
 

@@ -1,8 +1,9 @@
 """Training a task's detector from scratch (no downloaded weights), resumable.
 
-Reproduce the shipped ``models/ppe-yolov8n.pt`` with ``insitu detect train`` (about 40 minutes on two
-CPU cores; run it under ``nohup``): the seeded split of ``app.detection.dataset``, YOLOv8n built from its
-architecture file, images at 320 px, a time budget instead of an epoch count. ``insitu detect train --task
+Reproduce the shipped ``models/ppe-yolov8n.pt`` with ``models/train-ppe.sh`` (two runs of ``insitu detect
+train``, 1.7 hours on two CPU cores; run it under ``nohup``): the seeded split of ``app.detection.dataset``,
+YOLOv8n built from its architecture file, trained at 320 px, then fine-tuned at 480 px (``--from``), a time
+budget instead of an epoch count. ``insitu detect train --task
 TASK`` trains the registry's model of another task the same way, by default in the YOLOv3 family
 (``yolov3-tinyu``, from the architecture file Ultralytics ships), on a YOLO ``data.yaml`` that is already
 split (the synthetic data of ``sim.inspection_data``). A run that was stopped resumes from its ``last.pt``

@@ -70,7 +70,7 @@ def test_the_shipped_registry_lists_the_six_tasks_and_ppe_runs() -> None:
     assert set(registry.tasks) == set(TASKS)
     ppe = registry.task("ppe")
     assert ppe.model.checkpoint == SHIPPED_WEIGHTS and ppe.classes == tuple(PPE_CLASSES)
-    assert ppe.model.card is not None and ppe.model.card.mAP50 == 0.429 and ppe.model.card.epochs == 21
+    assert ppe.model.card is not None and ppe.model.card.mAP50 == 0.531 and ppe.model.card.epochs == 26
     # Wall and tile defects: one model each (wall cracks are trained on the simulated site, tiles are not).
     walls, tiles = registry.task("wall_defects"), registry.task("tile_defects")
     assert walls.classes == ("wall_crack",) and tiles.classes == ("tile_crack", "tile_missing")
@@ -83,7 +83,7 @@ def test_the_shipped_registry_lists_the_six_tasks_and_ppe_runs() -> None:
     assert registry.task("installation").model.architecture == "yolov3-tinyu"
     detector = load_task_detector("ppe", registry)
     assert detector.detect(np.full((240, 320, 3), 128, np.uint8)) == []
-    assert detector.min_confidence == 0.25 and detector.image_size_px == 320
+    assert detector.min_confidence == 0.25 and detector.image_size_px == 480
 
 
 def test_a_task_without_weights_is_refused_by_name() -> None:
@@ -218,7 +218,7 @@ def test_the_tasks_command_says_which_tasks_have_weights(capsys: pytest.CaptureF
     assert main(["detect", "tasks"]) == 0
     lines = dict(line.split(": ", 1) for line in capsys.readouterr().out.splitlines())
     assert set(lines) == set(TASKS)
-    assert "weights present, mAP50 0.429, mAP50-95 0.214" in lines["ppe"]
+    assert "weights present, mAP50 0.531, mAP50-95 0.26" in lines["ppe"]
     assert "no weights" in lines["installation"] and lines["installation"].endswith(
         "door, window, switch, outlet, board"
     )
@@ -240,7 +240,11 @@ def test_train_runs_the_registry_s_architecture_and_plain_train_is_still_the_ppe
     assert main(["detect", "train"]) == 0
     assert main(["detect", "train", "--task", "installation", "--data", data, "--hours", "0.1"]) == 0
     assert main(["detect", "train", "--task", "installation", "--data", data, "--arch", "yolov3u"]) == 0
-    plain = {"architecture": "yolov8n", "name": "ppe", "image_size_px": 320, "batch": 32, "warmup_epochs": 3.0}
+    assert main(["detect", "train", "--from", "models/ppe-yolov8n.pt", "--image-size", "512", "--batch", "16"]) == 0
+    plain = {
+        "architecture": "yolov8n", "name": "ppe", "image_size_px": 480, "batch": 32, "warmup_epochs": 3.0,
+        "initial": None,
+    }  # fmt: skip
     assert runs == [
         (DATASET, Path("var/train-ppe"), 0.9, plain),
         (
@@ -254,6 +258,12 @@ def test_train_runs_the_registry_s_architecture_and_plain_train_is_still_the_ppe
             Path("var/train-installation-yolov3u"),
             0.9,
             {**plain, "architecture": "yolov3u", "name": "installation", "image_size_px": 416},
+        ),
+        (  # fine-tuning the shipped weights at another size (models/train-ppe.sh)
+            DATASET,
+            Path("var/train-ppe"),
+            0.9,
+            {**plain, "image_size_px": 512, "batch": 16, "initial": Path("models/ppe-yolov8n.pt")},
         ),
     ]
 
@@ -277,5 +287,5 @@ def test_eval_prints_the_task_s_map_on_a_val_folder(tmp_path: Path, capsys: pyte
     assert set(result) == {"task", "mAP50", "mAP50_95", "per_class", "images"}
     # One of the 12 label files mixes polygon and box rows: Ultralytics leaves that image out.
     assert result["task"] == "ppe" and result["images"] == 11
-    assert 0.2 <= result["mAP50"] <= 1 and result["mAP50_95"] < result["mAP50"]  # bench: 0.43 on all 245
+    assert 0.2 <= result["mAP50"] <= 1 and result["mAP50_95"] < result["mAP50"]  # bench: 0.53 on all 245
     assert set(result["per_class"]) <= set(PPE_CLASSES) and "helmet" in result["per_class"]

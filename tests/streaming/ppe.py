@@ -41,14 +41,20 @@ def ppe_frames(count: int) -> list[bytes]:
 def with_detector(settings: Settings, tmp_path: Path, frames: list[bytes], **overrides: Any) -> Settings:
     """``settings`` with a snapshot of the shipped weights (the same model for the worker and the test, even if
     the shipped file is replaced meanwhile) and a confidence threshold that keeps some of the boxes found in
-    ``frames``, whatever the model's quality: these tests are about storing boxes, not about finding them. The
-    threshold lies in the widest gap between the confidences, so that no box is near it."""
+    ``frames``, in each of them, whatever the model's quality: these tests are about storing boxes, not about
+    finding them. The threshold lies in the widest gap between the confidences, so that no box is near it."""
     weights = tmp_path / "ppe.pt"
     shutil.copyfile(SHIPPED_WEIGHTS, weights)
     cached_export(weights, IMAGE_SIZE_PX)  # the worker's ONNX export, made here the first time, not in its deadline
-    detector = Detector(weights, min_confidence=0.001)
-    found = sorted((box.confidence for jpeg in frames for box in _one_thread(detector).detect(jpeg)), reverse=True)
-    gaps = [(found[i - 1] - found[i], i) for i in KEPT_BOXES if i < len(found) and found[i - 1] > found[i]]
+    detector = _one_thread(Detector(weights, min_confidence=0.001))
+    per_frame = [[box.confidence for box in detector.detect(jpeg)] or [0.0] for jpeg in frames]
+    found = sorted((c for confidences in per_frame for c in confidences), reverse=True)
+    every_frame = min(max(confidences) for confidences in per_frame)  # kept, each frame keeps a box
+    gaps = [
+        (found[i - 1] - found[i], i)
+        for i in KEPT_BOXES
+        if i < len(found) and found[i - 1] > found[i] and found[i - 1] <= every_frame
+    ]
     assert gaps, f"the model finds too few boxes even at 0.001: {found}"
     _, kept = max(gaps)
     threshold = (found[kept - 1] + found[kept]) / 2
