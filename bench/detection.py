@@ -2,7 +2,7 @@
 Ultralytics runs it and as the detect worker runs it (its ONNX export on ONNX Runtime, frames batched).
 
     nice -n 10 python -m bench.detection [--weights models/ppe-yolov8n.pt] [--batch 8] [--timed 96]
-        [--threads 1 2] [--speed-only] [--json]
+        [--threads 1 2] [--cores 2] [--rounds 2] [--speed-only] [--json]
 
 The split is ``app.detection.dataset``'s (seeded, by file), so the val images were never trained on.
 
@@ -16,16 +16,28 @@ The split is ``app.detection.dataset``'s (seeded, by file), so the val images we
   the worker runs one per process), interleaved batch by batch so that both see the same load: CPU time
   (``process_time``, fair on a shared machine at one thread) and wall time (frames per second proper), with
   the load average before and after.
+- ``cores`` (``--cores N``): the same cores for both, each as it is run: Ultralytics' ``predict`` one frame at a
+  time (as its docs show) on N torch threads, against the detect worker itself (``workers.detect.DetectWorker``:
+  its N spawned, niced detector processes of one ONNX Runtime thread each, its ``Batcher`` putting the frames
+  that arrive while the detectors are busy into batches of up to ``BATCH_FRAMES``, its ``in_flight``
+  take-and-handle loops, here fed from the list of frames instead of the broker, nothing stored); Ultralytics
+  in a process niced as the detector processes are; both pinned to the same N cores. Both take the same
+  ``--timed`` JPEGs as a stream (a backlog of several robots' frames), in ``--rounds`` interleaved rounds (the
+  order swapped each round) so that both see the same load: wall-clock frames per second, per round and over
+  all, the load average before and after. ``--cores`` alone skips the thread-for-thread ``speed`` unless
+  ``--threads`` is given too.
 """
 
 from __future__ import annotations
 
 import argparse
+import asyncio
 import json
 import os
 import tempfile
 import time
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -151,8 +163,115 @@ def speed(weights: Path, jpegs: list[bytes], batch: int, threads: int, rounds: i
     return result
 
 
+def _detect_worker(weights: Path, processes: int) -> Any:
+    """The detect worker as deployed with ``processes`` detector processes, its model at the worker's threshold;
+    only its pool and batcher are used (no broker, no database)."""
+    from app.core.settings import Settings
+    from workers.detect import DetectWorker
+
+    settings = Settings(detect_processes=processes, detector_weights=weights, detector_min_confidence=MIN_CONFIDENCE)
+    return DetectWorker(SimpleNamespace(settings=settings), consumer="bench")  # type: ignore[arg-type]
+
+
+async def _warm_up(worker: Any) -> None:
+    """What the worker does before it takes the first frame: its model loaded in every detector process."""
+    loop = asyncio.get_running_loop()
+    await asyncio.gather(*(loop.run_in_executor(worker.pool, worker.warm_up) for _ in range(worker.in_flight)))
+
+
+async def _through_worker(worker: Any, jpegs: list[bytes]) -> float:
+    """Wall seconds for the worker to find the boxes of every frame of ``jpegs``, taken from the stream by its
+    ``in_flight`` loops, each frame handed to its batcher as a frame off the broker is."""
+    frames = iter(jpegs)
+
+    async def take_and_handle() -> None:
+        for jpeg in frames:
+            found = await worker.batcher.submit(jpeg)
+            if "boxes" not in found:
+                raise RuntimeError(f"the worker could not use a frame: {found}")
+
+    start = time.perf_counter()
+    await asyncio.gather(*(take_and_handle() for _ in range(worker.in_flight)))
+    return time.perf_counter() - start
+
+
+# Per Ultralytics process of ``cores_speed``: its model, loaded once.
+_predictors: dict[tuple[str, int], Detector] = {}
+
+
+def _ultralytics_pass(weights: str, jpegs: list[bytes], threads: int) -> float:
+    """Wall seconds Ultralytics' predict takes to find the boxes of ``jpegs`` one frame after another, on
+    ``threads`` torch threads (and OpenCV's, as out of the box on that many cores); run in its own process."""
+    import cv2
+    import torch
+
+    torch.set_num_threads(threads)
+    cv2.setNumThreads(threads)
+    if (weights, threads) not in _predictors:
+        _predictors[weights, threads] = Detector(Path(weights), MIN_CONFIDENCE)
+    detector = _predictors[weights, threads]
+    start = time.perf_counter()
+    for jpeg in jpegs:
+        detector.detect(jpeg)
+    return time.perf_counter() - start
+
+
+def cores_speed(weights: Path, jpegs: list[bytes], cores: int, rounds: int = 2) -> dict[str, Any]:
+    """Frames per second (wall clock) on the same ``cores`` cores of Ultralytics' per-frame predict on that many
+    torch threads and of the detect worker with that many one-thread detector processes, on the stream
+    ``jpegs``, ``rounds`` interleaved rounds. Ultralytics runs in a process of its own niced as the worker's
+    detector processes are (``workers.frames.estimator_pool``), so that on a loaded machine both get the same
+    share of the cores; this process only hands out the frames."""
+    from workers.detect import BATCH_FRAMES
+    from workers.frames import estimator_pool
+
+    allowed = sorted(os.sched_getaffinity(0))
+    if not 1 <= cores <= len(allowed):
+        raise ValueError(f"--cores {cores}: this process may run on {len(allowed)} cores")
+    os.sched_setaffinity(0, allowed[:cores])  # the processes spawned below inherit it
+    predictor = estimator_pool(1, "ultralytics")
+    worker = _detect_worker(weights, cores)
+    try:
+        asyncio.run(_warm_up(worker))
+        warm = jpegs[: BATCH_FRAMES * cores]  # a real batch in every detector process, and Ultralytics alike
+        predictor.submit(_ultralytics_pass, str(weights), warm, cores).result()
+        asyncio.run(_through_worker(worker, warm))
+        sides = {
+            "ultralytics": lambda: predictor.submit(_ultralytics_pass, str(weights), jpegs, cores).result(),
+            "worker": lambda: asyncio.run(_through_worker(worker, jpegs)),
+        }
+        fps: dict[str, list[float]] = {side: [] for side in sides}
+        load = [round(os.getloadavg()[0], 1)]
+        for i in range(rounds):
+            for side in sides if i % 2 == 0 else reversed(sides):
+                fps[side].append(len(jpegs) / sides[side]())
+        load.append(round(os.getloadavg()[0], 1))
+    finally:
+        worker.pool.shutdown(wait=True, cancel_futures=True)
+        predictor.shutdown(wait=True, cancel_futures=True)
+        os.sched_setaffinity(0, allowed)
+    overall = {side: len(fps[side]) / sum(1 / f for f in fps[side]) for side in fps}  # all frames / all time
+    return {
+        "cores": cores,
+        "frames": rounds * len(jpegs),
+        "ultralytics": f"predict one frame at a time, {cores} torch threads",
+        "worker": f"{cores} detector processes x 1 ONNX Runtime thread, batches of up to {BATCH_FRAMES}",
+        "load_average": load,
+        "ultralytics_fps": round(overall["ultralytics"], 1),
+        "worker_fps": round(overall["worker"], 1),
+        "ratio": round(overall["worker"] / overall["ultralytics"], 2),
+        "per_round_fps": {side: [round(f, 1) for f in fps[side]] for side in fps},
+    }
+
+
 def evaluate(
-    weights: Path, dataset_dir: Path, batch: int = 8, timed_images: int = 96, threads: tuple[int, ...] = (1,)
+    weights: Path,
+    dataset_dir: Path,
+    batch: int = 8,
+    timed_images: int = 96,
+    threads: tuple[int, ...] = (1,),
+    cores: tuple[int, ...] = (),
+    rounds: int = 2,
 ) -> dict[str, Any]:
     import torch
 
@@ -175,8 +294,19 @@ def evaluate(
             "ultralytics_predict": mean_average_precision(dataset.val, predicted, ultralytics.names),
             "worker": mean_average_precision(dataset.val, batched, ultralytics.names),
         },
-        "speed": [speed(weights, jpegs[:timed_images], batch, n) for n in threads],
-    }
+    } | timings(weights, jpegs[:timed_images], batch, threads, cores, rounds)
+
+
+def timings(
+    weights: Path, jpegs: list[bytes], batch: int, threads: tuple[int, ...], cores: tuple[int, ...], rounds: int
+) -> dict[str, Any]:
+    """``speed`` thread for thread on each of ``threads``, then ``cores`` on each of ``cores``."""
+    result: dict[str, Any] = {}
+    if threads:
+        result["speed"] = [speed(weights, jpegs, batch, n, rounds) for n in threads]
+    if cores:
+        result["cores"] = [cores_speed(weights, jpegs, n, rounds) for n in cores]
+    return result
 
 
 def main() -> None:
@@ -186,16 +316,21 @@ def main() -> None:
     parser.add_argument("--data", default=str(SHARED_DATASET))
     parser.add_argument("--batch", type=int, default=8, help="frames per worker batch")
     parser.add_argument("--timed", type=int, default=96, help="val images timed")
-    parser.add_argument("--threads", type=int, nargs="+", default=[1], help="threads of each side, timed in turn")
+    parser.add_argument("--threads", type=int, nargs="+", help="threads of each side, timed in turn (default 1)")
+    parser.add_argument("--cores", type=int, nargs="+", default=[], help="cores of each side, timed in turn")
+    parser.add_argument("--rounds", type=int, default=2, help="interleaved rounds over the timed images")
     parser.add_argument("--speed-only", action="store_true", help="time only (no mAP)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
+    threads = tuple(args.threads or ([] if args.cores else [1]))
     with ultralytics_output_on_stderr():  # stdout is the result
         if args.speed_only:
             jpegs = [p.read_bytes() for p in split(Path(args.data)).val[: args.timed]]
-            result: Any = [speed(Path(args.weights), jpegs, args.batch, n) for n in args.threads]
+            result = timings(Path(args.weights), jpegs, args.batch, threads, tuple(args.cores), args.rounds)
         else:
-            result = evaluate(Path(args.weights), Path(args.data), args.batch, args.timed, tuple(args.threads))
+            result = evaluate(
+                Path(args.weights), Path(args.data), args.batch, args.timed, threads, tuple(args.cores), args.rounds
+            )
     print(json.dumps(result) if args.json else json.dumps(result, indent=2))
 
 
