@@ -7,13 +7,15 @@ two consecutive coplanar items closer than `Tr` share one goal. `paper_goal_poin
 `goal_points` does what the paper leaves to chance. It starts every item (and every group of coplanar items
 within `Tr`) as close as its face fits the image, and keeps a pose only if the robot can stand there (its
 centre free on the map inflated by its footprint, its rectangle clear at the goal's heading), can get there
-(reachable from the start) and sees the face (every corner in the image, nearly every face point unoccluded:
-`app.bim.visibility`). A pose that fails moves back along the normal, then around the item on arcs, to the
-nearest that passes (a door or window from either face of its wall); an item without one is `unreachable`
-with the reason. `storey_regions` says where on a storey the robot must be set down (parts of it joined
-only by stairs, such as two flats, are separate regions), with a start in each. A greedy set cover then
-picks the fewest goals that see every reachable item (eq. 5 generalised: any goal may serve any items it
-sees), and the visit order minimises travel (nearest neighbour, then 2-opt).
+(reachable from the start on the inflated map, and for its rectangle: `app.navigation.footprint.PoseSpace`,
+the base's free poses, as the gateway's pose routes have them; a disc of its half width passes corners and
+pockets the 0.93 m long base cannot turn in) and sees the face (every corner in the image, nearly every face
+point unoccluded: `app.bim.visibility`). A pose that fails moves back along the normal, then around the item
+on arcs, to the nearest that passes (a door or window from either face of its wall); an item without one is
+`unreachable` with the reason. `storey_regions` says where on a storey the robot must be set down (parts of
+it joined only by stairs, such as two flats, are separate regions), with a start in each. A greedy set cover
+then picks the fewest goals that see every reachable item (eq. 5 generalised: any goal may serve any items
+it sees), and the visit order minimises travel (nearest neighbour, then 2-opt).
 
 What the level camera cannot frame from anywhere the robot fits (a tall door or a high window facing a
 shallow room: its face's angular height needs a distance the room lacks) is placed again with the PTZ's tilt
@@ -28,6 +30,7 @@ camera might frame it, but faces here are upright and eqs. 6-7 need the planar l
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import math
 from collections.abc import Sequence
@@ -41,6 +44,7 @@ from app.bim.building import Building, Component
 from app.bim.visibility import Occluders, face_of, fills_opening, views_of
 from app.core.problems import InputError, InputProblem
 from app.navigation.costmap import component_labels, inflate, reachable_from
+from app.navigation.footprint import PoseSpace
 from app.navigation.grid import OccupancyGrid
 from app.navigation.planner import PlanningMap
 from app.robots.scout.drive import Pose2D, ScoutBody
@@ -64,6 +68,9 @@ MAX_VIEWING_DISTANCE_M = 8.0
 SCOUT_TILT_MIN_DEG, SCOUT_TILT_MAX_DEG = -30.0, 30.0
 TILT_STEP_DEG = 0.1  # a goal's tilt is planned to this resolution, which its JSON (two decimals) holds exactly
 _CHUNK = 96  # candidate poses whose views are computed at once, nearest first
+BASE_MARGIN_M = 0.01
+"""The robot's rectangle is grown by this all round for its reachability: the margin of the gateway's tight pose
+routes (`ScoutGatewayConfig.tight_lattice_margin_m`), the least it drives with."""
 
 
 def wrap_rad(angle: float) -> float:
@@ -333,6 +340,10 @@ class GoalPlan:
 
 NO_FREE_POSE = "no free pose in front"
 NOT_REACHABLE = "not reachable from start"
+BASE_CANNOT_REACH = (
+    "the Scout's base cannot get there: no pose that sees it is reachable from the start for its rectangle"
+    " (a disc of its width would pass, the rectangle cannot turn or fit on the way)"
+)
 OCCLUDED = "occluded"
 NO_ROOM = "no room in front to frame it"
 LIES_FLAT = "lies flat (a skylight): inspection takes upright faces, the planar lidar cannot range a flat one"
@@ -370,14 +381,19 @@ class _Site:
     occluders: Occluders
     camera: ViewingCamera
     floor_z_m: float
+    base: PoseSpace  # the free poses of the robot's rectangle on `grid`
+    start_labels: np.ndarray  # the components of `base` the robot starts in
 
     @property
     def camera_z_m(self) -> float:
         return self.floor_z_m + self.camera.height_m
 
-    def standable(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(free, reachable) for robot poses (P, 3): free when the centre is free on the inflated map and
-        the robot's rectangle at that heading covers no occupied cell of the map."""
+    def standable(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(free, reachable, base_blocked) for robot poses (P, 3): free when the centre is free on the
+        inflated map and the robot's rectangle at that heading covers no occupied cell of the map; reachable
+        when free and reached from the start both on the inflated map and by the rectangle (its pose at the
+        nearest of the pose space's headings, in a component it starts in); base_blocked when free and
+        reached on the inflated map, but not by the rectangle."""
         poses = np.asarray(poses, dtype=float)
         poses = poses.reshape(-1, poses.shape[-1])[:, :3]  # a tilt beside the pose changes nothing here
         centre = _cells(self.inflated, poses[:, :2])
@@ -387,7 +403,13 @@ class _Site:
         x = poses[:, None, 0] + c[:, None] * outline[:, 0] - s[:, None] * outline[:, 1]
         y = poses[:, None, 1] + s[:, None] * outline[:, 0] + c[:, None] * outline[:, 1]
         free &= _free(self.grid, _cells(self.grid, np.stack([x, y], axis=-1))).all(axis=1)
-        return free, free & self.reachable[centre[:, 0], centre[:, 1]]
+        disc = free & self.reachable[centre[:, 0], centre[:, 1]]
+        base = self.base
+        heading = np.round(poses[:, 2] / (2 * math.pi / base.headings)).astype(int) % base.headings
+        cell = _cells(self.grid, poses[:, :2])
+        label = np.where(cell[:, 0] >= 0, base.labels[2 * heading, cell[:, 0], cell[:, 1]], 0)
+        rectangle = np.isin(label, self.start_labels) & (label > 0)
+        return free, disc & rectangle, disc & ~rectangle
 
     def _outline(self) -> np.ndarray:
         """Points (K, 2) on the robot's rectangle in its own frame, closer than a cell apart."""
@@ -422,6 +444,43 @@ def _free(grid: OccupancyGrid, ij: np.ndarray) -> np.ndarray:
     """Whether cells (..., 2) from `_cells` are on the map and free."""
     on_map = ij[..., 0] >= 0
     return on_map & ~grid.occupied[np.where(on_map, ij[..., 0], 0), np.where(on_map, ij[..., 1], 0)]
+
+
+_BASES: dict[tuple, PoseSpace] = {}
+_KEEP_BASES = 4
+
+
+def base_pose_space(grid: OccupancyGrid, camera: ViewingCamera) -> PoseSpace:
+    """The free poses of the robot's rectangle (grown by `BASE_MARGIN_M`) on a storey's `grid`, built once per
+    map and footprint (the last few kept): a mission plans a storey's goals many times."""
+    key = (
+        hashlib.sha1(np.packbits(grid.occupied)).hexdigest(),
+        grid.shape,
+        grid.resolution_m,
+        tuple(grid.origin_xy),
+        camera.footprint_length_m,
+        camera.footprint_width_m,
+    )
+    if key not in _BASES:
+        while len(_BASES) >= _KEEP_BASES:
+            _BASES.pop(next(iter(_BASES)))
+        _BASES[key] = PoseSpace(grid, camera.footprint_length_m, camera.footprint_width_m, margin_m=BASE_MARGIN_M)
+    return _BASES[key]
+
+
+def start_components(base: PoseSpace, start_xy: np.ndarray) -> np.ndarray:
+    """The components of `base` a robot set down at `start_xy` is in: those of its cell at every heading the
+    rectangle fits there; where it fits at none, those of the nearest cell where it fits at some (the
+    simulated Scout is set down where it can turn)."""
+    grid = base.grid
+    i, j = grid.cell_of(np.asarray(start_xy, dtype=float))
+    if grid.inside(np.array([i, j])) and base.labels[:, i, j].any():
+        return np.unique(base.labels[:, i, j][base.labels[:, i, j] > 0])
+    fits = np.argwhere(base.labels.any(axis=0))
+    if not len(fits):
+        return np.zeros(0, dtype=base.labels.dtype)
+    i, j = fits[int(np.argmin(np.linalg.norm(fits - np.array([i, j]), axis=1)))]
+    return np.unique(base.labels[:, i, j][base.labels[:, i, j] > 0])
 
 
 def _candidates(items: Sequence[Component], site: _Site, tilted: bool = False) -> np.ndarray:
@@ -519,16 +578,18 @@ def _place(
     items: Sequence[Component], site: _Site, explain: bool = True, tilted: bool = False
 ) -> tuple[np.ndarray | None, str]:
     """The nearest passing pose for `items` (x, y, yaw; `tilted`: with the camera's tilt, x, y, yaw, tilt),
-    or None and (with `explain`) why there is none: the poses that would see them are unreachable, or none
-    of them is free, or there are none."""
+    or None and (with `explain`) why there is none: the poses that would see them are reachable for a disc
+    but not for the robot's rectangle, or unreachable, or none of them is free, or there are none."""
     poses = _candidates(items, site, tilted)
-    free, reachable = site.standable(poses)
+    free, reachable, base_blocked = site.standable(poses)
     found = _first_seeing(items, poses[reachable], site)
     if found is not None:
         return poses[reachable][found], ""
     if not explain:
         return None, ""
-    if _first_seeing(items, poses[free & ~reachable], site) is not None:
+    if _first_seeing(items, poses[base_blocked], site) is not None:
+        return None, BASE_CANNOT_REACH
+    if _first_seeing(items, poses[free & ~reachable & ~base_blocked], site) is not None:
         return None, NOT_REACHABLE
     if _first_seeing(items, poses[~free], site) is not None:
         return None, NO_FREE_POSE
@@ -551,7 +612,8 @@ def _no_room_in_front(items: Sequence[Component], first: np.ndarray, site: _Site
     nearer = np.arange(STEP_M, float((camera_xy - face.centre[:2]) @ face.normal[:2]), STEP_M)
     cameras_xy = face.centre[:2] + np.outer(nearer, face.normal[:2])
     poses = np.column_stack([cameras_xy - site.camera.forward_m * heading, np.full(len(nearer), first[2])])
-    return bool(site.standable(poses)[1].any())
+    _, reachable, base_blocked = site.standable(poses)
+    return bool((reachable | base_blocked).any())  # room enough for the robot, whether its rectangle gets there
 
 
 def _looks_out(item: Component, site: _Site) -> bool:
@@ -576,7 +638,7 @@ def _reason(item: Component, by_side: list[tuple[int, str]], site: _Site) -> str
 
 def _check_paper_goal(goal: PaperGoal, components: Sequence[Component], site: _Site) -> PaperGoalCheck:
     pose = np.array([goal.pose])
-    free, reachable = (bool(v[0]) for v in site.standable(pose))
+    free, reachable, _ = (bool(v[0]) for v in site.standable(pose))
     T = site.cameras(pose)
     items = [c for c in components if c.guid in goal.items]
     views = [views_of(c, T, site.camera.camera, site.occluders, site.camera.scaling_factor) for c in items]
@@ -851,7 +913,10 @@ def goal_points(
     inflated = inflate(grid, camera.footprint_radius_m)
     start = np.asarray(start_xy, dtype=float).reshape(2)
     reachable = reachable_from(inflated, start)  # InputError when the start is not free
-    site = _Site(grid, inflated, reachable, Occluders(building.elements), camera, floor_z_m)
+    base = base_pose_space(grid, camera)
+    site = _Site(
+        grid, inflated, reachable, Occluders(building.elements), camera, floor_z_m, base, start_components(base, start)
+    )
     paper = paper_goal_points(components, camera, floor_z_m)
 
     flat = {j for j, c in enumerate(components) if lies_flat(c)}

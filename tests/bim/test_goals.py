@@ -13,6 +13,7 @@ import pytest
 
 from app.bim.building import Building, Component, Storey
 from app.bim.goals import (
+    BASE_CANNOT_REACH,
     LIES_FLAT,
     NO_FREE_POSE,
     NO_ROOM,
@@ -22,12 +23,14 @@ from app.bim.goals import (
     GoalPlan,
     ViewingCamera,
     alpha_rad,
+    base_pose_space,
     coplanar_groups,
     default_start,
     goal_points,
     items_to_inspect,
     paper_goal_points,
     paper_viewing_distance_m,
+    start_components,
     storey_regions,
     straight_lengths,
     visit_order,
@@ -505,7 +508,7 @@ SHARED_IFC = Path(__file__).resolve().parents[3] / "shared" / "data" / "ifc"
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 # The examples' camera without its distortion, so that the pinhole check below is the truth.
 EXAMPLE_CAMERA = ViewingCamera(Camera.from_json((EXAMPLES / "camera.json").read_text()).ideal())
-REASONS = {NO_FREE_POSE, NOT_REACHABLE, OCCLUDED, NO_ROOM, LIES_FLAT}
+REASONS = {NO_FREE_POSE, NOT_REACHABLE, BASE_CANNOT_REACH, OCCLUDED, NO_ROOM, LIES_FLAT}
 
 
 def reason_parts(reason: str) -> set[str]:
@@ -540,8 +543,10 @@ def test_every_goal_on_the_sample_flat_duplex_and_ifcopenhouse_frames_its_items(
         assert_goals_frame_their_items(plan, building, EXAMPLE_CAMERA, storey)
         assert_free_on_the_inflated_map(plan, grid, EXAMPLE_CAMERA)
         reachable = reachable_from(inflate(grid, EXAMPLE_CAMERA.footprint_radius_m), start)
+        base = base_pose_space(grid, EXAMPLE_CAMERA)
         for goal in plan.goals:
             assert reachable[tuple(grid.cell_of(np.array(goal.pose[:2])))]
+            assert base.label_at(np.array(goal.pose)) in start_components(base, start)  # the rectangle gets there
         assert set().union(*(reason_parts(u["reason"]) for u in plan.unreachable)) <= REASONS
         seen = [g for goal in plan.goals for g in goal.items]
         assert sorted(seen + [u["guid"] for u in plan.unreachable]) == sorted(c.guid for c in components)
@@ -553,8 +558,9 @@ def test_every_goal_on_the_sample_flat_duplex_and_ifcopenhouse_frames_its_items(
         # Measured: duplex 24 of 38 with this camera level (the Scout's: 26), the robot set down in each flat of
         # Level 2 (the others: tall doors and high windows facing rooms too shallow for a level camera to frame
         # them, and two skylights; before both faces of doors and windows and the flats: 16); with the PTZ's
-        # tilt the two high windows too. IfcOpenHouse 6 of 6.
-        assert served >= min(total, 26), (served, total)
+        # tilt the two high windows too; but three items of Level 1 whose poses only a disc of the Scout's
+        # half width reaches, not its 0.93 x 0.70 m base (corners it cannot turn through): 25. IfcOpenHouse 6 of 6.
+        assert served >= min(total, 25), (served, total)
 
 
 def test_the_goals_command_prints_the_plan_and_refuses_an_unknown_item(capsys: pytest.CaptureFixture[str]) -> None:
@@ -586,8 +592,9 @@ def test_the_simulated_camera_at_each_goal_shows_its_items_whole(model) -> None:
                 assert 0 < u0 < u1 < camera.camera.width - 1 and 0 < v0 < v1 < camera.camera.height - 1, guid
                 assert views[guid].visible_share >= 0.95, (guid, views[guid].visible_share)
                 checked += 1
-    # duplex: 26 with a level camera, and two windows 1.75 m up facing shallow landings with the PTZ tilted up
-    assert checked == {"sample-flat": 14, "duplex": 28, "IfcOpenHouse_IFC4": 6}[name]
+    # duplex: 26 with a level camera, and two windows 1.75 m up facing shallow landings with the PTZ tilted up,
+    # less three of Level 1 the Scout's base cannot get to (a disc of its half width could)
+    assert checked == {"sample-flat": 14, "duplex": 25, "IfcOpenHouse_IFC4": 6}[name]
 
 
 def test_the_sample_flat_in_feet_gets_the_goals_it_gets_in_millimetres(tmp_path: Path) -> None:

@@ -1,0 +1,81 @@
+"""Goal points the Scout's rectangle can reach: a pocket a disc of its half width enters round an L-bend that
+the 0.93 x 0.70 m base cannot turn through (corridors 0.8 m between walls, 0.75 m free on the 5 cm map: a
+rectangle 0.72 m wide, grown by the margin, turns such a corner only if shorter than 2 (0.75 sqrt 2 - 0.72)
+= 0.68 m)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from app.bim.building import Building, Component, Storey
+from app.bim.goals import BASE_CANNOT_REACH, BASE_MARGIN_M, base_pose_space, goal_points
+from app.bim.maps import occupancy_grid
+from app.navigation.costmap import inflate, reachable_from
+from app.robots.scout.gateway import ScoutGatewayConfig
+from tests.bim.synthetic import box
+from tests.bim.test_goals import CAMERA
+
+START = (2.0, 2.0)
+IN_POCKET = np.array([7.2, 5.625, 0.0])  # the base in the bend's east leg, on its centre line, facing x = 8
+
+
+def l_pocket(wall_height_m: float) -> Building:
+    """A switch at 1.1 m on the east end (x = 8) of a corridor y 5.2..6.0 (on the map's centre line of it)
+    whose west end turns south into a corridor x 5.0..5.8 that opens onto a big floor; the corridors' walls
+    `wall_height_m` tall."""
+    h = wall_height_m
+    elements = [
+        box("west", (4.8, 3.0, 0.0), (5.0, 6.2, h)),  # the south leg's west wall, up to the top wall
+        box("inner", (5.8, 3.0, 0.0), (6.0, 5.2, h)),  # the south leg's east wall, the bend's inner corner
+        box("south", (5.8, 5.0, 0.0), (8.2, 5.2, h)),  # the east leg's south wall
+        box("top", (4.8, 6.0, 0.0), (8.2, 6.2, h)),
+        box("end", (8.0, 5.0, 0.0), (8.2, 6.2, 2.7)),  # the switch's wall
+        box("switch", (7.98, 5.585, 1.1), (8.0, 5.665, 1.18), "IfcSwitchingDevice"),
+        box("slab", (0.0, 0.0, -0.2), (10.0, 10.0, 0.0), "IfcSlab"),
+    ]
+    item = Component("switch", "IfcSwitchingDevice", "switch", "Ground", np.array([7.99, 5.625, 1.1]), 0.08, 0.08,
+                     0.02, np.array([-1.0, 0.0, 0.0]), "end")  # fmt: skip
+    return Building("IFC4", 1.0, [Storey("g", "Ground", 0.0)], elements, [item])
+
+
+def plan(building: Building):
+    grid = occupancy_grid(building, "Ground")
+    return grid, goal_points(building, building.components, grid, CAMERA, start_xy=START, storey="Ground")
+
+
+def test_the_margin_is_the_gateways_tight_one() -> None:
+    assert ScoutGatewayConfig().tight_lattice_margin_m == BASE_MARGIN_M
+
+
+def test_a_pocket_a_disc_reaches_but_the_base_cannot_turn_into_is_reported_for_the_base() -> None:
+    building = l_pocket(wall_height_m=2.7)
+    grid, goals = plan(building)
+    # the disc check alone accepts the pose in the pocket: its centre is free and reached on the inflated map
+    inflated = inflate(grid, CAMERA.footprint_radius_m)
+    i, j = grid.cell_of(IN_POCKET[:2])
+    assert reachable_from(inflated, np.array(START))[i, j]
+    base = base_pose_space(grid, CAMERA)
+    start = np.array([*START, 0.0])
+    assert base.pose_free(IN_POCKET) and not base.reachable(start, IN_POCKET)  # the rectangle fits but cannot get in
+    assert goals.goals == [] and goals.unreachable == [{"guid": "switch", "reason": BASE_CANNOT_REACH}]
+    assert BASE_CANNOT_REACH.startswith("the Scout's base cannot get there: ")
+
+
+def test_over_low_pocket_walls_the_goal_moves_back_out_of_the_pocket_to_where_the_base_gets() -> None:
+    building = l_pocket(wall_height_m=0.3)  # the camera at 1 m sees the switch over them
+    grid, goals = plan(building)
+    (goal,) = goals.goals
+    assert goals.unreachable == []
+    pose = np.array(goal.pose)
+    base = base_pose_space(grid, CAMERA)
+    assert base.reachable(np.array([*START, 0.0]), pose)
+    # the nearest poses before the switch are in the pocket, which the disc check alone accepts; this one is
+    # outside it, over a low wall, facing the switch
+    i, j = grid.cell_of(IN_POCKET[:2])
+    assert reachable_from(inflate(grid, CAMERA.footprint_radius_m), np.array(START))[i, j]
+    x, y = pose[:2]
+    assert not (5.0 < x < 8.0 and 5.2 < y < 6.0) and not (5.0 < x < 5.8 and 3.0 < y < 6.0)
+    assert abs((pose[2] - math.atan2(5.625 - y, 7.99 - x) + math.pi) % (2 * math.pi) - math.pi) < 0.2
+    assert goal.coverage["switch"] >= CAMERA.min_coverage
