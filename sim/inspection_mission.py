@@ -436,14 +436,16 @@ def inspect_mission(
         by_guid = {c.guid: c for c in leg}
         closer = planner.closer(lambda site=site: site.gateway.pose[:2])
         recess = planner.recess_m(leg)
+        neighbours = planner.on_storey(components)
         verdicts.update({u["guid"]: ("unreachable", None) for u in plan.unreachable})
         findings: dict[str, list[Finding]] = {}
         for index, goal in enumerate(plan.goals):
             looks = len(site.looks)
             items = [by_guid[g] for g in goal.items]
             outcome: GoalOutcome = visit_goal(
-                site, index, goal, items, closer, recess_m=recess, tasks=frozenset(task_detectors)
-            )
+                site, index, goal, items, closer, recess_m=recess, tasks=frozenset(task_detectors),
+                neighbours=neighbours,
+            )  # fmt: skip
             findings = merged_findings(findings, outcome)
             for v in outcome.verdicts:
                 verdicts[v.guid] = (v.status, v.localisation_error_m)

@@ -36,7 +36,6 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import logging
-from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, timedelta
@@ -68,10 +67,10 @@ from app.inspection.mission import (
     visit_goal,
     worker_reports,
 )
-from app.inspection.missions import OVER, item_status_event, leg_of, progress_event
+from app.inspection.missions import OVER, item_status_event, leg_of
 from app.inspection.models import InspectionMission, ItemStatus, Report
 from app.inspection.report import ItemReport, MissionReport, WorkerPpeReport
-from app.inspection.service import goal_count, mission_items, publish, publish_progress
+from app.inspection.service import mission_items, publish, publish_progress
 from app.robots.models import Robot
 from app.robots.scout.drive import Pose2D
 from app.sites.models import Site
@@ -200,15 +199,10 @@ class MissionDriver:
             raise LeaseLostError(f"mission {self.mission_id} is driven by another worker now")
 
     async def _tell(self, change: str) -> None:
-        """Tell dashboards ``change`` of the mission as stored, with the leg it is on (:func:`leg_of`)."""
+        """Tell dashboards ``change`` of the mission as stored, with the leg it is on (:func:`publish_progress`)."""
         async with self.sessionmaker() as session:
             mission = await session.get(InspectionMission, self.mission_id)
-            counts = Counter(row.status for row, _ in await mission_items(session, self.mission_id))
-        event = progress_event(
-            mission.id, mission.robot_id, change, mission.status, mission.goals_done, goal_count(mission), counts,
-            mission.error, leg_of(mission.goal_plan, mission.goals_done),
-        )  # fmt: skip
-        await publish(self.ctx, event)
+            await publish_progress(self.ctx, session, mission, change)
 
     async def _wait_while(self, statuses: tuple[str, ...]) -> str:
         """The mission's status once it is none of ``statuses`` (beating the lease meanwhile)."""
@@ -347,6 +341,7 @@ class MissionDriver:
         closer = stretch.planner.closer(lambda: _where(site, stretch.start))
         components = self.components
         recess = stretch.planner.recess_m(list(components.values()))
+        neighbours = stretch.planner.on_storey(list(components.values()))
         for index in range(stretch.done, stretch.stop):
             await self._beat()
             status = await self._wait_while(("paused",))
@@ -362,6 +357,7 @@ class MissionDriver:
                 closer,
                 recess_m=recess,
                 tasks=self.tasks,
+                neighbours=neighbours,
             )
             observed = outcome.window.captured_at if outcome.window is not None else utcnow()
             lines = item_reports(outcome, [components[g] for g in goal.items], observed)

@@ -122,13 +122,17 @@ def filter_by_bim(
     visible_share: Mapping[str, float] | None = None,
     recess_m: Mapping[str, float] | None = None,
     fan: FrontalFan | None = None,
+    neighbours: Sequence[Component] = (),
     thresholds: FilterThresholds = FilterThresholds(),
 ) -> list[ItemVerdict]:
     """One verdict per checklist item of this goal (in ``items``' order), then one ``false_detection`` per
     box matching none. ``visible_share``: per item GUID, the share of its face unoccluded from this pose
     when the caller knows it (goal points do); otherwise only the image's edges count. ``recess_m``: per item
     GUID, :func:`face_recess_m` of it and its host wall; an item without one gets the host-less rule.
-    ``fan``: the lidar's rays ahead, for the range toward each box (:func:`at_its_face`)."""
+    ``fan``: the lidar's rays ahead, for the range toward each box (:func:`at_its_face`); ``neighbours``: the
+    storey's other components (other goals' items: the casement below in the same opening) whose faces that
+    ray may end on, besides ``items``."""
+    others = [*items, *neighbours]
     recess = [(recess_m or {}).get(item.guid, face_recess_m(item, None)) for item in items]
     views = [expected_view(item, camera, T_building_camera) for item in items]
     iou = np.zeros((len(boxes), len(items)))
@@ -138,7 +142,7 @@ def filter_by_bim(
         for j, item in enumerate(items):
             if box.class_name != component_kind(item.ifc_class) or not _facing(box, item, thresholds):
                 continue
-            on_face = at_its_face(box, item, recess[j], camera, T_building_camera, fan, others=items)
+            on_face = at_its_face(box, item, recess[j], camera, T_building_camera, fan, others=others)
             if _on_plane(on_face, item, thresholds):
                 placed[i, j] = on_face
                 iou[i, j] = rectangle_iou(on_face, item)
@@ -258,11 +262,11 @@ def at_its_face(
     from the lidar and the BIM. With ``fan``, the lidar's ray toward the box (the paper's "frontal ray" to
     the object): where the item's face reaches down to the lidar's height (a door's leaf, a floor-length
     window, a low outlet) that ray hits the item itself, so its return lies on the face; where it ends on
-    the face of one of ``others`` (the goal's other items: the pane of the window below in a stack of
-    casements, :func:`_face_hit`), the item's face lies where the BIM has it from that one's; else it hits
-    the host wall below or beside it, whose face lies ``recess_m`` before the item's (:func:`face_recess_m`).
-    Without a fan (or no return that way), eq. 6's depth D along the camera's axis is taken as the wall's
-    face. A camera not facing the item's face leaves the box as it was."""
+    the face of one of ``others`` (the storey's other items, of this goal or another: the pane of the
+    window below in a stack of casements, :func:`_face_hit`), the item's face lies where the BIM has it
+    from that one's; else it hits the host wall below or beside it, whose face lies ``recess_m`` before the
+    item's (:func:`face_recess_m`). Without a fan (or no return that way), eq. 6's depth D along the
+    camera's axis is taken as the wall's face. A camera not facing the item's face leaves the box as it was."""
     face = face_of(item, samples_per_side=1)
     R, eye = T_building_camera[:3, :3], T_building_camera[:3, 3]
     if float(R[:, 2] @ face.normal) > -1e-6:

@@ -55,6 +55,7 @@ def inspect_goal(
     visible_share: Mapping[str, float] | None = None,
     recess_m: Mapping[str, float] | None = None,
     fan: FrontalFan | None = None,
+    neighbours: Sequence[Component] = (),
     method: StabilisationMethod = DEFAULT_METHOD,
     min_support: float = MIN_SUPPORT,
     thresholds: FilterThresholds = FilterThresholds(),
@@ -65,9 +66,11 @@ def inspect_goal(
     wall's distance along the tilted axis, :func:`~app.inspection.localise.depth_from_frontal_range_m`);
     ``recess_m``: per item GUID, how far its face lies behind its host wall's
     (:func:`app.inspection.bim_filter.face_recess_m`); ``fan``: the lidar's rays ahead, for the range toward
-    each box once matched. A door or window is judged by the face the
+    each box once matched; ``neighbours``: the storey's other components whose faces that range may end on
+    (:func:`~app.inspection.bim_filter.filter_by_bim`). A door or window is judged by the face the
     camera looks at (goal points may see it from either side of its wall: :func:`app.bim.goals.sides_of`)."""
     items = [facing(item, T_building_camera[:3, 3]) for item in items]
+    neighbours = [facing(other, T_building_camera[:3, 3]) for other in neighbours]
     stable = stabilise(frames, method=method, min_support=min_support)
     depth_m = depth_from_frontal_range_m(frontal_ranges_m, T_lidar_camera)
     localised = [
@@ -81,6 +84,7 @@ def inspect_goal(
         visible_share=visible_share,
         recess_m=recess_m,
         fan=fan,
+        neighbours=neighbours,
         thresholds=thresholds,
     )
     return GoalInspection(verdicts, stable, localised, depth_m)

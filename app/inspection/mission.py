@@ -1,7 +1,7 @@
 """A mission in the pipeline's words: what the runner does at each goal point, with no database or robot API.
 
 The mission runner (``workers.mission``) and ``insitu sim inspect`` share this core. A mission is a checklist's
-components on one storey, their goal points (``app.bim.goals.goal_points``, in visit order) and, per goal, a
+components, storey by storey, their goal points (``app.bim.goals.goal_points``, in visit order) and, per goal, a
 visit: the robot is driven to the goal through an :class:`InspectionSite` (the Scout's gateway), takes a
 window of frames with the installation model's detections and the lidar's frontal ranges, and
 :func:`app.inspection.goal_point.inspect_goal` turns them into verdicts; then the fine manoeuvre (eqs. 8-12,
@@ -10,8 +10,8 @@ until under 2 degrees and 5 cm. A goal the robot could not reach makes its items
 navigation's reason. The checklist's other tasks (defects, materials, PPE) are found in the same windows
 (:func:`task_sightings`) and merged across goals (:func:`merged_findings`). What a visit decided is a
 :class:`GoalOutcome`, which the runner stores before it drives on, so a mission resumes at the first goal
-without one. A mission is one storey's (:func:`storey_legs`): the Scout takes no stairs. Its legs
-(:func:`region_legs`) are the parts of the storey it must be set down in, each from its own start.
+without one. The Scout takes no stairs: a mission's legs (:func:`region_legs`) are its storeys
+(:func:`storey_legs`) and the parts of each it must be set down in, each from its own start.
 """
 
 from __future__ import annotations
@@ -118,6 +118,10 @@ class MissionPlanner:
         filter adds to the lidar's range D to localise a confirmed item on its own face."""
         hosts: dict[str, Element] = {e.guid: e for e in self.building.elements}
         return {c.guid: face_recess_m(c, hosts.get(c.host_guid or "")) for c in items}
+
+    def on_storey(self, items: Sequence[Component]) -> list[Component]:
+        """The ones of ``items`` on the planner's storey (a goal's neighbours: :func:`visit_goal`)."""
+        return [c for c in items if (c.storey or "") == self.storey]
 
     def closer(self, where_xy: Callable[[], Sequence[float]]) -> CloserGoals:
         """Goals for items on their own (no sharing), from where the robot stands then."""
@@ -250,14 +254,17 @@ def visit_goal(
     window_frames: int = WINDOW_FRAMES,
     recess_m: Mapping[str, float] | None = None,
     tasks: frozenset[str] = frozenset(),
+    neighbours: Sequence[Component] = (),
 ) -> GoalOutcome:
     """Drive to ``goal`` and judge ``items`` (the components it serves) from a window of frames there, after
     the fine manoeuvre (:func:`look_closely`). Items left ``needs_review`` get one closer look: ``closer``
     plans goals for them alone (each as near as its face fits the image) and their verdicts there replace
     the first ones. ``recess_m``: per item, how far its face lies behind its host wall's
     (:meth:`MissionPlanner.recess_m`). ``tasks``: the checklist's other tasks (:data:`FINDING_SECTIONS`,
-    ``ppe``), whose sightings at the goal's last window come with the outcome (:func:`task_sightings`)."""
-    outcome = look_closely(site, goal_index, goal, items, window_frames, recess_m)
+    ``ppe``), whose sightings at the goal's last window come with the outcome (:func:`task_sightings`).
+    ``neighbours``: the storey's checklist components (:meth:`MissionPlanner.on_storey`), whose faces a lidar
+    return may lie on (:func:`~app.inspection.bim_filter.at_its_face`)."""
+    outcome = look_closely(site, goal_index, goal, items, window_frames, recess_m, neighbours=neighbours)
     review = [c for c, v in zip(items, outcome.verdicts, strict=True) if v.status == "needs_review"]
     if closer is None or not review:
         return _with_tasks(outcome, tasks)
@@ -267,7 +274,8 @@ def visit_goal(
     by_guid = {c.guid: c for c in review}
     window, steps = outcome.window, outcome.fine_steps
     for second in closer(review):
-        look = look_closely(site, goal_index, second, [by_guid[g] for g in second.items], window_frames, recess_m)
+        chosen = [by_guid[g] for g in second.items]
+        look = look_closely(site, goal_index, second, chosen, window_frames, recess_m, neighbours=neighbours)
         if look.window is not None:
             verdicts.update({v.guid: v for v in look.verdicts})
             windows.update({v.guid: look.window_of(v) for v in look.verdicts})
@@ -292,6 +300,7 @@ def look_closely(
     window_frames: int = WINDOW_FRAMES,
     recess_m: Mapping[str, float] | None = None,
     max_steps: int = FINE_STEPS,
+    neighbours: Sequence[Component] = (),
 ) -> GoalOutcome:
     """Drive to ``goal``, the camera at its tilt, detect, then the fine manoeuvre (eqs. 8-12) on the goal's
     items' stable boxes: yaw and move toward the view the goal was planned for (each box as tall as
@@ -304,7 +313,7 @@ def look_closely(
     if reason is not None:
         return GoalOutcome(goal_index, unreachable(items, f"goal not reached: {reason}"), [], None)
     guids = {c.guid for c in items}
-    window, inspection = _look(site, goal, items, window_frames, recess_m)
+    window, inspection = _look(site, goal, items, window_frames, recess_m, neighbours)
     verdicts = {v.guid: v for v in inspection.verdicts if v.guid in guids}
     windows = dict.fromkeys(verdicts, window)
     steps = 0
@@ -313,7 +322,7 @@ def look_closely(
         if manoeuvre is None or manoeuvre_done(manoeuvre) or site.drive_to(manoeuvre.goal) is not None:
             break
         steps += 1
-        window, inspection = _look(site, goal, items, window_frames, recess_m)
+        window, inspection = _look(site, goal, items, window_frames, recess_m, neighbours)
         for v in inspection.verdicts:
             if v.guid in guids and not (v.status == "needs_review" and verdicts[v.guid].status in DECIDED):
                 verdicts[v.guid], windows[v.guid] = v, window
@@ -346,6 +355,7 @@ def _look(
     items: Sequence[Component],
     frames: int,
     recess_m: Mapping[str, float] | None,
+    neighbours: Sequence[Component],
 ) -> tuple[FrameWindow, GoalInspection]:
     window = site.take_window(frames)
     inspection = inspect_goal(
@@ -358,6 +368,7 @@ def _look(
         visible_share=goal.coverage,
         recess_m=recess_m,
         fan=window.fan(),
+        neighbours=neighbours,
         thresholds=MISSION_THRESHOLDS,
     )
     return window, inspection

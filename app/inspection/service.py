@@ -11,9 +11,9 @@ from sqlalchemy.ext.asyncio import AsyncSession
 
 from app.bim.models import BimComponent, ChecklistItem
 from app.core.context import ServiceContext
-from app.inspection.missions import progress_event
+from app.inspection.missions import leg_of, progress_event
 from app.inspection.models import InspectionMission, ItemStatus, Report
-from app.inspection.schemas import MissionItemOut, MissionOut
+from app.inspection.schemas import MissionItemOut, MissionLegOut, MissionOut
 from app.live.topics import publish_live
 
 log = logging.getLogger(__name__)
@@ -36,7 +36,10 @@ def goal_count(mission: InspectionMission) -> int | None:
 
 
 async def mission_out(session: AsyncSession, mission: InspectionMission) -> MissionOut:
+    """The mission as the API tells it: its status, goals done, the leg it is on (where a real Scout is set down
+    when it is ``awaiting_placement``) and each item's status."""
     items = await mission_items(session, mission.id)
+    leg = leg_of(mission.goal_plan, mission.goals_done)
     report_id = await session.scalar(select(Report.id).where(Report.mission_id == mission.id).order_by(Report.id))
     return MissionOut(
         id=mission.id,
@@ -48,6 +51,7 @@ async def mission_out(session: AsyncSession, mission: InspectionMission) -> Miss
         status=mission.status,
         goals_done=mission.goals_done,
         goal_count=goal_count(mission),
+        leg=None if leg is None else MissionLegOut(**{name: leg[name] for name in MissionLegOut.model_fields}),
         items=[MissionItemOut(checklist_item_id=r.checklist_item_id, guid=g, status=r.status) for r, g in items],
         report_id=report_id,
         error=mission.error,
@@ -66,10 +70,10 @@ async def publish(ctx: ServiceContext, event: dict[str, Any]) -> None:
 
 
 async def publish_progress(ctx: ServiceContext, session: AsyncSession, mission: InspectionMission, change: str) -> None:
-    """Tell dashboards ``change`` of ``mission`` as stored (committed)."""
+    """Tell dashboards ``change`` of ``mission`` as stored (committed), with the leg it is on (:func:`leg_of`)."""
     counts = Counter(row.status for row, _ in await mission_items(session, mission.id))
     event = progress_event(
         mission.id, mission.robot_id, change, mission.status, mission.goals_done, goal_count(mission), counts,
-        mission.error,
+        mission.error, leg_of(mission.goal_plan, mission.goals_done),
     )  # fmt: skip
     await publish(ctx, event)

@@ -14,13 +14,13 @@ from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.responses import JSONResponse
 from sqlalchemy import select
 
-from app.bim.models import BimComponent, Checklist, ChecklistItem
+from app.bim.models import Checklist, ChecklistItem
 from app.core.auth import READ, WRITE
 from app.core.database import SessionDep, get_or_404
 from app.core.errors import Problem, invalid_field
 from app.core.schemas import RowId
 from app.inspection.bcf import to_bcfzip
-from app.inspection.missions import after_action, change_of_action, several_storeys
+from app.inspection.missions import after_action, change_of_action
 from app.inspection.models import InspectionMission, ItemStatus, Report
 from app.inspection.report import MissionReport
 from app.inspection.schemas import MissionCreate, MissionOut
@@ -40,7 +40,9 @@ REPORT_MEDIA_TYPES = {
 
 @router.post("/sites/{site_id}/missions", status_code=201, response_model=MissionOut, dependencies=[Depends(WRITE)])
 async def create_mission(site_id: RowId, body: MissionCreate, request: Request, session: SessionDep) -> MissionOut:
-    """A mission inspecting a checklist of the site with one of its Scouts, ``pending`` until the runner starts it."""
+    """A mission inspecting a checklist of the site with one of its Scouts, ``pending`` until the runner starts it.
+    Its items may lie on several storeys: the runner inspects them leg by leg (a region of a storey), the Scout
+    set down at each leg's start."""
     await get_or_404(session, Site, site_id, "site")
     checklist = await session.get(Checklist, body.checklist_id)
     if checklist is None or checklist.site_id != site_id:
@@ -50,20 +52,13 @@ async def create_mission(site_id: RowId, body: MissionCreate, request: Request, 
         raise invalid_field(f"site {site_id} has no robot {body.robot_id}", "body", "robot_id")
     if robot.kind != SCOUT_KIND:
         raise invalid_field(f"robot {robot.id} is a {robot.kind}, not a {SCOUT_KIND}", "body", "robot_id")
-    rows = (
-        await session.execute(
-            select(ChecklistItem.id, BimComponent.storey)
-            .join(BimComponent, BimComponent.id == ChecklistItem.component_id)
-            .where(ChecklistItem.checklist_id == checklist.id)
-            .order_by(ChecklistItem.id)
+    item_ids = list(
+        await session.scalars(
+            select(ChecklistItem.id).where(ChecklistItem.checklist_id == checklist.id).order_by(ChecklistItem.id)
         )
-    ).all()
-    item_ids = [row[0] for row in rows]
+    )
     if not item_ids:
         raise invalid_field(f"checklist {checklist.id} has no items", "body", "checklist_id")
-    several = several_storeys([row[1] for row in rows])
-    if several:
-        raise invalid_field(f"checklist {checklist.id} {several}", "body", "checklist_id")
     mission = InspectionMission(
         site_id=site_id,
         checklist_id=checklist.id,

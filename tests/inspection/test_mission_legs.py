@@ -20,7 +20,7 @@ from app.bim.service import building_dir
 from app.core.models import utcnow
 from app.core.problems import ConflictError
 from app.inspection.missions import after_action, leg_of
-from app.inspection.models import InspectionMission, ItemStatus
+from app.inspection.models import InspectionMission
 from tests.bim.synthetic import box
 from tests.bim.test_goals import closed_room, switch
 from tests.inspection.missions import create_mission, heard_events
@@ -251,24 +251,8 @@ async def test_a_leg_whose_start_the_scout_cannot_be_set_down_at_leaves_its_item
 
 
 async def test_a_mission_over_two_storeys_runs_a_leg_on_each_storeys_map(app, client, tokens):
-    # The API refuses such a checklist as one mission (the Scout takes no stairs): the runner is ready for it.
     checklist_id, _ = await synthetic_checklist(app, client, tokens, two_storeys())
-    refused = await client.post(
-        f"/api/v1/sites/{tokens.site_id}/missions",
-        json={"checklist_id": checklist_id, "robot_id": tokens.robot_id},
-        headers=tokens.header("supervisor"),
-    )
-    assert refused.status_code == 422
-    checklist = (await client.get(f"/api/v1/checklists/{checklist_id}", headers=tokens.header("viewer"))).json()
-    async with app.state.sessionmaker() as session:  # the mission as the API creates one
-        mission = InspectionMission(
-            site_id=tokens.site_id, checklist_id=checklist_id, bim_model_id=checklist["bim_model_id"],
-            robot_id=tokens.robot_id, name="both storeys",
-        )  # fmt: skip
-        session.add(mission)
-        await session.flush()
-        session.add_all(ItemStatus(mission_id=mission.id, checklist_item_id=i["id"]) for i in checklist["items"])
-        await session.commit()
+    await create_mission(client, tokens, checklist_id)  # one mission over both storeys
     mission_id, lease = await _claimed(app)
     sites = Sites()
     assert await MissionDriver(app.state.ctx, mission_id, sites, lease).drive() == "completed"

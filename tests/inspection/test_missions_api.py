@@ -1,5 +1,6 @@
 """The missions API: creation refused at its field (a checklist or robot of another site, a robot not a
-Scout), a pending item row per checklist item, pause/resume/abort and their conflicts, no report before the end."""
+Scout), a pending item row per checklist item, pause/resume/abort and their conflicts, no report before the end,
+a checklist over several storeys as one mission telling the leg it is on."""
 
 from __future__ import annotations
 
@@ -9,10 +10,11 @@ from sqlalchemy import select
 
 from app.bim.models import BimComponent
 from app.inspection.mission import storey_legs
-from app.inspection.missions import after_action, progress_event, several_storeys
+from app.inspection.missions import after_action, progress_event
+from app.inspection.models import InspectionMission
 from app.robots.models import Robot
 from tests.bim.synthetic import wall_with_door
-from tests.inspection.missions import create_mission, sample_checklist
+from tests.inspection.missions import create_mission, heard_events, sample_checklist
 
 
 def test_transitions_and_progress_events():
@@ -62,10 +64,7 @@ async def test_pause_resume_abort_and_no_report_before_the_end(app, client, toke
     assert [m["id"] for m in listed.json()] == [mid]
 
 
-def test_items_on_several_storeys_are_one_leg_per_storey_and_refused_as_one_mission():
-    assert several_storeys(["Level 1", None, "Level 1"]) is None
-    reason = several_storeys(["Level 1", "Level 2", "Level 1", "Roof"])
-    assert "3 storeys (Level 1, Level 2, Roof)" in reason and "one checklist (and mission) per storey" in reason
+def test_items_on_several_storeys_are_one_leg_per_storey():
     door = wall_with_door().components[0]
     upper = dataclasses.replace(door, guid="upper", storey="Upper")
     legs = storey_legs([door, upper, wall_with_door().components[1]])
@@ -73,16 +72,42 @@ def test_items_on_several_storeys_are_one_leg_per_storey_and_refused_as_one_miss
     assert [(name, [c.guid for c in leg]) for name, leg in legs] == expected
 
 
-async def test_a_checklist_spanning_storeys_is_refused_at_its_field(app, client, tokens):
+def _leg(storey: str, region: int, start_xy: list[float], first_goal: int, goals: int) -> dict:
+    """A leg of a stored goal plan, as ``workers.mission.legs_plan`` writes it."""
+    return {
+        "storey": storey, "region": region, "start_xy": start_xy, "items": goals, "first_goal": first_goal,
+        "goals": goals, "unreachable": [],
+    }  # fmt: skip
+
+
+async def test_a_checklist_spanning_storeys_is_one_mission_that_tells_where_to_set_the_scout_down(app, client, tokens):
     checklist_id, guids = await sample_checklist(app, client, tokens)
     async with app.state.sessionmaker() as session:
         component = await session.scalar(select(BimComponent).where(BimComponent.guid == guids[-1]))
         component.storey = "Attic"  # the sample flat has one storey: move one item up
         await session.commit()
-    refused = await client.post(
-        f"/api/v1/sites/{tokens.site_id}/missions",
-        json={"checklist_id": checklist_id, "robot_id": tokens.robot_id},
-        headers=tokens.header("supervisor"),
-    )
-    assert refused.status_code == 422 and refused.json()["errors"][0]["loc"] == ["body", "checklist_id"]
-    assert "2 storeys (Flat, Attic)" in refused.json()["detail"]
+    mission = await create_mission(client, tokens, checklist_id)
+    assert [i["guid"] for i in mission["items"]] == guids and {i["status"] for i in mission["items"]} == {"pending"}
+    assert mission["leg"] is None and mission["goal_count"] is None  # no plan yet
+    mid, viewer = mission["id"], tokens.header("viewer")
+    # The runner's plan: the flat's goals, then the attic's; the Scout carried up after the flat's three.
+    legs = [_leg("Flat", 0, [1.25, 2.5], 0, 3), _leg("Attic", 0, [4.0, -0.75], 3, 1)]
+    async with app.state.sessionmaker() as session:
+        stored = await session.get(InspectionMission, mid)
+        stored.goal_plan = {"goals": [{}] * 4, "unreachable": [], "travel_m": 0.0, "paper_goals": [], "legs": legs}
+        stored.status, stored.goals_done = "running", 2
+        await session.commit()
+    on = (await client.get(f"/api/v1/missions/{mid}", headers=viewer)).json()["leg"]
+    assert (on["index"], on["of"], on["storey"], on["first_goal"], on["goals"]) == (0, 2, "Flat", 0, 3)
+    async with app.state.sessionmaker() as session:
+        stored = await session.get(InspectionMission, mid)
+        stored.status, stored.goals_done = "awaiting_placement", 3
+        await session.commit()
+    state = (await client.get(f"/api/v1/missions/{mid}", headers=viewer)).json()
+    assert state["status"] == "awaiting_placement" and (state["goals_done"], state["goal_count"]) == (3, 4)
+    assert state["leg"] == {**legs[1], "index": 1, "of": 2}  # where to set the Scout down: the attic's start
+    async with heard_events(app) as heard:
+        resumed = await client.post(f"/api/v1/missions/{mid}/resume", headers=tokens.header("supervisor"))
+    assert resumed.json()["status"] == "running" and resumed.json()["leg"]["start_xy"] == [4.0, -0.75]
+    (told,) = [e for e in heard if e["type"] == "mission_progress"]
+    assert told["change"] == "resumed" and told["leg"] == {**legs[1], "index": 1, "of": 2}
