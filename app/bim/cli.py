@@ -6,7 +6,12 @@ Each sub-command of ``insitu bim`` has its own ``_add_<name>(bim_sub)`` below, c
 from __future__ import annotations
 
 import argparse
+import math
 import sys
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from app.bim.goals import Goal
 
 
 def _progress_on_stderr(done: int, total: int) -> None:
@@ -92,8 +97,17 @@ def _add_map(bim_sub: argparse._SubParsersAction) -> None:
     occupancy.set_defaults(handler=_map)
 
 
+def goal_line(goal: Goal) -> str:
+    """One goal as ``insitu bim goals`` prints it: where the robot stands, which way it faces, the camera's
+    tilt (degrees, positive looking down, as ``tilt_deg`` in the JSON) and each item's share and height."""
+    x, y, yaw = goal.pose
+    tilt_deg = math.degrees(goal.tilt_rad)
+    way = "" if round(tilt_deg, 1) == 0 else " (looking down)" if tilt_deg > 0 else " (looking up)"
+    seen = ", ".join(f"{g} ({goal.coverage[g]:.0%}, {goal.height_px[g]:.0f} px)" for g in goal.items)
+    return f"({x:.2f}, {y:.2f}) m facing {math.degrees(yaw):.0f} deg, tilt {tilt_deg:.1f} deg{way}: {seen}"
+
+
 def _goals(args: argparse.Namespace) -> int:
-    import math
     from pathlib import Path
 
     from app.bim.goals import ViewingCamera, default_start, goal_points, items_to_inspect
@@ -113,9 +127,7 @@ def _goals(args: argparse.Namespace) -> int:
         return 0
     print(f"{len(plan.goals)} goals on {storey}, {plan.travel_m:.2f} m from ({start[0]:.2f}, {start[1]:.2f})")
     for goal in plan.goals:
-        x, y, yaw = goal.pose
-        seen = ", ".join(f"{g} ({goal.coverage[g]:.0%}, {goal.height_px[g]:.0f} px)" for g in goal.items)
-        print(f"({x:.2f}, {y:.2f}) m facing {math.degrees(yaw):.0f} deg: {seen}")
+        print(goal_line(goal))
     for item in plan.unreachable:
         print(f"unreachable: {item['guid']}: {item['reason']}")
     return 0

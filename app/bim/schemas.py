@@ -132,7 +132,8 @@ class GoalRequest(ApiModel):
     storey: str | None = Field(None, min_length=1, max_length=200, description="default: the first item's storey")
     camera: dict[str, Any] = Field(
         description="camera JSON (K, dist, width, height) and optionally height_m, forward_m, scaling_factor, "
-        "sharing_radius_m, footprint_radius_m, min_height_px, min_coverage (the Scout's by default)"
+        "sharing_radius_m, footprint_radius_m, footprint_length_m, footprint_width_m, min_height_px, min_coverage, "
+        "tilt_min_deg, tilt_max_deg (the PTZ's tilt range, degrees, positive looking down) (the Scout's by default)"
     )
     start_xy_m: list[FiniteFloat] | None = Field(
         None,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import math
@@ -12,6 +13,7 @@ import numpy as np
 import pytest
 
 from app.bim.building import Building, Component, Storey
+from app.bim.cli import goal_line
 from app.bim.goals import (
     BASE_CANNOT_REACH,
     LIES_FLAT,
@@ -38,6 +40,7 @@ from app.bim.goals import (
 from app.bim.ifc import read_ifc
 from app.bim.maps import occupancy_grid
 from app.bim.sample_flat import write_sample_flat
+from app.bim.schemas import GoalRequest
 from app.cli import main
 from app.core.problems import InputError
 from app.inspection.mission import goal_of_json
@@ -571,7 +574,9 @@ def test_the_goals_command_prints_the_plan_and_refuses_an_unknown_item(capsys: p
     assert sum(len(g["items"]) for g in printed["goals"]) == 14
     guids = printed["goals"][0]["items"]
     assert main(["bim", "goals", flat, "--camera", camera, "--items", ",".join(guids), "--start", "2", "4"]) == 0
-    assert capsys.readouterr().out.startswith("1 goals on Flat")
+    first, *lines = capsys.readouterr().out.splitlines()
+    assert first.startswith("1 goals on Flat") and len(lines) == 1
+    assert " deg, tilt 0.0 deg: " in lines[0] and all(g in lines[0] for g in guids)  # the sample flat's: level
     assert main(["bim", "goals", flat, "--camera", camera, "--items", f"{guids[0]},nope", "--json"]) == 2
     assert "items.1: no component 'nope'" in capsys.readouterr().err
 
@@ -611,3 +616,16 @@ def test_the_sample_flat_in_feet_gets_the_goals_it_gets_in_millimetres(tmp_path:
     for items, pose in in_mm.items():
         assert in_feet[items][:2] == pytest.approx(pose[:2], abs=0.01)
         assert angle_error(in_feet[items][2], pose[2]) < math.radians(1)
+
+
+def test_the_goals_command_prints_a_goals_tilt() -> None:
+    goal = Goal((1.25, -2.5, math.pi / 2), ["window"], {"window": 0.96}, {"window": 212.5}, math.radians(-25.5))
+    assert goal_line(goal) == "(1.25, -2.50) m facing 90 deg, tilt -25.5 deg (looking up): window (96%, 212 px)"
+    down = replace(goal, tilt_rad=math.radians(12.0))
+    assert goal_line(down).endswith("tilt 12.0 deg (looking down): window (96%, 212 px)")
+
+
+def test_the_goal_requests_camera_names_every_optional_field_of_the_viewing_camera() -> None:
+    described = GoalRequest.model_fields["camera"].description
+    optional = [f.name for f in dataclasses.fields(ViewingCamera) if f.name != "camera"]
+    assert "tilt_min_deg" in optional and [name for name in optional if name not in described] == []
