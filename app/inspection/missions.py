@@ -11,7 +11,6 @@ one.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
 from app.core.problems import ConflictError
@@ -30,18 +29,6 @@ PROGRESS_CHANGES = (
     "completed", "failed",
 )  # fmt: skip
 _CHANGE_OF_ACTION = {"pause": "paused", "resume": "resumed", "abort": "aborted"}
-
-
-def several_storeys(storeys: Sequence[str | None]) -> str | None:
-    """Why items on ``storeys`` cannot be one mission (None when they lie on one storey, or on none named):
-    the Scout drives on one storey's map and takes no stairs, so each storey is a mission of its own."""
-    named = list(dict.fromkeys(s for s in storeys if s))
-    if len(named) <= 1:
-        return None
-    return (
-        f"has items on {len(named)} storeys ({', '.join(named)}): the Scout drives one storey's map and takes"
-        " no stairs, so post one checklist (and mission) per storey"
-    )
 
 
 def after_action(status: str, action: str) -> str:
