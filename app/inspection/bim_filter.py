@@ -266,7 +266,10 @@ def at_its_face(
     window below in a stack of casements, :func:`_face_hit`), the item's face lies where the BIM has it
     from that one's; else it hits the host wall below or beside it, whose face lies ``recess_m`` before the
     item's (:func:`face_recess_m`). Without a fan (or no return that way), eq. 6's depth D along the
-    camera's axis is taken as the wall's face. A camera not facing the item's face leaves the box as it was."""
+    camera's axis is taken as the wall's face. Where the ray (toward the box, or the frontal one D came from)
+    went on through the rectangle of one of ``others`` and returned from beyond it (an opening whose window
+    is not installed: no pane to stop it), the face is where that ray crossed the opening's plane
+    (:func:`_through_opening`). A camera not facing the item's face leaves the box as it was."""
     face = face_of(item, samples_per_side=1)
     R, eye = T_building_camera[:3, :3], T_building_camera[:3, 3]
     if float(R[:, 2] @ face.normal) > -1e-6:
@@ -274,16 +277,19 @@ def at_its_face(
     on_wall_face = eye + box.depth_m * R[:, 2]
     behind_m = recess_m
     hit = None if fan is None else fan.return_toward(box.centre_building_m - eye)
+    ray_end = hit if hit is not None or fan is None else fan.return_toward(R[:, 2])  # else the frontal ray's
     if hit is not None:
         lidar_z = float(fan.T_building_lidar[2, 3])
         below = _face_hit(hit, item, others)
         if abs(lidar_z - float(face.centre[2])) <= item.height_m / 2.0:
-            behind_m = 0.0
+            behind_m, ray_end = 0.0, None  # on the item itself
         elif below is not None:
-            behind_m = float((below.centre - face.centre) @ face.normal)
-        else:
-            behind_m = recess_m
+            behind_m, ray_end = float((below.centre - face.centre) @ face.normal), None
         on_wall_face = hit
+    through = None if ray_end is None else _through_opening(fan.T_building_lidar[:3, 3], ray_end, item, others)
+    if through is not None:
+        on_wall_face, opening = through
+        behind_m = float((opening.centre - face.centre) @ face.normal)
     on_item_face = on_wall_face - behind_m * face.normal
     return localise_on_plane(
         box.class_name, box.confidence, box.box_px, on_item_face, face.normal, camera, T_building_camera, box.frame_seq
@@ -291,6 +297,31 @@ def at_its_face(
 
 
 FACE_HIT_M = 0.05  # a lidar return this near another item's face plane, within its rectangle, is on it
+
+
+def _same_facing(face: Face, normal: np.ndarray) -> bool:
+    return float(face.normal @ normal) > np.cos(np.radians(10.0))
+
+
+def _through_opening(
+    origin: np.ndarray, end: np.ndarray, item: Component, others: Sequence[Component]
+) -> tuple[np.ndarray, Face] | None:
+    """Where the lidar's ray from ``origin`` to its return ``end`` crossed the face of one of ``others`` but
+    ``item`` facing its way, inside its BIM rectangle, and went on more than ``FACE_HIT_M`` beyond it (the
+    opening of a window or door that is not there), with that face; None when it crossed none so."""
+    normal = face_of(item, samples_per_side=1).normal
+    for other in others:
+        if other.guid == item.guid:
+            continue
+        face = face_of(other, samples_per_side=1)
+        ahead, beyond = float((origin - face.centre) @ face.normal), float((end - face.centre) @ face.normal)
+        if not _same_facing(face, normal) or ahead <= 0.0 or beyond >= -FACE_HIT_M:
+            continue
+        crossing = origin + (end - origin) * ahead / (ahead - beyond)
+        offset = crossing - face.centre
+        if abs(offset @ face.right) <= other.width_m / 2.0 and abs(offset[2]) <= other.height_m / 2.0:
+            return crossing, face
+    return None
 
 
 def _face_hit(hit: np.ndarray, item: Component, others: Sequence[Component]) -> Face | None:
@@ -304,7 +335,7 @@ def _face_hit(hit: np.ndarray, item: Component, others: Sequence[Component]) -> 
         face = face_of(other, samples_per_side=1)
         offset = hit - face.centre
         if (
-            face.normal @ normal > np.cos(np.radians(10.0))
+            _same_facing(face, normal)
             and abs(offset @ face.normal) <= FACE_HIT_M
             and abs(offset @ face.right) <= other.width_m / 2.0
             and abs(offset[2]) <= other.height_m / 2.0

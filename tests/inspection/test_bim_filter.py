@@ -244,3 +244,34 @@ def test_a_window_over_a_casement_of_another_goal_is_placed_from_that_casements_
     assert verdict.status == "installed" and verdict.localisation_error_m < 0.015
     (alone,) = filter_by_bim([seen], [upper], CAMERA, T, recess_m=recess, fan=fan)
     assert alone.localisation_error_m == pytest.approx(0.18, abs=0.03)
+
+
+def test_a_window_over_an_empty_opening_is_placed_where_the_ray_crossed_that_opening():
+    """Two casements in one opening, the lower one not installed: the lidar's rays at its height go through
+    the empty opening and return from 2 m behind the wall. Toward the upper window's box (or, without a
+    return that way, the frontal ray eq. 6's D came from), the ray crossed the lower one's BIM rectangle: the
+    face is where it crossed, and the upper window is placed on its own pane within 1.5 cm, where the return
+    taken for the wall's face puts it 2 m off."""
+    pose = Pose2D(wall_site.WALL_X_M - 2.5, 0.2, np.radians(8.0))
+    T = wall_site.T_building_camera(pose)
+    pane, wall = _window_in_wall(0.18)
+    lower, upper = (
+        dataclasses.replace(pane, guid=guid, position=np.array([pane.position[0], 0.4, bottom_m]), height_m=0.9)
+        for guid, bottom_m in [("lower", 0.1), ("upper", 1.0)]
+    )
+    recess = face_recess_m(upper, wall)
+    beyond = _fan_to(wall_site.WALL_X_M + 2.0, pose)  # the room behind the wall, through the opening
+    no_return_toward_box = FrontalFan(
+        beyond.angles_rad,
+        np.where(np.abs(np.degrees(beyond.angles_rad) + 3.5) < 2.0, np.inf, beyond.ranges_m),
+        beyond.T_building_lidar,
+    )
+    face = face_of(upper, samples_per_side=1).centre
+    for fan in (beyond, no_return_toward_box):
+        frontal = float(fan.ranges_m[np.argmin(np.abs(fan.angles_rad))])
+        depth = depth_from_frontal_range_m([frontal], T_LIDAR_CAMERA)
+        seen = localise("window", 0.9, box_px(upper, pose), depth, CAMERA, T)
+        placed = at_its_face(seen, upper, recess, CAMERA, T, fan, others=[lower, upper])
+        assert np.linalg.norm(placed.centre_building_m - face) < 0.015
+        alone = at_its_face(seen, upper, recess, CAMERA, T, fan, others=[upper])
+        assert np.linalg.norm(alone.centre_building_m - face) > 1.5
