@@ -24,12 +24,23 @@ models:
       machine: 2 CPU cores, no GPU
       mAP50: 0.531
       mAP50_95: 0.260
+  # models/train-installation.sh: 600 synthetic views of each of three buildings' simulated sites. Per class on
+  # its 360 val views (AP50 / AP50-95): door 0.994 / 0.868, window 0.961 / 0.824, board 0.995 / 0.631, switch and
+  # outlet 0 / 0: switches and outlets, 10 to 17 px across in these views (6 to 8 px at 416 px) and 140 of the
+  # 1,315 training boxes, are not learnt in 7 epochs; the model does not find them.
   installation-yolov3-tinyu:
-    checkpoint: null
+    checkpoint: installation-yolov3-tinyu.pt
     architecture: yolov3-tinyu
     image_size_px: 416
     classes: [door, window, switch, outlet, board]
-    card: null
+    card:
+      data: synthetic views (sim/inspection_data.py) of examples/sample-flat.ifc, duplex.ifc, IfcOpenHouse_IFC4.ifc, 600 each (seeds 1, 2, 3), every fifth site held out
+      split_seed: 1
+      epochs: 7
+      training_hours: 1.62
+      machine: 2 CPU cores, no GPU (beside the PPE fine-tuning for its first 0.6 h)
+      mAP50: 0.59
+      mAP50_95: 0.465
   materials-yolov3-tinyu:
     checkpoint: null
     architecture: yolov3-tinyu

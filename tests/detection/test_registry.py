@@ -76,7 +76,7 @@ def test_the_shipped_registry_lists_the_six_tasks_and_ppe_runs() -> None:
     assert walls.classes == ("wall_crack",) and tiles.classes == ("tile_crack", "tile_missing")
     assert walls.model is not tiles.model and not tiles.has_weights
     trained = [t for t in TASKS if registry.task(t).has_weights]
-    assert "ppe" in trained and {"materials", "module_gap", "tile_defects"}.isdisjoint(trained)
+    assert {"ppe", "installation"} <= set(trained) and {"materials", "module_gap", "tile_defects"}.isdisjoint(trained)
     for task in trained:  # shipped weights come with their card and lie in models/, under 25 MB
         model = registry.task(task).model
         assert model.card is not None and model.checkpoint.stat().st_size < 25e6
@@ -219,9 +219,9 @@ def test_the_tasks_command_says_which_tasks_have_weights(capsys: pytest.CaptureF
     lines = dict(line.split(": ", 1) for line in capsys.readouterr().out.splitlines())
     assert set(lines) == set(TASKS)
     assert "weights present, mAP50 0.531, mAP50-95 0.26" in lines["ppe"]
-    assert "no weights" in lines["installation"] and lines["installation"].endswith(
-        "door, window, switch, outlet, board"
-    )
+    assert "weights present, mAP50 0.59, mAP50-95 0.465" in lines["installation"]
+    assert lines["installation"].endswith("door, window, switch, outlet, board")
+    assert "no weights" in lines["materials"]
 
 
 def test_training_a_task_without_data_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
