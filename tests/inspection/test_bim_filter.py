@@ -224,18 +224,24 @@ def test_a_window_over_another_in_its_opening_is_not_placed_from_the_lower_pane_
     assert verdicts[1].status == "installed" and verdicts[1].localisation_error_m < 0.015
 
 
-def test_a_window_over_a_casement_of_another_goal_is_placed_from_that_casements_pane():
-    """Two casements in one opening, panes 18 cm into a 36 cm wall, the lower one served by another goal: the
-    lidar's ray toward the upper one ends on the lower one's pane. Given the storey's components as
-    neighbours, the upper window is placed on its own pane within 1.5 cm; judged with its goal's items
-    alone, that pane is taken for the wall's face and the window placed about 18 cm behind its own."""
+def _two_casements():
+    """Two 0.9 m casements one above the other in one opening, panes 18 cm into a 36 cm wall, and the camera
+    2.5 m before it turned 8 degrees: the pose, ``T_building_camera``, the lower and upper window, the wall."""
     pose = Pose2D(wall_site.WALL_X_M - 2.5, 0.2, np.radians(8.0))
-    T = wall_site.T_building_camera(pose)
     pane, wall = _window_in_wall(0.18)
     lower, upper = (
         dataclasses.replace(pane, guid=guid, position=np.array([pane.position[0], 0.4, bottom_m]), height_m=0.9)
         for guid, bottom_m in [("lower", 0.1), ("upper", 1.0)]
     )
+    return pose, wall_site.T_building_camera(pose), lower, upper, wall
+
+
+def test_a_window_over_a_casement_of_another_goal_is_placed_from_that_casements_pane():
+    """Two casements in one opening, panes 18 cm into a 36 cm wall, the lower one served by another goal: the
+    lidar's ray toward the upper one ends on the lower one's pane. Given the storey's components as
+    neighbours, the upper window is placed on its own pane within 1.5 cm; judged with its goal's items
+    alone, that pane is taken for the wall's face and the window placed about 18 cm behind its own."""
+    pose, T, lower, upper, wall = _two_casements()
     depth = depth_from_frontal_range_m(frontal_range_m(pose), T_LIDAR_CAMERA)
     seen = localise("window", 0.9, box_px(upper, pose), depth, CAMERA, T)
     fan = _fan_to(wall_site.WALL_X_M + 0.18, pose)  # the ray through the opening ends on the lower pane
@@ -252,13 +258,7 @@ def test_a_window_over_an_empty_opening_is_placed_where_the_ray_crossed_that_ope
     return that way, the frontal ray eq. 6's D came from), the ray crossed the lower one's BIM rectangle: the
     face is where it crossed, and the upper window is placed on its own pane within 1.5 cm, where the return
     taken for the wall's face puts it 2 m off."""
-    pose = Pose2D(wall_site.WALL_X_M - 2.5, 0.2, np.radians(8.0))
-    T = wall_site.T_building_camera(pose)
-    pane, wall = _window_in_wall(0.18)
-    lower, upper = (
-        dataclasses.replace(pane, guid=guid, position=np.array([pane.position[0], 0.4, bottom_m]), height_m=0.9)
-        for guid, bottom_m in [("lower", 0.1), ("upper", 1.0)]
-    )
+    pose, T, lower, upper, wall = _two_casements()
     recess = face_recess_m(upper, wall)
     beyond = _fan_to(wall_site.WALL_X_M + 2.0, pose)  # the room behind the wall, through the opening
     no_return_toward_box = FrontalFan(

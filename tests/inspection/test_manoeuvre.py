@@ -15,9 +15,9 @@ from app.inspection.manoeuvre import fine_goal, fine_manoeuvre, manoeuvre_done, 
 from app.inspection.mission import FINE_STEPS, look_closely, visit_goal
 from app.inspection.stabilise import StableBox
 from app.robots.scout.drive import Pose2D
-from app.vision.camera import Camera
 from tests.inspection.wall_site import (
     CAMERA,
+    IDEAL,
     LIDAR,
     PTZ,
     WALL_X_M,
@@ -27,7 +27,6 @@ from tests.inspection.wall_site import (
     on_wall,
 )
 
-IDEAL = Camera.from_intrinsics(1000.0, 1000.0, 640.0, 480.0, 1280, 960)
 T_BASE_CAMERA = PTZ.T_base_camera()  # 0.25 m ahead of the base centre, 1 m up
 
 

@@ -22,10 +22,10 @@ from app.inspection.manoeuvre import fine_goal, fine_manoeuvre, max_move_m, yaw_
 from app.inspection.mission import visit_goal
 from app.inspection.stabilise import StableBox
 from app.robots.scout.drive import Pose2D
-from app.vision.camera import Camera
 from tests.inspection import wall_site
 from tests.inspection.wall_site import (
     CAMERA,
+    IDEAL,
     LIDAR,
     PTZ,
     WALL_X_M,
@@ -34,8 +34,6 @@ from tests.inspection.wall_site import (
     frontal_range_m,
     on_wall,
 )
-
-IDEAL = Camera.from_intrinsics(1000.0, 1000.0, 640.0, 480.0, 1280, 960)
 
 
 def T_lidar_camera(tilt_rad: float) -> np.ndarray:

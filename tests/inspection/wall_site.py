@@ -25,6 +25,7 @@ from app.vision.camera import Camera
 
 WALL_X_M = 5.0
 CAMERA = Camera.from_json((Path(__file__).resolve().parents[2] / "examples" / "camera.json").read_text())
+IDEAL = Camera.from_intrinsics(1000.0, 1000.0, 640.0, 480.0, 1280, 960)  # no distortion, centred
 LIDAR = PlanarLidar(mount_x_m=0.1)
 PTZ = PtzMount()
 _GRID = np.zeros((200, 200), bool)
