@@ -184,15 +184,29 @@ async def test_a_detect_worker_killed_mid_work_loses_and_duplicates_no_detection
             dashboard = await connect(live)
             hearing = asyncio.create_task(_hear(dashboard, heard))
             robot = await RobotClient(server.url, robot_id, seeded.robot_tokens[0], PPE_CAMERA).start()
-            sent = [await robot.send_frame(jpeg) for jpeg in jpegs]
+            # Two frames first: once they are done the worker is up and warm, and takes the next ones as they come
+            # (frames already waiting when it starts are taken in one batch: held, then all finished at once).
+            sent = [await robot.send_frame(jpeg) for jpeg in jpegs[:2]]
             deadline = time.monotonic() + 60
-            while True:  # kill it holding a frame, after it finished some
-                held = _held_by(settings, robot_id, first.pid, "detect")
-                finished = len(sent) - _stream_length(settings, "detect", robot_id)
-                if held and finished >= 2:
-                    break
-                assert time.monotonic() < deadline and first.poll() is None, "the first worker never got that far"
-                await asyncio.sleep(0.003)
+            while len(robot.record.results) < 2 or _stream_length(settings, "detect", robot_id) > 0:
+                assert time.monotonic() < deadline and first.poll() is None, "the first worker finished no frame"
+                await asyncio.sleep(0.01)
+
+            async def holding() -> tuple[list[bytes], int]:  # watched while the other frames are sent
+                deadline = time.monotonic() + 60
+                while True:
+                    held = _held_by(settings, robot_id, first.pid, "detect")
+                    finished = len(jpegs) - _stream_length(settings, "detect", robot_id)
+                    if held and 2 <= finished < len(jpegs):
+                        return held, finished
+                    assert time.monotonic() < deadline and first.poll() is None, "the first worker never got that far"
+                    await asyncio.sleep(0.002)
+
+            watch = asyncio.create_task(holding())  # kill it holding a frame, after it finished some
+            for jpeg in jpegs[2:]:
+                sent.append(await robot.send_frame(jpeg))
+                await asyncio.sleep(0.02)  # a robot's frames come apart: each can be seen held
+            held, finished = await watch
             first.send_signal(signal.SIGKILL)
             first.wait(10)
             second = _worker(settings, "detect")
