@@ -2,9 +2,9 @@
 # Reproduces models/wall-defects-yolov3-tinyu.pt: the wall defects task's YOLOv3-tiny (Ultralytics yolov3-tinyu,
 # from its architecture file, no downloaded weights) trained on synthetic views of two buildings' simulated
 # sites with cracks in their walls' plaster (sim/inspection_data.py --task wall_defects: most views face a
-# crack from 0.7 to 1.8 m, the rest are the installation views with components and distractors unlabelled),
-# at 224 px in batches of 16 with half an epoch of warm-up, which is what two shared CPU cores allow in the time
-# (the installation model trains beside it). Each building's views are rendered with
+# crack from 0.4 to 1.6 m, the rest are the installation views with components and distractors unlabelled),
+# at 320 px in batches of 16 with half an epoch of warm-up, which is what two shared CPU cores allow in the time.
+# (At 224 px and views up to 3 m a 1.5-5 mm crack is a fifth of a pixel: 3 epochs learnt nothing.) Each building's views are rendered with
 # their own seed; insitu sim inspect seeds its sites directly (seeds 0-2), which these datasets do not contain.
 #
 # Long on two CPU cores: run it under nohup (`nohup nice -n 12 models/train-wall-defects.sh &`). Stopped, it
@@ -14,7 +14,7 @@ cd "$(dirname "$0")/.."
 export YOLO_OFFLINE=1
 OUT=${OUT:-var/synth-cracks}
 IMAGES=${IMAGES:-300}
-HOURS=${HOURS:-0.85}
+HOURS=${HOURS:-1.3}
 PY=.venv/bin/python
 
 declare -A IFC=(
@@ -35,4 +35,4 @@ names=("${!IFC[@]}")
 $PY -m sim.inspection_data --out "$OUT/wall_defects.yaml" --merge "${names[@]/#/$OUT/}"
 
 .venv/bin/insitu detect train --task wall_defects --data "$OUT/wall_defects.yaml" \
-  --out var/train-wall-defects --hours "$HOURS" --image-size 224 --batch 16 --warmup-epochs 0.5
+  --out var/train-wall-defects --hours "$HOURS" --image-size 320 --batch 16 --warmup-epochs 0.5

@@ -139,20 +139,23 @@ def _jittered_camera(site: SyntheticSite, rng: np.random.Generator) -> np.ndarra
 
 
 def _camera_at_crack(site: SyntheticSite, crack: WallCrack, rng: np.random.Generator) -> np.ndarray:
-    """``T_building_camera`` facing ``crack`` from 0.7 to 1.8 m (then jittered as near a goal), the camera
-    tilted toward the crack's height (the Scout's camera tilts)."""
+    """``T_building_camera`` facing ``crack`` from 0.6 to 1.3 m, then moved up to 0.2 m nearer or 0.3 m back and
+    aside: close enough that its 1.5-5 mm width spans about a pixel at the detector's 416 px (the robot comes close
+    to inspect a wall's plaster), the camera tilted toward the crack's height (the Scout's camera tilts)."""
     centre = crack.face.mean(axis=0)
     n = crack.normal[:2] / np.linalg.norm(crack.normal[:2])
-    goal = np.array([*(centre[:2] + n * rng.uniform(0.7, 1.8)), math.atan2(-n[1], -n[0])])
-    T = _camera_near(site, goal, rng)
+    goal = np.array([*(centre[:2] + n * rng.uniform(0.6, 1.3)), math.atan2(-n[1], -n[0])])
+    T = _camera_near(site, goal, rng, back_m=(-0.2, 0.3))
     rel = inv(T) @ np.r_[centre, 1.0]
     return T @ make_T(_rotation_x(math.atan2(-rel[1], rel[2])))
 
 
-def _camera_near(site: SyntheticSite, goal: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def _camera_near(
+    site: SyntheticSite, goal: np.ndarray, rng: np.random.Generator, back_m: tuple[float, float] = (-0.3, 1.2)
+) -> np.ndarray:
     pose = goal
     for _ in range(20):
-        back, aside = rng.uniform(-0.3, 1.2), rng.uniform(-0.6, 0.6)
+        back, aside = rng.uniform(*back_m), rng.uniform(-0.6, 0.6)
         yaw = goal[2]
         xy = (
             goal[:2]
