@@ -15,7 +15,8 @@ process's resident memory and the CPU time of it and its children; with ``--url`
 protocol (``sim.robot_client``); each dashboard polls the live board (``GET /api/v1/live``) once a second.
 Before the load, on the same frames and one thread, the raw tag detector runs alone (JPEG decode and
 AprilTag 3 at decimate 2 on every whole frame), then the pose worker's estimator alone (JPEG decode, the
-stream's adaptive decimation from 3, the second look for small tags, the poses), so the pipeline's frames
+stream's adaptive decimation from ``workers.pose.STREAM_DECIMATE`` with each tag pinpointed at full
+resolution, the second look for small tags, the poses), so the pipeline's frames
 per second can be compared with each.
 
 Prints ``{"frames_sent", "frames_processed", "frames_dropped", "latency_ms": {"p50", "p95", "p99"},
@@ -52,12 +53,12 @@ from app.core.settings import Settings
 from app.geometry.transforms import make_T
 from app.vision.camera import Camera
 from app.vision.decimation import AdaptiveDecimation
-from app.vision.pipeline import FramePoseEstimator, decode_gray
+from app.vision.pipeline import decode_gray
 from app.vision.tags import DEFAULT_DECIMATE, TagDetector, tag_corners
 from sim.fiducials import plain_quad, tag_quad
 from sim.render import Imaging, Renderer, Scene
 from sim.robot_client import WALL_TAG_SIZE_M, RobotClient, tag_wall_frames
-from workers.pose import STREAM_DECIMATE
+from workers.pose import STREAM_DECIMATE, stream_estimator
 
 CAMERA = Camera.from_intrinsics(1000.0, 1000.0, 640.0, 480.0, 1280, 960)
 # The hard scene's camera: a wide lens with barrel distortion, as a new user's robot has.
@@ -305,8 +306,8 @@ def raw_detector() -> Callable[[bytes], object]:
 
 def pipeline_estimator(camera: Camera) -> Callable[[bytes], object]:
     """What the pose worker's estimator process does with one robot's frames: decode, detect with the
-    robot's adaptive decimation and the second look for small tags, poses."""
-    estimator = FramePoseEstimator(camera, WALL_TAG_SIZE_M, decimate=STREAM_DECIMATE, second_look=True)
+    robot's adaptive decimation, each tag pinpointed, the second look for small tags, poses."""
+    estimator = stream_estimator(camera, WALL_TAG_SIZE_M, [])
     decimation = AdaptiveDecimation(STREAM_DECIMATE, full_every=Settings().pose_full_detect_every)
     return lambda jpeg: estimator.process(jpeg, decimation)
 

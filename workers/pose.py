@@ -9,8 +9,9 @@ mode, tag detection does not hold the API process's interpreter), or on one thre
 (``workers.frames``, shared with the detect worker). A worker keeps two frames in flight per estimator, so
 the estimator is not idle while a result is stored. Each estimator keeps one ``AdaptiveDecimation`` per
 robot: a robot's frames are searched for tags as coarsely as the tags it saw allow, and every
-``pose_full_detect_every``-th frame at full detail; every decimated search is followed by a second look at
-full resolution around small dark blobs, so far tags (about 20 px) get poses too.
+``pose_full_detect_every``-th frame at the base decimation; each tag a decimated search found is found again
+at full resolution on a crop around it (its pose as precise as a full-resolution search makes it), and a
+second look at full resolution around small dark blobs gives far tags (about 20 px) poses too.
 """
 
 from __future__ import annotations
@@ -43,11 +44,12 @@ log = logging.getLogger(__name__)
 
 MARKERS_REFRESH_S = 30.0
 STREAM = "pose"
-# A robot's frames are searched at decimate 2 (or coarser) and then looked at again at decimate 1 around the
-# small dark blobs that search did not explain. Decimate 3 took half the time on unrelated hard frames
-# (bench/load.py --scene hard) for 1 % fewer tags, but placed a block marker's 56 mm tags 5 mm off in depth
-# (tests/e2e/test_assembly_stream.py; decimate 2: within 3 mm), which the arm cannot afford.
-STREAM_DECIMATE = 2.0
+# A robot's frames are searched at decimate 4 (or coarser), each tag found is found again at decimate 1 on a
+# crop around it (its corners as precise as a search at decimate 1 makes them), and the small dark blobs the
+# search did not explain are looked at again at decimate 1. Unpinpointed, decimate 3 placed a block marker's
+# 56 mm tags 5 mm off in depth (tests/e2e/test_assembly_stream.py; decimate 2: within 3 mm). On unrelated hard
+# frames (bench/load.py --scene hard) this costs about half of decimate 2 with the second look, for as many tags.
+STREAM_DECIMATE = 4.0
 
 
 @dataclass(frozen=True)
@@ -73,6 +75,12 @@ _estimators: dict[str, FramePoseEstimator] = {}
 _decimations: dict[tuple[str, int], AdaptiveDecimation] = {}
 
 
+def stream_estimator(camera: Camera, tag_size_m: float, bundles: list[TagBundle]) -> FramePoseEstimator:
+    """The estimator a robot's frames go through: searched at ``STREAM_DECIMATE``, tags pinpointed, far small
+    tags looked for again."""
+    return FramePoseEstimator(camera, tag_size_m, bundles, decimate=STREAM_DECIMATE, second_look=True, pinpoint=True)
+
+
 def estimate(job: EstimateJob) -> dict[str, Any]:
     """The frame's result body, or ``{"error": message}`` for an image that cannot be used."""
     key = json.dumps([job.camera, job.tag_size_m, job.bundles], sort_keys=True)
@@ -80,9 +88,7 @@ def estimate(job: EstimateJob) -> dict[str, Any]:
         if key not in _estimators:
             bundles = [TagBundle.from_json(b) for b in job.bundles]
             camera = Camera.from_json(job.camera)
-            _estimators[key] = FramePoseEstimator(
-                camera, job.tag_size_m, bundles, decimate=STREAM_DECIMATE, second_look=True
-            )
+            _estimators[key] = stream_estimator(camera, job.tag_size_m, bundles)
         estimator = _estimators[key]
         decimation = _decimations.get((key, job.robot_id))
         if decimation is None or decimation.full_every != job.full_detect_every:

@@ -90,12 +90,13 @@ def decode_gray(image: bytes | np.ndarray, loc: tuple[str | int, ...] = ("image"
 
 class FramePoseEstimator:
     """Tag and bundle poses per frame for one camera. A tag's size (black-square edge, metres) is its
-    bundle's, else its entry in ``tag_sizes_m``, else ``tag_size_m``. By default the corner points are
-    undistorted; ``undistort_image`` undistorts the whole frame first (more accurate, slower; detections'
-    corners are then in ideal pixels). ``decimate`` is the detector's quad decimation; a stream of frames
-    from one camera may instead pass its own ``AdaptiveDecimation`` to ``process``; ``second_look`` follows each
-    decimated search with one at decimate 1 around small dark blobs it did not explain (the far tags a decimated
-    search misses, ``app.vision.small_tags``). One instance per thread."""
+        bundle's, else its entry in ``tag_sizes_m``, else ``tag_size_m``. By default the corner points are
+        undistorted; ``undistort_image`` undistorts the whole frame first (more accurate, slower; detections'
+        corners are then in ideal pixels). ``decimate`` is the detector's quad decimation; a stream of frames
+        from one camera may instead pass its own ``AdaptiveDecimation`` to ``process``; ``second_look`` follows each
+        decimated search with one at decimate 1 around small dark blobs it did not explain (the far tags a decimated
+        search misses, ``app.vision.small_tags``), and ``pinpoint`` finds each tag again at decimate 1 on a crop around
+    it, so its pose is as precise as a search at decimate 1 would make it. One instance per thread."""
 
     def __init__(
         self,
@@ -108,13 +109,16 @@ class FramePoseEstimator:
         tag_sizes_m: Mapping[int, float] | None = None,
         undistort_image: bool = False,
         second_look: bool = False,
+        pinpoint: bool = False,
     ) -> None:
         if not tag_size_m > 0:
             raise InputError.at("Invalid tag size", "must be a positive length in metres", "tag_size_m")
         self.camera = camera
         self.tag_size_m = float(tag_size_m)
         self.bundles = list(bundles)
-        self.detector = TagDetector(backend, decimate=decimate, threads=threads, second_look=second_look)
+        self.detector = TagDetector(
+            backend, decimate=decimate, threads=threads, second_look=second_look, pinpoint=pinpoint
+        )
         self._detectors = {self.detector.decimate: self.detector}
         self._sizes_m = {**(tag_sizes_m or {}), **{t.id: t.size_m for b in self.bundles for t in b.tags}}
         # Optionally detect in the undistorted image: a distorted lens bends tag edges, which the detector
@@ -130,7 +134,9 @@ class FramePoseEstimator:
         """The tags in ``gray`` found with quad decimation ``decimate`` (one long-lived detector each)."""
         if decimate not in self._detectors:
             base = self.detector
-            self._detectors[decimate] = TagDetector(base.backend, base.family, decimate, base.threads, base.second_look)
+            self._detectors[decimate] = TagDetector(
+                base.backend, base.family, decimate, base.threads, base.second_look, base.pinpoint
+            )
         return self._detectors[decimate].detect(gray)
 
     def process(self, image: bytes | np.ndarray, decimation: AdaptiveDecimation | None = None) -> FramePoses:

@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 
 from app.core.problems import InputError
-from app.vision.small_tags import second_look
+from app.vision.small_tags import pinpointed, second_look
 from app.vision.tag_images import FAMILY
 
 Backend = Literal["apriltag", "aruco"]
@@ -103,6 +103,7 @@ class TagDetector:
         decimate: float = DEFAULT_DECIMATE,
         threads: int = 1,
         second_look: bool = False,
+        pinpoint: bool = False,
     ) -> None:
         if backend not in BACKENDS:
             raise InputError.at("Invalid tag detector", f"backend must be one of {list(BACKENDS)}", "backend")
@@ -115,6 +116,7 @@ class TagDetector:
         self.decimate = float(decimate)
         self.threads = int(threads)
         self.second_look = bool(second_look)
+        self.pinpoint = bool(pinpoint)
 
     def detect(self, gray: np.ndarray) -> list[TagDetection]:
         """Every tag36h11 tag found in ``gray`` (H x W uint8) with its corners inside the image, by id."""
@@ -124,10 +126,12 @@ class TagDetector:
         if self.backend == "apriltag":
             gray = np.ascontiguousarray(gray)
             found = [(d, np.asarray(d["lb-rb-rt-lt"], dtype=float)) for d in self._apriltag().detect(gray)]
+            full = _apriltag_detector(self.family, 1.0, self.threads).detect
+            if self.pinpoint and self.decimate > 1.0:
+                found = [pinpointed(gray, d, corners, full) for d, corners in found]
             if self.second_look and self.decimate > 1.0:
-                full = _apriltag_detector(self.family, 1.0, self.threads)
                 ids = {int(d["id"]) for d, _ in found}
-                more = second_look(gray, [corners for _, corners in found], full.detect, self.decimate)
+                more = second_look(gray, [corners for _, corners in found], full, self.decimate)
                 found += [(d, corners) for d, corners in more if int(d["id"]) not in ids]
             # AprilTag 3 puts the top-left pixel's centre at (0.5, 0.5); this project puts it at (0, 0).
             detections = [
