@@ -249,8 +249,9 @@ class AssemblySimulation:
             explain_stop=self.explain_stop,
         )
 
-    def explain_stop(self, command: dict[str, Any]) -> str:
-        """Why the simulated arm did not complete a command the gateway stopped (:func:`explain_stopped_move`)."""
+    def explain_stop(self, command_id: int, command: dict[str, Any]) -> str:
+        """Why the simulated arm did not complete ``command`` (gateway id ``command_id``), which the gateway
+        stopped (:func:`explain_stopped_move`)."""
         return explain_stopped_move(command, self.controller.q, self.controller.T_base_tcp(), self.controller.fault)
 
     def _move_block_hook(self) -> None:

@@ -99,7 +99,8 @@ class RunDriver:
     (None: nobody) gets the run's progress events. With a ``lease`` (a claimed run), it beats the run's
     heartbeat while it drives and stops, sending nothing more, the moment the run has another driver.
     ``site_state`` (a simulated site's ``sim.site_state.site_snapshot``) is stored with the run in the same
-    transaction as each completed step."""
+    transaction as each completed step; ``explain_stop`` says why the gateway stopped a command
+    (``PlanAchiever``'s), for the error of the run it pauses."""
 
     def __init__(
         self,
@@ -112,8 +113,10 @@ class RunDriver:
         publish: Publish | None = None,
         lease: RunLease | None = None,
         site_state: Callable[[], dict[str, Any]] | None = None,
+        explain_stop: Callable[[int, dict[str, Any]], str] | None = None,
     ) -> None:
         self.sessionmaker = sessionmaker
+        self.explain_stop = explain_stop
         self.lease = lease
         self.site_state = site_state
         self.run_id = run_id
@@ -145,7 +148,14 @@ class RunDriver:
                 [(r.step_index, r.command, r.poses_used) for r in records],
             )
         return PlanAchiever(
-            plan, state, self.poses, self.gateway, self.now_s, self.config, lambda _run, r: self._completed.append(r)
+            plan,
+            state,
+            self.poses,
+            self.gateway,
+            self.now_s,
+            self.config,
+            lambda _run, r: self._completed.append(r),
+            self.explain_stop,
         )
 
     async def _store_completed(self, session: AsyncSession) -> list[int]:
@@ -453,6 +463,11 @@ class AchieverSettings(BaseSettings):
     )
     max_pose_age_s: float = Field(1.0, description="The oldest pose a step may use, seconds of the robot's clock.")
     pose_timeout_s: float = Field(30.0, description="A step that waited this long for a pose pauses its run, s.")
+    run_stale_after_s: float = Field(
+        RUN_STALE_AFTER_S,
+        description="A running run whose driver has not beaten its heartbeat for this long is taken over (its "
+        "worker died), seconds; the driver beats four times within it.",
+    )
 
 
 Drive = Callable[[int, Any], Awaitable[RunStatus]]
@@ -482,10 +497,11 @@ async def drive_robot(ctx: ServiceContext, settings: AchieverSettings) -> None:
     """The achiever worker for robot ``settings.robot_id`` (distributed mode): its runs, one at a time, driven
     through its gateway process (:class:`BrokerGateway`) with the pose worker's results (:class:`ResultPoses`),
     on the robot's clock (UNIX time, as its frames are stamped). It claims nothing before it has heard the
-    gateway; the gateway obeys the emergency stop itself."""
+    gateway; the gateway obeys the emergency stop itself, and a command it refuses (an emergency stop active)
+    pauses the run saying what the gateway said."""
     robot_id = settings.robot_id
     assert robot_id is not None
-    lease = RunLease(RunLease.new_driver())
+    lease = RunLease(RunLease.new_driver(), settings.run_stale_after_s)
     prefix = ctx.settings.key_prefix
     poses = ResultPoses()
     following = asyncio.create_task(poses.follow(ctx.broker, prefix, robot_id))
@@ -502,7 +518,17 @@ async def drive_robot(ctx: ServiceContext, settings: AchieverSettings) -> None:
 
             async def drive(run_id: int, design_json: Any) -> RunStatus:
                 poses.use_design(design_json)
-                driver = RunDriver(ctx.sessionmaker, run_id, poses, gateway, time.time, config, publisher(ctx), lease)
+                driver = RunDriver(
+                    ctx.sessionmaker,
+                    run_id,
+                    poses,
+                    gateway,
+                    time.time,
+                    config,
+                    publisher(ctx),
+                    lease,
+                    explain_stop=lambda command_id, _command: gateway.errors.get(command_id, ""),
+                )
                 return await driver.drive()
 
             serving = asyncio.create_task(_serve(ctx, lease, drive, robot_id))
@@ -527,5 +553,5 @@ async def run(ctx: ServiceContext) -> None:
     if settings.robot_id is not None:
         await drive_robot(ctx, settings)
         return
-    lease = RunLease(RunLease.new_driver())
+    lease = RunLease(RunLease.new_driver(), settings.run_stale_after_s)
     await _serve(ctx, lease, lambda run_id, design_json: drive_on_simulated_site(ctx, run_id, design_json, lease=lease))

@@ -144,10 +144,11 @@ class PlanAchiever:
         now_s: Callable[[], float],
         config: AchieverConfig | None = None,
         on_step_completed: Callable[[RunState, StepRecord], None] | None = None,
-        explain_stop: Callable[[dict[str, Any]], str] | None = None,
+        explain_stop: Callable[[int, dict[str, Any]], str] | None = None,
     ) -> None:
-        """``explain_stop``: given a command the gateway stopped, why ("" when it cannot tell): the shell
-        that knows the robot (its axes and limits) says what the gateway's status does not."""
+        """``explain_stop``: given a command the gateway stopped (its gateway id and the command), why ("" when
+        it cannot tell): the shell that knows the robot (its axes and limits), or what the gateway said when it
+        refused the command, says what the gateway's status does not."""
         self.steps = list(steps)
         self.run = run
         self.poses = poses
@@ -293,7 +294,7 @@ class PlanAchiever:
         self._in_flight = None
         if status != "done":
             if self.run.status == RunStatus.running:
-                why = self.explain_stop(flight.command) if self.explain_stop is not None else ""
+                why = self.explain_stop(flight.command_id, flight.command) if self.explain_stop is not None else ""
                 self.run.status = RunStatus.paused
                 self.run.error = f"step {flight.step_index + 1}: the gateway stopped the command ({status})"
                 self.run.error += f": {why}" if why else ""
