@@ -19,7 +19,8 @@ stream's adaptive decimation from ``workers.pose.STREAM_DECIMATE`` with each tag
 resolution, the second look for small tags, the poses), so the pipeline's frames
 per second can be compared with each.
 
-Prints ``{"frames_sent", "frames_processed", "frames_dropped", "latency_ms": {"p50", "p95", "p99"},
+Prints ``{"frames_sent", "frames_processed", "frames_dropped" (by the queue, a newer frame having arrived, and
+by the pose worker, stale: ``frames_stale``), "latency_ms": {"p50", "p95", "p99"},
 "dashboard_p99_ms", "rss_mb_start", "rss_mb_end"}`` plus ``pipeline_fps``, ``detector_fps``,
 ``estimator_alone_fps``, CPU milliseconds per processed frame (API, estimator) and of the two baselines,
 ``dashboard_server_p99_ms`` (the upper edge of the API's own latency histogram bucket holding the p99,
@@ -284,7 +285,15 @@ def _server_p99_ms(before: dict[float, float], after: dict[float, float]) -> flo
 
 
 def _dropped(metrics_text: str) -> int:
+    """Pose frames dropped so far: from the queue (a newer one arrived) and by the worker (stale)."""
     match = re.search(r'^insitu_frames_dropped_total\{stream="pose"\} (\S+)$', metrics_text, re.M)
+    return (int(float(match.group(1))) if match else 0) + _stale(metrics_text)
+
+
+def _stale(metrics_text: str) -> int:
+    """Pose frames the worker answered as dropped because they waited too long (``workers.pose.STALE_AFTER_S``)."""
+    pattern = r'^insitu_frames_processed_total\{(?=[^}]*outcome="stale")(?=[^}]*stream="pose")[^}]*\} (\S+)$'
+    match = re.search(pattern, metrics_text, re.M)
     return int(float(match.group(1))) if match else 0
 
 
@@ -322,7 +331,8 @@ async def load(
     ) as http:
         made, viewer = await _make_robots(http, robots)
         metrics_before = (await http.get("/metrics")).text
-        dropped_before, live_before = _dropped(metrics_before), _live_buckets(metrics_before)
+        dropped_before, stale_before = _dropped(metrics_before), _stale(metrics_before)
+        live_before = _live_buckets(metrics_before)
     clients = [
         await RobotClient(target.url, robot_id, token, camera.to_json(), WALL_TAG_SIZE_M, max_unacked=64).start()
         for robot_id, token in made
@@ -364,6 +374,7 @@ async def load(
         "frames_sent": sum(c.frames_sent for c in clients),
         "frames_processed": processed,
         "frames_dropped": dropped,
+        "frames_stale": _stale(metrics_after) - stale_before,
         "latency_ms": {f"p{q}": _percentile_ms(latencies_s, q) for q in (50, 95, 99)},
         "dashboard_p99_ms": _percentile_ms(dashboard_s, 99),
         "dashboard_p50_p95_ms": [_percentile_ms(dashboard_s, 50), _percentile_ms(dashboard_s, 95)],

@@ -50,6 +50,12 @@ STREAM = "pose"
 # 56 mm tags 5 mm off in depth (tests/e2e/test_assembly_stream.py; decimate 2: within 3 mm). On unrelated hard
 # frames (bench/load.py --scene hard) this costs about half of decimate 2 with the second look, for as many tags.
 STREAM_DECIMATE = 4.0
+# Where the queue keeps only a robot's newest frame, a frame first taken that has waited this long since the API
+# received it (in the queue, or behind another frame for an estimator) while a newer frame of its robot is held
+# here is answered as dropped when its estimate would begin: its result would come later than a robot's 150 ms,
+# estimating it would make every frame behind it later too, and the robot gets the newer frame's result instead
+# (newest wins, as in the queue).
+STALE_AFTER_S = 0.1
 
 
 @dataclass(frozen=True)
@@ -65,6 +71,7 @@ class EstimateJob:
     surveyed: tuple[tuple[str, list[Any], float], ...]  # (bundle name, T_building_marker, survey sigma m)
     captured_at_s: float
     image: bytes
+    stale_at_s: float | None = None  # UNIX seconds after which the frame is not estimated (None: always is)
 
 
 # A site's marker bundles (JSON) and, per bundle, (name, T_building_marker, survey sigma in metres).
@@ -82,6 +89,13 @@ def stream_estimator(camera: Camera, tag_size_m: float, bundles: list[TagBundle]
 
 
 def estimate(job: EstimateJob) -> dict[str, Any]:
+    """``{"stale": True}`` for a frame past its ``stale_at_s``, else its ``result_body``."""
+    if job.stale_at_s is not None and time.time() > job.stale_at_s:
+        return {"stale": True}
+    return result_body(job)
+
+
+def result_body(job: EstimateJob) -> dict[str, Any]:
     """The frame's result body, or ``{"error": message}`` for an image that cannot be used."""
     key = json.dumps([job.camera, job.tag_size_m, job.bundles], sort_keys=True)
     try:
@@ -113,6 +127,18 @@ class PoseWorker(FrameWorker):
     def __init__(self, ctx: ServiceContext, consumer: str) -> None:
         super().__init__(ctx, consumer, ctx.settings.pose_processes, warm_up)
         self._markers: dict[int, tuple[float, SiteMarkers]] = {}
+        self._stale_at_s: dict[str, float] = {}  # by delivery: frames taken for the first time
+
+    async def attempt(self, frame: QueuedFrame, redelivered: bool) -> None:
+        """Handle the frame once. Where the queue keeps only a robot's newest frame (``frame_queue_per_robot``
+        1, the default), a first delivery still waiting for an estimator ``STALE_AFTER_S`` after the API received
+        it may be answered as dropped (``handle``); a redelivered one, or one of a deeper queue, is estimated."""
+        if not redelivered and self.ctx.settings.frame_queue_per_robot == 1:
+            self._stale_at_s[frame.delivery] = float(frame.meta["received_at_s"]) + STALE_AFTER_S
+        try:
+            await super().attempt(frame, redelivered)
+        finally:
+            self._stale_at_s.pop(frame.delivery, None)
 
     async def site_markers(self, site_id: int) -> SiteMarkers:
         """The site's surveyed marker bundles (JSON) and each one's survey (cached a while)."""
@@ -135,7 +161,9 @@ class PoseWorker(FrameWorker):
 
     async def handle(self, frame: QueuedFrame) -> None:
         """Estimate, store once, publish, acknowledge. A frame that cannot be decoded is answered with an
-        error and acknowledged; a store that fails (database away) leaves it unacknowledged for redelivery."""
+        error and acknowledged; a stale one (``STALE_AFTER_S``) is acknowledged unestimated, counted as ``stale``,
+        when a newer frame of its robot is held here, else estimated all the same; a store that fails (database
+        away) leaves it unacknowledged for redelivery."""
         meta = frame.meta
         bundles, surveyed = await self.site_markers(int(meta["site_id"]))
         job = EstimateJob(
@@ -148,14 +176,24 @@ class PoseWorker(FrameWorker):
             surveyed=surveyed,
             captured_at_s=float(meta["captured_at_s"]),
             image=frame.image,
+            stale_at_s=self._stale_at_s.get(frame.delivery),
         )
         body = await asyncio.get_running_loop().run_in_executor(self.pool, estimate, job)
+        if body.get("stale"):
+            if self.superseded(frame):
+                await self.done(frame, "stale")
+                return
+            body = await asyncio.get_running_loop().run_in_executor(self.pool, result_body, job)
         if "error" in body:
             await self.reject_image(frame, body["error"])
             return
         await self.store_and_publish(
             frame, lambda session: insert_frame_result(session, frame, body, self.frame_path(frame)), body
         )
+
+    def superseded(self, frame: QueuedFrame) -> bool:
+        """Whether this worker holds a newer frame of the frame's robot (whose result the robot will get)."""
+        return any(held.robot_id == frame.robot_id and held.seq > frame.seq for held in self.held.values())
 
     def event(self, frame: QueuedFrame, body: dict[str, Any]) -> dict[str, Any]:
         return {"type": "tag_poses", "robot_id": frame.robot_id, "seq": frame.seq, "body": body}
