@@ -2,7 +2,7 @@
 Ultralytics runs it and as the detect worker runs it (its ONNX export on ONNX Runtime, frames batched).
 
     nice -n 10 python -m bench.detection [--weights models/ppe-yolov8n.pt] [--batch 8] [--timed 96]
-        [--threads 1 2] [--cores 2] [--rounds 2] [--speed-only] [--json]
+        [--threads 1 2] [--cores 2] [--rounds 2] [--float-too] [--speed-only] [--json]
 
 The split is ``app.detection.dataset``'s (seeded, by file), so the val images were never trained on.
 
@@ -10,7 +10,8 @@ The split is ``app.detection.dataset``'s (seeded, by file), so the val images we
   recall, AP50 per class), the numbers of the model card.
 - ``map``: mAP of each path's boxes on every val image (threshold 0.001, scored alike: Ultralytics' matching
   and ``ap_per_class``): Ultralytics' per-frame ``predict`` on the ``.pt`` against the worker's path
-  (``workers.detect.detect`` on batches of ``--batch`` frames). Equal mAP says the speed costs no accuracy.
+  (``workers.detect.detect`` on batches of ``--batch`` frames: the INT8 model where the checkpoint has one, as
+  the shipped PPE model does, ``worker_model`` says which). Equal mAP says the speed costs no accuracy.
 - ``speed``: frames per second of each on the same ``--timed`` val JPEGs at the worker's threshold, from the
   JPEG bytes (decode, letterbox, inference, NMS), on ``--threads`` threads each (torch's and ONNX Runtime's;
   the worker runs one per process), interleaved batch by batch so that both see the same load: CPU time
@@ -26,14 +27,19 @@ The split is ``app.detection.dataset``'s (seeded, by file), so the val images we
   order swapped each round) so that both see the same load: wall-clock frames per second, per round and over
   all, the load average before and after. ``--cores`` alone skips the thread-for-thread ``speed`` unless
   ``--threads`` is given too.
+- ``--float-too``: the worker is measured on its float model as well (the checkpoint's ONNX export, where the
+  worker runs its INT8 model by default): its mAP beside the others', and in ``cores`` a third side interleaved
+  with the two (``worker_float``).
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import functools
 import json
 import os
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -45,6 +51,7 @@ import numpy as np
 from app.detection.cli import ultralytics_output_on_stderr
 from app.detection.dataset import SHARED_DATASET, labelled_boxes, split, write_split
 from app.detection.detector import IMAGE_SIZE_PX, MIN_CONFIDENCE, SHIPPED_WEIGHTS, Box, Detector
+from app.detection.onnx_detector import runnable_model
 from app.vision.pipeline import decode_image
 
 EVAL_CONFIDENCE = 0.001  # Ultralytics val's: the whole precision-recall curve
@@ -179,6 +186,10 @@ async def _warm_up(worker: Any) -> None:
     await asyncio.gather(*(loop.run_in_executor(worker.pool, worker.warm_up) for _ in range(worker.in_flight)))
 
 
+def _worker_pass(worker: Any, jpegs: list[bytes]) -> float:
+    return asyncio.run(_through_worker(worker, jpegs))
+
+
 async def _through_worker(worker: Any, jpegs: list[bytes]) -> float:
     """Wall seconds for the worker to find the boxes of every frame of ``jpegs``, taken from the stream by its
     ``in_flight`` loops, each frame handed to its batcher as a frame off the broker is."""
@@ -216,12 +227,15 @@ def _ultralytics_pass(weights: str, jpegs: list[bytes], threads: int) -> float:
     return time.perf_counter() - start
 
 
-def cores_speed(weights: Path, jpegs: list[bytes], cores: int, rounds: int = 2) -> dict[str, Any]:
+def cores_speed(
+    weights: Path, jpegs: list[bytes], cores: int, rounds: int = 2, float_weights: Path | None = None
+) -> dict[str, Any]:
     """Frames per second (wall clock) on the same ``cores`` cores of Ultralytics' per-frame predict on that many
-    torch threads and of the detect worker with that many one-thread detector processes, on the stream
-    ``jpegs``, ``rounds`` interleaved rounds. Ultralytics runs in a process of its own niced as the worker's
-    detector processes are (``workers.frames.estimator_pool``), so that on a loaded machine both get the same
-    share of the cores; this process only hands out the frames."""
+    torch threads and of the detect worker with that many one-thread detector processes (and, given
+    ``float_weights``, of the worker on that checkpoint's float model), on the stream ``jpegs``, ``rounds``
+    interleaved rounds. Ultralytics runs in a process of its own niced as the worker's detector processes are
+    (``workers.frames.estimator_pool``), so that on a loaded machine all get the same share of the cores; this
+    process only hands out the frames."""
     from workers.detect import BATCH_FRAMES
     from workers.frames import estimator_pool
 
@@ -230,16 +244,17 @@ def cores_speed(weights: Path, jpegs: list[bytes], cores: int, rounds: int = 2) 
         raise ValueError(f"--cores {cores}: this process may run on {len(allowed)} cores")
     os.sched_setaffinity(0, allowed[:cores])  # the processes spawned below inherit it
     predictor = estimator_pool(1, "ultralytics")
-    worker = _detect_worker(weights, cores)
+    workers = {"worker": _detect_worker(weights, cores)}
+    if float_weights is not None:
+        workers["worker_float"] = _detect_worker(float_weights, cores)
     try:
-        asyncio.run(_warm_up(worker))
         warm = jpegs[: BATCH_FRAMES * cores]  # a real batch in every detector process, and Ultralytics alike
         predictor.submit(_ultralytics_pass, str(weights), warm, cores).result()
-        asyncio.run(_through_worker(worker, warm))
-        sides = {
-            "ultralytics": lambda: predictor.submit(_ultralytics_pass, str(weights), jpegs, cores).result(),
-            "worker": lambda: asyncio.run(_through_worker(worker, jpegs)),
-        }
+        for worker in workers.values():
+            asyncio.run(_warm_up(worker))
+            asyncio.run(_through_worker(worker, warm))
+        sides = {"ultralytics": lambda: predictor.submit(_ultralytics_pass, str(weights), jpegs, cores).result()}
+        sides |= {name: functools.partial(_worker_pass, worker, jpegs) for name, worker in workers.items()}
         fps: dict[str, list[float]] = {side: [] for side in sides}
         load = [round(os.getloadavg()[0], 1)]
         for i in range(rounds):
@@ -247,21 +262,34 @@ def cores_speed(weights: Path, jpegs: list[bytes], cores: int, rounds: int = 2) 
                 fps[side].append(len(jpegs) / sides[side]())
         load.append(round(os.getloadavg()[0], 1))
     finally:
-        worker.pool.shutdown(wait=True, cancel_futures=True)
+        for worker in workers.values():
+            worker.pool.shutdown(wait=True, cancel_futures=True)
         predictor.shutdown(wait=True, cancel_futures=True)
         os.sched_setaffinity(0, allowed)
     overall = {side: len(fps[side]) / sum(1 / f for f in fps[side]) for side in fps}  # all frames / all time
-    return {
+    result: dict[str, Any] = {
         "cores": cores,
         "frames": rounds * len(jpegs),
         "ultralytics": f"predict one frame at a time, {cores} torch threads",
         "worker": f"{cores} detector processes x 1 ONNX Runtime thread, batches of up to {BATCH_FRAMES}",
+        "worker_model": runnable_model(weights, IMAGE_SIZE_PX).name,
         "load_average": load,
-        "ultralytics_fps": round(overall["ultralytics"], 1),
-        "worker_fps": round(overall["worker"], 1),
-        "ratio": round(overall["worker"] / overall["ultralytics"], 2),
-        "per_round_fps": {side: [round(f, 1) for f in fps[side]] for side in fps},
     }
+    for side in sides:
+        result[f"{side}_fps"] = round(overall[side], 1)
+    for side in workers:
+        result["ratio" if side == "worker" else f"{side}_ratio"] = round(overall[side] / overall["ultralytics"], 2)
+    return result | {"per_round_fps": {side: [round(f, 1) for f in fps[side]] for side in fps}}
+
+
+def _worker_boxes(weights: Path, jpegs: list[bytes], batch: int) -> list[list[Box]]:
+    """The boxes the worker's path (``workers.detect.detect``, batches of ``batch``) finds in each of ``jpegs``
+    at the evaluation threshold."""
+    from workers.detect import detect
+
+    return [
+        [_box(b) for b in f["boxes"]] for c in _batches(jpegs, batch) for f in detect(str(weights), EVAL_CONFIDENCE, c)
+    ]
 
 
 def evaluate(
@@ -272,41 +300,55 @@ def evaluate(
     threads: tuple[int, ...] = (1,),
     cores: tuple[int, ...] = (),
     rounds: int = 2,
+    float_weights: Path | None = None,
 ) -> dict[str, Any]:
     import torch
-
-    from workers.detect import detect
 
     torch.set_num_threads(1)  # as the worker's ONNX Runtime
     dataset = split(dataset_dir)
     ultralytics = Detector(weights, EVAL_CONFIDENCE)
     jpegs = [p.read_bytes() for p in dataset.val]
-    predicted = [ultralytics.detect(j) for j in jpegs]
-    batched = [
-        [_box(b) for b in f["boxes"]] for c in _batches(jpegs, batch) for f in detect(str(weights), EVAL_CONFIDENCE, c)
-    ]
+    found = {
+        "ultralytics_predict": [ultralytics.detect(j) for j in jpegs],
+        "worker": _worker_boxes(weights, jpegs, batch),
+    }
+    if float_weights is not None:
+        found["worker_float"] = _worker_boxes(float_weights, jpegs, batch)
     return {
         "val_images": len(dataset.val),
         "train_images": len(dataset.train),
         "machine": f"{os.cpu_count()} CPU cores (shared)",
+        "worker_model": runnable_model(weights, IMAGE_SIZE_PX).name,
         "ultralytics_val": ultralytics_val(ultralytics, dataset_dir),
-        "map": {
-            "ultralytics_predict": mean_average_precision(dataset.val, predicted, ultralytics.names),
-            "worker": mean_average_precision(dataset.val, batched, ultralytics.names),
-        },
-    } | timings(weights, jpegs[:timed_images], batch, threads, cores, rounds)
+        "map": {side: mean_average_precision(dataset.val, boxes, ultralytics.names) for side, boxes in found.items()},
+    } | timings(weights, jpegs[:timed_images], batch, threads, cores, rounds, float_weights)
 
 
 def timings(
-    weights: Path, jpegs: list[bytes], batch: int, threads: tuple[int, ...], cores: tuple[int, ...], rounds: int
+    weights: Path,
+    jpegs: list[bytes],
+    batch: int,
+    threads: tuple[int, ...],
+    cores: tuple[int, ...],
+    rounds: int,
+    float_weights: Path | None = None,
 ) -> dict[str, Any]:
-    """``speed`` thread for thread on each of ``threads``, then ``cores`` on each of ``cores``."""
+    """``speed`` thread for thread on each of ``threads``, then ``cores`` on each of ``cores`` (the worker on
+    ``float_weights`` too, when given)."""
     result: dict[str, Any] = {}
     if threads:
         result["speed"] = [speed(weights, jpegs, batch, n, rounds) for n in threads]
     if cores:
-        result["cores"] = [cores_speed(weights, jpegs, n, rounds) for n in cores]
+        result["cores"] = [cores_speed(weights, jpegs, n, rounds, float_weights) for n in cores]
     return result
+
+
+def _float_copy(weights: Path, folder: Path) -> Path:
+    """A copy of the checkpoint ``weights`` in ``folder``, with no INT8 model beside it: the worker runs its float
+    export (the same cached file as the original's)."""
+    copy = folder / weights.name
+    shutil.copyfile(weights, copy)
+    return copy
 
 
 def main() -> None:
@@ -319,17 +361,20 @@ def main() -> None:
     parser.add_argument("--threads", type=int, nargs="+", help="threads of each side, timed in turn (default 1)")
     parser.add_argument("--cores", type=int, nargs="+", default=[], help="cores of each side, timed in turn")
     parser.add_argument("--rounds", type=int, default=2, help="interleaved rounds over the timed images")
+    parser.add_argument("--float-too", action="store_true", help="the worker on its float model as well")
     parser.add_argument("--speed-only", action="store_true", help="time only (no mAP)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     threads = tuple(args.threads or ([] if args.cores else [1]))
-    with ultralytics_output_on_stderr():  # stdout is the result
+    weights = Path(args.weights)
+    with ultralytics_output_on_stderr(), tempfile.TemporaryDirectory(prefix="insitu-float-") as scratch:
+        float_weights = _float_copy(weights, Path(scratch)) if args.float_too else None
         if args.speed_only:
             jpegs = [p.read_bytes() for p in split(Path(args.data)).val[: args.timed]]
-            result = timings(Path(args.weights), jpegs, args.batch, threads, tuple(args.cores), args.rounds)
+            result = timings(weights, jpegs, args.batch, threads, tuple(args.cores), args.rounds, float_weights)
         else:
             result = evaluate(
-                Path(args.weights), Path(args.data), args.batch, args.timed, threads, tuple(args.cores), args.rounds
+                weights, Path(args.data), args.batch, args.timed, threads, tuple(args.cores), args.rounds, float_weights
             )
     print(json.dumps(result) if args.json else json.dumps(result, indent=2))
 

@@ -16,6 +16,9 @@ models:
     image_size_px: 480
     classes: [helmet, no_helmet, no_wear, wear]
     # models/train-ppe.sh: 21 epochs from scratch at 320 px (0.9 h), then 5 fine-tuning epochs at 480 px (0.8 h).
+    # The detect worker runs its INT8 model beside it, ppe-yolov8n-int8.onnx (models/quantize-ppe.sh, `insitu
+    # detect export --task ppe --format onnx --int8`): mAP50 / mAP50-95 0.507 / 0.255 on the val split scored as
+    # bench/detection.py scores the worker, against 0.508 / 0.254 for the float export and Ultralytics' predict.
     card:
       data: ../shared/data/ppe-hardhat-workwear (1634 images, 15 % held out by file)
       split_seed: 0

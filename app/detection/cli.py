@@ -11,7 +11,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from app.core.problems import InputError
-from app.detection.dataset import SHARED_DATASET, VAL_FRACTION
+from app.detection.dataset import IMAGE_SUFFIXES, SHARED_DATASET, VAL_FRACTION, split
 from app.detection.registry import REGISTRY_PATH, TASKS, load_registry, load_task_detector
 
 
@@ -79,15 +79,37 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _calibration_images(task: str, folder: str | None) -> list[Path]:
+    """The images an INT8 model is calibrated on: those under ``folder``, or for ppe the training split of the
+    shared dataset (never its val images, on which the model is scored)."""
+    if folder is None:
+        if task != "ppe":
+            raise InputError.at("Invalid export", f"the {task} task needs --calibration FOLDER", "calibration")
+        return split(SHARED_DATASET).train
+    images = sorted(p for p in Path(folder).rglob("*") if p.suffix.lower() in IMAGE_SUFFIXES)
+    if not images:
+        raise InputError.at("Invalid export", f"no images under {folder}", "calibration")
+    return images
+
+
 def _export(args: argparse.Namespace) -> int:
-    """ONNX: into the export cache the detect worker reads (made once per checkpoint); other formats beside the
-    checkpoint, as Ultralytics writes them."""
+    """ONNX: into the export cache the detect worker reads (made once per checkpoint), and with ``--int8`` its
+    INT8 model beside the checkpoint, which the worker then runs; other formats beside the checkpoint, as
+    Ultralytics writes them."""
     detector = load_task_detector(args.task, load_registry(Path(args.registry)))
+    onnx = args.format == "onnx" and detector.weights.suffix == ".pt"
+    if args.int8 and not onnx:
+        raise InputError.at("Invalid export", "--int8 quantizes the ONNX export of an Ultralytics .pt", "int8")
     with ultralytics_output_on_stderr():
-        if args.format == "onnx" and detector.weights.suffix == ".pt":
+        if onnx:
             from app.detection.onnx_detector import cached_export
 
             exported = cached_export(detector.weights, detector.image_size_px)
+            if args.int8:
+                from app.detection.quantize import calibration_sample, quantize
+
+                images = calibration_sample(_calibration_images(args.task, args.calibration))
+                exported = quantize(exported, detector.weights, images, detector.image_size_px)
         else:
             exported = detector.model.export(format=args.format, imgsz=detector.image_size_px, device="cpu")
     print(f"exported: {exported} (the detect worker runs it; or point the model's checkpoint at it)")
@@ -164,6 +186,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     evaluate.set_defaults(handler=_eval)
     export = _task_command(detect_sub, "export", "export a task's detector (Ultralytics export; pip install .[export])")
     export.add_argument("--format", default="onnx", choices=["onnx", "openvino", "torchscript"])
+    export.add_argument(
+        "--int8", action="store_true", help="also quantize the ONNX export to INT8 beside the checkpoint (the worker's)"
+    )
+    export.add_argument("--calibration", help="folder of images to calibrate --int8 on (ppe: its training split)")
     export.set_defaults(handler=_export)
     synth = _task_command(
         detect_sub, "synth", "render a synthetic YOLO dataset of the simulated site (installation, wall_defects)"

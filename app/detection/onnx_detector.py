@@ -11,8 +11,10 @@ same boxes as ``Detector`` (Ultralytics on the ``.pt``) within float rounding: t
 
 A batch's frames are letterboxed each to its own shape and run together per shape (a robot's frames share
 one), so a batch gives each frame what it would get alone. The export is Ultralytics' (``cached_export``:
-dynamic batch and image shape), made once per checkpoint and kept in a cache folder, never downloaded. Not
-thread-safe: keep one per thread (or process).
+dynamic batch and image shape), made once per checkpoint and kept in a cache folder, never downloaded. Where
+the checkpoint has an INT8 model beside it (``app.detection.quantize``, shipped for the PPE model), that one
+runs instead: the same mAP, its convolutions on 8-bit integers. Not thread-safe: keep one per thread (or
+process).
 """
 
 from __future__ import annotations
@@ -39,6 +41,8 @@ IOU_THRESHOLD = 0.7  # Ultralytics predict's default
 MAX_DETECTIONS = 300
 MAX_CANDIDATES = 30000  # boxes kept for NMS, the most confident first
 CLASS_OFFSET_PX = 7680  # boxes of different classes moved apart so that NMS never compares them
+INT8_SUFFIX = "-int8.onnx"
+INT8_SOURCE_KEY = "int8_of_checkpoint_sha256"  # an INT8 model's metadata: the hash of the checkpoint it came from
 
 
 def letterbox(bgr: np.ndarray, image_size_px: int, stride: int = STRIDE) -> np.ndarray:
@@ -111,6 +115,16 @@ def non_max_suppression(
     return np.concatenate([boxes[kept], confidence[kept, None], class_id[kept, None]], axis=1)
 
 
+def checkpoint_digest(weights: Path) -> str:
+    """The first 16 hex digits of the checkpoint's SHA-256: what its exports are known by."""
+    return hashlib.sha256(weights.read_bytes()).hexdigest()[:16]
+
+
+def int8_path(checkpoint: Path) -> Path:
+    """Where the INT8 model of ``checkpoint`` lies (``app.detection.quantize``): beside it, ``NAME-int8.onnx``."""
+    return checkpoint.with_name(checkpoint.stem + INT8_SUFFIX)
+
+
 def cached_export(weights: Path, image_size_px: int, cache_dir: Path | None = None) -> Path:
     """The ONNX export of the Ultralytics checkpoint ``weights`` at ``image_size_px`` (dynamic batch and image
     shape), made once by Ultralytics' exporter and kept under ``cache_dir`` (default ``var/onnx``) by the
@@ -120,8 +134,7 @@ def cached_export(weights: Path, image_size_px: int, cache_dir: Path | None = No
     cache_dir = cache_dir or EXPORT_CACHE
     if not weights.is_file():
         raise InputError.at("Invalid detector", f"no weights at {weights}", "weights")
-    digest = hashlib.sha256(weights.read_bytes()).hexdigest()[:16]
-    target = cache_dir / f"yolo-{digest}-{image_size_px}.onnx"  # copies of one checkpoint share it
+    target = cache_dir / f"yolo-{checkpoint_digest(weights)}-{image_size_px}.onnx"  # copies of one checkpoint share it
     if target.is_file():
         return target
     os.environ.setdefault("YOLO_OFFLINE", "1")
@@ -141,10 +154,32 @@ def cached_export(weights: Path, image_size_px: int, cache_dir: Path | None = No
     return target
 
 
+def _quantized_from(model: Path) -> str | None:
+    """The content hash of the checkpoint the INT8 ONNX ``model`` was quantized from (None: not an INT8 model)."""
+    import onnx
+
+    metadata = {p.key: p.value for p in onnx.load(str(model), load_external_data=False).metadata_props}
+    return metadata.get(INT8_SOURCE_KEY)
+
+
+def runnable_model(weights: Path, image_size_px: int, int8: bool = True, cache_dir: Path | None = None) -> Path:
+    """The ONNX model run for ``weights``: an ONNX file as it is; for an Ultralytics ``.pt``, with ``int8`` its
+    INT8 model when one lies beside it and was quantized from this very checkpoint (``insitu detect export
+    --int8``), else its float export (``cached_export``)."""
+    if weights.suffix != ".pt":
+        return weights
+    quantized = int8_path(weights)
+    if int8 and weights.is_file() and quantized.is_file() and _quantized_from(quantized) == checkpoint_digest(weights):
+        return quantized
+    return cached_export(weights, image_size_px, cache_dir)
+
+
 class OnnxDetector:
-    """A YOLO detector from an ONNX export (``model``, by default the shipped PPE model's; an Ultralytics ``.pt``
-    is exported first, cached) run by ONNX Runtime on ``threads`` threads, with its confidence threshold,
-    reporting only ``classes`` when given."""
+    """A YOLO detector from an ONNX export (``model``, by default the shipped PPE model's; for an Ultralytics
+    ``.pt``, its INT8 model where one was made from it and ``int8`` is on, else its float export, made once and
+    cached) run by ONNX Runtime on ``threads`` threads, with its confidence threshold, reporting only
+    ``classes`` when given. The INT8 model's boxes are the float model's within quantization error (same mAP
+    on the held-out split: ``bench/detection.py``); the float model's are Ultralytics' within rounding."""
 
     def __init__(
         self,
@@ -154,11 +189,11 @@ class OnnxDetector:
         classes: Collection[str] | None = None,
         threads: int = 1,
         cache_dir: Path | None = None,
+        int8: bool = True,
     ) -> None:
         if not 0.0 < min_confidence < 1.0:
             raise InputError.at("Invalid detector", "must be between 0 and 1", "min_confidence")
-        if model.suffix == ".pt":
-            model = cached_export(model, image_size_px, cache_dir)
+        model = runnable_model(model, image_size_px, int8, cache_dir)
         if not model.is_file():
             raise InputError.at("Invalid detector", f"no ONNX model at {model}", "weights")
         import onnxruntime
@@ -175,6 +210,7 @@ class OnnxDetector:
             raise InputError.at(
                 "Invalid detector", f"{model} is not a readable YOLO ONNX export: {exc}", "weights"
             ) from exc
+        self.model = model
         self.input_name = self.session.get_inputs()[0].name
         self.class_ids = None if classes is None else [i for i, name in self.names.items() if name in set(classes)]
         self.min_confidence = min_confidence

@@ -31,8 +31,8 @@ SHAPES = [(480, 640), (426, 640), (640, 427), (100, 37), (320, 320), (1080, 1920
 
 @pytest.fixture(scope="module")
 def onnx_detector() -> OnnxDetector:
-    """The shipped weights' export (made once into ``var/onnx``, then read from there), at a low threshold."""
-    return OnnxDetector(SHIPPED_WEIGHTS, min_confidence=0.05)
+    """The shipped weights' float export (made once into ``var/onnx``, then read from there), at a low threshold."""
+    return OnnxDetector(SHIPPED_WEIGHTS, min_confidence=0.05, int8=False)
 
 
 @pytest.fixture(scope="module")

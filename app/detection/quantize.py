@@ -1,0 +1,107 @@
+"""The detect worker's INT8 model: a YOLO checkpoint's ONNX export quantized statically by ONNX Runtime.
+
+Every convolution of the backbone, the neck and the head's branches (and their SiLU activations, additions,
+concatenations, poolings and upsamplings) runs on 8-bit integers: weights signed, per output channel;
+activations unsigned, one scale per tensor, their ranges (min to max) seen on calibration images letterboxed as
+the worker letterboxes frames. The head's last 1 x 1 convolutions (box distributions and class scores) and
+its decoding (distribution to box, anchors, strides, class sigmoid, the concatenated output) stay in float:
+quantized, their one shared 8-bit scale for box pixels and class scores together leaves no box (mAP 0).
+
+Weights are quantized to 7 bits (ONNX Runtime's ``reduce_range``): on x86 CPUs without VNNI (AVX2 only, as
+here) its 8-bit kernel sums pairs of products in 16 bits, which saturate with 8-bit weights; with them the
+shipped PPE model's mAP50 fell from 0.508 to 0.480, with 7 bits it stays 0.507 (``bench/RESULTS.md``).
+
+The quantized file is written beside its checkpoint (``ppe-yolov8n.pt`` -> ``ppe-yolov8n-int8.onnx``) and
+records the checkpoint's content hash: ``OnnxDetector`` runs it for that checkpoint only, never for a
+checkpoint replaced under the same name. The same checkpoint, images and ONNX Runtime give the same file.
+"""
+
+from __future__ import annotations
+
+import re
+import tempfile
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from app.core.problems import InputError
+from app.detection.onnx_detector import INT8_SOURCE_KEY, checkpoint_digest, int8_path, letterbox, to_model_input
+
+CALIBRATION_IMAGES = 100
+CALIBRATION_SEED = 0
+_MODULE = re.compile(r"^/model\.(\d+)/")
+_HEAD_BRANCH = re.compile(r"/cv[23]\.\d+/cv[23]\.\d+\.[01]/")  # the head's convolutions before its last ones
+
+
+def calibration_sample(images: Sequence[Path], count: int = CALIBRATION_IMAGES) -> list[Path]:
+    """``count`` of ``images`` drawn with a fixed seed (the same ones every time)."""
+    order = np.random.default_rng(CALIBRATION_SEED).permutation(len(images))[:count]
+    return [images[i] for i in sorted(order)]
+
+
+def float_nodes(graph_nodes: Sequence[str]) -> list[str]:
+    """The nodes left in float: the detection head's (the model's last module) but for its branches'
+    convolutions before their last ones. Names are those of Ultralytics' export (``/model.22/cv2.0/...``)."""
+    modules = [int(m.group(1)) for name in graph_nodes if (m := _MODULE.match(name))]
+    if not modules:
+        raise InputError.at("Invalid detector", "not an Ultralytics YOLO export (no /model.N/ nodes)", "weights")
+    head = f"/model.{max(modules)}/"
+    return [name for name in graph_nodes if name.startswith(head) and not _HEAD_BRANCH.search(name)]
+
+
+class _Calibration:
+    """ONNX Runtime's calibration data reader: each image letterboxed as the worker does, one at a time."""
+
+    def __init__(self, images: Sequence[Path], image_size_px: int, input_name: str) -> None:
+        self._feeds: Iterator[dict[str, np.ndarray]] = (
+            {input_name: to_model_input([letterbox(self._read(image), image_size_px)])} for image in images
+        )
+
+    @staticmethod
+    def _read(image: Path) -> np.ndarray:
+        bgr = cv2.imread(str(image), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise InputError.at("Invalid calibration image", f"{image} is not a readable image", "calibration")
+        return bgr
+
+    def get_next(self) -> dict[str, np.ndarray] | None:
+        return next(self._feeds, None)
+
+    def rewind(self) -> None:  # one pass is all MinMax calibration takes
+        raise NotImplementedError
+
+
+def quantize(fp32_model: Path, checkpoint: Path, calibration: Sequence[Path], image_size_px: int) -> Path:
+    """``fp32_model`` (the ONNX export of ``checkpoint``) quantized to INT8 on the ``calibration`` images and
+    written to ``int8_path(checkpoint)``, whole or not at all; its path."""
+    import onnx
+    from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
+    from onnxruntime.quantization.shape_inference import quant_pre_process
+
+    if not calibration:
+        raise InputError.at("Invalid calibration", "no images to calibrate the INT8 model on", "calibration")
+    target = int8_path(checkpoint)
+    with tempfile.TemporaryDirectory(dir=target.parent) as scratch:
+        prepared, quantized = Path(scratch) / "prepared.onnx", Path(scratch) / "int8.onnx"
+        quant_pre_process(str(fp32_model), str(prepared), skip_symbolic_shape=True)  # dynamic shapes: onnx's
+        graph = onnx.load(str(prepared))
+        quantize_static(
+            str(prepared),
+            str(quantized),
+            _Calibration(calibration, image_size_px, graph.graph.input[0].name),  # type: ignore[arg-type]
+            quant_format=QuantFormat.QDQ,
+            per_channel=True,
+            reduce_range=True,
+            activation_type=QuantType.QUInt8,
+            weight_type=QuantType.QInt8,
+            calibrate_method=CalibrationMethod.MinMax,
+            nodes_to_exclude=float_nodes([node.name for node in graph.graph.node]),
+        )
+        model = onnx.load(str(quantized))
+        entry = model.metadata_props.add()
+        entry.key, entry.value = INT8_SOURCE_KEY, checkpoint_digest(checkpoint)
+        onnx.save(model, str(quantized))
+        quantized.replace(target)
+    return target

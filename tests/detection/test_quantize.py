@@ -1,0 +1,115 @@
+"""The detect worker's INT8 model of the shipped PPE detector (``models/ppe-yolov8n-int8.onnx``, made by
+``insitu detect export --task ppe --format onnx --int8``): it is what the worker runs, its boxes are the float
+model's within quantization error on held-out images, the head's decoding stayed in float, and it runs only for
+the checkpoint it was quantized from. ``bench/detection.py --float-too`` measures both's mAP on the whole
+held-out split."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.detection.dataset import split
+from app.detection.detector import SHIPPED_WEIGHTS, Box
+from app.detection.onnx_detector import OnnxDetector, int8_path, runnable_model
+from app.detection.quantize import float_nodes
+from tests.detection.test_dataset import DATASET, needs_dataset
+
+pytest.importorskip("onnxruntime")
+SHIPPED_INT8 = int8_path(SHIPPED_WEIGHTS)
+THRESHOLD = 0.25  # the worker's
+CLEAR_OF_THRESHOLD = 0.35  # a box this confident in one model is not lost to the threshold in the other
+
+
+def _iou(a: tuple[float, ...], b: tuple[float, ...]) -> float:
+    inter = np.clip(np.minimum(a[2:], b[2:]) - np.maximum(a[:2], b[:2]), 0, None).prod()
+    return float(inter / ((a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter))
+
+
+def _counterpart(box: Box, others: list[Box]) -> tuple[float, float]:
+    """IoU and confidence difference of the box of ``others`` of the same class that overlaps ``box`` most."""
+    same = [other for other in others if other.class_name == box.class_name]
+    if not same:
+        return 0.0, 1.0
+    best = max(same, key=lambda other: _iou(box.box_px, other.box_px))
+    return _iou(box.box_px, best.box_px), abs(best.confidence - box.confidence)
+
+
+def test_the_worker_runs_the_shipped_int8_model() -> None:
+    from workers.detect import _detector
+
+    assert SHIPPED_INT8.is_file() and SHIPPED_INT8.stat().st_size < 25e6
+    assert _detector(None, THRESHOLD).model == SHIPPED_INT8
+    assert OnnxDetector(SHIPPED_WEIGHTS, int8=False).model.suffix == ".onnx"
+    assert OnnxDetector(SHIPPED_WEIGHTS, int8=False).model != SHIPPED_INT8
+
+
+@needs_dataset
+def test_its_boxes_are_the_float_models_within_quantization_error() -> None:
+    """Twelve held-out images at the worker's threshold: every box clear of it in either model has its
+    counterpart in the other (same class, IoU at least 0.85, confidence within 0.08)."""
+    as_float = OnnxDetector(SHIPPED_WEIGHTS, THRESHOLD, int8=False)
+    as_int8 = OnnxDetector(SHIPPED_WEIGHTS, THRESHOLD)
+    compared = 0
+    for image in split(DATASET).val[:12]:
+        jpeg = image.read_bytes()
+        float_boxes, int8_boxes = as_float.detect(jpeg), as_int8.detect(jpeg)
+        for boxes, others in ((float_boxes, int8_boxes), (int8_boxes, float_boxes)):
+            for box in boxes:
+                if box.confidence >= CLEAR_OF_THRESHOLD:
+                    iou, confidence_difference = _counterpart(box, others)
+                    assert iou >= 0.85 and confidence_difference <= 0.08, (image.name, box, iou)
+                    compared += 1
+    assert compared >= 40
+
+
+def test_the_head_decoding_stays_in_float() -> None:
+    """Every convolution is quantized (its weights come dequantized from 8 bits) but the head's last ones, and
+    the box decoding (DFL softmax, anchors) has no quantized tensor."""
+    import onnx
+
+    graph = onnx.load(str(SHIPPED_INT8)).graph
+    dequantized = {node.output[0] for node in graph.node if node.op_type == "DequantizeLinear"}
+    convs = {node.name: node for node in graph.node if node.op_type == "Conv"}
+    in_float = {name for name, node in convs.items() if node.input[1] not in dequantized}
+    head = "/model.22/"
+    assert in_float == {f"{head}cv{b}.{i}/cv{b}.{i}.2/Conv" for b in (2, 3) for i in range(3)} | {
+        f"{head}dfl/conv/Conv"
+    }
+    assert len(convs) - len(in_float) == 57
+    decoding = [node for node in graph.node if node.name.startswith(f"{head}dfl/")]
+    assert decoding and not any(name in dequantized for node in decoding for name in node.input)
+    assert set(float_nodes([node.name for node in graph.node])) >= {node.name for node in decoding}
+
+
+def test_it_runs_only_for_the_checkpoint_it_was_quantized_from(tmp_path: Path, monkeypatch) -> None:
+    """A copy of the checkpoint with the INT8 model beside it runs it (the checkpoint's content counts, not its
+    name); another checkpoint under the INT8 model's name, or ``int8=False``, runs its float export."""
+    exported = tmp_path / "float.onnx"
+    monkeypatch.setattr("app.detection.onnx_detector.cached_export", lambda weights, size, cache: exported)
+    copy = tmp_path / "helmets.pt"
+    shutil.copyfile(SHIPPED_WEIGHTS, copy)
+    shutil.copyfile(SHIPPED_INT8, int8_path(copy))
+    assert runnable_model(copy, 480) == tmp_path / "helmets-int8.onnx"
+    assert runnable_model(copy, 480, int8=False) == exported
+    other = tmp_path / "other.pt"
+    other.write_bytes(SHIPPED_WEIGHTS.read_bytes() + b"retrained")  # another checkpoint, the same INT8 name
+    shutil.copyfile(SHIPPED_INT8, int8_path(other))
+    assert runnable_model(other, 480) == exported
+    assert runnable_model(tmp_path / "given.onnx", 480) == tmp_path / "given.onnx"
+
+
+def test_exporting_int8_needs_calibration_images_and_an_onnx_export(tmp_path: Path, capsys) -> None:
+    from app.cli import main
+
+    for argv, refusal in (
+        (["--task", "installation", "--int8"], "the installation task needs --calibration FOLDER"),
+        (["--task", "installation", "--int8", "--calibration", str(tmp_path)], "no images under"),
+        (["--task", "ppe", "--format", "torchscript", "--int8"], "--int8 quantizes the ONNX export"),
+    ):
+        assert main(["detect", "export", *argv]) == 2
+        assert refusal in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
