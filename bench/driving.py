@@ -3,9 +3,10 @@
 For each storey (the sample flat, millimetres in the file; the duplex's Level 1, feet) ``--goals`` drives
 from the storey's BIM map, seeded: a start indoors where the Scout can turn in place and a goal pose indoors
 at least 2 m away, at a random heading, that its rectangle (0.93 x 0.70 m, grown by 2.5 cm) can reach through
-the world's free poses with the pallet in place, and one pallet (1.2 x 0.8 m) the map lacks, dropped on the
-planned route between them. A drive succeeds when the gateway reports it reached and the truth agrees (within
-5 cm and 2 degrees). The map (and the simulated world) is closed outside the building's outer walls.
+the world's free poses with the pallet in place, driving along its heading, and one pallet (1.2 x 0.8 m) the
+map lacks, dropped on the planned route between them. A drive succeeds when the gateway reports it reached and
+the truth agrees (within 5 cm and 2 degrees). The map (and the simulated world) is closed outside the
+building's outer walls.
 
     python -m bench.driving [--goals 25] [--seed 0] [--storeys flat,duplex] [--route-radius M] [--drives 1,3]
 
@@ -50,6 +51,11 @@ MIN_GOAL_DISTANCE_M = 2.0
 REACH_MARGIN_M = 0.025
 """A goal counts as reachable when the Scout's rectangle grown by this (half a map cell: the map's own
 rounding) gets there from the start through the world's free poses (`app.navigation.footprint.PoseSpace`)."""
+STEP_OFF_HEADING_DEG = 35.0
+"""...moving within a heading only to neighbouring cells within this angle of the heading's line: the moves a
+differential drive makes (8-connected steps let the base slide sideways along a passage it stands across and
+cannot turn in: duplex drive 10 until this was set, which no pose route at any margin or at 144 headings
+reaches)."""
 
 
 def _free_cell(rng: np.random.Generator, grid: OccupancyGrid, mask: np.ndarray) -> np.ndarray:
@@ -78,7 +84,9 @@ def indoors_only(grid: OccupancyGrid) -> OccupancyGrid:
 
 def pose_space(grid: OccupancyGrid) -> PoseSpace:
     """The Scout's free poses on `grid`, as the goals' reachability counts them."""
-    return PoseSpace(grid, SCOUT_2.length_m, SCOUT_2.width_m, margin_m=REACH_MARGIN_M)
+    return PoseSpace(
+        grid, SCOUT_2.length_m, SCOUT_2.width_m, margin_m=REACH_MARGIN_M, max_step_off_heading_deg=STEP_OFF_HEADING_DEG
+    )
 
 
 def draw_case(rng: np.random.Generator, planning: PlanningMap, mapped: PoseSpace) -> tuple[Pose2D, Pose2D, Box]:

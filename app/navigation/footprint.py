@@ -15,6 +15,12 @@ for the real footprint, as the reachability that a goal is measured against:
   free poses (it is small-time locally controllable): two poses are mutually reachable when they are
   connected through them, moving a cell at a time (8-connected) at a heading or turning a step on a cell.
   Cells off the map are obstacles.
+- that holds with room to spare all round; where the free poses at a heading are a strip across it (the
+  base turned across a passage it cannot turn in), 8-connected cells let the footprint slide sideways
+  along the passage, which a differential drive can do only by endless small back-and-forth turns. With
+  `max_step_off_heading_deg` a step within a heading layer goes only to a neighbouring cell whose direction
+  lies within that angle of the heading's line (forward or back): the moves a differential drive makes,
+  with the grid's staircase (at 30 degrees or more every heading has such a neighbour).
 """
 
 from __future__ import annotations
@@ -75,14 +81,26 @@ class PoseSpace:
     `headings` headings `2 pi k / headings`, and their connected components.
 
     `free[2k]` are the cells free at heading k, `free[2k + 1]` those where the base can turn from heading k to
-    k + 1 on the spot; `labels` (same shape) numbers the connected components, 0 where not free.
+    k + 1 on the spot; `labels` (same shape) numbers the connected components, 0 where not free. Within a
+    heading, a step goes to any of the 8 neighbouring cells, or, with `max_step_off_heading_deg`, only to those
+    whose direction is within that angle of the heading's line (see the module).
     """
 
     def __init__(
-        self, grid: OccupancyGrid, length_m: float, width_m: float, *, margin_m: float = 0.0, headings: int = 36
+        self,
+        grid: OccupancyGrid,
+        length_m: float,
+        width_m: float,
+        *,
+        margin_m: float = 0.0,
+        headings: int = 36,
+        max_step_off_heading_deg: float | None = None,
     ) -> None:
         if headings < 4 or length_m <= 0 or width_m <= 0 or margin_m < 0:
             raise InputError.at("invalid footprint", "length and width > 0, margin >= 0, headings >= 4", "headings")
+        if max_step_off_heading_deg is not None and not 30.0 <= max_step_off_heading_deg <= 90.0:
+            raise InputError.at("invalid step", "between 30 and 90 degrees", "max_step_off_heading_deg")
+        self.max_step_off_heading_deg = max_step_off_heading_deg
         self.grid = grid
         self.length_m, self.width_m, self.margin_m = length_m, width_m, margin_m
         self.headings = headings
@@ -102,7 +120,40 @@ class PoseSpace:
             # the kernel is symmetric (a rectangle turned by pi is itself), so convolution is correlation
             hits = signal.fftconvolve(blocked, kernel.astype(np.float32), mode="same")[pad:-pad, pad:-pad]
             self.free[layer] = hits < 0.5
-        self.labels = self._components()
+        self.labels = self._components() if max_step_off_heading_deg is None else self._drivable_components()
+
+    def _drivable_components(self) -> np.ndarray:
+        """Component labels with steps within a layer only to neighbours along the heading's line (within
+        `max_step_off_heading_deg`), and a turn step from a layer to the next on the same cell, round the circle:
+        the connected components of that graph over the free poses (SciPy, compiled)."""
+        layers, (rows, cols) = 2 * self.headings, self.grid.shape
+        index = np.arange(layers * rows * cols).reshape(layers, rows, cols)
+        limit_rad = math.radians(float(self.max_step_off_heading_deg))
+        sources, targets = [], []
+        for layer in range(layers):
+            here = self.free[layer]
+            for di, dj in ((0, 1), (1, 1), (1, 0), (1, -1)):  # each undirected neighbour step once
+                off_line = abs(
+                    (math.atan2(di, dj) - math.pi * layer / self.headings + math.pi / 2) % math.pi - math.pi / 2
+                )
+                if layer % 2 or off_line > limit_rad + 1e-9:
+                    continue
+                a = here[: rows - di, max(0, -dj) : cols - max(0, dj)]
+                b = here[di:, max(0, dj) : cols - max(0, -dj) or None]
+                ii, jj = np.nonzero(a & b)
+                jj = jj + max(0, -dj)
+                sources.append(index[layer, ii, jj])
+                targets.append(index[layer, ii + di, jj + dj])
+            above = (layer + 1) % layers  # heading k's turn layer joins heading k and heading k + 1
+            ii, jj = np.nonzero(here & self.free[above])
+            sources.append(index[layer, ii, jj])
+            targets.append(index[above, ii, jj])
+        source, target = np.concatenate(sources), np.concatenate(targets)
+        n = layers * rows * cols
+        graph = coo_matrix((np.ones(len(source), dtype=np.int8), (source, target)), shape=(n, n))
+        _, labels = connected_components(graph, directed=False)
+        labels = (labels + 1).reshape(layers, rows, cols)
+        return np.where(self.free, labels, 0)
 
     def _components(self) -> np.ndarray:
         """Component labels: 8-connected within a layer, a layer to the next on the same cell, round the circle."""

@@ -38,10 +38,15 @@ from app.core.problems import InputError
 from app.navigation.costmap import clearance_m
 from app.navigation.footprint import TURN_SAMPLES, footprint_meets_cells
 from app.navigation.grid import OccupancyGrid
+from app.navigation.local import wrap_rad
 
 HEADING_TOLERANCE_RAD = math.radians(2.0)
 MAX_MOVE_CELLS = 9
 MOVE_SAMPLES_PER_CELL = 4  # translated rectangles sampled per cell of a move (the rest is a margin)
+MAX_SHORTCUT_LEGS = 60  # legs of the lattice's route one straight leg of `PoseLattice.smooth` may replace
+MAX_TURN_LEG_RAD = 0.75 * math.pi  # longer turns on the spot are split (each is turned the shorter way)
+TURN_SAMPLE_RAD = 0.02  # between sampled yaws of a turn the rectangle's corners stray 6 mm at most
+ANGLE_EPS_RAD = 1e-3  # turns smaller than this are left out
 
 
 def move_vectors(headings: int) -> np.ndarray:
@@ -74,6 +79,59 @@ class PosePath:
     length_m: float  # driven, forward and backing
     reverse_m: float  # of which backing
     turn_rad: float  # turned on the spot, in all
+    lattice_leg: np.ndarray | None = None  # (K - 1,) bool: the leg is the lattice's own (None: all are)
+
+
+class _Legs:
+    """A route being put together leg by leg (`PoseLattice.smooth`): vertices, kinds, which legs are the
+    lattice's own, and each vertex's lattice node (index into the route's nodes; -1 for a new vertex)."""
+
+    def __init__(self, start: np.ndarray, source: int) -> None:
+        self.poses, self.sources = [np.asarray(start, dtype=float)], [source]
+        self.kinds: list[int] = []
+        self.lattice: list[bool] = []
+
+    def add(self, end: np.ndarray, kind: int, *, lattice: bool = False, source: int = -1) -> None:
+        """A leg to `end`; a turn smaller than `ANGLE_EPS_RAD` is left out (its end's node kept)."""
+        if kind == 0 and abs(float(end[2] - self.poses[-1][2])) <= ANGLE_EPS_RAD:
+            self.sources[-1] = source if source >= 0 else self.sources[-1]
+            return
+        self.poses.append(np.asarray(end, dtype=float))
+        self.kinds.append(int(kind))
+        self.lattice.append(lattice)
+        self.sources.append(source)
+
+    def pop(self) -> None:
+        """Drop the last leg."""
+        self.poses.pop()
+        self.sources.pop()
+        self.kinds.pop()
+        self.lattice.pop()
+
+    def split_turns(self) -> _Legs:
+        """The same legs, each turn over `MAX_TURN_LEG_RAD` split into equal turns."""
+        out = _Legs(self.poses[0], self.sources[0])
+        for leg, kind in enumerate(self.kinds):
+            a, b = self.poses[leg], self.poses[leg + 1]
+            pieces = math.ceil(abs(b[2] - a[2]) / MAX_TURN_LEG_RAD) if kind == 0 else 1
+            for t in np.linspace(0.0, 1.0, pieces + 1)[1:-1]:
+                out.add(np.array([*a[:2], a[2] + t * (b[2] - a[2])]), 0)
+            out.add(b, kind, lattice=self.lattice[leg] and pieces == 1, source=self.sources[leg + 1])
+        return out
+
+    def path(self, nodes: np.ndarray) -> PosePath:
+        poses, kinds = np.array(self.poses), np.array(self.kinds, dtype=np.int64)
+        lengths = np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1)
+        return PosePath(
+            poses=poses,
+            kind=kinds,
+            nodes=nodes,
+            vertex_nodes=np.array(self.sources, dtype=np.int64),
+            length_m=float(lengths.sum()),
+            reverse_m=float(lengths[kinds == -1].sum()),
+            turn_rad=float(np.abs(np.diff(poses[:, 2]))[kinds == 0].sum()),
+            lattice_leg=np.array(self.lattice, dtype=bool),
+        )
 
 
 class PoseLattice:
@@ -203,27 +261,177 @@ class PoseLattice:
         )
         return twin
 
-    def still_free(self, path: PosePath, from_node: int = 0) -> bool:
-        """Whether every step of `path` from its node `from_node` on is still free (after `update`)."""
+    def still_free(self, path: PosePath, from_leg: int = 0) -> bool:
+        """Whether every leg of `path` from leg `from_leg` on is still free (after `update`): a leg the lattice
+        planned, step by step on its free poses; a leg `smooth` made, by its swept rectangles."""
+        for leg in range(from_leg, len(path.kind)):
+            a, b = int(path.vertex_nodes[leg]), int(path.vertex_nodes[leg + 1])
+            free = (
+                self._steps_free(path.nodes[a : b + 1])
+                if path.lattice_leg is None or path.lattice_leg[leg]
+                else self._leg_free(path.poses[leg], path.poses[leg + 1], int(path.kind[leg]))
+            )
+            if not free:
+                return False
+        return True
+
+    def _steps_free(self, nodes: np.ndarray) -> bool:
+        """Whether every lattice step between consecutive `nodes` (N, 3) is free."""
         h = self.headings
-        nodes = path.nodes[from_node:]
         if len(nodes) < 2:
             return True
         a, b = nodes[:-1], nodes[1:]
         k, i, j = a[:, 0], a[:, 1], a[:, 2]
         turn = (b[:, 0] - k) % h  # 1: up a heading, h - 1: down one
         step = b[:, 1:] - a[:, 1:]
-        forward = np.all(step == self.moves[k], axis=1)
+        forward = np.all(step == self.moves[k % h], axis=1)
         free = np.where(
             turn == 1,
-            self.turn_free[k, i, j],
+            self.turn_free[k % h, i, j],
             np.where(
                 turn == h - 1,
                 self.turn_free[(k - 1) % h, i, j],
-                np.where(forward, self.move_free[k, i, j], self.move_free[k, b[:, 1], b[:, 2]]),
+                np.where(forward, self.move_free[k % h, i, j], self.move_free[k % h, b[:, 1], b[:, 2]]),
             ),
         )
         return bool(free.all())
+
+    # ---- smoothing ---------------------------------------------------------------------------------------------
+    def smooth(self, path: PosePath, start_pose: np.ndarray | None = None) -> PosePath:
+        """The route with stretches of it (no change between forward and backing) replaced by one straight leg
+        where the footprint's sweep along it, and the turns on the spot onto it and back to the route's heading
+        at its end, are free (grown by the margin): fewer legs, fewer stops. From each vertex the farthest such
+        stretch is taken, when it has more legs than the new ones; then turns on the spot that follow one
+        another are joined where the joined turn is free, and turns over `MAX_TURN_LEG_RAD` split (the tracker
+        turns each leg the shorter way). With `start_pose` (x, y, yaw: where the base is, up to a cell and a
+        heading off the route's first pose), the first straight leg starts there if it can, so the base turns
+        where it stands, not where the lattice's pose is."""
+        poses, kinds, sources = path.poses, path.kind, path.vertex_nodes
+        legs = _Legs(poses[0], int(sources[0]))
+        i = 0
+        if start_pose is not None and len(kinds):
+            here = np.asarray(start_pose, dtype=float)
+            here = np.array([*here[:2], poses[0, 2] + float(wrap_rad(here[2] - poses[0, 2]))])
+            ahead, steps = np.vstack([here, poses]), np.concatenate([[0], kinds])
+            # any straight leg from where the base is beats an unchecked step to the lattice's pose; a base
+            # closer to a wall than the margin (backed off, or stopped by the guard) leaves at no margin
+            shortcut = self._shortcut(ahead, steps, 0, fewer=False) or self._shortcut(
+                ahead, steps, 0, fewer=False, margin_m=0.0
+            )
+            if shortcut is not None:
+                j, yaw, direction = shortcut
+                legs = _Legs(here, -1)
+                self._add_shortcut(legs, here, poses[j - 1], int(sources[j - 1]), yaw, direction)
+                i = j - 1
+        while i < len(kinds):
+            shortcut = self._shortcut(poses, kinds, i)
+            if shortcut is None:
+                legs.add(poses[i + 1], int(kinds[i]), lattice=True, source=int(sources[i + 1]))
+                i += 1
+                continue
+            j, yaw, direction = shortcut
+            self._add_shortcut(legs, poses[i], poses[j], int(sources[j]), yaw, direction)
+            i = j
+        joined = _Legs(legs.poses[0], legs.sources[0])
+        for leg, kind in enumerate(legs.kinds):
+            end = legs.poses[leg + 1]
+            if kind == 0 and joined.kinds and joined.kinds[-1] == 0:
+                start = joined.poses[-2]
+                turned = np.array([*end[:2], start[2] + float(wrap_rad(end[2] - start[2]))])
+                if self._leg_free(start, turned, 0):
+                    joined.pop()
+                    joined.add(turned, 0, source=legs.sources[leg + 1])
+                    continue
+            joined.add(end, kind, lattice=legs.lattice[leg], source=legs.sources[leg + 1])
+        return joined.split_turns().path(path.nodes)
+
+    @staticmethod
+    def _add_shortcut(legs: _Legs, a: np.ndarray, b: np.ndarray, source: int, yaw: float, direction: int) -> None:
+        """Turn at `a` to `yaw`, straight to `b`'s position, turn to `b`'s heading (node `source`)."""
+        legs.add(np.array([*a[:2], yaw]), 0)
+        legs.add(np.array([*b[:2], yaw]), direction)
+        legs.add(np.array([*b[:2], yaw + float(wrap_rad(b[2] - yaw))]), 0, source=source)
+
+    def _shortcut(
+        self, poses: np.ndarray, kinds: np.ndarray, i: int, *, fewer: bool = True, margin_m: float | None = None
+    ) -> tuple[int, float, int] | None:
+        """The farthest vertex j (with `fewer`: more legs from vertex i than the new ones) that one straight leg
+        from vertex i reaches, turns included, free (grown by `margin_m`, default the lattice's); with that
+        leg's yaw and direction (+1 forward, -1 backing)."""
+        for j in range(min(len(kinds), i + MAX_SHORTCUT_LEGS), i + 1, -1):
+            moving = kinds[i:j][kinds[i:j] != 0]
+            if len(moving) == 0 or np.any(moving != moving[0]):
+                continue
+            offset = poses[j, :2] - poses[i, :2]
+            if float(np.linalg.norm(offset)) < 1e-6:
+                continue
+            direction = int(moving[0])
+            yaw_raw = math.atan2(offset[1], offset[0]) + (0.0 if direction > 0 else math.pi)
+            yaw = float(poses[i, 2] + wrap_rad(yaw_raw - poses[i, 2]))
+            turn_in, turn_out = abs(yaw - poses[i, 2]), abs(float(wrap_rad(poses[j, 2] - yaw)))
+            if fewer and 1 + (turn_in > ANGLE_EPS_RAD) + (turn_out > ANGLE_EPS_RAD) >= j - i:
+                continue
+            along, end = (
+                np.array([*poses[j, :2], yaw]),
+                np.array([*poses[j, :2], yaw + float(wrap_rad(poses[j, 2] - yaw))]),
+            )
+            if (
+                self._leg_free(np.array([*poses[i, :2], yaw]), along, direction, margin_m)
+                and self._leg_free(poses[i], np.array([*poses[i, :2], yaw]), 0, margin_m)
+                and self._leg_free(along, end, 0, margin_m)
+            ):
+                return j, yaw, direction
+        return None
+
+    def _leg_free(self, a: np.ndarray, b: np.ndarray, kind: int, margin_m: float | None = None) -> bool:
+        """Whether the footprint grown by `margin_m` (default: the lattice's) sweeps no occupied cell (nor off
+        the map) from pose `a` to pose `b`: along the line between them (kind +-1, at its direction: the sweep
+        is one long rectangle) or turning on the spot at `a` from a's yaw to b's (the shorter way; sampled, each
+        sample grown by how far the rectangle strays between samples)."""
+        grow_m = 2 * (self.margin_m if margin_m is None else margin_m)
+        if kind != 0:
+            offset = b[:2] - a[:2]
+            length_m = float(np.linalg.norm(offset))
+            yaw = math.atan2(offset[1], offset[0]) if length_m > 1e-9 else float(a[2])
+            centre = (a[:2] + b[:2]) / 2
+            return self._rectangles_free(
+                centre[None], np.array([yaw]), self.length_m + length_m + grow_m, self.width_m + grow_m
+            )
+        turn = float(wrap_rad(b[2] - a[2]))
+        samples = max(math.ceil(abs(turn) / TURN_SAMPLE_RAD), 1)
+        stray_m = math.hypot(self.length_m, self.width_m) / 2 * abs(turn) / samples / 2
+        yaws = a[2] + np.linspace(0.0, turn, samples + 1)
+        grow_m += 2 * stray_m
+        centres = np.repeat(a[None, :2], len(yaws), axis=0)
+        return self._rectangles_free(centres, yaws, self.length_m + grow_m, self.width_m + grow_m)
+
+    def _rectangles_free(
+        self, centres_xy: np.ndarray, yaws: list | np.ndarray, length_m: float, width_m: float
+    ) -> bool:
+        """Whether rectangles `length_m` x `width_m` at `centres_xy` (S, 2) turned to `yaws` (S,) meet no occupied
+        cell and stay on the map."""
+        grid, res = self.grid, self.grid.resolution_m
+        reach_m = math.hypot(length_m, width_m) / 2 + res
+        lo = grid.cell_of(centres_xy.min(axis=0) - reach_m)
+        hi = grid.cell_of(centres_xy.max(axis=0) + reach_m)
+        rows, cols = grid.shape
+        inside = lo[0] >= 0 and lo[1] >= 0 and hi[0] < rows and hi[1] < cols
+        lo, hi = np.maximum(lo, 0), np.minimum(hi, (rows - 1, cols - 1))
+        window = np.zeros((hi[0] - lo[0] + 1, hi[1] - lo[1] + 1), dtype=bool)
+        window[:] = self.occupied[lo[0] : hi[0] + 1, lo[1] : hi[1] + 1]
+        if not inside:  # off the map is blocked: the window's edge cells where it was clipped
+            window[0, :] |= lo[0] == 0
+            window[-1, :] |= hi[0] == rows - 1
+            window[:, 0] |= lo[1] == 0
+            window[:, -1] |= hi[1] == cols - 1
+        cells = np.argwhere(window) + lo
+        if not len(cells):
+            return True
+        centres = grid.centre_of(cells)
+        return not any(
+            footprint_meets_cells(centres - centre, float(yaw), length_m, width_m, res / 2).any()
+            for centre, yaw in zip(centres_xy, yaws, strict=True)
+        )
 
     # ---- search -----------------------------------------------------------------------------------------------
     def nearest_heading(self, yaw_rad: float) -> int:

@@ -8,9 +8,12 @@ Each control cycle `PoseTracker.command` turns the pose, the velocity, the route
 - **driving**: on a turn leg, turning on the spot to the leg's end heading at a rate that can stop there; on
   a straight leg, first turning on the spot to the leg's heading when more than `align_rad` off it, then
   driving along the leg's line (forward or backing) steering to a point `lookahead_m` further on the line,
-  as fast as it can stop at the leg's end, at `narrow_speed_mps` where the footprint comes within
-  `comfortable_m` of a point. A leg ends when the base is within `leg_done_m` of its end (or past it), or
-  within `turn_done_rad` of its heading.
+  as fast as it can stop at the leg's end, and no faster than `narrow_speed_mps` plus
+  `speed_per_clearance` for each metre the footprint keeps from the nearest point beyond `narrow_clearance_m`
+  (up to `cruise_speed_mps`), and no faster than it can brake (at half its limit) to stop `comfortable_m` before
+  the nearest point in its way; the steering's rate grows with the speed as pure pursuit's does (2 v / lookahead
+  per rad at least), so the line is held over the same distance at any speed. A leg ends when the base is
+  within `leg_done_m` of its end (or past it), or within `turn_done_rad` of its heading.
 - After the last leg, the **final approach**: along the heading onto the goal point (backing if it is behind),
   then on the spot to the goal's yaw; **reached** once within `position_tolerance_m` and
   `yaw_tolerance_rad`, at rest.
@@ -36,9 +39,11 @@ class TrackerConfig:
     """Tuning of `PoseTracker`; `period_s` is how often `command` is called."""
 
     period_s: float = 0.1
-    cruise_speed_mps: float = 0.8
+    cruise_speed_mps: float = 1.3
     narrow_speed_mps: float = 0.25
-    comfortable_m: float = 0.25
+    narrow_clearance_m: float = 0.0
+    comfortable_m: float = 0.05  # kept ahead and beside when braking for a point in the way
+    speed_per_clearance: float = 6.0  # m/s per m of clearance beyond narrow_clearance_m
     lookahead_m: float = 0.5
     heading_gain: float = 2.5  # rad/s per rad off the way to the point ahead
     align_rad: float = math.radians(3.0)
@@ -132,9 +137,11 @@ class PoseTracker:
         carrot = a[:2] + along * (s + cfg.lookahead_m)
         bearing = math.atan2(carrot[1] - pose[1], carrot[0] - pose[0]) + (0.0 if direction > 0 else math.pi)
         steer = float(wrap_rad(bearing - pose[2]))
-        v = min(self._speed_cap(pose), math.sqrt(2 * 0.5 * self.limits.max_accel_mps2 * max(remaining_m, 0.0)))
+        v = min(
+            self._speed_cap(pose, direction), math.sqrt(2 * 0.5 * self.limits.max_accel_mps2 * max(remaining_m, 0.0))
+        )
         v = min(v, 2.0 * max(remaining_m, 0.0) + 0.02) * max(math.cos(steer), 0.0) ** 2
-        return direction * v, cfg.heading_gain * steer, remaining_m
+        return direction * v, max(cfg.heading_gain, 2.0 * v / cfg.lookahead_m) * steer, remaining_m
 
     def _final(self, pose: np.ndarray, velocity: np.ndarray, goal: np.ndarray) -> tuple[float, float, float, bool]:
         """(v, w) onto the goal point along the heading, then to the goal's yaw; what is left; whether reached."""
@@ -152,16 +159,30 @@ class PoseTracker:
             return v, 0.0, distance_m + abs(yaw_error), False
         return 0.0, self._turn_rate(yaw_error), distance_m + abs(yaw_error), False
 
-    def _speed_cap(self, pose: np.ndarray) -> float:
-        cfg = self.config
-        now_m = float(footprint_clearance_m(pose[None], self._points, self.limits)[0])
-        return cfg.narrow_speed_mps if now_m < cfg.comfortable_m else cfg.cruise_speed_mps
+    def _speed_cap(self, pose: np.ndarray, direction: float) -> float:
+        """The speed the clearance allows: `narrow_speed_mps` and more for each metre the footprint keeps from the
+        nearest point, and no more than it can brake from (at half the limit) before the nearest point in its
+        way, driving in `direction` (+1 forward, -1 backing); at least `narrow_speed_mps`."""
+        cfg, lim = self.config, self.limits
+        now_m = float(footprint_clearance_m(pose[None], self._points, lim)[0])
+        beyond_m = max(now_m - cfg.narrow_clearance_m, 0.0)
+        cap = min(cfg.narrow_speed_mps + cfg.speed_per_clearance * beyond_m, cfg.cruise_speed_mps)
+        if not len(self._points):
+            return cap
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        offset = self._points - pose[:2]
+        along, across = direction * (offset @ [c, s]), offset @ [-s, c]
+        in_way = (along > 0) & (np.abs(across) <= lim.footprint_width_m / 2 + cfg.comfortable_m)
+        if not in_way.any():
+            return cap
+        ahead_m = float(along[in_way].min()) - lim.footprint_length_m / 2 - cfg.comfortable_m
+        return min(cap, max(math.sqrt(lim.max_accel_mps2 * max(ahead_m, 0.0)), cfg.narrow_speed_mps))
 
     def _turn_rate(self, angle_rad: float) -> float:
         """A yaw rate that turns by `angle_rad` and can still stop there at the yaw acceleration limit."""
         lim = self.limits
-        w_stop = math.sqrt(2 * 0.5 * lim.max_yaw_accel_radps2 * abs(angle_rad))
-        return math.copysign(min(lim.max_yaw_rate_radps, w_stop, 2.0 * abs(angle_rad)), angle_rad)
+        w_stop = math.sqrt(2 * 0.75 * lim.max_yaw_accel_radps2 * abs(angle_rad))
+        return math.copysign(min(lim.max_yaw_rate_radps, w_stop, 3.0 * abs(angle_rad)), angle_rad)
 
     # ---- guard and progress --------------------------------------------------------------------------------------
     def _guarded(self, pose: np.ndarray, command: Command) -> bool:

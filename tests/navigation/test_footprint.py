@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from app.core.problems import InputError
 from app.navigation.footprint import PoseSpace, footprint_meets_cells
 from app.navigation.grid import OccupancyGrid
 
@@ -62,3 +63,39 @@ def test_headings_join_round_the_circle_and_cells_off_the_map_are_walls():
     assert space.reachable(centre, np.array([1.0, 1.0, -3.0]))
     assert not space.pose_free(np.array([0.3, 1.0, 0.0]))  # 0.465 m of the base past the edge at x = 0
     assert len(np.unique(space.labels[space.labels > 0])) == 1
+
+
+def strip(height_m: float, length_m: float = 4.0) -> OccupancyGrid:
+    """A closed passage `height_m` tall (y 0..height) and `length_m` long along x, inside 0.1 m walls."""
+    rows, cols = round(height_m / RES) + 4, round(length_m / RES) + 4
+    occupied = np.ones((rows, cols), dtype=bool)
+    occupied[2:-2, 2:-2] = False
+    return OccupancyGrid(occupied, RES, (-0.1, -0.1))
+
+
+def test_a_base_turned_across_a_passage_it_cannot_turn_in_does_not_slide_along_it_when_steps_follow_the_heading():
+    """0.99 m: the 0.93 m base fits across it (3 cm a side) but cannot turn (its circle is 1.16 m, in any
+    position), so across it, it can only go back and forth across the passage, never along it; 8-connected
+    steps let it slide sideways along it, a crab's move."""
+    passage = strip(0.99)
+    start, goal = np.array([1.0, 0.495, math.pi / 2]), np.array([3.0, 0.495, math.pi / 2])
+    sliding = PoseSpace(passage, *SCOUT_M, margin_m=0.0)
+    driving = PoseSpace(passage, *SCOUT_M, margin_m=0.0, max_step_off_heading_deg=35.0)
+    assert sliding.pose_free(start) and sliding.pose_free(goal)
+    assert sliding.reachable(start, goal)
+    assert not driving.reachable(start, goal)
+    # along the passage, at its heading, it drives (and backs) anywhere
+    along = np.array([1.0, 0.495, 0.0]), np.array([3.0, 0.495, math.pi])
+    assert not driving.reachable(along[0], along[1])  # turning round needs the circle too
+    assert driving.reachable(along[0], np.array([3.0, 0.495, 0.0]))
+
+
+def test_drivable_steps_keep_every_route_a_base_can_drive():
+    """Through the 0.85 m door of the two rooms and round the circle, the drivable steps join what 8-connected
+    ones join; a step limit under 30 degrees would leave headings with no neighbour along them."""
+    rooms = two_rooms(17)
+    space = PoseSpace(rooms, *SCOUT_M, margin_m=0.025, max_step_off_heading_deg=30.0)
+    assert space.reachable(np.array([1.5, 1.5, 0.0]), np.array([4.6, 1.5, math.pi / 2]))
+    assert space.reachable(np.array([1.5, 1.5, 0.0]), np.array([1.5, 1.5, math.radians(135)]))
+    with pytest.raises(InputError):
+        PoseSpace(rooms, *SCOUT_M, max_step_off_heading_deg=20.0)

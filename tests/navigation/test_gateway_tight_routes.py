@@ -62,9 +62,11 @@ def test_a_pallet_with_its_faces_on_cell_edges_is_marked_in_its_own_cells_only()
     scout = SimulatedScout(world, start, seed=5)
     gateway = ScoutGateway(scout, grid, start)
     goal_id = gateway.navigate(Pose2D(4.6, 1.5, 0.0))
-    for _ in range(40):  # 4 s beside the pallet, its north and west faces in view
+    for _ in range(100):  # until beside the pallet, its north and west faces in view
         gateway.tick()
         scout.advance(gateway.config.control_period_s)
+        if scout.pose.x_m >= pallet.x_m:
+            break
     assert gateway.status(goal_id).status is not GoalStatus.failed
     in_pallet = world.occupied & ~grid.occupied
     (i0, j0), (i1, j1) = np.argwhere(in_pallet).min(axis=0), np.argwhere(in_pallet).max(axis=0)

@@ -80,24 +80,74 @@ def test_no_route_where_only_a_disc_fits_and_marked_obstacles_close_a_route():
     assert lattice.plan(start, goal) is None
 
 
-def test_the_tracker_drives_turns_forward_and_backing_legs_onto_the_goal():
-    grid = junction()
-    lattice = PoseLattice(grid, *SCOUT_M, margin_m=MARGIN_M)
-    start, goal = np.array([1.0, 0.475, 0.0]), np.array([4.575, -3.0, -math.pi / 2 + 0.02])
-    path = lattice.plan(start, goal)
+def tracked(grid: OccupancyGrid, path, start: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, int]:
+    """The ideal base driven by `PoseTracker` along `path` (no lidar points): its last pose and the cycles it
+    took; every pose on the way checked free of the walls for the real rectangle."""
     tracker = PoseTracker(LIMITS)
     pose, velocity = start.copy(), np.zeros(2)
     free = PoseSpace(grid, *SCOUT_M, margin_m=0.0)
-    for _ in range(1200):
+    for cycle in range(1200):
         command = tracker.command(pose, velocity, path, np.zeros((0, 2)), goal)
         if command.status == "reached":
-            break
+            return pose, cycle
         assert command.status == "driving"
         velocity = np.array([command.v_mps, command.w_radps])
         pose = arcs(pose, velocity[:1], velocity[1:], np.array([0.1]))[0, 0]
         assert free.pose_free(pose)  # the real rectangle never meets a wall
-    assert command.status == "reached"
+    raise AssertionError("not reached in 120 s")
+
+
+def test_the_tracker_drives_turns_forward_and_backing_legs_onto_the_goal():
+    grid = junction()
+    lattice = PoseLattice(grid, *SCOUT_M, margin_m=MARGIN_M)
+    start, goal = np.array([1.0, 0.475, 0.0]), np.array([4.575, -3.0, -math.pi / 2 + 0.02])
+    pose, _ = tracked(grid, lattice.plan(start, goal), start, goal)
     assert math.dist(pose[:2], goal[:2]) <= 0.05 and abs(wrap_rad(pose[2] - goal[2])) <= math.radians(2)
+
+
+def room_with_a_box() -> OccupancyGrid:
+    """A 6 x 4 m room (walls 0.1 m) with a 1 x 1 m box at x 2.5-3.5, y 1.5-2.5."""
+    occupied = np.zeros((84, 124), dtype=bool)
+    occupied[:2] = occupied[-2:] = occupied[:, :2] = occupied[:, -2:] = True
+    occupied[32:52, 52:72] = True
+    return OccupancyGrid(occupied, RES, (-0.1, -0.1))
+
+
+def test_a_smoothed_route_has_few_long_legs_on_free_sweeps_and_is_driven_faster():
+    grid = room_with_a_box()
+    lattice = PoseLattice(grid, *SCOUT_M, margin_m=MARGIN_M)
+    start, goal = np.array([0.8, 0.9, 0.0]), np.array([5.0, 3.0, 0.4])
+    raw = lattice.plan(start, goal)
+    smooth = lattice.smooth(raw)
+    assert len(raw.kind) >= 7 and len(smooth.kind) <= len(raw.kind) // 2
+    assert np.allclose(smooth.poses[[0, -1]], raw.poses[[0, -1]])
+    assert smooth.length_m <= raw.length_m + 1e-9 and lattice.still_free(smooth)
+    # every leg drives along its own heading or turns on the spot, and sweeps only free poses
+    free = PoseSpace(grid, *SCOUT_M, margin_m=MARGIN_M)
+    for a, b, kind in zip(smooth.poses[:-1], smooth.poses[1:], smooth.kind, strict=True):
+        if kind == 0:
+            assert np.allclose(a[:2], b[:2])
+            poses = [np.array([*a[:2], yaw]) for yaw in np.linspace(a[2], a[2] + wrap_rad(b[2] - a[2]), 20)]
+        else:
+            along = (b[:2] - a[:2]) / np.linalg.norm(b[:2] - a[:2])
+            assert np.isclose(a[2], b[2]) and np.allclose(kind * along, [math.cos(a[2]), math.sin(a[2])])
+            poses = [np.array([*(a[:2] + t * (b[:2] - a[:2])), a[2]]) for t in np.linspace(0, 1, 40)]
+        assert all(free.pose_free(pose) for pose in poses)
+    _, cycles_raw = tracked(grid, raw, start, goal)
+    pose_smooth, cycles_smooth = tracked(grid, smooth, start, goal)
+    assert math.dist(pose_smooth[:2], goal[:2]) <= 0.05 and abs(wrap_rad(pose_smooth[2] - goal[2])) <= math.radians(2)
+    assert cycles_smooth < 0.7 * cycles_raw
+
+
+def test_a_smoothed_route_leaves_from_where_the_base_stands_and_a_new_obstacle_blocks_it():
+    grid = room_with_a_box()
+    lattice = PoseLattice(grid, *SCOUT_M, margin_m=MARGIN_M)
+    start, goal = np.array([0.81, 0.93, 0.05]), np.array([5.0, 1.0, 0.0])
+    smooth = lattice.smooth(lattice.plan(start, goal), start)
+    assert np.allclose(smooth.poses[0], start) and smooth.kind.tolist()[:2] == [0, 1]
+    assert lattice.still_free(smooth)
+    lattice.update(lattice.grid.cell_of(np.stack([np.full(30, 4.0), np.linspace(0.0, 1.5, 30)], 1)))
+    assert not lattice.still_free(smooth)
 
 
 @pytest.mark.parametrize("blocked_at", [2.2])

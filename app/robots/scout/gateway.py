@@ -108,7 +108,8 @@ class ScoutGatewayConfig:
     ``escape_yaw_rate_radps``: where the tracker is blocked again within 5 cm and 3 degrees of where it was
     blocked before (in contact, or a start off the lattice's pose closer to a wall than the margin), the base
     first backs, drives or turns slowly for ``escape_s``, whichever gains most clearance from the lidar's
-    points, then plans anew."""
+    points, then plans anew; ``smooth_pose_routes``: the pose route's stretches replaced by single straight
+    legs where the swept footprint is free (``PoseLattice.smooth``)."""
 
     local: ControllerConfig = field(default_factory=ControllerConfig)
     scan_every: int = 1
@@ -129,6 +130,7 @@ class ScoutGatewayConfig:
     escape_speed_mps: float = 0.1
     escape_yaw_rate_radps: float = 0.2
     pose_route_max_cells: int = 400_000
+    smooth_pose_routes: bool = True
 
     @property
     def control_period_s(self) -> float:
@@ -374,13 +376,12 @@ class ScoutGateway:
         if self._escape is not None:
             self._escape_cycle(goal)
             return
-        if len(self._fresh) and self._mark_fresh():
-            vertex = min(self.tracker.leg, len(goal.pose_path.vertex_nodes) - 1)
-            if not self._route_lattice.still_free(goal.pose_path, int(goal.pose_path.vertex_nodes[vertex])):
-                self._replan_pose(goal, counted=False)  # news, not a failure
-                if goal.status is not GoalStatus.running or goal.pose_path is None:
-                    self.robot.command_velocity(0.0, 0.0)
-                    return
+        marked = len(self._fresh) and self._mark_fresh()
+        if marked and not self._route_lattice.still_free(goal.pose_path, self.tracker.leg):
+            self._replan_pose(goal, counted=False)  # news, not a failure
+            if goal.status is not GoalStatus.running or goal.pose_path is None:
+                self.robot.command_velocity(0.0, 0.0)
+                return
         command = self.tracker.command(
             np.array(self.pose),
             np.array(self.robot.odometry_velocity()),
@@ -476,6 +477,8 @@ class ScoutGateway:
                 self._tight.update(np.argwhere(self.lattice.occupied & ~self.grid.occupied))
             self._route_lattice = self._tight
             goal.pose_path = self._tight.plan(pose, target, limit_m=limit_m)
+        if goal.pose_path is not None and self.config.smooth_pose_routes:
+            goal.pose_path = self._route_lattice.smooth(goal.pose_path, pose)
         if goal.pose_path is not None:
             body, cfg = self.body, self.config
             drive_s = goal.pose_path.length_m / (0.5 * body.max_linear_speed_m_s)
