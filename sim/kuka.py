@@ -49,10 +49,8 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from app.core.problems import InputError
-from app.geometry.transforms import euler_zyx_deg_to_R
 from app.robots.arm.axis_step import follow_pose
 from app.robots.arm.rsi import (
     RSI_RESTART,
@@ -64,9 +62,16 @@ from app.robots.arm.rsi import (
     encode_robot_state,
     output_on,
 )
-from workers.gateway.control import pose_error
+from workers.gateway.control import pose_error, rotation_matrix
 
 log = logging.getLogger(__name__)
+
+
+def _trace_zyx(a_deg: float, b_deg: float, c_deg: float) -> float:
+    """The trace of the rotation of KUKA angles A, B, C (Z-Y'-X''), in closed form (once a cycle)."""
+    a, b, c = math.radians(a_deg), math.radians(b_deg), math.radians(c_deg)
+    ca, sa, cb, sb, cc, sc = math.cos(a), math.sin(a), math.cos(b), math.sin(b), math.cos(c), math.sin(c)
+    return ca * cb + (sa * sb * sc + ca * cc) + cb * cc
 
 
 class Arm(Protocol):
@@ -287,8 +292,7 @@ class SimulatedKukaController:
         step_m = float(np.linalg.norm(correction.translation_m))
         if step_m > limit_m:
             return f"correction of {step_m * 1000:.1f} mm in one cycle (limit {limit_m * 1000:.1f} mm)"
-        R = euler_zyx_deg_to_R(*correction.rotation_deg)
-        turn_deg = math.degrees(math.acos(max(-1.0, min(1.0, (float(np.trace(R)) - 1.0) / 2.0))))
+        turn_deg = math.degrees(math.acos(max(-1.0, min(1.0, (_trace_zyx(*correction.rotation_deg) - 1.0) / 2.0))))
         if turn_deg > limit_deg:
             return f"correction of {turn_deg:.3f} deg in one cycle (limit {limit_deg} deg)"
         return None
@@ -308,7 +312,7 @@ class SimulatedKukaController:
         if share < 1.0:  # the axes lag: the path slows, its command no further ahead than the lead
             e_p, e_r = e_p * share, e_r * share
             self.T_command = self._T_base_tcp.copy()
-            self.T_command[:3, :3] = Rotation.from_rotvec(e_r).as_matrix() @ self.T_command[:3, :3]
+            self.T_command[:3, :3] = rotation_matrix(e_r) @ self.T_command[:3, :3]
             self.T_command[:3, 3] += e_p
         return follow_pose(
             self.arm,

@@ -3,11 +3,12 @@
 A pose is a 4x4 homogeneous matrix ``T_a_b`` that maps coordinates in frame ``b`` to frame ``a``;
 compose by matching inner letters: ``T_a_c = T_a_b @ T_b_c``. Angles at the edges are KUKA-style Euler
 ``(a, b, c)`` in degrees, intrinsic Z-Y'-X''; inside, rotation matrices. SciPy's ``Rotation`` does the
-rotation algebra.
+rotation algebra, but for the KUKA angles of a rotation matrix and back, which are in closed form.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -42,14 +43,41 @@ def apply(T: Matrix, points: Matrix) -> Matrix:
 
 
 def euler_zyx_deg_to_R(a_deg: float, b_deg: float, c_deg: float) -> Matrix:
-    """Rotation of KUKA angles A (about z), B (about the new y), C (about the newest x), in degrees."""
-    return Rotation.from_euler("ZYX", [a_deg, b_deg, c_deg], degrees=True).as_matrix()
+    """Rotation of KUKA angles A (about z), B (about the new y), C (about the newest x), in degrees:
+    ``Rz(A) @ Ry(B) @ Rx(C)``, in closed form (the RSI codec converts poses every 4 or 12 ms cycle)."""
+    a, b, c = math.radians(a_deg), math.radians(b_deg), math.radians(c_deg)
+    ca, sa, cb, sb, cc, sc = math.cos(a), math.sin(a), math.cos(b), math.sin(b), math.cos(c), math.sin(c)
+    return np.array(
+        [
+            [ca * cb, ca * sb * sc - sa * cc, ca * sb * cc + sa * sc],
+            [sa * cb, sa * sb * sc + ca * cc, sa * sb * cc - ca * sc],
+            [-sb, cb * sc, cb * cc],
+        ]
+    )
+
+
+ORTHONORMAL_TOLERANCE = 1e-9
+"""A matrix whose ``R @ R.T`` is this close to the identity (and whose determinant is positive) is taken as
+the rotation it is; another is first brought to its nearest rotation by SciPy."""
 
 
 def R_to_euler_zyx_deg(R: Matrix) -> tuple[float, float, float]:
-    """KUKA angles (A, B, C) in degrees of a rotation matrix, intrinsic Z-Y'-X''."""
-    a, b, c = Rotation.from_matrix(R).as_euler("ZYX", degrees=True)
-    return float(a), float(b), float(c)
+    """KUKA angles (A, B, C) in degrees of a rotation matrix, intrinsic Z-Y'-X'': A and C in (-180, 180],
+    B in [-90, 90]; at B = +-90 degrees (only A - C or A + C is defined) C is 0, as SciPy has it. In closed
+    form for a rotation matrix; a matrix that is not quite one goes through SciPy's nearest rotation."""
+    R = np.asarray(R, dtype=float)
+    if np.abs(R @ R.T - np.eye(3)).max() > ORTHONORMAL_TOLERANCE or np.linalg.det(R) <= 0.0:
+        a, b, c = Rotation.from_matrix(R).as_euler("ZYX", degrees=True)
+        return float(a), float(b), float(c)
+    (r00, r01, _), (r10, r11, _), (r20, r21, r22) = R.tolist()
+    b = math.asin(max(-1.0, min(1.0, -r20)))
+    if math.hypot(r00, r10) < GIMBAL_LOCK_COS_B:
+        return math.degrees(math.atan2(-r01, r11)), math.degrees(b), 0.0
+    return math.degrees(math.atan2(r10, r00)), math.degrees(b), math.degrees(math.atan2(r21, r22))
+
+
+GIMBAL_LOCK_COS_B = 1e-7
+"""cos(B) under which A and C turn about one axis: A takes the whole turn, C is 0."""
 
 
 def T_from_xyzabc(xyz_m: Sequence[float], abc_deg: Sequence[float]) -> Matrix:

@@ -281,17 +281,23 @@ def test_a_restarted_gateway_keeps_the_gripper_closed(pairs):
 
 
 class CountingArm:
-    """KR_ARM, counting its forward kinematics."""
+    """KR_ARM, counting its forward kinematics: the flange poses and the passes over every DH frame."""
 
     joint_limits_rad = KR_ARM.joint_limits_rad
     joint_speed_limits_rad_s = KR_ARM.joint_speed_limits_rad_s
+    joint_signs = KR_ARM.joint_signs
 
     def __init__(self) -> None:
         self.fk_calls = 0
+        self.frame_passes = 0
 
     def fk(self, q_rad: np.ndarray) -> np.ndarray:
         self.fk_calls += 1
         return KR_ARM.fk(q_rad)
+
+    def fk_frames(self, q_rad: np.ndarray) -> list[np.ndarray]:
+        self.frame_passes += 1
+        return KR_ARM.fk_frames(q_rad)
 
 
 def test_one_cycle_computes_the_tool_pose_once_besides_the_jacobian(pairs, monkeypatch):
@@ -302,7 +308,8 @@ def test_one_cycle_computes_the_tool_pose_once_besides_the_jacobian(pairs, monke
     monkeypatch.setattr(controller, "arm", arm)
     before = controller.T_base_tcp()
     step(controller, gateway, 1)  # the state sent, the reply, the joints moved
-    assert arm.fk_calls == 6 + 1  # six differences of the Jacobian, then the pose of the new angles
+    assert arm.frame_passes == 1  # the Jacobian's DH frames
+    assert arm.fk_calls == 1  # then the pose of the new angles
     assert errors(before, controller.T_base_tcp())[0] > 1e-5
     assert np.allclose(controller.T_base_tcp(), KR_ARM.fk(controller.q) @ KR_GRIPPER.T_flange_tcp)
 

@@ -15,7 +15,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from app.core.problems import InputError, InputProblem
 
@@ -96,11 +95,55 @@ class PidGains:
     integral_zone_deg: float = 0.5
 
 
+def rotation_vector(R: np.ndarray) -> np.ndarray:
+    """The rotation vector (axis times angle, radians) of the rotation matrix ``R``: through its unit
+    quaternion (Shepperd's choice of the largest component, so it holds up to half a turn), in closed form
+    (the controller and the gateway take one every RSI cycle: scipy's ``Rotation`` costs ten times as much)."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+    trace = r00 + r11 + r22
+    if trace >= max(r00, r11, r22):
+        s = 2.0 * math.sqrt(max(1.0 + trace, 0.0))
+        w, x, y, z = s / 4.0, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s
+    elif r00 >= r11 and r00 >= r22:
+        s = 2.0 * math.sqrt(max(1.0 + r00 - r11 - r22, 0.0))
+        w, x, y, z = (r21 - r12) / s, s / 4.0, (r01 + r10) / s, (r02 + r20) / s
+    elif r11 >= r22:
+        s = 2.0 * math.sqrt(max(1.0 + r11 - r00 - r22, 0.0))
+        w, x, y, z = (r02 - r20) / s, (r01 + r10) / s, s / 4.0, (r12 + r21) / s
+    else:
+        s = 2.0 * math.sqrt(max(1.0 + r22 - r00 - r11, 0.0))
+        w, x, y, z = (r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, s / 4.0
+    if w < 0.0:  # the same rotation, the short way round
+        w, x, y, z = -w, -x, -y, -z
+    sine = math.sqrt(x * x + y * y + z * z)
+    if sine < 1e-12:
+        return np.array([2.0 * x, 2.0 * y, 2.0 * z])
+    angle = 2.0 * math.atan2(sine, w)
+    return np.array([x, y, z]) * (angle / sine)
+
+
+def rotation_matrix(rotation_vector_rad: np.ndarray) -> np.ndarray:
+    """The rotation matrix of a rotation vector (radians): Rodrigues' formula, in closed form."""
+    x, y, z = (float(v) for v in rotation_vector_rad)
+    angle = math.sqrt(x * x + y * y + z * z)
+    if angle < 1e-12:
+        return np.array([[1.0, -z, y], [z, 1.0, -x], [-y, x, 1.0]])
+    x, y, z = x / angle, y / angle, z / angle
+    c, s = math.cos(angle), math.sin(angle)
+    t = 1.0 - c
+    return np.array(
+        [
+            [c + t * x * x, t * x * y - s * z, t * x * z + s * y],
+            [t * x * y + s * z, c + t * y * y, t * y * z - s * x],
+            [t * x * z - s * y, t * y * z + s * x, c + t * z * z],
+        ]
+    )
+
+
 def pose_error(T_target: np.ndarray, T_actual: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Position error (metres) and rotation error (base-frame rotation vector, radians) of a pose."""
     e_p = T_target[:3, 3] - T_actual[:3, 3]
-    e_r = Rotation.from_matrix(T_target[:3, :3] @ T_actual[:3, :3].T).as_rotvec()
-    return e_p, e_r
+    return e_p, rotation_vector(T_target[:3, :3] @ T_actual[:3, :3].T)
 
 
 def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:

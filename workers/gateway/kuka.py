@@ -31,14 +31,13 @@ from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from app.core.problems import ConflictError, InputError
 from app.geometry.transforms import R_to_euler_zyx_deg
 from app.robots.arm.axis_step import ForwardKinematics, damped_axis_step
 from app.robots.arm.kinematics import KR_ARM, KR_GRIPPER
 from app.robots.arm.rsi import Correction, CorrectionMode, RobotState, decode_robot_state, encode_correction
-from workers.gateway.control import MotionLimits, PidGains, PosePid, pose_error
+from workers.gateway.control import MotionLimits, PidGains, PosePid, pose_error, rotation_matrix
 
 log = logging.getLogger(__name__)
 
@@ -95,7 +94,7 @@ class GatewayConfig:
 
 def twist_to_correction(ipoc: int, twist: np.ndarray, dt_s: float, digital_outputs: int) -> Correction:
     """The RSI correction that moves the tool by ``twist`` (m/s, rad/s) for one cycle of ``dt_s``."""
-    rotation = R_to_euler_zyx_deg(Rotation.from_rotvec(twist[3:] * dt_s).as_matrix())
+    rotation = R_to_euler_zyx_deg(rotation_matrix(twist[3:] * dt_s))
     t = twist[:3] * dt_s
     return Correction(ipoc, (float(t[0]), float(t[1]), float(t[2])), rotation, digital_outputs)
 

@@ -1,8 +1,8 @@
 """The axis step that moves a tool by a small pose error, and the axes that hold a commanded tool pose.
 
 :func:`damped_axis_step` is one damped least-squares step on the Jacobian: the gateway turns its PID's
-Cartesian step into axis corrections (``AK``) with it. The Jacobian is taken by forward differences of the
-arm's forward kinematics at the current axes; the damping keeps the wrist from spinning near its
+Cartesian step into axis corrections (``AK``) with it. The Jacobian is the geometric one of the arm's DH
+frames at the current axes; the damping keeps the wrist from spinning near its
 singularity (A5 near 0, common when the gripper points straight down close to the robot), where an
 undamped step asks A4 and A6 for half a turn.
 
@@ -31,9 +31,14 @@ SINGULAR_VALUE_ZONE = 0.05  # the Jacobian's smallest singular value under which
 
 
 class ForwardKinematics(Protocol):
-    """An arm model's forward kinematics (``app.robots.arm.kinematics.ArmModel`` provides it)."""
+    """An arm model's forward kinematics (``app.robots.arm.kinematics.ArmModel`` provides it): the flange pose,
+    every axis's DH frame, and the sign that maps each axis value onto its DH angle."""
+
+    joint_signs: np.ndarray  # (6,) +1 or -1
 
     def fk(self, q_rad: np.ndarray) -> np.ndarray: ...
+
+    def fk_frames(self, q_rad: np.ndarray) -> list[np.ndarray]: ...
 
 
 class InverseKinematics(ForwardKinematics, Protocol):
@@ -45,17 +50,17 @@ class InverseKinematics(ForwardKinematics, Protocol):
 def tool_jacobian(
     arm: ForwardKinematics, q_rad: np.ndarray, T_flange_tcp: np.ndarray, T_base_tcp: np.ndarray
 ) -> np.ndarray:
-    """6 x 6 Jacobian of the tool pose (position; base-frame rotation vector) at ``q_rad`` by forward
-    differences; ``T_base_tcp`` is the tool pose at ``q_rad``."""
+    """6 x 6 Jacobian of the tool pose (position; base-frame rotation vector) at ``q_rad``; ``T_base_tcp`` is
+    the tool pose at ``q_rad``. Geometric, from one pass of the DH frames: axis ``i`` turns about the z of
+    frame ``i - 1`` (through its origin ``o``), so it moves the tool point ``p`` by ``z x (p - o)`` and turns
+    the tool about ``z``, times the axis's sign (the controller steps with it every cycle)."""
+    frames = arm.fk_frames(q_rad)[:6]
+    z = np.array([T[:3, 2] for T in frames])  # (6, 3): each axis's direction in the base frame
+    origins = np.array([T[:3, 3] for T in frames])
+    signs = np.asarray(arm.joint_signs, dtype=float)[:, None]
     J = np.empty((6, 6))
-    h = 1e-7
-    for i in range(6):
-        dq = np.array(q_rad, dtype=float)
-        dq[i] += h
-        T_h = arm.fk(dq) @ T_flange_tcp
-        M = T_h[:3, :3] @ T_base_tcp[:3, :3].T  # a rotation by h * (column i): its skew part is the rotation vector
-        J[:3, i] = (T_h[:3, 3] - T_base_tcp[:3, 3]) / h
-        J[3:, i] = np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]]) / (2.0 * h)
+    J[:3] = (np.cross(z, T_base_tcp[:3, 3] - origins) * signs).T
+    J[3:] = (z * signs).T
     return J
 
 
