@@ -13,7 +13,8 @@ pockets the 0.93 m long base cannot turn in) and sees the face (every corner in 
 point unoccluded: `app.bim.visibility`). A pose that fails moves back along the normal, then around the item
 on arcs, to the nearest that passes (a door or window from either face of its wall); an item without one is
 `unreachable` with the reason. `storey_regions` says where on a storey the robot must be set down (parts of
-it joined only by stairs, such as two flats, are separate regions), with a start in each. A greedy set cover
+it joined only by stairs, such as two flats, are separate regions, and so are rooms behind a passage a disc of
+the robot's width passes but its rectangle cannot turn through), with a start in each. A greedy set cover
 then picks the fewest goals that see every reachable item (eq. 5 generalised: any goal may serve any items
 it sees), and the visit order minimises travel (nearest neighbour, then 2-opt).
 
@@ -24,8 +25,13 @@ pose gets the tilt that centres the face, enlarged by s, between the image's top
 tilt is within the range, and is kept on the same checks. A goal carries its tilt (`Goal.tilt_rad`); items a
 level pose frames keep their level goals, and an item no tilted pose frames either keeps its level reason. A
 tilt gains little for a tall door: the vertical field of view (49 degrees on the Scout) must hold the whole
-door enlarged by s whichever way the camera points. A skylight stays unreachable (`LIES_FLAT`): a tilted
-camera might frame it, but faces here are upright and eqs. 6-7 need the planar lidar's range to the face.
+door enlarged by s whichever way the camera points (2.32 m of a 2.11 m door in the Scout's 49 degrees: about
+2.5 m before it, more than the duplex's rooms give head-on). Along the room's diagonal the distance is there,
+but the side of the door's own opening hides a strip of it: a door or window still without a goal is served
+from a pose within 60 degrees of its normal that frames it with the margin s and sees `opening_min_coverage`
+(0.8) of its face, the rest hidden by its host wall alone (`_beside_jamb`). A skylight stays unreachable
+(`LIES_FLAT`): the PTZ tilts up 30 degrees at most from a camera 1 m up, the faces here are upright, and eqs.
+6-7 need the planar lidar's range to the face; no ground robot's pose serves it.
 """
 
 from __future__ import annotations
@@ -43,7 +49,7 @@ from scipy.sparse.csgraph import connected_components
 from app.bim.building import Building, Component
 from app.bim.visibility import Occluders, face_of, fills_opening, views_of
 from app.core.problems import InputError, InputProblem
-from app.navigation.costmap import component_labels, inflate, reachable_from
+from app.navigation.costmap import clearance_m, component_labels, inflate, reachable_from
 from app.navigation.footprint import PoseSpace
 from app.navigation.grid import OccupancyGrid
 from app.navigation.planner import PlanningMap
@@ -68,6 +74,15 @@ MAX_VIEWING_DISTANCE_M = 8.0
 SCOUT_TILT_MIN_DEG, SCOUT_TILT_MAX_DEG = -30.0, 30.0
 TILT_STEP_DEG = 0.1  # a goal's tilt is planned to this resolution, which its JSON (two decimals) holds exactly
 _CHUNK = 96  # candidate poses whose views are computed at once, nearest first
+OPENING_MIN_COVERAGE = 0.8
+"""The share of a door's or window's face a goal may see when its own opening's side hides the rest: one of
+the five columns of face samples (`app.bim.visibility`), as much as the BIM filter still judges an item from
+(`app.inspection.bim_filter.FilterThresholds.min_visible_share`)."""
+OPENING_MAX_OFF_NORMAL_RAD = math.radians(60.0)
+"""How far off its normal a door or window may be seen past the side of its opening. Measured on duplex (seed
+0, the simulated site): from 70 degrees an installed 0.91 m door, 107 px wide in the image, was judged
+`not_installed` (its box, placed at the lidar's range, met no BIM rectangle); from 60 degrees three doors
+were judged right."""
 BASE_MARGIN_M = 0.01
 """The robot's rectangle is grown by this all round for its reachability: the margin of the gateway's tight pose
 routes (`ScoutGatewayConfig.tight_lattice_margin_m`), the least it drives with."""
@@ -94,7 +109,9 @@ class ViewingCamera:
     the robot's centre it sits; `scaling_factor` is s, `sharing_radius_m` is Tr; `footprint_radius_m`
     inflates the map (where the robot's centre may go), and its `footprint_length_m` x `footprint_width_m`
     rectangle must be clear of obstacles at the goal's heading; an item must appear at least `min_height_px`
-    tall (this bounds how far a goal may move away) and `min_coverage` of its face must be seen.
+    tall (this bounds how far a goal may move away) and `min_coverage` of its face must be seen; a door or window
+    no such pose serves may be served where the side of its own opening hides a strip of it and
+    `opening_min_coverage` is seen (:func:`_beside_jamb`).
     `tilt_min_deg` .. `tilt_max_deg` is the PTZ's tilt range (degrees, positive looking down; 0 must be in
     it), which goals use where the level camera frames an item from nowhere. The defaults are the Scout's.
     """
@@ -109,6 +126,7 @@ class ViewingCamera:
     footprint_width_m: float = SCOUT_WIDTH_M
     min_height_px: float = 24.0
     min_coverage: float = 0.95
+    opening_min_coverage: float = OPENING_MIN_COVERAGE
     tilt_min_deg: float = SCOUT_TILT_MIN_DEG
     tilt_max_deg: float = SCOUT_TILT_MAX_DEG
 
@@ -131,10 +149,12 @@ class ViewingCamera:
                 "footprint_width_m",
                 "min_height_px",
                 "min_coverage",
+                "opening_min_coverage",
             )
         }
-        if values["min_coverage"] > 1:
-            problems.append(InputProblem("must be at most 1", ("min_coverage",)))
+        for name in ("min_coverage", "opening_min_coverage"):
+            if values[name] > 1:
+                problems.append(InputProblem("must be at most 1", (name,)))
         tilts = {name: source.get(name, getattr(defaults, name)) for name in ("tilt_min_deg", "tilt_max_deg")}
         for name, value in tilts.items():
             if isinstance(value, bool) or not isinstance(value, int | float) or not -90.0 < value < 90.0:
@@ -598,6 +618,41 @@ def _place(
     return None, NO_ROOM if _no_room_in_front(items, poses[0], site) else OCCLUDED
 
 
+def _beside_jamb(item: Component, site: _Site, building: Building) -> tuple[np.ndarray, float, float] | None:
+    """A pose (level, else tilted) the robot reaches from which it frames a door or window with the margin s
+    and sees `opening_min_coverage` of its face, where everything but its host wall leaves `min_coverage`
+    of it in view: a tall door over a shallow room is framed only obliquely (the room's diagonal gives the
+    distance a 2.1 m door needs in a 49 degree vertical field of view), and there the side of the door's
+    own opening hides a strip of it; nothing else may. Of the candidates within `OPENING_MAX_OFF_NORMAL_RAD`
+    of its normal that pass, the one whose camera looks most squarely at the face (the side of the opening
+    hides least), the nearer on a tie. The pose (x, y, yaw[, tilt]), the share of the face seen and its
+    height in pixels; None when there is none."""
+    relaxed = replace(site, camera=replace(site.camera, min_coverage=site.camera.opening_min_coverage))
+    unhosted = replace(site, occluders=Occluders([e for e in building.elements if e.guid != item.host_guid]))
+    for tilted in (False, True):
+        passing = []
+        for side in sides_of(item):
+            poses = _candidates([side], site, tilted)
+            poses = poses[site.standable(poses)[1]]
+            if len(poses):
+                ok = relaxed.sees([side], poses) & unhosted.sees([side], poses)
+                passing += [(side, pose) for pose in poses[ok]]
+        passing = [found for found in passing if _off_normal_rad(*found, site) <= OPENING_MAX_OFF_NORMAL_RAD + 1e-9]
+        if passing:
+            side, pose = min(passing, key=lambda found: _off_normal_rad(*found, site))
+            views = views_of(side, site.cameras(pose[None]), site.camera.camera, site.occluders)
+            return pose, float(views.coverage[0]), float(views.height_px[0])
+    return None
+
+
+def _off_normal_rad(side: Component, pose: np.ndarray, site: _Site) -> float:
+    """The angle between the face's normal and the horizontal line from its centre to the camera at `pose`."""
+    face = face_of(side, samples_per_side=1)
+    camera_xy = site.cameras(pose[None])[0, :2, 3]
+    toward = camera_xy - face.centre[:2]
+    return math.acos(float(np.clip(toward @ face.normal[:2] / np.linalg.norm(toward), -1.0, 1.0)))
+
+
 def _no_room_in_front(items: Sequence[Component], first: np.ndarray, site: _Site) -> bool:
     """Whether the robot can stand right in front of the item's face, but something stands between the face
     and the nearest camera position that frames it (the first candidate's): the space in front is too
@@ -788,21 +843,29 @@ def items_to_inspect(
 
 
 FACING_M = 3.0  # how far before an item's face the free region it faces is looked for
+TURN_CLEARANCE_M = 0.05
+"""A part's start keeps the robot's turning circle this far from the walls (`sim.inspection_mission.turning_start`
+sets the simulated Scout down so)."""
 
 
-def _faced_labels(grid: OccupancyGrid, labels: np.ndarray, item: Component) -> set[int]:
-    """Labels of the free regions (of the inflated map) `item` faces: along its normal, beyond its own wall
-    and up to the next obstacle on the map or `FACING_M`; both ways for a door or window."""
-    found: set[int] = set()
+def _faced_cells(grid: OccupancyGrid, item: Component) -> np.ndarray:
+    """Cells (K, 2) before `item`'s face: along its normal, beyond its own wall and up to the next obstacle on
+    the map or `FACING_M`; both ways for a door or window."""
+    found = [np.zeros((0, 2), dtype=int)]
     for side in sides_of(item):
         face = face_of(side, samples_per_side=1)
         ij = _cells(grid, face.centre[:2] + np.outer(np.arange(0.0, FACING_M, grid.resolution_m), face.normal[:2]))
         blocked = ~_free(grid, ij)
         out = int(np.argmin(blocked)) if not blocked.all() else len(blocked)  # past its own wall
         ahead = np.flatnonzero(blocked[out:])
-        stretch = ij[out : out + (int(ahead[0]) if len(ahead) else len(ij))]
-        found |= set(labels[stretch[:, 0], stretch[:, 1]].tolist()) - {0}
-    return found
+        found.append(ij[out : out + (int(ahead[0]) if len(ahead) else len(ij))])
+    return np.concatenate(found)
+
+
+def _faced_labels(grid: OccupancyGrid, labels: np.ndarray, item: Component) -> set[int]:
+    """Labels of the free regions (of the inflated map) `item` faces (:func:`_faced_cells`)."""
+    stretch = _faced_cells(grid, item)
+    return set(labels[stretch[:, 0], stretch[:, 1]].tolist()) - {0}
 
 
 def _distance_before(item: Component, cells_xy: np.ndarray) -> float:
@@ -822,10 +885,12 @@ def storey_regions(
 ) -> list[tuple[np.ndarray, list[Component]]]:
     """The parts of a storey a robot must be set down in to inspect `components`, with a start in each: the
     free regions of the map inflated by its footprint that the items face (two flats of one storey, joined
-    only by their stairs, are two). Each item goes to the region it faces that the most items face, indoor
-    regions (not reaching the map's edge) first and the larger on a tie; an item that faces none indoors
-    (furniture before it) to the nearest of those the others face, if within `FACING_M` before it; each
-    start is the region's cell nearest to its items' centroid. Its goal plan says why an item is unreachable
+    only by their stairs, are two), each split further by the parts of it the robot's rectangle reaches
+    (:func:`_base_parts`: on duplex's Level 1 the rooms past a 0.75 m passage). Each item goes to the region
+    it faces that the most items face, indoor regions (not reaching the map's edge) first and the larger on a
+    tie; an item that faces none indoors (furniture before it) to the nearest of those the others face, if
+    within `FACING_M` before it; each start is the region's cell nearest to its items' centroid (a part split
+    off: :func:`_base_parts`). Its goal plan says why an item is unreachable
     from there. In the order of each region's first item."""
     labels = component_labels(inflate(grid, camera.footprint_radius_m))
     sizes = np.bincount(labels.ravel())
@@ -847,10 +912,50 @@ def storey_regions(
             near = min(inside, key=lambda r: _distance_before(item, cells[r]), default=None)
             k = near if near is not None and _distance_before(item, cells[near]) < FACING_M else k
         regions.setdefault(int(np.argmax(sizes)) if k is None else k, []).append(item)
+    base = base_pose_space(grid, camera)
     out = []
     for k, items in regions.items():
-        centroid = np.mean([np.asarray(c.position[:2], dtype=float) for c in items], axis=0)
-        out.append((cells[k][int(np.argmin(np.linalg.norm(cells[k] - centroid, axis=1)))], items))
+        start = cells[k][int(np.argmin(np.linalg.norm(cells[k] - _centroid(items), axis=1)))]
+        out += _base_parts(grid, base, labels == k, start, items)
+    return out
+
+
+def _centroid(items: Sequence[Component]) -> np.ndarray:
+    return np.mean([np.asarray(c.position[:2], dtype=float) for c in items], axis=0)
+
+
+def _base_parts(
+    grid: OccupancyGrid, base: PoseSpace, region: np.ndarray, start: np.ndarray, items: Sequence[Component]
+) -> list[tuple[np.ndarray, list[Component]]]:
+    """One region's items split by the parts of it the robot's rectangle can reach (the components of its pose
+    space `base`): a disc of its width passes a 0.75 m passage that the 0.93 m long base cannot turn into, so
+    the rooms behind it are a leg of their own, the robot set down there. An item stays with `start` when the
+    cells it faces (:func:`_faced_cells`) hold a pose of the start's component, or no pose of a component
+    the robot can turn in anywhere; else it goes to the component of those it faces that the most of the
+    region's items face (the larger on a tie), started at that component's cell nearest its items'
+    centroid where the robot can turn on the spot with a margin (`TURN_CLEARANCE_M`, as the simulated Scout
+    is set down), or where it can turn at all. The start's part first, the others in their first item's
+    order."""
+    turns = np.where((base.labels > 0).all(axis=0) & region, base.labels[0], 0)  # a cell to turn on: its label
+    sizes = np.bincount(turns.ravel())
+    sizes[0] = 0
+    at_start = set(start_components(base, start).tolist())
+    faced = []
+    for item in items:
+        stretch = _faced_cells(grid, item)
+        found = set(np.unique(base.labels[:, stretch[:, 0], stretch[:, 1]]).tolist()) - {0}
+        faced.append(set() if found & at_start else {m for m in found if m < len(sizes) and sizes[m]})
+    votes = np.bincount([m for f in faced for m in f], minlength=len(sizes))
+    parts: dict[int, list[Component]] = {0: []}
+    for item, found in zip(items, faced, strict=True):
+        parts.setdefault(max(found, key=lambda m: (votes[m], sizes[m])) if found else 0, []).append(item)
+    out = [(start, parts.pop(0))] if parts[0] else []
+    roomy = clearance_m(grid) >= ScoutBody().circumscribed_radius_m + TURN_CLEARANCE_M
+    for m, part in parts.items():
+        cells = np.argwhere((turns == m) & roomy)
+        cells = cells if len(cells) else np.argwhere(turns == m)
+        xy = grid.centre_of(cells)
+        out.append((xy[int(np.argmin(np.linalg.norm(xy - _centroid(part), axis=1)))], part))
     return out
 
 
@@ -947,6 +1052,21 @@ def goal_points(
     if tilted:
         more = _views(np.array(tilted), components, site)
         poses_arr = np.vstack([poses_arr, tilted])
+        sees, coverage, height_px = (np.vstack(pair) for pair in zip((sees, coverage, height_px), more, strict=True))
+
+    # A door or window still without a goal, seen past the side of its own opening (:func:`_beside_jamb`).
+    beside = []
+    if camera.opening_min_coverage < camera.min_coverage:
+        for j in np.flatnonzero(~sees.any(axis=0)):
+            if j not in flat and fills_opening(components[j]):
+                found = _beside_jamb(components[j], site, building)
+                beside += [(j, *found)] if found is not None else []
+    if beside:
+        rows = np.array([pose if len(pose) == 4 else [*pose, 0.0] for _, pose, _, _ in beside])
+        more = _views(rows, components, site)
+        for row, (j, _, share, height) in enumerate(beside):
+            more[0][row, j], more[1][row, j], more[2][row, j] = True, share, height
+        poses_arr = np.vstack([poses_arr, rows])
         sees, coverage, height_px = (np.vstack(pair) for pair in zip((sees, coverage, height_px), more, strict=True))
 
     goals = [

@@ -10,7 +10,14 @@ import math
 import numpy as np
 
 from app.bim.building import Building, Component, Storey
-from app.bim.goals import BASE_CANNOT_REACH, BASE_MARGIN_M, base_pose_space, goal_points
+from app.bim.goals import (
+    BASE_CANNOT_REACH,
+    BASE_MARGIN_M,
+    base_pose_space,
+    goal_points,
+    start_components,
+    storey_regions,
+)
 from app.bim.maps import occupancy_grid
 from app.navigation.costmap import inflate, reachable_from
 from app.robots.scout.gateway import ScoutGatewayConfig
@@ -79,3 +86,46 @@ def test_over_low_pocket_walls_the_goal_moves_back_out_of_the_pocket_to_where_th
     assert not (5.0 < x < 8.0 and 5.2 < y < 6.0) and not (5.0 < x < 5.8 and 3.0 < y < 6.0)
     assert abs((pose[2] - math.atan2(5.625 - y, 7.99 - x) + math.pi) % (2 * math.pi) - math.pi) < 0.2
     assert goal.coverage["switch"] >= CAMERA.min_coverage
+
+
+def room_past_the_bend() -> Building:
+    """`l_pocket` with its east end opened into a 2.8 x 4 m room (x 8.2..11, y 4..8) where the base can turn,
+    a switch on the room's east wall facing back west, and another on the big floor (on a pillar's east face at
+    x = 1.4, facing east): a disc of the base's half width gets into the room round the bend, the rectangle
+    does not."""
+    building = l_pocket(wall_height_m=2.7)
+    building.elements = [e for e in building.elements if e.guid not in ("end", "switch", "slab")] + [
+        box("room-south", (8.0, 3.8, 0.0), (11.2, 4.0, 2.7)),
+        box("room-north", (8.0, 8.0, 0.0), (11.2, 8.2, 2.7)),
+        box("room-east", (11.0, 3.8, 0.0), (11.2, 8.2, 2.7)),
+        box("room-west-a", (8.0, 3.8, 0.0), (8.2, 5.2, 2.7)),
+        box("room-west-b", (8.0, 6.0, 0.0), (8.2, 8.2, 2.7)),
+        box("pillar", (1.0, 1.0, 0.0), (1.4, 1.4, 2.7)),
+        box("slab", (0.0, 0.0, -0.2), (12.0, 10.0, 0.0), "IfcSlab"),
+    ]
+    room = Component("room", "IfcSwitchingDevice", "room", "Ground", np.array([10.99, 6.5, 1.1]), 0.08, 0.08, 0.02,
+                     np.array([-1.0, 0.0, 0.0]), "room-east")  # fmt: skip
+    floor = Component("floor", "IfcSwitchingDevice", "floor", "Ground", np.array([1.41, 1.2, 1.1]), 0.08, 0.08, 0.02,
+                      np.array([1.0, 0.0, 0.0]), "pillar")  # fmt: skip
+    building.components = [floor, room]
+    return building
+
+
+def test_a_room_only_a_disc_reaches_is_a_region_of_its_own_where_the_base_is_set_down() -> None:
+    building = room_past_the_bend()
+    grid = occupancy_grid(building, "Ground")
+    inflated = inflate(grid, CAMERA.footprint_radius_m)
+    assert reachable_from(inflated, np.array(START))[tuple(grid.cell_of(np.array([9.6, 6.0])))]  # one disc region
+    (floor_start, floor_items), (room_start, room_items) = storey_regions(grid, CAMERA, building.components)
+    assert [c.guid for c in floor_items] == ["floor"] and [c.guid for c in room_items] == ["room"]
+    assert 8.2 < room_start[0] < 11.0 and 4.0 < room_start[1] < 8.0
+    base = base_pose_space(grid, CAMERA)
+    i, j = grid.cell_of(room_start)
+    assert (base.labels[:, i, j] > 0).all()  # the base turns on the spot where it is set down
+    assert not set(start_components(base, room_start)) & set(start_components(base, floor_start))
+    room = building.components[1]
+    from_floor = goal_points(building, [room], grid, CAMERA, start_xy=floor_start, storey="Ground")
+    assert from_floor.unreachable == [{"guid": "room", "reason": BASE_CANNOT_REACH}]
+    (goal,) = goal_points(building, [room], grid, CAMERA, start_xy=room_start, storey="Ground").goals
+    assert goal.items == ["room"] and base.label_at(np.array(goal.pose)) in start_components(base, room_start)
+    assert goal.coverage["room"] >= CAMERA.min_coverage

@@ -21,6 +21,7 @@ from app.bim.goals import (
     NO_ROOM,
     NOT_REACHABLE,
     OCCLUDED,
+    OPENING_MAX_OFF_NORMAL_RAD,
     Goal,
     GoalPlan,
     ViewingCamera,
@@ -41,6 +42,7 @@ from app.bim.ifc import read_ifc
 from app.bim.maps import occupancy_grid
 from app.bim.sample_flat import write_sample_flat
 from app.bim.schemas import GoalRequest
+from app.bim.visibility import fills_opening
 from app.cli import main
 from app.core.problems import InputError
 from app.inspection.mission import goal_of_json
@@ -204,7 +206,8 @@ def assert_goals_frame_their_items(plan: GoalPlan, building: Building, camera: V
         for guid in goal.items:
             uv = pinhole_pixels(face_corners(components[guid]), goal.pose, camera, floor, goal.tilt_rad)
             assert (uv >= -0.5).all() and (uv[:, 0] <= w - 0.5).all() and (uv[:, 1] <= h - 0.5).all(), (guid, uv)
-            assert goal.coverage[guid] >= camera.min_coverage
+            least = camera.opening_min_coverage if fills_opening(components[guid]) else camera.min_coverage
+            assert goal.coverage[guid] >= least, (guid, goal.coverage[guid])
             assert goal.height_px[guid] == pytest.approx(np.ptp(uv[:, 1]), abs=1.0)
 
 
@@ -357,6 +360,42 @@ def test_a_tall_door_facing_a_shallow_room_is_seen_from_its_other_side_unless_th
     assert [g.items for g in plan.goals] == [["switch"]]  # the switch is small enough
 
 
+def tall_door_over_a_long_shallow_room(post: bool = False) -> Building:
+    """`wall_with_door` closed behind, a wall 1.7 m before the wall's face (y 1.1..1.3) all along it: the
+    level camera needs 1.51 m before the leaf (0.1 m into the wall) for the door's top, which leaves the
+    robot's rear (0.715 m behind its camera) in that wall; along the room's diagonal the distance is there,
+    and the side of the door's opening hides a strip of it. `post`: a 2.5 m post (0.1 x 0.1 m) just before
+    the door's west edge, which hides a strip of it from every pose."""
+    building = closed_behind(wall_with_door())
+    building.elements.append(box("front", (0.0, 1.1, 0.0), (6.0, 1.3, 2.7)))
+    if post:
+        building.elements.append(box("post", (2.0, 2.8, 0.0), (2.1, 2.9, 2.5), "IfcFurnishingElement"))
+    return building
+
+
+def test_a_tall_door_over_a_shallow_room_is_framed_from_its_diagonal_past_the_side_of_its_opening() -> None:
+    building = tall_door_over_a_long_shallow_room()
+    (door,) = [c for c in building.components if c.guid == "door"]
+    whole = replace(CAMERA, opening_min_coverage=CAMERA.min_coverage)
+    grid = occupancy_grid(building, "Ground")
+    plan = goal_points(building, [door], grid, whole, start_xy=(4.5, 2.0), storey="Ground")
+    (unreachable,) = plan.unreachable
+    assert plan.goals == [] and reason_parts(unreachable["reason"]) <= {NO_ROOM, NO_FREE_POSE}  # seen whole: none
+    plan = plan_for(building, ["door"], start=(4.5, 2.0))  # asserts the frame with the margin s, the robot's fit
+    (goal,) = plan.goals
+    assert plan.unreachable == [] and goal.tilt_rad == 0.0
+    assert CAMERA.opening_min_coverage == goal.coverage["door"] < CAMERA.min_coverage  # one column of samples hid
+    x, y, yaw = goal.pose
+    camera_xy = np.array([x, y]) + CAMERA.forward_m * np.array([math.cos(yaw), math.sin(yaw)])
+    off_normal = math.degrees(math.atan2(abs(camera_xy[0] - 2.45), 3.1 - camera_xy[1]))
+    assert 45.0 < off_normal <= math.degrees(OPENING_MAX_OFF_NORMAL_RAD) + 0.1
+    assert np.linalg.norm(camera_xy - [2.45, 3.1]) > 1.5125  # farther than the level camera needs head-on
+    # by the pinhole, the strip the opening's side hides (0.1 m of wall before the leaf) is under 0.3 of its width
+    assert 0.1 * math.tan(math.radians(off_normal)) / 0.9 < 0.3
+    plan = plan_for(tall_door_over_a_long_shallow_room(post=True), ["door"], start=(4.5, 2.0))
+    assert plan.goals == [] and [u["guid"] for u in plan.unreachable] == ["door"]  # only its opening may hide it
+
+
 def high_window_in_a_shallow_room() -> Building:
     """A 0.8 x 0.76 m window 1.75 m up in the wall of `wall_with_door` (closed behind), a room 2.4 m deep in
     front of it (y 0.6..3.0): the level camera (phi_v = atan 0.8) needs its top, 1.59 m above the camera
@@ -373,7 +412,8 @@ def high_window_in_a_shallow_room() -> Building:
 
 def test_a_high_window_in_a_shallow_room_gets_a_goal_looking_up_that_frames_it_with_the_margin() -> None:
     building = high_window_in_a_shallow_room()
-    level = replace(CAMERA, tilt_min_deg=0.0, tilt_max_deg=0.0)
+    # level and seen whole: an oblique view past the side of its opening (`opening_min_coverage`) not taken
+    level = replace(CAMERA, tilt_min_deg=0.0, tilt_max_deg=0.0, opening_min_coverage=CAMERA.min_coverage)
     grid = occupancy_grid(building, "Ground")
     (window,) = [c for c in building.components if c.guid == "window"]
     plan = goal_points(building, [window], grid, level, start_xy=(4.5, 1.9), storey="Ground")
@@ -561,9 +601,11 @@ def test_every_goal_on_the_sample_flat_duplex_and_ifcopenhouse_frames_its_items(
         # Measured: duplex 24 of 38 with this camera level (the Scout's: 26), the robot set down in each flat of
         # Level 2 (the others: tall doors and high windows facing rooms too shallow for a level camera to frame
         # them, and two skylights; before both faces of doors and windows and the flats: 16); with the PTZ's
-        # tilt the two high windows too; but three items of Level 1 whose poses only a disc of the Scout's
-        # half width reaches, not its 0.93 x 0.70 m base (corners it cannot turn through): 25. IfcOpenHouse 6 of 6.
-        assert served >= min(total, 25), (served, total)
+        # tilt the two high windows too; three items of Level 1 whose poses only a disc of the Scout's half width
+        # reaches, not its 0.93 x 0.70 m base (corners it cannot turn through), once it is set down in that part
+        # of Level 1 too (`storey_regions`); and two tall doors seen from their rooms' diagonals, 60 degrees off
+        # their normals, past the side of their openings (`opening_min_coverage`): 30. IfcOpenHouse 6 of 6.
+        assert served >= min(total, 30), (served, total)
 
 
 def test_the_goals_command_prints_the_plan_and_refuses_an_unknown_item(capsys: pytest.CaptureFixture[str]) -> None:
@@ -583,7 +625,8 @@ def test_the_goals_command_prints_the_plan_and_refuses_an_unknown_item(capsys: p
 
 def test_the_simulated_camera_at_each_goal_shows_its_items_whole(model) -> None:
     """`sim.bim_world.project_components` (the simulated site's own projection and ray casts, distortion
-    included) finds every item of every goal inside the image and at least 95 % visible."""
+    included) finds every item of every goal inside the image and at least 95 % visible (a door or window
+    planned past the side of its opening: its `opening_min_coverage`)."""
     name, building = model
     camera = ViewingCamera.from_json((EXAMPLES / "camera.json").read_text())  # with its distortion
     checked = 0
@@ -595,11 +638,12 @@ def test_the_simulated_camera_at_each_goal_shows_its_items_whole(model) -> None:
             for guid in goal.items:
                 u0, v0, u1, v1 = views[guid].box_px  # clipped to the image: touching its edge means cut off
                 assert 0 < u0 < u1 < camera.camera.width - 1 and 0 < v0 < v1 < camera.camera.height - 1, guid
-                assert views[guid].visible_share >= 0.95, (guid, views[guid].visible_share)
+                least = camera.opening_min_coverage if goal.coverage[guid] < camera.min_coverage else 0.95
+                assert views[guid].visible_share >= least, (guid, views[guid].visible_share)
                 checked += 1
     # duplex: 26 with a level camera, and two windows 1.75 m up facing shallow landings with the PTZ tilted up,
-    # less three of Level 1 the Scout's base cannot get to (a disc of its half width could)
-    assert checked == {"sample-flat": 14, "duplex": 25, "IfcOpenHouse_IFC4": 6}[name]
+    # and two tall doors seen past the side of their openings (80 % of their faces)
+    assert checked == {"sample-flat": 14, "duplex": 30, "IfcOpenHouse_IFC4": 6}[name]
 
 
 def test_the_sample_flat_in_feet_gets_the_goals_it_gets_in_millimetres(tmp_path: Path) -> None:

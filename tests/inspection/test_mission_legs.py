@@ -19,9 +19,12 @@ from app.bim.models import BimComponent, BimModel
 from app.bim.service import building_dir
 from app.core.models import utcnow
 from app.core.problems import ConflictError
+from app.inspection.mission import region_legs
 from app.inspection.missions import after_action, leg_of
 from app.inspection.models import InspectionMission
+from sim.inspection_data import scout_camera
 from tests.bim.synthetic import box
+from tests.bim.test_goal_base_reach import room_past_the_bend
 from tests.bim.test_goals import closed_room, switch
 from tests.inspection.missions import create_mission, heard_events
 from tests.inspection.test_mission_runner import _claimed, placed_site, truth_of
@@ -271,3 +274,16 @@ async def test_a_mission_over_two_storeys_runs_a_leg_on_each_storeys_map(app, cl
     ]
     heights = [i["position_building_m"][2] for i in report["items"]]
     assert heights == [pytest.approx(1.14, abs=0.03), pytest.approx(4.14, abs=0.03)]
+
+
+def test_a_room_only_a_disc_of_the_scouts_width_reaches_is_a_leg_of_its_own() -> None:
+    """The rooms behind a passage the Scout's 0.93 x 0.70 m base cannot turn through (duplex's Level 1 in
+    small: ``room_past_the_bend``) are a leg: the Scout is set down there and its items get goals."""
+    building = room_past_the_bend()
+    legs = region_legs(building, building.components, scout_camera(1.0))
+    assert [(leg.planner.storey, leg.region, [c.guid for c in leg.items]) for leg in legs] == [
+        ("Ground", 0, ["floor"]),
+        ("Ground", 1, ["room"]),
+    ]
+    plan = legs[1].planner.plan(legs[1].items, legs[1].start_xy)
+    assert plan.unreachable == [] and [g.items for g in plan.goals] == [["room"]]
