@@ -6,6 +6,9 @@ missing, three thermostats as look-alike distractors, three wall cracks per stor
 and its wall defects model when trained). Per model the rows sum the seeds: statuses right, ``yolo_only``
 false detections and misdetections (the detector alone on the first window at each planned goal) against the
 pipeline's, the mean localisation error, and the wall cracks found when the wall defects model ran.
+"Right of inspectable" leaves out the items no ground robot's camera can face (``uninspectable``: skylights,
+``unreachable`` with the plan's reason ``app.bim.goals.LIES_FLAT``, which is their right answer); "statuses
+right" counts every item (an ``unreachable`` one is never right).
 
     python -m bench.missions [--detector simulated|yolo] [--navigation gateway|placed] [--seeds 0 1 2]
         [--models flat openhouse duplex] [--wall-defects]
@@ -39,6 +42,9 @@ def table_row(name: str, runs: list[dict]) -> str:
     """One Markdown row over a model's runs (seeds summed; errors averaged over every localised item)."""
     items = [i for r in runs for i in r["items"]]
     right = sum(i["status"] == i["truth"] for i in items)
+    uninspectable = {g for r in runs for g in r.get("uninspectable", [])}
+    inspectable = [i for i in items if i["guid"] not in uninspectable]
+    inspectable_right = sum(i["status"] == i["truth"] for i in inspectable)
     errors = [i["localisation_error_m"] for i in items if i["localisation_error_m"] is not None]
     yolo = [sum(r["yolo_only"][k] for r in runs) for k in ("false_detections", "misdetections")]
     pipe = [sum(r["pipeline"][k] for r in runs) for k in ("false_detections", "misdetections")]
@@ -50,7 +56,8 @@ def table_row(name: str, runs: list[dict]) -> str:
         crack_cell = f"{found} / {seen} seen, {sum(c['false_findings'] for c in cracks)} false"
     error_cell = f"{100 * np.mean(errors):.2f} cm ({100 * max(errors):.2f}), {len(errors)}" if errors else "-"
     return (
-        f"| {name} | {len(items)} | {right} ({', '.join(statuses) or 'none wrong'}) | {yolo[0]} / {yolo[1]} | "
+        f"| {name} | {len(items)} | {right} ({', '.join(statuses) or 'none wrong'}) | "
+        f"{inspectable_right} / {len(inspectable)} | {yolo[0]} / {yolo[1]} | "
         f"{pipe[0]} / {pipe[1]} | {error_cell} | {crack_cell} |"
     )
 
@@ -85,9 +92,9 @@ def main() -> None:
         f"seeds {args.seeds}, {time.time() - started:.0f} s; load average {load_before[0]:.1f} before, "
         f"{load_after[0]:.1f} after\n"
     )
-    print("| model (seeds summed) | items | statuses right | `yolo_only` F.D. / M.D. | pipeline F.D. / M.D. |"
-          " localisation error mean (max), n | wall cracks found |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|")
+    print("| model (seeds summed) | items | statuses right | right of inspectable | `yolo_only` F.D. / M.D. |"
+          " pipeline F.D. / M.D. | localisation error mean (max), n | wall cracks found |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|")
     print("\n".join(rows))
 
 

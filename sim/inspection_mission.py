@@ -40,7 +40,7 @@ import numpy as np
 import trimesh
 
 from app.bim.building import Building
-from app.bim.goals import items_to_inspect
+from app.bim.goals import LIES_FLAT, items_to_inspect
 from app.bim.maps import occupancy_grid
 from app.detection.cli import ultralytics_output_on_stderr
 from app.detection.detector import Box, Detector
@@ -84,6 +84,7 @@ EVIDENCE_SCALE = 0.25
 Navigation = Literal["gateway", "placed"]
 
 
+SET_DOWN_NOWHERE = "the simulated Scout cannot be set down near the leg's start"
 LOOKALIKES = frozenset({"thermostat"})  # the distractors a simulated installation detector takes for a switch
 
 
@@ -400,7 +401,11 @@ def inspect_mission(
     stairs: :func:`~app.inspection.mission.region_legs`): the Scout is carried to each region's start, each
     storey's site seeded alike (``legs``: each leg's storey, region index, start and items). The detector
     alone (``yolo_only``) is judged on the first window at each planned goal, before the pipeline's fine
-    manoeuvre. ``task_detectors``: models of the checklist's other tasks run on the same frames
+    manoeuvre. An ``unreachable`` item carries the ``reason`` (the goal plan's, or navigation's);
+    ``uninspectable`` lists those no ground robot's camera can face (a skylight: ``app.bim.goals.LIES_FLAT``),
+    whose right answer is ``unreachable`` with that reason, and ``status_accuracy_inspectable`` is
+    ``status_accuracy`` over the others (``status_accuracy`` counts every item: an ``unreachable`` one is never
+    right). ``task_detectors``: models of the checklist's other tasks run on the same frames
     (``wall_defects``: its findings are judged against the site's cracks, :func:`judge_cracks`)."""
     task_detectors = dict(task_detectors or {})
     detector = detector or SimulatedDetector()
@@ -411,6 +416,7 @@ def inspect_mission(
         storey, components = items_to_inspect(building, guids, storey)
     camera = scout_camera(1.0)
     verdicts: dict[str, tuple[str, float | None]] = {}
+    reasons: dict[str, str] = {}  # why an item is unreachable: its goal plan's reason, or navigation's
     installed: dict[str, bool] = {}
     yolo, pipeline = _Tally(confidences=[], coverages=[]), _Tally(confidences=[], coverages=[])
     rejected = 0
@@ -420,6 +426,7 @@ def inspect_mission(
     for leg_of in legs:
         planner, start_xy, leg, leg_storey = leg_of.planner, leg_of.start_xy, leg_of.items, leg_of.planner.storey
         plan = planner.plan(leg, start_xy)
+        reasons.update({u["guid"]: u["reason"] for u in plan.unreachable})
         if leg_storey not in sites:
             truth = site_truth(building, leg_storey, missing_share=missing_share, distractors=distractors,
                                obstacles=obstacles, cracks=cracks, seed=seed)  # fmt: skip
@@ -432,6 +439,7 @@ def inspect_mission(
             )
         except ValueError:  # the simulated Scout cannot be set down anywhere near the storey's start
             verdicts.update({c.guid: ("unreachable", None) for c in leg})
+            reasons.update({c.guid: SET_DOWN_NOWHERE for c in leg if c.guid not in reasons})
             continue
         by_guid = {c.guid: c for c in leg}
         closer = planner.closer(lambda site=site: site.gateway.pose[:2])
@@ -449,6 +457,8 @@ def inspect_mission(
             findings = merged_findings(findings, outcome)
             for v in outcome.verdicts:
                 verdicts[v.guid] = (v.status, v.localisation_error_m)
+                if v.status == "unreachable":
+                    reasons[v.guid] = v.reason  # navigation's, the goal not reached
                 if v.status == "installed":
                     pipeline.confidences.append(v.confidence)
                     pipeline.coverages.append(v.coverage)
@@ -469,13 +479,15 @@ def inspect_mission(
         status, error = verdicts.get(c.guid, ("unreachable", None))
         expected = "installed" if installed.get(c.guid, True) else "not_installed"
         rows.append({"guid": c.guid, "truth": expected, "status": status,
-                     "localisation_error_m": None if error is None else round(error, 4)})  # fmt: skip
+                     "localisation_error_m": None if error is None else round(error, 4),
+                     **({"reason": reasons[c.guid]} if c.guid in reasons else {})})  # fmt: skip
         if status == "installed" and expected == "not_installed":
             pipeline.false_detections += 1
         if status != "installed" and expected == "installed":
             pipeline.misdetections += 1
     errors = [r["localisation_error_m"] for r in rows if r["localisation_error_m"] is not None]
     right = sum(r["status"] == r["truth"] for r in rows)
+    inspectable = [r for r in rows if r.get("reason") != LIES_FLAT]
     return {
         "detector": detector.kind,
         "navigation": navigation,
@@ -484,6 +496,10 @@ def inspect_mission(
         "seed": seed,
         "items": rows,
         "status_accuracy": round(right / len(rows), 4),
+        "uninspectable": [r["guid"] for r in rows if r.get("reason") == LIES_FLAT],
+        "status_accuracy_inspectable": (
+            round(sum(r["status"] == r["truth"] for r in inspectable) / len(inspectable), 4) if inspectable else None
+        ),
         "false_detections_after_filter": pipeline.false_detections,
         "detections_rejected_by_filter": rejected,
         "misdetections": pipeline.misdetections,

@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from app.bim.building import Component
-from app.bim.goals import Goal
+from app.bim.goals import LIES_FLAT, Goal
 from app.cli import main
 from app.core.problems import InputError
 from app.detection.detector import Box
@@ -113,6 +113,7 @@ def test_a_mission_on_the_sample_flat_with_the_simulated_detector(capsys):
     assert {k for i in items for k in i} == {"guid", "truth", "status", "localisation_error_m"}
     assert len(items) == 14 and sum(i["truth"] == "not_installed" for i in items) == 4  # 30 % of 14
     assert [i["status"] for i in items] == [i["truth"] for i in items] and result["status_accuracy"] == 1.0
+    assert result["uninspectable"] == [] and result["status_accuracy_inspectable"] == 1.0
     assert result["false_detections_after_filter"] == 0 and result["misdetections"] == 0
     assert result["pipeline"]["false_detections"] == 0  # thermostats taken for switches are all rejected
     assert result["yolo_only"]["misdetections"] >= result["pipeline"]["misdetections"]
@@ -147,6 +148,19 @@ def test_a_storey_of_two_disconnected_regions_is_inspected_in_two_legs():
     assert (inside["region"], inside["items"], outside["region"], outside["items"]) == (0, 1, 1, 1)
     assert 4.2 < inside["start_xy"][0] < 6.8 and outside["start_xy"][0] < 4.0
     assert [(i["guid"], i["status"]) for i in result["items"]] == [("switch", "installed"), ("out", "installed")]
+
+
+def test_a_skylight_is_unreachable_with_its_reason_and_left_out_of_the_inspectable_items():
+    building = closed_room(door=True)
+    building.components.append(Component("skylight", "IfcWindow", "skylight", "Ground", np.array([5.5, 5.5, 2.6]),
+                                         1.0, 0.1, 1.0, np.array([1.0, 0.0, 0.0])))  # fmt: skip
+    result = inspect_mission(building, missing_share=0.0, distractors=0, cracks=0, navigation="placed", seed=0)
+    assert [(i["guid"], i["status"], i.get("reason")) for i in result["items"]] == [
+        ("switch", "installed", None),
+        ("skylight", "unreachable", LIES_FLAT),
+    ]
+    assert result["uninspectable"] == ["skylight"]
+    assert (result["status_accuracy"], result["status_accuracy_inspectable"]) == (0.5, 1.0)
 
 
 def test_a_high_board_is_inspected_from_a_tilted_goal_on_the_simulated_site_within_3_cm():
