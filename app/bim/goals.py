@@ -79,10 +79,10 @@ OPENING_MIN_COVERAGE = 0.8
 the five columns of face samples (`app.bim.visibility`), as much as the BIM filter still judges an item from
 (`app.inspection.bim_filter.FilterThresholds.min_visible_share`)."""
 OPENING_MAX_OFF_NORMAL_RAD = math.radians(60.0)
-"""How far off its normal a door or window may be seen past the side of its opening. Measured on duplex (seed
-0, the simulated site): from 70 degrees an installed 0.91 m door, 107 px wide in the image, was judged
-`not_installed` (its box, placed at the lidar's range, met no BIM rectangle); from 60 degrees three doors
-were judged right."""
+"""How far off its normal a door or window may be seen past the side of its opening: as far as the BIM filter
+matches a box to a face (`app.inspection.bim_filter.FilterThresholds.max_normal_angle_deg`, 60). Measured on
+duplex (seed 0, the simulated site): seen from 70 degrees an installed 0.91 m door was judged `not_installed`
+(its box faced too far from the door's normal to be matched)."""
 BASE_MARGIN_M = 0.01
 """The robot's rectangle is grown by this all round for its reachability: the margin of the gateway's tight pose
 routes (`ScoutGatewayConfig.tight_lattice_margin_m`), the least it drives with."""
