@@ -157,8 +157,12 @@ def test_the_viewing_camera_reads_the_camera_json_with_scout_defaults_and_refuse
     assert math.tan(camera.half_fov_v_rad) == pytest.approx(0.8)
     assert ViewingCamera.from_json({**source, "height_m": 1.2}).height_m == 1.2
     with pytest.raises(InputError) as error:
-        ViewingCamera.from_json({**source, "height_m": -1, "min_coverage": 2})
-    assert {tuple(p.loc) for p in error.value.problems} == {("height_m",), ("min_coverage",)}
+        ViewingCamera.from_json({**source, "height_m": -1, "min_coverage": 2, "opening_min_coverage": 1.5})
+    assert {tuple(p.loc) for p in error.value.problems} == {("height_m",), ("min_coverage",), ("opening_min_coverage",)}
+    assert (
+        camera.opening_min_coverage,
+        ViewingCamera.from_json({**source, "opening_min_coverage": 0.9}).opening_min_coverage,
+    ) == (0.8, 0.9)
     assert (camera.tilt_min_deg, camera.tilt_max_deg) == (-30.0, 30.0)
     assert ViewingCamera.from_json({**source, "tilt_min_deg": -45, "tilt_max_deg": 0}).tilt_range_rad == (
         pytest.approx(math.radians(-45.0)),
