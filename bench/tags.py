@@ -20,8 +20,9 @@ relative to the tag's range, rotation error in degrees; time is detection plus p
     python -m bench.tags --frames 60
 
 ``--second-look`` instead compares tag recall and detection time of AprilTag 3 at decimate 1, at decimate 2,
-and at decimate 2 followed by ``TagDetector(second_look=True)``'s look at decimate 1 around small dark
-blobs (``app.vision.small_tags``), all three interleaved frame by frame.
+at decimate 2 followed by ``TagDetector(second_look=True)``'s look at decimate 1 around small dark blobs
+(``app.vision.small_tags``), and as the pose worker searches, at decimate 4 with each found tag pinpointed at
+decimate 1 and the second look, all four interleaved frame by frame.
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ from app.vision.pipeline import FramePoseEstimator
 from app.vision.tags import ARUCO_TO_APRILTAG_CORNERS, TagDetector, tag_corners
 from sim.fiducials import plain_quad, tag_quad
 from sim.render import Imaging, Renderer, Scene
+from workers.pose import STREAM_DECIMATE
 
 CAMERA = Camera.from_intrinsics(1050.0, 1040.0, 652.0, 471.0, 1280, 960, dist=(-0.21, 0.06, 0.0008, -0.0006, 0.0))
 SIZES_M = (0.056, 0.1, 0.276)
@@ -221,6 +223,9 @@ SECOND_LOOK_DETECTORS: dict[str, Callable[[], TagDetector]] = {
     "AprilTag 3, decimate 2": lambda: TagDetector(decimate=2.0),
     "AprilTag 3, decimate 1": lambda: TagDetector(decimate=1.0),
     "decimate 2 + second look": lambda: TagDetector(decimate=2.0, second_look=True),
+    "the pose worker's: decimate 4, pinpointed, + second look": lambda: TagDetector(
+        decimate=STREAM_DECIMATE, second_look=True, pinpoint=True
+    ),
 }
 
 

@@ -9,9 +9,10 @@ miss, not inside a tag already found, are searched again, each on a crop of the 
 
 A decimated search also places corners less well: AprilTag 3 refines each quad's edges on the full image, but
 from a quad fitted in the decimated one, and on a block marker's 56 mm tags the streamed base camera's pose was
-5 mm off at decimate 3 (2 mm at decimate 2). Searching a crop around each found tag again at decimate 1
-(``pinpointed``) gives its corners as a whole-image search at decimate 1 does (0.014 px median apart on the
-load benchmark's hard frames) for a few per cent of that search's time, since tags cover little of a frame.
+5 mm off at decimate 3 (2 mm at decimate 2). Searching a crop around each found tag again at decimate 1,
+or for a large tag at the decimation that keeps it 48 px on a side (``pinpointed``), gives its corners as a
+whole-image search at decimate 1 does (0.014 px median apart on the load benchmark's hard frames) for a few per
+cent of that search's time, since tags cover little of a frame.
 """
 
 from __future__ import annotations
@@ -37,6 +38,10 @@ CROP_BORDER_PX = 3.0  # a tag found with a corner this close to its crop's edge 
 # border (an eighth of the black square) and the blur around it.
 PINPOINT_MARGIN = 0.25
 PINPOINT_PAD_PX = 4.0
+# A found tag is found again at the coarsest decimation that keeps its shortest side this long (decimate 1 under
+# 96 px, 2 under 144 px, ...): a quad this large is fitted as well as at decimate 1, and a large tag's crop at
+# decimate 1 would cost more than the search.
+PINPOINT_MIN_SIDE_PX = 48.0
 
 
 def candidate_boxes(
@@ -109,17 +114,25 @@ def second_look(
     ]
 
 
+def pinpoint_decimate(corners: np.ndarray, search_decimate: float) -> float:
+    """The decimation to find a tag (``corners``, 4 x 2 pixels) of a search at ``search_decimate`` again at: the
+    coarsest whole one that keeps its shortest side ``PINPOINT_MIN_SIDE_PX`` long, 1 at least, and at most the
+    search's own (then it needs no pinpointing)."""
+    shortest_px = float(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1).min())
+    return float(min(max(shortest_px // PINPOINT_MIN_SIDE_PX, 1.0), search_decimate))
+
+
 def pinpointed(
-    gray: np.ndarray, detection: dict, corners: np.ndarray, detect_full: Callable[[np.ndarray], list[dict]]
+    gray: np.ndarray, detection: dict, corners: np.ndarray, detect_again: Callable[[np.ndarray], list[dict]]
 ) -> tuple[dict, np.ndarray]:
     """A tag a decimated search found (its raw ``detection`` and ``lb-rb-rt-lt`` ``corners``, AprilTag's pixel
-    convention), found again by ``detect_full`` (AprilTag 3 at decimate 1) on a crop of ``gray`` around it: its
-    detection and corners there, to decimate 1's precision; as it was if the crop does not show it whole."""
+    convention), found again by ``detect_again`` (AprilTag 3 at ``pinpoint_decimate``) on a crop of ``gray``
+    around it: its detection and corners there; as it was if the crop does not show it whole."""
     reach = PINPOINT_MARGIN * float(np.ptp(corners, axis=0).max()) + PINPOINT_PAD_PX
     height, width = gray.shape
     x0, y0 = np.maximum(np.floor(corners.min(axis=0) - reach), 0).astype(int)
     x1, y1 = np.minimum(np.ceil(corners.max(axis=0) + reach) + 1, (width, height)).astype(int)
-    for again, again_corners in _found_in_crop(gray, (int(x0), int(y0), int(x1), int(y1)), detect_full):
+    for again, again_corners in _found_in_crop(gray, (int(x0), int(y0), int(x1), int(y1)), detect_again):
         if again["id"] == detection["id"]:
             return again, again_corners
     return detection, corners

@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 
 from app.core.problems import InputError
-from app.vision.small_tags import pinpointed, second_look
+from app.vision.small_tags import pinpoint_decimate, pinpointed, second_look
 from app.vision.tag_images import FAMILY
 
 Backend = Literal["apriltag", "aruco"]
@@ -126,11 +126,11 @@ class TagDetector:
         if self.backend == "apriltag":
             gray = np.ascontiguousarray(gray)
             found = [(d, np.asarray(d["lb-rb-rt-lt"], dtype=float)) for d in self._apriltag().detect(gray)]
-            full = _apriltag_detector(self.family, 1.0, self.threads).detect
-            if self.pinpoint and self.decimate > 1.0:
-                found = [pinpointed(gray, d, corners, full) for d, corners in found]
+            if self.pinpoint:
+                found = [self._pinpointed(gray, d, corners) for d, corners in found]
             if self.second_look and self.decimate > 1.0:
                 ids = {int(d["id"]) for d, _ in found}
+                full = _apriltag_detector(self.family, 1.0, self.threads).detect
                 more = second_look(gray, [corners for _, corners in found], full, self.decimate)
                 found += [(d, corners) for d, corners in more if int(d["id"]) not in ids]
             # AprilTag 3 puts the top-left pixel's centre at (0.5, 0.5); this project puts it at (0, 0).
@@ -151,6 +151,13 @@ class TagDetector:
             )
         height, width = gray.shape
         return sorted((d for d in detections if _inside(d.corners_px, width, height)), key=lambda d: d.id)
+
+    def _pinpointed(self, gray: np.ndarray, detection: dict, corners: np.ndarray) -> tuple[dict, np.ndarray]:
+        """A tag this search found, found again on a crop at a finer decimation where one helps."""
+        decimate = pinpoint_decimate(corners, self.decimate)
+        if decimate >= self.decimate:
+            return detection, corners
+        return pinpointed(gray, detection, corners, _apriltag_detector(self.family, decimate, self.threads).detect)
 
     def _apriltag(self) -> apriltag.apriltag:
         return _apriltag_detector(self.family, self.decimate, self.threads)

@@ -10,7 +10,7 @@ import pytest
 
 from app.geometry.transforms import T_from_xyzabc, apply
 from app.vision.pipeline import FramePoseEstimator
-from app.vision.small_tags import pinpointed
+from app.vision.small_tags import pinpoint_decimate, pinpointed
 from app.vision.tags import TagDetector, tag_corners
 from sim.fiducials import plain_quad, tag_quad
 from sim.render import Imaging, Renderer, Scene
@@ -86,3 +86,14 @@ def test_a_tag_the_crop_does_not_show_is_kept_as_found() -> None:
     kept, kept_corners = pinpointed(image, detection, corners, detect_full)
     assert kept is detection and kept_corners is corners
     assert crops == [(129, 129)]  # the 80 px tag and 24 px (a quarter of it, plus 4) on each side, ends included
+
+
+@pytest.mark.parametrize(
+    ("side_px", "search_decimate", "decimate"),
+    [(20.0, 4.0, 1.0), (95.0, 4.0, 1.0), (100.0, 4.0, 2.0), (150.0, 4.0, 3.0), (400.0, 4.0, 4.0), (150.0, 2.0, 2.0)],
+)
+def test_a_large_tag_is_pinpointed_at_the_decimation_that_keeps_it_48_px(
+    side_px: float, search_decimate: float, decimate: float
+) -> None:
+    corners = np.array([[0.0, side_px], [side_px, side_px], [side_px, 0.0], [0.0, 0.0]]) + 10.0
+    assert pinpoint_decimate(corners, search_decimate) == decimate  # the search's own: left as it was found
