@@ -13,8 +13,9 @@ A batch's frames are letterboxed each to its own shape and run together per shap
 one), so a batch gives each frame what it would get alone. The export is Ultralytics' (``cached_export``:
 dynamic batch and image shape), made once per checkpoint and kept in a cache folder, never downloaded. Where
 the checkpoint has an INT8 model beside it (``app.detection.quantize``, shipped for the PPE model), that one
-runs instead: the same mAP, its convolutions on 8-bit integers. Not thread-safe: keep one per thread (or
-process).
+runs instead: the same mAP, its convolutions on 8-bit integers; it ends at the head's last convolutions, and
+the boxes are decoded here (``decode_head``), for the candidates above the threshold only. Not thread-safe:
+keep one per thread (or process).
 """
 
 from __future__ import annotations
@@ -125,6 +126,29 @@ def int8_path(checkpoint: Path) -> Path:
     return checkpoint.with_name(checkpoint.stem + INT8_SUFFIX)
 
 
+def decode_head(outputs: Sequence[np.ndarray], input_hw: tuple[int, int], min_confidence: float) -> np.ndarray:
+    """One frame's raw detection-head outputs (per level, finest first: box side distributions (4 x 16 bins,
+    h, w), class logits (classes, h, w)) as the candidates above ``min_confidence``, in the export's output form
+    (4 + classes, candidates: centre x y, width, height, class scores): Ultralytics' ``Detect`` decoding (sigmoid
+    scores, each side the expectation of its softmaxed bins, anchors at the cells' centres, times the level's
+    stride), each level's candidates in the export's order, the boxes decoded for those candidates only."""
+    levels = []
+    for distributions, logits in zip(outputs[::2], outputs[1::2], strict=True):
+        classes, height, width = logits.shape
+        scores = 1.0 / (1.0 + np.exp(-logits.reshape(classes, -1)))
+        kept = np.flatnonzero(scores.max(axis=0) > min_confidence)
+        bins = distributions.reshape(4, -1, height * width)[:, :, kept]
+        weights = np.exp(bins - bins.max(axis=1, keepdims=True))
+        sides = (weights * np.arange(bins.shape[1], dtype=np.float32)[:, None]).sum(axis=1) / weights.sum(axis=1)
+        rows, columns = np.divmod(kept, width)
+        anchor = np.stack([columns, rows]).astype(np.float32) + 0.5
+        top_left, bottom_right = anchor - sides[:2], anchor + sides[2:]
+        stride = input_hw[0] / height
+        centre, size = (top_left + bottom_right) / 2 * stride, (bottom_right - top_left) * stride
+        levels.append(np.concatenate([centre, size, scores[:, kept]]))
+    return np.concatenate(levels, axis=1)
+
+
 def cached_export(weights: Path, image_size_px: int, cache_dir: Path | None = None) -> Path:
     """The ONNX export of the Ultralytics checkpoint ``weights`` at ``image_size_px`` (dynamic batch and image
     shape), made once by Ultralytics' exporter and kept under ``cache_dir`` (default ``var/onnx``) by the
@@ -212,6 +236,7 @@ class OnnxDetector:
             ) from exc
         self.model = model
         self.input_name = self.session.get_inputs()[0].name
+        self.raw_head = len(self.session.get_outputs()) > 1  # the INT8 model ends at the head's last convolutions
         self.class_ids = None if classes is None else [i for i, name in self.names.items() if name in set(classes)]
         self.min_confidence = min_confidence
         self.image_size_px = image_size_px
@@ -228,8 +253,12 @@ class OnnxDetector:
         for shape in {image.shape for image in letterboxed}:
             indices = [i for i, image in enumerate(letterboxed) if image.shape == shape]
             batch = to_model_input([letterboxed[i] for i in indices])
-            (output,) = self.session.run(None, {self.input_name: batch})
-            for i, prediction in zip(indices, output, strict=True):
+            outputs = self.session.run(None, {self.input_name: batch})
+            for k, i in enumerate(indices):
+                if self.raw_head:
+                    prediction = decode_head([output[k] for output in outputs], shape[:2], self.min_confidence)
+                else:
+                    prediction = outputs[0][k]
                 found[i] = self._boxes(prediction, shape[:2], frames[i].shape[:2])
         return found
 

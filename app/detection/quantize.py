@@ -5,7 +5,9 @@ concatenations, poolings and upsamplings) runs on 8-bit integers: weights signed
 activations unsigned, one scale per tensor, their ranges (min to max) seen on calibration images letterboxed as
 the worker letterboxes frames. The head's last 1 x 1 convolutions (box distributions and class scores) and
 its decoding (distribution to box, anchors, strides, class sigmoid, the concatenated output) stay in float:
-quantized, their one shared 8-bit scale for box pixels and class scores together leaves no box (mAP 0).
+quantized, their one shared 8-bit scale for box pixels and class scores together leaves no box (mAP 0). The
+INT8 model ends at those last convolutions: ``OnnxDetector`` decodes the boxes of the candidates above its
+threshold only.
 
 Weights are quantized to 7 bits (ONNX Runtime's ``reduce_range``): on x86 CPUs without VNNI (AVX2 only, as
 here) its 8-bit kernel sums pairs of products in 16 bits, which saturate with 8-bit weights; with them the
@@ -22,6 +24,7 @@ import re
 import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -33,6 +36,7 @@ CALIBRATION_IMAGES = 100
 CALIBRATION_SEED = 0
 _MODULE = re.compile(r"^/model\.(\d+)/")
 _HEAD_BRANCH = re.compile(r"/cv[23]\.\d+/cv[23]\.\d+\.[01]/")  # the head's convolutions before its last ones
+_LAST_CONV = re.compile(r"/model\.\d+/cv([23])\.(\d+)/cv[23]\.\d+\.2/Conv$")  # per level: box (2), classes (3)
 
 
 def calibration_sample(images: Sequence[Path], count: int = CALIBRATION_IMAGES) -> list[Path]:
@@ -73,6 +77,23 @@ class _Calibration:
         raise NotImplementedError
 
 
+def _without_decoding(model: Any) -> Any:
+    """``model`` ending at its detection head's last convolutions (per level, finest first: box distributions,
+    class logits), its metadata kept: ``OnnxDetector`` decodes the boxes of the candidates above its threshold
+    (``decode_head``) instead of the whole grid's (the decoding's softmax alone was 9 % of the INT8 model's time)."""
+    import onnx
+
+    last = {
+        (int(m.group(2)), m.group(1)): node.output[0]
+        for node in model.graph.node
+        if (m := _LAST_CONV.search(node.name))
+    }
+    outputs = [last[key] for key in sorted(last)]  # level by level, cv2 (box) before cv3 (classes)
+    cut = onnx.utils.Extractor(model).extract_model([i.name for i in model.graph.input], outputs)
+    cut.metadata_props.extend(model.metadata_props)
+    return cut
+
+
 def quantize(fp32_model: Path, checkpoint: Path, calibration: Sequence[Path], image_size_px: int) -> Path:
     """``fp32_model`` (the ONNX export of ``checkpoint``) quantized to INT8 on the ``calibration`` images and
     written to ``int8_path(checkpoint)``, whole or not at all; its path."""
@@ -99,7 +120,7 @@ def quantize(fp32_model: Path, checkpoint: Path, calibration: Sequence[Path], im
             calibrate_method=CalibrationMethod.MinMax,
             nodes_to_exclude=float_nodes([node.name for node in graph.graph.node]),
         )
-        model = onnx.load(str(quantized))
+        model = _without_decoding(onnx.load(str(quantized)))
         entry = model.metadata_props.add()
         entry.key, entry.value = INT8_SOURCE_KEY, checkpoint_digest(checkpoint)
         onnx.save(model, str(quantized))

@@ -1,7 +1,8 @@
 """The detect worker's INT8 model of the shipped PPE detector (``models/ppe-yolov8n-int8.onnx``, made by
 ``insitu detect export --task ppe --format onnx --int8``): it is what the worker runs, its boxes are the float
-model's within quantization error on held-out images, the head's decoding stayed in float, and it runs only for
-the checkpoint it was quantized from. ``bench/detection.py --float-too`` measures both's mAP on the whole
+model's within quantization error on held-out images, it ends at the head's last convolutions (in float) and
+the boxes decoded from them are the export's own decoding, and it runs only for the checkpoint it was quantized
+from. ``bench/detection.py --float-too`` measures both's mAP on the whole
 held-out split."""
 
 from __future__ import annotations
@@ -14,8 +15,17 @@ import pytest
 
 from app.detection.dataset import split
 from app.detection.detector import SHIPPED_WEIGHTS, Box
-from app.detection.onnx_detector import OnnxDetector, int8_path, runnable_model
+from app.detection.onnx_detector import (
+    OnnxDetector,
+    cached_export,
+    decode_head,
+    int8_path,
+    letterbox,
+    runnable_model,
+    to_model_input,
+)
 from app.detection.quantize import float_nodes
+from app.vision.pipeline import decode_image
 from tests.detection.test_dataset import DATASET, needs_dataset
 
 pytest.importorskip("onnxruntime")
@@ -66,23 +76,48 @@ def test_its_boxes_are_the_float_models_within_quantization_error() -> None:
     assert compared >= 40
 
 
-def test_the_head_decoding_stays_in_float() -> None:
-    """Every convolution is quantized (its weights come dequantized from 8 bits) but the head's last ones, and
-    the box decoding (DFL softmax, anchors) has no quantized tensor."""
+def test_every_convolution_but_the_heads_last_ones_is_quantized_and_the_model_ends_there() -> None:
+    """Each convolution's weights come dequantized from 8 bits but the head's last ones (box distributions and
+    class logits per level), which are the model's outputs, finest level first, in float."""
     import onnx
 
     graph = onnx.load(str(SHIPPED_INT8)).graph
     dequantized = {node.output[0] for node in graph.node if node.op_type == "DequantizeLinear"}
     convs = {node.name: node for node in graph.node if node.op_type == "Conv"}
-    in_float = {name for name, node in convs.items() if node.input[1] not in dequantized}
-    head = "/model.22/"
-    assert in_float == {f"{head}cv{b}.{i}/cv{b}.{i}.2/Conv" for b in (2, 3) for i in range(3)} | {
-        f"{head}dfl/conv/Conv"
-    }
-    assert len(convs) - len(in_float) == 57
-    decoding = [node for node in graph.node if node.name.startswith(f"{head}dfl/")]
-    assert decoding and not any(name in dequantized for node in decoding for name in node.input)
-    assert set(float_nodes([node.name for node in graph.node])) >= {node.name for node in decoding}
+    in_float = [name for name, node in convs.items() if node.input[1] not in dequantized]
+    last = [f"/model.22/cv{branch}.{level}/cv{branch}.{level}.2/Conv" for level in range(3) for branch in (2, 3)]
+    assert sorted(in_float) == sorted(last) and len(convs) == 63
+    assert [output.name for output in graph.output] == [f"{name}_output_0" for name in last]
+    assert not any(node.name.startswith("/model.22/dfl/") for node in graph.node)
+    export_nodes = [node.name for node in onnx.load(str(cached_export(SHIPPED_WEIGHTS, 480))).graph.node]
+    assert {name for name in export_nodes if name.startswith("/model.22/dfl/")} <= set(float_nodes(export_nodes))
+
+
+@needs_dataset
+def test_the_head_decoded_here_is_the_exports_own_decoding() -> None:
+    """The float export cut at the same six convolutions and decoded by ``decode_head`` gives, on held-out
+    frames, the float export's own candidates above the threshold (the same boxes and scores, in its order)."""
+    import onnx
+    import onnxruntime
+
+    export = cached_export(SHIPPED_WEIGHTS, 480)
+    whole = onnx.load(str(export))
+    last = [
+        f"/model.22/cv{branch}.{level}/cv{branch}.{level}.2/Conv_output_0" for level in range(3) for branch in (2, 3)
+    ]
+    cut = onnx.utils.Extractor(whole).extract_model(["images"], last)
+    sessions = [
+        onnxruntime.InferenceSession(m.SerializeToString(), providers=["CPUExecutionProvider"]) for m in (whole, cut)
+    ]
+    compared = 0
+    for image in split(DATASET).val[:4]:
+        x = to_model_input([letterbox(decode_image(image.read_bytes(), gray=False), 480)])
+        (expected,), heads = sessions[0].run(None, {"images": x}), sessions[1].run(None, {"images": x})
+        decoded = decode_head([head[0] for head in heads], x.shape[2:], THRESHOLD)
+        above = expected[0][:, expected[0][4:].max(axis=0) > THRESHOLD]
+        np.testing.assert_allclose(decoded, above, rtol=1e-4, atol=2e-3)
+        compared += above.shape[1]
+    assert compared > 20
 
 
 def test_it_runs_only_for_the_checkpoint_it_was_quantized_from(tmp_path: Path, monkeypatch) -> None:
