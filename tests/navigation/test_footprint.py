@@ -10,6 +10,7 @@ import pytest
 from app.core.problems import InputError
 from app.navigation.footprint import PoseSpace, footprint_meets_cells
 from app.navigation.grid import OccupancyGrid
+from app.navigation.lattice import PoseLattice
 
 RES = 0.05
 SCOUT_M = (0.93, 0.70)
@@ -84,6 +85,7 @@ def test_a_base_turned_across_a_passage_it_cannot_turn_in_does_not_slide_along_i
     assert sliding.pose_free(start) and sliding.pose_free(goal)
     assert sliding.reachable(start, goal)
     assert not driving.reachable(start, goal)
+    assert PoseLattice(passage, *SCOUT_M, margin_m=0.0).plan(start, goal) is None  # nor has the pose lattice a route
     # along the passage, at its heading, it drives (and backs) anywhere
     along = np.array([1.0, 0.495, 0.0]), np.array([3.0, 0.495, math.pi])
     assert not driving.reachable(along[0], along[1])  # turning round needs the circle too
