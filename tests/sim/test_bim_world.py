@@ -200,7 +200,9 @@ def test_every_goal_point_frames_its_items_fully_in_the_simulated_camera(model: 
             views = {v.guid: v for v in project_components(site, camera.camera, T)}
             for guid in goal.items:
                 u0, v0, u1, v1 = views[guid].box_px
-                assert views[guid].visible_share >= 0.95, guid
+                # a door or window planned past the side of its opening (app.bim.goals._beside_jamb) shows that much
+                least = camera.opening_min_coverage if goal.coverage[guid] < camera.min_coverage else 0.95
+                assert views[guid].visible_share >= least, guid
                 assert 0 < u0 < u1 < camera.camera.width - 1 and 0 < v0 < v1 < camera.camera.height - 1, guid
                 served += 1
     assert served > 0  # which items a goal can serve is the goal planner's (tests/bim/test_goals.py)
