@@ -25,6 +25,7 @@ from app.assembly.design import TITLE, BlockSize
 from app.core.problems import InputError
 from app.geometry.obb import OrientedBoxes, overlap_depth_m
 from app.geometry.transforms import T_from_xyzabc, apply, inv, make_T
+from app.robots.arm.axis_step import WRIST_SINGULAR_DEG
 from app.robots.arm.kinematics import KR_ARM, KR_GRIPPER, ArmModel, GripperModel
 from app.vision.bundles import BLOCK_TAG_SIZE_M
 from app.vision.camera import Camera
@@ -34,6 +35,7 @@ IMAGE_MARGIN_PX = 8.0  # tag corners at least this far inside the image
 FINGER_ROOM_M = 0.02  # free floor beside a staged block's long sides, for the open fingers
 WALL_ROOM_M = 0.05  # free floor between a staged block and the wall or the marker board
 JOINT_MARGIN_DEG = 3.0  # an axis nearer its limit than this leaves the controller no room for corrections
+WRIST_MARGIN_DEG = WRIST_SINGULAR_DEG  # default staging: no pick with A5 nearer 0 than this (the controller's)
 STAGING_REACH_M = (1.0, 1.9)  # default staging: from the A1 axis, where the arm moves freely (gripper down)
 ROBOT_FOOT_HALF_M = 0.35  # half the side of the floor the robot's base stands on, about the A1 axis
 TAG_OFFSET_M = 0.0425  # a block's two tags sit this far either side of its centre, along its length
@@ -294,6 +296,26 @@ def pick_reasons(
     return out
 
 
+def wrist_singular_pick(
+    site: SiteGeometry,
+    T_building_marker: np.ndarray,
+    approach_m: float,
+    arm: ArmModel = KR_ARM,
+    gripper: GripperModel = KR_GRIPPER,
+) -> bool:
+    """Whether picking the staged block (marker frame on its top face) has the arm's wrist singular, A5
+    within :data:`WRIST_MARGIN_DEG` of 0, above it at ``approach_m`` or down on its marker: A4 and A6 turn
+    about one axis there, the tool cannot turn about the axis across them, and the simulated KR C4, like
+    a real one, turns its wrist round slowly (a grasp 0.1 deg from it stalled 3 mm short of its target;
+    gripper down, the wrist is singular about 1.2 m from A1). The default staging keeps clear of it."""
+    T_base_building = inv(site.T_building_base)
+    for z in (approach_m, 0.0):
+        q = arm.ik(T_base_building @ T_building_marker @ make_T(t=(0.0, 0.0, z)) @ inv(gripper.T_flange_tcp))
+        if q is not None and abs(math.degrees(q[4])) < WRIST_MARGIN_DEG:
+            return True
+    return False
+
+
 def staging_reasons(
     site: SiteGeometry,
     T_building_markers: np.ndarray,
@@ -324,7 +346,8 @@ def default_staging(
     """``T_building_marker`` (top face, z up) of ``count`` staged blocks for a design that gives no staging
     area: on the grid of :data:`GRID_ORIGIN_M` and :data:`GRID_PITCH_M`, level and along x, within
     :data:`STAGING_REACH_M` of the A1 axis, the usable
-    places (:func:`staging_reasons`) nearest the origin, listed row by row; ``InputError`` at ``staging``
+    places (:func:`staging_reasons`) where the wrist is not singular (:func:`wrist_singular_pick`) nearest
+    the origin, listed row by row; ``InputError`` at ``staging``
     when fewer than ``count`` are usable."""
     (x0, y0), (dx, dy) = GRID_ORIGIN_M, GRID_PITCH_M
     rows, cols = np.meshgrid(np.arange(-8, 9), np.arange(-25, 26), indexing="ij")
@@ -342,8 +365,11 @@ def default_staging(
         batch = order[start : start + 4 * max(count, 1)]
         T = np.tile(np.eye(4), (len(batch), 1, 1))
         T[:, :2, 3], T[:, 2, 3] = xy[batch], block.height_m
+        reasons = staging_reasons(site, T, block, wall, approach_m)
         chosen += [
-            int(i) for i, r in zip(batch, staging_reasons(site, T, block, wall, approach_m), strict=True) if not r
+            int(i)
+            for i, T_one, r in zip(batch, T, reasons, strict=True)
+            if not r and not wrist_singular_pick(site, T_one, approach_m)
         ]
         if len(chosen) >= count:
             break

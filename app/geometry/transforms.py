@@ -70,10 +70,10 @@ def R_to_euler_zyx_deg(R: Matrix) -> tuple[float, float, float]:
         a, b, c = Rotation.from_matrix(R).as_euler("ZYX", degrees=True)
         return float(a), float(b), float(c)
     (r00, r01, _), (r10, r11, _), (r20, r21, r22) = R.tolist()
-    b = math.asin(max(-1.0, min(1.0, -r20)))
+    b = math.degrees(math.asin(max(-1.0, min(1.0, -r20)))) + 0.0  # + 0.0: never -0.0, as SciPy has it
     if math.hypot(r00, r10) < GIMBAL_LOCK_COS_B:
-        return math.degrees(math.atan2(-r01, r11)), math.degrees(b), 0.0
-    return math.degrees(math.atan2(r10, r00)), math.degrees(b), math.degrees(math.atan2(r21, r22))
+        return math.degrees(math.atan2(-r01, r11)) + 0.0, b, 0.0
+    return math.degrees(math.atan2(r10, r00)) + 0.0, b, math.degrees(math.atan2(r21, r22)) + 0.0
 
 
 GIMBAL_LOCK_COS_B = 1e-7
