@@ -55,7 +55,8 @@ CARRY_STEP, RELEASE_STEP = 4, 7  # the index of the lift before the carry to the
 STILL_M = 0.0005  # a tool that stays within this of where it stopped stands still
 # The stop reaches the gateway through the API, PostgreSQL and Redis; the arm held then goes on to the pose its
 # controller was commanded before (at most sim.kuka.ControllerConfig.max_lead_m, 50 mm, ahead of the tool) and
-# brakes there.
+# brakes there. Measured: held 0.09 s after the press, still 0.05 s later, 5.5 mm on (load 6); at load 13-20,
+# where the axes lag their command, held 0.08-0.23 s after, still 0.3 s later, 27-48 mm on.
 HEARD_WITHIN_S = 1.0  # wall seconds from the stop pressed to the gateway holding the arm
 HALT_WITHIN_S = 1.0  # wall seconds from the gateway holding the arm to the arm still
 HALT_WITHIN_M = 0.06  # how far the tool may go on meanwhile
