@@ -123,7 +123,8 @@ class FrameWorker:
         raise NotImplementedError
 
     async def done(self, frame: QueuedFrame, outcome: str) -> None:
-        """Acknowledge the frame, counted by ``outcome`` (stored, duplicate, announced, rejected, stale, dead-letter)."""
+        """Acknowledge the frame, counted by ``outcome`` (stored, duplicate, announced, rejected, stale,
+        dead-letter)."""
         await self.ctx.frame_bus.ack(frame)
         FRAMES_PROCESSED.labels(self.stream, outcome).inc()
 
