@@ -56,15 +56,23 @@ models:
     image_size_px: 416
     classes: [module_gap]
     card: null
-  # Wall cracks: models/train-wall-defects.sh trained it 3 epochs (0.74 h) on 2 shared CPU cores, no GPU, beside
-  # the installation model (600 synthetic views at 224 px, split by site): mAP50 0.0005 on its 120 val views,
-  # not usable, so not shipped. It needs a GPU or a quiet machine (the script resumes).
+  # Wall cracks: models/train-wall-defects.sh, 300 synthetic views of each of two buildings' simulated sites with
+  # 3 to 8 cracks in their walls' plaster (70 % of the views facing a crack from 0.4 to 1.6 m), 320 px: 8 epochs
+  # (1.3 h, the machine shared with four engineers' work) and 10 more from those weights (0.4 h, quiet). Weak:
+  # precision 0.37, recall 0.47 on its 120 val views; its mAP50 was still rising when the time ran out.
   wall-defects-yolov3-tinyu:
-    checkpoint: null
+    checkpoint: wall-defects-yolov3-tinyu.pt
     architecture: yolov3-tinyu
-    image_size_px: 224
+    image_size_px: 320
     classes: [wall_crack]
-    card: null
+    card:
+      data: synthetic views (sim/inspection_data.py --task wall_defects) of examples/sample-flat.ifc and IfcOpenHouse_IFC4.ifc, 300 each (seeds 11, 13), every fifth site held out
+      split_seed: 11
+      epochs: 18
+      training_hours: 1.7
+      machine: 2 CPU cores, no GPU
+      mAP50: 0.361
+      mAP50_95: 0.104
   tile-defects-yolov3-tinyu:
     checkpoint: null
     architecture: yolov3-tinyu

@@ -36,3 +36,8 @@ $PY -m sim.inspection_data --out "$OUT/wall_defects.yaml" --merge "${names[@]/#/
 
 .venv/bin/insitu detect train --task wall_defects --data "$OUT/wall_defects.yaml" \
   --out var/train-wall-defects --hours "$HOURS" --image-size 320 --batch 16 --warmup-epochs 0.5
+
+# A second run from the first one's last weights, its learning rate ramped up again and down over its own time.
+.venv/bin/insitu detect train --task wall_defects --data "$OUT/wall_defects.yaml" \
+  --from var/train-wall-defects/wall_defects/weights/last.pt --out var/train-wall-defects-2 \
+  --hours "${MORE_HOURS:-0.4}" --image-size 320 --batch 16 --warmup-epochs 0.5

@@ -76,7 +76,11 @@ def test_the_shipped_registry_lists_the_six_tasks_and_ppe_runs() -> None:
     assert walls.classes == ("wall_crack",) and tiles.classes == ("tile_crack", "tile_missing")
     assert walls.model is not tiles.model and not tiles.has_weights
     trained = [t for t in TASKS if registry.task(t).has_weights]
-    assert {"ppe", "installation"} <= set(trained) and {"materials", "module_gap", "tile_defects"}.isdisjoint(trained)
+    assert {"ppe", "installation", "wall_defects"} <= set(trained) and {
+        "materials",
+        "module_gap",
+        "tile_defects",
+    }.isdisjoint(trained)
     for task in trained:  # shipped weights come with their card and lie in models/, under 25 MB
         model = registry.task(task).model
         assert model.card is not None and model.checkpoint.stat().st_size < 25e6
