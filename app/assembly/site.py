@@ -288,12 +288,18 @@ def pick_reasons(
 ) -> list[str]:
     """Per staged block (marker frame on its top face), why the arm cannot pick it ("" when it can): the
     tool above it at ``approach_m`` and down on its marker, gripper straight down along the block."""
-    T_base_building = inv(site.T_building_base)
     out = []
     for T in np.asarray(T_building_markers, float).reshape(-1, 4, 4):
-        reasons = (reach_reason(arm, gripper, T_base_building @ T @ make_T(t=(0.0, 0.0, z))) for z in (approach_m, 0.0))
+        reasons = (reach_reason(arm, gripper, T_base_tcp) for T_base_tcp in pick_poses(site, T, approach_m))
         out.append(next((r for r in reasons if r), ""))
     return out
+
+
+def pick_poses(site: SiteGeometry, T_building_marker: np.ndarray, approach_m: float) -> list[np.ndarray]:
+    """``T_base_tcp`` of picking the staged block (marker frame on its top face): above it at ``approach_m``,
+    then down on its marker."""
+    T_base_marker = inv(site.T_building_base) @ T_building_marker
+    return [T_base_marker @ make_T(t=(0.0, 0.0, z)) for z in (approach_m, 0.0)]
 
 
 def wrist_singular_pick(
@@ -308,9 +314,8 @@ def wrist_singular_pick(
     about one axis there, the tool cannot turn about the axis across them, and the simulated KR C4, like
     a real one, turns its wrist round slowly (a grasp 0.1 deg from it stalled 3 mm short of its target;
     gripper down, the wrist is singular about 1.2 m from A1). The default staging keeps clear of it."""
-    T_base_building = inv(site.T_building_base)
-    for z in (approach_m, 0.0):
-        q = arm.ik(T_base_building @ T_building_marker @ make_T(t=(0.0, 0.0, z)) @ inv(gripper.T_flange_tcp))
+    for T_base_tcp in pick_poses(site, T_building_marker, approach_m):
+        q = arm.ik(T_base_tcp @ inv(gripper.T_flange_tcp))
         if q is not None and abs(math.degrees(q[4])) < WRIST_MARGIN_DEG:
             return True
     return False
