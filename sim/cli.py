@@ -20,7 +20,10 @@ with ``--robot-id N``, restarts it through the API (``POST /api/v1/robots/N/rsi/
 over the deployment's broker, ``INSITU_BROKER_URL``). With ``--design`` it is the design's whole simulated
 site (``sim/kuka_site.py``): the arm moves the staged blocks, and the base camera streams its frames to the
 API as robot N, for the distributed achiever (``insitu worker achiever``, ``INSITU_ACHIEVER_ROBOT_ID``);
-``--report`` keeps where the blocks stand against the design in a JSON file.
+``--report`` keeps where the blocks stand against the design in a JSON file, ``--state FILE`` the site itself
+(blocks, arm axes, gripper; ``sim.site_state``): killed and started again with the same ``--state``, it
+resumes on the same site, placed blocks where they were (without it, on a fresh one: every block staged, the
+arm at its start pose).
 
 ``insitu sim drive --ifc FILE.ifc --storey NAME --to X Y YAW_DEG [--from X Y YAW_DEG] [--seed N]
 [--obstacle X Y W D ...] [--resolution M] --json`` drives the simulated Scout 2.0 headless (on simulated
@@ -134,8 +137,8 @@ def _kuka(args: argparse.Namespace) -> int:
             if controller.fault is not None and controller.fault != told:
                 print(f"insitu: {controller.fault}; type restart to start RSI again", flush=True)
             told = controller.fault
-            if site is not None and args.report:
-                site.write_report(Path(args.report))
+            if site is not None:
+                site.keep()
     except KeyboardInterrupt:
         pass
     finally:
@@ -154,7 +157,15 @@ def _kuka_site(args: argparse.Namespace, config: ControllerConfig) -> KukaSite |
         raise InputError.at("Invalid simulation", "--design needs --stream-to, --robot-id and --robot-token", "design")
     design_json = json.loads(Path(args.design).read_text())
     target = StreamTarget(args.stream_to, args.robot_id, args.robot_token)
-    site = KukaSite(design_json, (args.rsi_host, args.rsi_port), target, config, args.time_scale, args.seed)
+    report, state = (None if path is None else Path(path) for path in (args.report, args.state))
+    try:
+        site = KukaSite(
+            design_json, (args.rsi_host, args.rsi_port), target, config, args.time_scale, args.seed, report, state
+        )
+    except ValueError as exc:  # a state file of another design's site
+        raise InputError.at("Invalid simulation", str(exc), "state") from exc
+    if site.resumed:
+        print(f"insitu: the simulated site resumed as {state} keeps it", flush=True)
     return site.start()
 
 
@@ -285,6 +296,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     kuka.add_argument("--robot-token", help="with --design: the KUKA's robot token (its id is --robot-id)")
     kuka.add_argument("--seed", type=int, default=0, help="with --design: camera noise seed")
     kuka.add_argument("--report", help="with --design: keep where the blocks stand against the design in this JSON")
+    kuka.add_argument(
+        "--state", help="with --design: keep the site (blocks, arm, gripper) in this JSON and resume from it when there"
+    )
     kuka.set_defaults(handler=_kuka)
     scout = sim_sub.add_parser("drive", help="drive the simulated Scout to a goal on a storey of an IFC model")
     scout.add_argument("--ifc", required=True, help="the IFC model")

@@ -3,19 +3,30 @@ the gripper), the arm's axes and the gripper, as JSON.
 
 The embedded achiever stores it with the run at each completed step (``assembly_runs.sim_world``) and a
 restarted process restores it before the site starts, so the run resumes on the same site, the blocks it
-placed where they were, not on a fresh one.
+placed where they were, not on a fresh one. The distributed mode's simulated site (``insitu sim kuka
+--design --state FILE``, :class:`sim.kuka_site.KukaSite`) keeps the same JSON in its own file, as a real
+site keeps its blocks where they lie while its controller restarts.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
-from sim.assembly import AssemblySimulation
+from sim.kuka import SimulatedKukaController
+from sim.scene import AssemblySite
 
 
-def site_snapshot(simulation: AssemblySimulation) -> dict[str, Any]:
+class SimulatedSite(Protocol):
+    """What a simulated site's state is: its world (:class:`sim.scene.AssemblySite`) and its arm's controller
+    (``sim.assembly.AssemblySimulation``, ``sim.kuka_site.KukaSite``)."""
+
+    site: AssemblySite
+    controller: SimulatedKukaController
+
+
+def site_snapshot(simulation: SimulatedSite) -> dict[str, Any]:
     """The site as it stands: ``{"world": AssemblyWorld.snapshot(), "q_rad": [6 axes], "gripper_closed"}``."""
     return {
         "world": simulation.site.world.snapshot(),
@@ -24,7 +35,7 @@ def site_snapshot(simulation: AssemblySimulation) -> dict[str, Any]:
     }
 
 
-def restore_site(simulation: AssemblySimulation, snapshot: dict[str, Any]) -> None:
+def restore_site(simulation: SimulatedSite, snapshot: dict[str, Any]) -> None:
     """Put the site, the arm and the gripper back as ``snapshot`` has them; before the simulation starts
     (``ValueError`` for another site's)."""
     simulation.site.world.restore(snapshot["world"])

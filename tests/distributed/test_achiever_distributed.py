@@ -8,7 +8,8 @@ says, as the embedded default builds them; the run is completed in the database,
 The same deployment (:func:`deployment`) takes an emergency stop pressed through the API while the arm moves
 (the arm, as its controller reports it over RSI, halts; the run pauses; the latch is stored; only a
 supervisor's release lets a resumed run finish), and an achiever worker SIGKILLed in the middle of a move and
-started again (it takes the same run over on the same site, the placed block where it stood)."""
+started again (it takes the same run over on the same site, the placed block where it stood), and the simulated
+site itself SIGKILLed and started again with its ``--state`` (it resumes as it stood, the placed block there)."""
 
 from __future__ import annotations
 
@@ -100,7 +101,8 @@ class Deployment:
     """A distributed deployment around the simulated site of the curved wall: the API on a loopback port and,
     each a process of its own on the scratch PostgreSQL and Redis, the robot's gateway, the pose worker, the
     achiever worker of the robot and the simulated site (``insitu sim kuka --design``, its report of the
-    wall in ``report``). ``samples``: every state message of the robot's gateway since it started."""
+    wall in ``report``, itself in ``state``, its RSI sent to ``rsi_port``). ``samples``: every state message of the
+    robot's gateway since it started."""
 
     settings: Settings
     tmp_path: Path
@@ -110,6 +112,8 @@ class Deployment:
     supervisor: dict[str, str]
     viewer: dict[str, str]
     report: Path
+    state: Path
+    rsi_port: int
     processes: dict[str, subprocess.Popen[bytes]] = field(default_factory=dict)
     samples: list[ToolSample] = field(default_factory=list)
 
@@ -143,6 +147,12 @@ class Deployment:
             "INSITU_ACHIEVER_RUN_STALE_AFTER_S": str(RUN_STALE_AFTER_S),
         }
         self.start("achiever", ["worker", "achiever"], **env)
+
+    def start_site(self) -> None:
+        site = ["sim", "kuka", "--rsi-port", str(self.rsi_port), "--time-scale", str(TIME_SCALE)]
+        site += ["--design", str(DESIGN_PATH), "--stream-to", self.url, "--robot-id", str(self.robot_id)]
+        site += ["--robot-token", self.robot_token, "--report", str(self.report), "--state", str(self.state)]
+        self.start("site", site)
 
     def kill(self, name: str) -> None:
         """SIGKILL process ``name`` and its children, as a crash would end them."""
@@ -243,6 +253,8 @@ async def deployment(distributed: Settings, tmp_path: Path) -> AsyncIterator[Dep
             {"Authorization": f"Bearer {supervisor}"},
             {"Authorization": f"Bearer {viewer}"},
             tmp_path / "site.json",
+            tmp_path / "site-state.json",
+            rsi_port,
         )
         following = asyncio.create_task(running.follow_gateway())
         try:
@@ -250,10 +262,7 @@ async def deployment(distributed: Settings, tmp_path: Path) -> AsyncIterator[Dep
             running.start("gateway", ["worker", "gateway"], **gateway_env)
             running.start("pose", ["worker", "pose"])
             running.start_achiever()
-            site = ["sim", "kuka", "--rsi-port", str(rsi_port), "--time-scale", str(TIME_SCALE)]
-            site += ["--design", str(DESIGN_PATH), "--stream-to", server.url, "--robot-id", str(robot_id)]
-            site += ["--robot-token", robot_token, "--report", str(running.report)]
-            running.start("site", site)
+            running.start_site()
             yield running
         finally:
             following.cancel()
@@ -389,3 +398,24 @@ async def test_an_achiever_killed_mid_move_and_started_again_finishes_the_run_on
     moved_mm = np.linalg.norm(np.subtract(placed_after["position_m"], placed_before["position_m"])) * 1000.0
     assert moved_mm < 0.01 and placed_after["yaw_error_deg"] == pytest.approx(placed_before["yaw_error_deg"], abs=1e-6)
     assert deployment.logs()["achiever"].count("Traceback") == 0
+
+
+async def test_the_simulated_site_killed_mid_move_and_started_again_resumes_with_the_placed_block_there(deployment):
+    async with deployment.api() as api:
+        run_id, steps = await deployment.post_run(api, blocks=1)
+        # Block100 released on the wall, the arm on its way up from it (step 9, the retreat).
+        await deployment.wait_until(api, run_id, RUN_WAIT_S, _under_way(deployment, RELEASE_STEP, 0.05))
+        deployment.kill("site")
+        placed_before = deployment.blocks()[0]  # as the killed site last kept it
+        assert placed_before["placed"], placed_before
+        # The same arguments, its --state file among them. The gateway's retreat goes on once RSI is back: on a
+        # fresh site (no --state) the run completes too, with block100 back in the staging area.
+        deployment.start_site()
+        state = await deployment.until_over(api, run_id, RUN_WAIT_S)
+        stored = (await api.get(f"/api/v1/runs/{run_id}/steps")).json()
+    await asyncio.sleep(0.5)  # the site's report of the wall as the last step left it
+    assert "the simulated site resumed" in deployment.logs()["site"]
+    _assert_built(deployment, state, stored, steps)
+    placed_after = deployment.blocks()[0]
+    moved_mm = np.linalg.norm(np.subtract(placed_after["position_m"], placed_before["position_m"])) * 1000.0
+    assert moved_mm < 0.01 and placed_after["yaw_error_deg"] == pytest.approx(placed_before["yaw_error_deg"], abs=1e-6)
