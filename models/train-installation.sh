@@ -4,17 +4,40 @@
 # sites (sim/inspection_data.py: components installed and not, look-alike distractors, varied pose and imaging).
 # Each building's views are rendered with a seed of their own.
 #
-# At 416 px in batches of 16 with one epoch of warm-up. Long on two CPU cores (about ten minutes an epoch of the
-# 1440 train images beside another training): run it under nohup (`nohup models/train-installation.sh &`), or
-# where a GPU is lent. Stopped, it
-# resumes from var/train-installation/installation/weights/last.pt when started again. Copy best.pt to
-# models/installation-yolov3-tinyu.pt and fill the registry's checkpoint and card.
+# Stage 1, from scratch: at 416 px in batches of 16 with one epoch of warm-up. Long on two CPU cores (about ten
+# minutes an epoch of the 1440 train images beside another training). Its switches and outlets, 10 to 17 px
+# across in those views (6 to 8 px at 416 px), are not learnt (AP50 0).
+# Stage 2, fine-tuning stage 1's best weights (FROM) for FINE_TUNE_HOURS on CLOSE_UPS views of new sites of each
+# building, rendered with seeds of their own: CLOSE_UP_SHARE of them face a switch, outlet, board or thermostat
+# from where a mission's own goal and fine manoeuvre see it (0.35 to 2.4 m), the others are views as stage 1's
+# (so doors and windows stay learnt; stage 1's 1,800 views beside them would make an epoch three times longer).
+# STAGES=2 FROM=models/installation-yolov3-tinyu.pt goes on from the shipped stage 1.
+#
+# Run it under nohup (`nohup nice -n 8 models/train-installation.sh &`), or where a GPU is lent. Stopped, a stage
+# resumes from its last.pt (var/train-installation/installation/weights/, var/train-installation-close-ups/...)
+# when started again. Copy the last stage's best.pt to models/installation-yolov3-tinyu.pt and fill the
+# registry's checkpoint and card.
+#
+# Another architecture or schedule (models/compare-architectures.sh): ARCH (an Ultralytics architecture file,
+# e.g. yolov8n), IMAGE_SIZE, BATCH, EPOCHS (that many epochs instead of HOURS), BUILDINGS (the datasets trained
+# on, e.g. "sample-flat") and TRAIN_OUT (stage 1's output folder).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export YOLO_OFFLINE=1
 OUT=${OUT:-var/synth}
 IMAGES=${IMAGES:-600}
 HOURS=${HOURS:-1.6}
+ARCH=${ARCH:-yolov3-tinyu}
+IMAGE_SIZE=${IMAGE_SIZE:-416}
+BATCH=${BATCH:-16}
+EPOCHS=${EPOCHS:-}
+BUILDINGS=${BUILDINGS:-"sample-flat duplex openhouse"}
+TRAIN_OUT=${TRAIN_OUT:-var/train-installation}
+STAGES=${STAGES:-"1 2"}
+FROM=${FROM:-$TRAIN_OUT/installation/weights/best.pt}
+CLOSE_UPS=${CLOSE_UPS:-300}
+CLOSE_UP_SHARE=${CLOSE_UP_SHARE:-0.5}
+FINE_TUNE_HOURS=${FINE_TUNE_HOURS:-0.85}
 PY=.venv/bin/python
 
 declare -A IFC=(
@@ -23,16 +46,31 @@ declare -A IFC=(
   [openhouse]=../shared/data/ifc/IfcOpenHouse_IFC4.ifc
 )
 declare -A SEED=([sample-flat]=1 [duplex]=2 [openhouse]=3)
+declare -A CLOSE_UP_SEED=([sample-flat]=31 [duplex]=32 [openhouse]=33)
+read -r -a names <<<"$BUILDINGS"
 
-for name in "${!IFC[@]}"; do
-  if [ ! -f "$OUT/$name/data.yaml" ]; then
-    $PY -m sim.inspection_data --out "$OUT/$name" --images "$IMAGES" --seed "${SEED[$name]}" --ifc "${IFC[$name]}"
-  fi
-done
+if [[ " $STAGES " == *" 1 "* ]]; then
+  for name in "${names[@]}"; do
+    if [ ! -f "$OUT/$name/data.yaml" ]; then
+      $PY -m sim.inspection_data --out "$OUT/$name" --images "$IMAGES" --seed "${SEED[$name]}" --ifc "${IFC[$name]}"
+    fi
+  done
+  # One data.yaml over the buildings' datasets.
+  data="$OUT/installation-$(IFS=+; echo "${names[*]}").yaml"
+  $PY -m sim.inspection_data --out "$data" --merge "${names[@]/#/$OUT/}"
+  .venv/bin/insitu detect train --task installation --arch "$ARCH" --data "$data" --out "$TRAIN_OUT" \
+    --hours "$HOURS" ${EPOCHS:+--epochs "$EPOCHS"} --image-size "$IMAGE_SIZE" --batch "$BATCH" --warmup-epochs 1
+fi
 
-# One data.yaml over the buildings' datasets.
-names=("${!IFC[@]}")
-$PY -m sim.inspection_data --out "$OUT/installation.yaml" --merge "${names[@]/#/$OUT/}"
-
-.venv/bin/insitu detect train --task installation --data "$OUT/installation.yaml" \
-  --out var/train-installation --hours "$HOURS" --batch 16 --warmup-epochs 1
+if [[ " $STAGES " == *" 2 "* ]]; then
+  for name in "${names[@]}"; do
+    if [ ! -f "$OUT/$name-close-ups/data.yaml" ]; then
+      $PY -m sim.inspection_data --out "$OUT/$name-close-ups" --images "$CLOSE_UPS" --seed "${CLOSE_UP_SEED[$name]}" \
+        --ifc "${IFC[$name]}" --close-up-share "$CLOSE_UP_SHARE"
+    fi
+  done
+  close_ups=("${names[@]/%/-close-ups}")
+  $PY -m sim.inspection_data --out "$OUT/installation-close-ups.yaml" --merge "${close_ups[@]/#/$OUT/}"
+  .venv/bin/insitu detect train --task installation --data "$OUT/installation-close-ups.yaml" --from "$FROM" \
+    --out var/train-installation-close-ups --hours "$FINE_TUNE_HOURS" --image-size 416 --batch 16 --warmup-epochs 0.5
+fi

@@ -20,6 +20,11 @@ plaster (:func:`~sim.bim_world.site_truth`), and ``AT_CRACK_SHARE`` of the views
 components and distractors are the unlabelled look-alikes. A crack is labelled by its box when at least
 ``MIN_VISIBLE_DEFECT_SHARE`` of it is seen (one cut by the image's edge still looks like a crack).
 
+An installation dataset may also take ``close_up_share`` of its views *close up*: facing a switch, outlet or
+board (installed or a bare box) or a thermostat from ``CLOSE_UP_DISTANCE_M``, the distances a mission's own
+goal for such an item and its fine manoeuvre see it from; from the goal points' usual distances a switch is
+10 to 17 px across (6 to 8 px at 416 px), too small to be learnt.
+
 Every image is a function of the seed and its index, so a dataset is the same for a seed, whatever size it
 is cut to. A site's views are all train or all val (every fifth site is val), so no val image shares its
 site with a train image. ``python -m sim.inspection_data --out DIR --images N --seed S`` (or ``insitu detect
@@ -52,6 +57,7 @@ from app.vision.camera import Camera
 from sim.bim_world import (
     BimWorld,
     ComponentView,
+    SiteItem,
     WallCrack,
     bim_world,
     project_components,
@@ -69,6 +75,15 @@ DEFECT_KINDS = ("wall_crack",)
 """What it draws that the BIM does not hold and a detector reports (the wall defects task's)."""
 CRACKS_PER_SITE = (3, 8)  # a wall-defects dataset's sites: this many cracks (uniform, both ends)
 AT_CRACK_SHARE = 0.7  # its views aimed at a crack (the others near goal points, as installation views)
+CRACK_DISTANCE_M = (0.6, 1.3)  # a crack view's distance to it, before the move of _camera_near
+CLOSE_UP_KINDS = ("switch", "outlet", "board", "thermostat")
+"""What a close-up view faces (``close_up_share`` of an installation dataset's views): the small components,
+installed or not, and the look-alike thermostats."""
+CLOSE_UP_DISTANCE_M = (0.35, 2.4)
+"""A close-up's distance: a mission's own goal for a switch stands 0.6 m from it, for an outlet near the floor
+2.1 m (a level camera frames it no nearer), for a board 2.7 m (``MissionPlanner.plan`` on the sample flat), and
+its fine manoeuvre keeps the item at the height that goal planned: 40 to 250 px of the full 1280 x 960 frame."""
+CLOSE_UP_TILT_DEG = 15.0  # a close-up's camera tilted this much either way from facing the item's centre
 MIN_VISIBLE_SHARE = 0.6  # a component less seen than this is not labelled (nor is it in the image, mostly)
 MIN_VISIBLE_DEFECT_SHARE = 0.2  # a crack cut by the image's edge still shows as one: labelled from this share
 MIN_BOX_PX = 4.0  # nor is one whose box is narrower or lower than this
@@ -142,12 +157,37 @@ def _camera_at_crack(site: SyntheticSite, crack: WallCrack, rng: np.random.Gener
     """``T_building_camera`` facing ``crack`` from 0.6 to 1.3 m, then moved up to 0.2 m nearer or 0.3 m back and
     aside: close enough that its 1.5-5 mm width spans about a pixel at the detector's 416 px (the robot comes close
     to inspect a wall's plaster), the camera tilted toward the crack's height (the Scout's camera tilts)."""
-    centre = crack.face.mean(axis=0)
-    n = crack.normal[:2] / np.linalg.norm(crack.normal[:2])
-    goal = np.array([*(centre[:2] + n * rng.uniform(0.6, 1.3)), math.atan2(-n[1], -n[0])])
+    return _camera_facing(site, crack.face, crack.normal, rng, CRACK_DISTANCE_M)
+
+
+def _camera_at_item(site: SyntheticSite, item: SiteItem, rng: np.random.Generator) -> np.ndarray:
+    """``T_building_camera`` facing a small wall item (``item``: a switch, outlet, board or thermostat) from
+    ``CLOSE_UP_DISTANCE_M`` as the mission's own goal for it and its fine manoeuvre do, moved and turned as
+    :func:`_camera_at_crack`'s, tilted toward the item's height give or take ``CLOSE_UP_TILT_DEG``: the item
+    anywhere from the image's centre to near its edge, as a level camera sees an outlet near the floor."""
+    return _camera_facing(site, item.face, item.normal, rng, CLOSE_UP_DISTANCE_M, CLOSE_UP_TILT_DEG)
+
+
+def _camera_facing(
+    site: SyntheticSite,
+    face: np.ndarray,
+    normal: np.ndarray,
+    rng: np.random.Generator,
+    distance_m: tuple[float, float],
+    tilt_jitter_deg: float = 0.0,
+) -> np.ndarray:
+    """``T_building_camera`` facing the rectangle ``face`` (its outward ``normal``) from ``distance_m`` (uniform),
+    moved as :func:`_camera_near` does (up to 0.2 m nearer or 0.3 m back), tilted toward its centre, then up
+    to ``tilt_jitter_deg`` either way."""
+    centre = face.mean(axis=0)
+    n = normal[:2] / np.linalg.norm(normal[:2])
+    goal = np.array([*(centre[:2] + n * rng.uniform(*distance_m)), math.atan2(-n[1], -n[0])])
     T = _camera_near(site, goal, rng, back_m=(-0.2, 0.3))
     rel = inv(T) @ np.r_[centre, 1.0]
-    return T @ make_T(_rotation_x(math.atan2(-rel[1], rel[2])))
+    tilt = math.atan2(-rel[1], rel[2])
+    if tilt_jitter_deg:
+        tilt += math.radians(rng.uniform(-tilt_jitter_deg, tilt_jitter_deg))
+    return T @ make_T(_rotation_x(tilt))
 
 
 def _camera_near(
@@ -199,11 +239,21 @@ class SyntheticViews:
     """The labelled views of a site for ``seed``: ``view(index)`` is the same image for the same seed and
     index. Site ``index // views_per_site``'s truth is drawn from the seed and that number."""
 
-    def __init__(self, site: SyntheticSite, classes: Sequence[str], seed: int, views_per_site: int = 10) -> None:
+    def __init__(
+        self,
+        site: SyntheticSite,
+        classes: Sequence[str],
+        seed: int,
+        views_per_site: int = 10,
+        close_up_share: float = 0.0,
+    ) -> None:
         unknown = [c for c in classes if c not in KINDS + DEFECT_KINDS]
         if unknown:
             raise InputError.at("Invalid classes", f"the simulated site draws no {', '.join(unknown)}", "classes")
+        if not 0.0 <= close_up_share <= 1.0:
+            raise InputError.at("Invalid dataset", "must be between 0 and 1", "close_up_share")
         self.site, self.classes, self.seed, self.views_per_site = site, tuple(classes), seed, views_per_site
+        self.close_up_share = close_up_share
         self.cracked = "wall_crack" in self.classes
         self._world: tuple[int, BimWorld] | None = None  # views are asked for site by site: keep the last
 
@@ -236,9 +286,12 @@ class SyntheticViews:
     def view(self, index: int) -> SyntheticView:
         rng = np.random.default_rng([self.seed, index, 1])
         world = self.world(self.site_of(index))
+        small = [item for item in world.items if item.kind in CLOSE_UP_KINDS]
         if self.cracked and world.truth.cracks and rng.random() < AT_CRACK_SHARE:
             crack = world.truth.cracks[rng.integers(len(world.truth.cracks))]
             T_building_camera = _camera_at_crack(self.site, crack, rng)
+        elif self.close_up_share and small and rng.random() < self.close_up_share:
+            T_building_camera = _camera_at_item(self.site, small[rng.integers(len(small))], rng)
         else:
             T_building_camera = _jittered_camera(self.site, rng)
         imaging = _imaging(rng)
@@ -265,14 +318,16 @@ def write_dataset(
     ifc: Path = SAMPLE_FLAT,
     storey: str | None = None,
     views_per_site: int = 10,
+    close_up_share: float = 0.0,
 ) -> Path:
     """``images`` labelled views of ``ifc``'s storey (default: its first with components) as a YOLO dataset
-    under ``out_dir``; the path of its ``data.yaml``. JPEG images (quality 90), deterministic per seed."""
+    under ``out_dir``; the path of its ``data.yaml``. JPEG images (quality 90), deterministic per seed.
+    ``close_up_share`` of the views face a switch, outlet, board or thermostat from a mission's distance."""
     if images < 1:
         raise InputError.at("Invalid dataset", "must be at least 1", "images")
     building = read_ifc(ifc, threads=1)  # with threads the elements' order varies, and the drawing with it
     storey = storey or next(s.name for s in building.storeys if any(c.storey == s.name for c in building.components))
-    views = SyntheticViews(synthetic_site(building, storey), classes, seed, views_per_site)
+    views = SyntheticViews(synthetic_site(building, storey), classes, seed, views_per_site, close_up_share)
     for split in ("train", "val"):
         (out_dir / "images" / split).mkdir(parents=True, exist_ok=True)
         (out_dir / "labels" / split).mkdir(parents=True, exist_ok=True)
@@ -289,7 +344,7 @@ def write_dataset(
         "train": "images/train",
         "val": "images/val",
         "names": dict(enumerate(classes)),
-        "source": {"ifc": str(ifc), "storey": storey, "seed": seed, "images": images},
+        "source": {"ifc": str(ifc), "storey": storey, "seed": seed, "images": images, "close_up_share": close_up_share},
     }
     data_yaml = out_dir / "data.yaml"
     data_yaml.write_text(yaml.safe_dump(config, sort_keys=False))
@@ -319,13 +374,19 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--ifc", default=str(SAMPLE_FLAT))
     parser.add_argument("--task", default="installation", choices=("installation", "wall_defects"))
+    parser.add_argument(
+        "--close-up-share", type=float, default=0.0, help="share of views facing a switch, outlet, board or thermostat"
+    )
     parser.add_argument("--merge", nargs="+", metavar="DATASET", help="only write one data.yaml over these datasets")
     args = parser.parse_args(argv)
     if args.merge:
         print(merge_datasets(Path(args.out), [Path(d) for d in args.merge]))
         return
     classes = load_registry().task(args.task).classes
-    print(write_dataset(Path(args.out), classes, args.images, seed=args.seed, ifc=Path(args.ifc)))
+    data_yaml = write_dataset(
+        Path(args.out), classes, args.images, seed=args.seed, ifc=Path(args.ifc), close_up_share=args.close_up_share
+    )
+    print(data_yaml)
 
 
 if __name__ == "__main__":

@@ -135,3 +135,23 @@ def test_datasets_of_several_buildings_merge_into_one_data_yaml_and_other_classe
     other = write_dataset(tmp_path / "c", ["wall_crack"], 1, seed=3, views_per_site=1).parent
     with pytest.raises(InputError, match="classes differ"):
         merge_datasets(tmp_path / "bad.yaml", [parts[0], other])
+
+
+def test_close_up_views_show_switches_and_outlets_as_large_as_a_mission_sees_them(views: SyntheticViews) -> None:
+    def heights(share: float, kind: str) -> list[float]:
+        close = SyntheticViews(views.site, CLASSES, seed=5, views_per_site=4, close_up_share=share)
+        return [b[3] - b[1] for i in range(32) for c, b in close.view(i).labels if CLASSES[c] == kind]
+
+    usual, close_up = (
+        {k: heights(0.0, k) for k in ("switch", "outlet")},
+        {k: heights(1.0, k) for k in ("switch", "outlet")},
+    )
+    # From the goal points' distances a switch is 11 to 16 px tall in these 640 x 480 views (6 to 8 px at 416 px);
+    # from a mission's own goal for it (0.35 to 2.4 m) every one is taller, some three times.
+    assert len(usual["switch"]) >= 4 and len(close_up["switch"]) >= 4, (usual, close_up)
+    assert max(usual["switch"]) < 20.0 < min(close_up["switch"]) and max(close_up["switch"]) > 50.0, (usual, close_up)
+    # An outlet near the floor is framed from further (2.1 m by the mission's goal): larger too, less so.
+    assert np.median(close_up["outlet"]) > 1.4 * np.median(usual["outlet"]), (usual, close_up)
+    assert len(close_up["outlet"]) > len(usual["outlet"]), (usual, close_up)
+    with pytest.raises(InputError, match="between 0 and 1"):
+        SyntheticViews(views.site, CLASSES, seed=5, close_up_share=1.5)
