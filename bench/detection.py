@@ -207,10 +207,10 @@ async def _through_worker(worker: Any, jpegs: list[bytes]) -> float:
 
 
 # Per Ultralytics process of ``cores_speed``: its model, loaded once.
-_predictors: dict[tuple[str, int], Detector] = {}
+_predictors: dict[tuple[str, int, int], Detector] = {}
 
 
-def _ultralytics_pass(weights: str, jpegs: list[bytes], threads: int) -> float:
+def ultralytics_pass(weights: str, jpegs: list[bytes], threads: int, image_size_px: int = IMAGE_SIZE_PX) -> float:
     """Wall seconds Ultralytics' predict takes to find the boxes of ``jpegs`` one frame after another, on
     ``threads`` torch threads (and OpenCV's, as out of the box on that many cores); run in its own process."""
     import cv2
@@ -218,9 +218,9 @@ def _ultralytics_pass(weights: str, jpegs: list[bytes], threads: int) -> float:
 
     torch.set_num_threads(threads)
     cv2.setNumThreads(threads)
-    if (weights, threads) not in _predictors:
-        _predictors[weights, threads] = Detector(Path(weights), MIN_CONFIDENCE)
-    detector = _predictors[weights, threads]
+    if (weights, threads, image_size_px) not in _predictors:
+        _predictors[weights, threads, image_size_px] = Detector(Path(weights), MIN_CONFIDENCE, image_size_px)
+    detector = _predictors[weights, threads, image_size_px]
     start = time.perf_counter()
     for jpeg in jpegs:
         detector.detect(jpeg)
@@ -249,11 +249,11 @@ def cores_speed(
         workers["worker_float"] = _detect_worker(float_weights, cores)
     try:
         warm = jpegs[: BATCH_FRAMES * cores]  # a real batch in every detector process, and Ultralytics alike
-        predictor.submit(_ultralytics_pass, str(weights), warm, cores).result()
+        predictor.submit(ultralytics_pass, str(weights), warm, cores).result()
         for worker in workers.values():
             asyncio.run(_warm_up(worker))
             asyncio.run(_through_worker(worker, warm))
-        sides = {"ultralytics": lambda: predictor.submit(_ultralytics_pass, str(weights), jpegs, cores).result()}
+        sides = {"ultralytics": lambda: predictor.submit(ultralytics_pass, str(weights), jpegs, cores).result()}
         sides |= {name: functools.partial(_worker_pass, worker, jpegs) for name, worker in workers.items()}
         fps: dict[str, list[float]] = {side: [] for side in sides}
         load = [round(os.getloadavg()[0], 1)]

@@ -45,7 +45,7 @@ def _train(args: argparse.Namespace) -> int:
     size = args.image_size or task.model.image_size_px
     best = train(
         data, out, args.hours, architecture=architecture, name=task.name, image_size_px=size,
-        batch=args.batch, warmup_epochs=args.warmup_epochs, initial=args.initial,
+        batch=args.batch, warmup_epochs=args.warmup_epochs, initial=args.initial, epochs=args.epochs,
     )  # fmt: skip
     print(f"best weights: {best} (copy them under models/ and set {task.model.name}'s checkpoint and card)")
     return 0
@@ -173,6 +173,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     train.add_argument("--data", help="a split YOLO data.yaml, or a dataset folder to split (ppe: the shared one)")
     train.add_argument("--out", help="output folder; a stopped run here resumes (default: var/train-TASK[-ARCH])")
     train.add_argument("--hours", type=float, default=0.9, help="training time budget")
+    train.add_argument("--epochs", type=int, help="train this many epochs instead of --hours (architectures alike)")
     train.add_argument("--image-size", type=int, help="training image size in pixels (default: the registry's)")
     train.add_argument("--batch", type=int, default=32, help="images per optimizer step")
     train.add_argument("--warmup-epochs", type=float, default=3.0, help="epochs the learning rate ramps up over")

@@ -30,7 +30,7 @@ def train(
     architecture: str = ARCHITECTURE,
     name: str = "ppe",
     image_size_px: int = IMAGE_SIZE_PX,
-    epochs: int = 300,
+    epochs: int | None = None,
     batch: int = 32,
     warmup_epochs: float = 3.0,
     initial: Path | None = None,
@@ -40,7 +40,8 @@ def train(
     A budget of a few epochs wants a smaller ``batch`` (more steps) and a shorter ``warmup_epochs`` (the
     learning rate ramps up over them: Ultralytics' default of 3 would be most of the run). ``initial``: the
     weights a new run starts from (fine-tuning, e.g. the shipped model at a larger image size) instead of the
-    architecture's random ones."""
+    architecture's random ones. ``epochs``: that many epochs instead of the time budget (``hours`` is then
+    ignored), e.g. to train two architectures alike."""
     os.environ.setdefault("YOLO_OFFLINE", "1")
     from ultralytics import YOLO
 
@@ -54,8 +55,8 @@ def train(
     model = YOLO(str(start)) if start is not None else YOLO(f"{architecture}.yaml")
     model.train(
         data=str(data_yaml.resolve()),
-        epochs=epochs,
-        time=hours,
+        epochs=epochs or 300,
+        time=None if epochs else hours,
         imgsz=image_size_px,
         batch=batch,
         workers=2,

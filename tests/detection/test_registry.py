@@ -245,9 +245,11 @@ def test_train_runs_the_registry_s_architecture_and_plain_train_is_still_the_ppe
     assert main(["detect", "train", "--task", "installation", "--data", data, "--hours", "0.1"]) == 0
     assert main(["detect", "train", "--task", "installation", "--data", data, "--arch", "yolov3u"]) == 0
     assert main(["detect", "train", "--from", "models/ppe-yolov8n.pt", "--image-size", "512", "--batch", "16"]) == 0
+    fixed = ["--arch", "yolov8n", "--epochs", "3"]
+    assert main(["detect", "train", "--task", "installation", "--data", data, *fixed]) == 0
     plain = {
         "architecture": "yolov8n", "name": "ppe", "image_size_px": 480, "batch": 32, "warmup_epochs": 3.0,
-        "initial": None,
+        "initial": None, "epochs": None,
     }  # fmt: skip
     assert runs == [
         (DATASET, Path("var/train-ppe"), 0.9, plain),
@@ -268,6 +270,12 @@ def test_train_runs_the_registry_s_architecture_and_plain_train_is_still_the_ppe
             Path("var/train-ppe"),
             0.9,
             {**plain, "image_size_px": 512, "batch": 16, "initial": Path("models/ppe-yolov8n.pt")},
+        ),
+        (  # a fixed number of epochs, as bench/architectures.py compares the architectures
+            Path(data),
+            Path("var/train-installation-yolov8n"),
+            0.9,
+            {**plain, "name": "installation", "image_size_px": 416, "epochs": 3},
         ),
     ]
 
