@@ -25,14 +25,23 @@ from tests.conftest import require_service
 
 
 def expected_cells(grid: OccupancyGrid, footprint: Polygon) -> tuple[np.ndarray, np.ndarray]:
-    """Cells whose centre lies in the footprint, and cells whose square overlaps it at all."""
-    rows, cols = grid.shape
-    i, j = np.mgrid[0:rows, 0:cols]
+    """Cells whose centre lies in the footprint, and cells whose square overlaps it at all. Only the cells
+    within one cell of the footprint's bounds are tested: no other can overlap it."""
+    inside, touched = np.zeros(grid.shape, bool), np.zeros(grid.shape, bool)
+    if footprint.is_empty:
+        return inside, touched
     ox, oy = grid.origin_xy
     r = grid.resolution_m
+    x0, y0, x1, y1 = footprint.bounds
+    low = np.floor((np.array([y0, x0]) - (oy, ox)) / r).astype(int) - 1
+    high = np.floor((np.array([y1, x1]) - (oy, ox)) / r).astype(int) + 2
+    (i0, j0), (i1, j1) = np.maximum(low, 0), np.minimum(high, grid.shape)
+    i, j = np.mgrid[i0:i1, j0:j1]
     cells = shapely.box(ox + j * r, oy + i * r, ox + (j + 1) * r, oy + (i + 1) * r)
     centres = shapely.points(ox + (j + 0.5) * r, oy + (i + 0.5) * r)
-    return shapely.contains(footprint, centres), shapely.area(shapely.intersection(cells, footprint)) > 0
+    inside[i0:i1, j0:j1] = shapely.contains(footprint, centres)
+    touched[i0:i1, j0:j1] = shapely.area(shapely.intersection(cells, footprint)) > 0
+    return inside, touched
 
 
 def assert_within_one_cell(grid: OccupancyGrid, expected: tuple[np.ndarray, np.ndarray]) -> None:
