@@ -258,6 +258,11 @@ def _inspect(args: argparse.Namespace) -> int:
             f"{result['navigation']} navigation); {result['false_detections_after_filter']} false detections, "
             f"{result['misdetections']} misdetections; mean localisation error {result['mean_localisation_error_m']} m"
         )
+        if result["uninspectable"]:
+            print(
+                f"{len(result['uninspectable'])} not inspected, no ground robot can (unreachable: a skylight): "
+                f"{', '.join(result['uninspectable'])}; {result['status_accuracy_inspectable']:.0%} of the others right"
+            )
     return 0 if result["status_accuracy"] == 1.0 else 1
 
 

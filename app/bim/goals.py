@@ -28,7 +28,7 @@ tilt gains little for a tall door: the vertical field of view (49 degrees on the
 door enlarged by s whichever way the camera points (2.32 m of a 2.11 m door in the Scout's 49 degrees: about
 2.5 m before it, more than the duplex's rooms give head-on). Along the room's diagonal the distance is there,
 but the side of the door's own opening hides a strip of it: a door or window still without a goal is served
-from a pose within 60 degrees of its normal that frames it with the margin s and sees `opening_min_coverage`
+from a pose within 70 degrees of its normal that frames it with the margin s and sees `opening_min_coverage`
 (0.8) of its face, the rest hidden by its host wall alone (`_beside_jamb`). A skylight stays unreachable
 (`LIES_FLAT`): the PTZ tilts up 30 degrees at most from a camera 1 m up, the faces here are upright, and eqs.
 6-7 need the planar lidar's range to the face; no ground robot's pose serves it.
@@ -78,11 +78,12 @@ OPENING_MIN_COVERAGE = 0.8
 """The share of a door's or window's face a goal may see when its own opening's side hides the rest: one of
 the five columns of face samples (`app.bim.visibility`), as much as the BIM filter still judges an item from
 (`app.inspection.bim_filter.FilterThresholds.min_visible_share`)."""
-OPENING_MAX_OFF_NORMAL_RAD = math.radians(60.0)
-"""How far off its normal a door or window may be seen past the side of its opening: as far as the BIM filter
-matches a box to a face (`app.inspection.bim_filter.FilterThresholds.max_normal_angle_deg`, 60). Measured on
-duplex (seed 0, the simulated site): seen from 70 degrees an installed 0.91 m door was judged `not_installed`
-(its box faced too far from the door's normal to be matched)."""
+OPENING_MAX_OFF_NORMAL_RAD = ARC_MAX_RAD
+"""How far off its normal a door or window may be seen past the side of its opening: as far as any candidate
+(70 degrees), within the BIM filter's limit for the line of sight to a box
+(`app.inspection.bim_filter.FilterThresholds.max_normal_angle_deg`, 75: the robot's pose at the goal and the
+fine manoeuvre add a little). At 60 the filter compared the camera's heading instead and refused a door seen
+from 70 degrees (duplex, Level 1: the two 0.91 m doors are framed from there alone)."""
 BASE_MARGIN_M = 0.01
 """The robot's rectangle is grown by this all round for its reachability: the margin of the gateway's tight pose
 routes (`ScoutGatewayConfig.tight_lattice_margin_m`), the least it drives with."""
@@ -366,7 +367,10 @@ BASE_CANNOT_REACH = (
 )
 OCCLUDED = "occluded"
 NO_ROOM = "no room in front to frame it"
-LIES_FLAT = "lies flat (a skylight): inspection takes upright faces, the planar lidar cannot range a flat one"
+LIES_FLAT = (
+    "not inspected: lies flat (a skylight); a ground robot inspects upright faces, its planar lidar cannot range"
+    " a flat one"
+)
 OUTSIDE_M = 30.0  # a face whose horizontal ray meets nothing this far looks out of the building
 
 

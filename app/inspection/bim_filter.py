@@ -8,9 +8,9 @@ Here each checklist item's BIM rectangle is its face (:func:`app.bim.visibility.
 height, horizontal normal). Like is compared with like: eq. 6 puts a detected box
 (:class:`~app.inspection.localise.LocalisedBox`) at the lidar's D, the face of the wall ahead, while an
 item's face may lie behind that face (a window's pane 18 cm into a 36 cm wall) or before it (a switch's
-front); so for each item of the box's class that faces the same way (``max_normal_angle_deg``) the box is
-placed again on that item's face (:func:`at_its_face`, the BIM's :func:`face_recess_m` added to D), and
-compared with it there: it must lie near the face (``plane_tolerance_m``: the wall the lidar measured is
+front); so for each item of the box's class that the camera sees it from (its line of sight to the box
+within ``max_normal_angle_deg`` of the item's normal) the box is placed again on that item's face
+(:func:`at_its_face`, the BIM's :func:`face_recess_m` added to D), and compared with it there: it must lie near the face (``plane_tolerance_m``: the wall the lidar measured is
 the item's host wall where the BIM has it), and its IoU with the item's rectangle is taken on the face.
 Boxes and items are paired one to one by IoU (the Hungarian assignment, SciPy); a pair at IoU of at least
 ``iou_threshold`` confirms the item ``installed``, localised where it was placed on its face. Where the
@@ -35,6 +35,7 @@ from scipy.optimize import linear_sum_assignment
 
 from app.bim.building import Component, Element, component_kind
 from app.bim.visibility import Face, face_of, fills_opening, inside_image, pixels_of
+from app.core.problems import InputError
 from app.inspection.localise import FrontalFan, LocalisedBox, localise_on_plane
 from app.inspection.stabilise import iou_matrix
 from app.inspection.verdicts import ItemVerdict
@@ -49,7 +50,10 @@ class FilterThresholds:
 
     iou_threshold: float = IOU_THRESHOLD
     plane_tolerance_m: float = 0.25  # a box this far in front of or behind the item's face is on its wall
-    max_normal_angle_deg: float = 60.0  # the view's normal and the item's may differ this much
+    max_normal_angle_deg: float = 75.0
+    """The line of sight to a box may be this far off the item's normal: the goal planner's views reach 70
+    degrees (`app.bim.goals.ARC_MAX_RAD`, `OPENING_MAX_OFF_NORMAL_RAD`), and the robot's pose at the goal and
+    the fine manoeuvre's moves add a little."""
     min_coverage: float = 0.002  # expected box area over image area (a 57 x 43 px box in 1280 x 960)
     min_visible_share: float = 0.8  # of the item's face inside the image (and unoccluded, when known)
     min_confidence: float = 0.25
@@ -68,8 +72,16 @@ def rectangle_iou(box: LocalisedBox, item: Component) -> float:
     return inter / union if union > 0 else 0.0
 
 
-def _facing(box: LocalisedBox, item: Component, thresholds: FilterThresholds) -> bool:
-    cos_angle = float(np.clip(box.normal_building @ face_of(item, samples_per_side=1).normal, -1.0, 1.0))
+def _facing(box: LocalisedBox, item: Component, eye: np.ndarray, thresholds: FilterThresholds) -> bool:
+    """Whether the camera at ``eye`` sees the item's face from within ``max_normal_angle_deg`` of its normal
+    along the line of sight to ``box``: the horizontal direction from the box back to the camera, not the
+    camera's heading (eq. 6 gives every box of a view the heading as its normal, and a goal past the side
+    of a door's opening, 70 degrees off its normal, looks at the door along that line)."""
+    toward_eye = np.array([eye[0] - box.centre_building_m[0], eye[1] - box.centre_building_m[1], 0.0])
+    length = float(np.linalg.norm(toward_eye))
+    if length < 1e-9:
+        return False
+    cos_angle = float(np.clip(toward_eye @ face_of(item, samples_per_side=1).normal / length, -1.0, 1.0))
     return math.degrees(math.acos(cos_angle)) <= thresholds.max_normal_angle_deg
 
 
@@ -133,6 +145,7 @@ def filter_by_bim(
     storey's other components (other goals' items: the casement below in the same opening) whose faces that
     ray may end on, besides ``items``."""
     others = [*items, *neighbours]
+    eye = T_building_camera[:3, 3]
     recess = [(recess_m or {}).get(item.guid, face_recess_m(item, None)) for item in items]
     views = [expected_view(item, camera, T_building_camera) for item in items]
     iou = np.zeros((len(boxes), len(items)))
@@ -140,9 +153,12 @@ def filter_by_bim(
     blocked: dict[tuple[int, int], float] = {}
     for i, box in enumerate(boxes):
         for j, item in enumerate(items):
-            if box.class_name != component_kind(item.ifc_class) or not _facing(box, item, thresholds):
+            if box.class_name != component_kind(item.ifc_class) or not _facing(box, item, eye, thresholds):
                 continue
-            on_face = at_its_face(box, item, recess[j], camera, T_building_camera, fan, others=others)
+            try:
+                on_face = at_its_face(box, item, recess[j], camera, T_building_camera, fan, others=others)
+            except InputError:  # the box's sides do not meet the item's plane before the camera: not that item
+                continue
             if _on_plane(on_face, item, thresholds):
                 placed[i, j] = on_face
                 iou[i, j] = rectangle_iou(on_face, item)
@@ -268,7 +284,9 @@ def at_its_face(
     item's (:func:`face_recess_m`). Without a fan (or no return that way), eq. 6's depth D along the
     camera's axis is taken as the wall's face. Where the ray (toward the box, or the frontal one D came from)
     went on through the rectangle of one of ``others`` and returned from beyond it (an opening whose window
-    is not installed: no pane to stop it), the face is where that ray crossed the opening's plane
+    is not installed: no pane to stop it), or neither returned and the ray toward the box crossed such a
+    rectangle (it left the building there, :func:`_unreturned_end`; D, the fan's fullest depth, may then be
+    a wall's beside the opening at another depth), the face is where that ray crossed the opening's plane
     (:func:`_through_opening`). A camera not facing the item's face leaves the box as it was."""
     face = face_of(item, samples_per_side=1)
     R, eye = T_building_camera[:3, :3], T_building_camera[:3, 3]
@@ -286,6 +304,8 @@ def at_its_face(
         elif below is not None:
             behind_m, ray_end = float((below.centre - face.centre) @ face.normal), None
         on_wall_face = hit
+    if ray_end is None and fan is not None:
+        ray_end = _unreturned_end(fan, box.centre_building_m - eye)
     through = None if ray_end is None else _through_opening(fan.T_building_lidar[:3, 3], ray_end, item, others)
     if through is not None:
         on_wall_face, opening = through
@@ -297,6 +317,17 @@ def at_its_face(
 
 
 FACE_HIT_M = 0.05  # a lidar return this near another item's face plane, within its rectangle, is on it
+NO_RETURN_M = 1000.0  # a ray without a return is followed this far: beyond any opening it may have gone out of
+
+
+def _unreturned_end(fan: FrontalFan, direction_building: np.ndarray) -> np.ndarray | None:
+    """Far along the lidar's ray toward ``direction_building`` when it has no return (it left the building
+    through an opening whose window is missing, or met nothing within range), for :func:`_through_opening`;
+    None when that ray returned or lies outside the fan."""
+    ray = fan.ray_toward(direction_building)
+    if ray is None or np.isfinite(ray[1]):
+        return None
+    return fan.T_building_lidar[:3, 3] + NO_RETURN_M * ray[0]
 
 
 def _same_facing(face: Face, normal: np.ndarray) -> bool:

@@ -109,19 +109,28 @@ class FrontalFan:
             ranges = np.nan_to_num(np.nanmedian(finite, axis=0), nan=np.inf)
         return cls(np.asarray(angles_rad, dtype=float), ranges, np.asarray(T_building_lidar, dtype=float))
 
-    def return_toward(self, direction_building: Sequence[float]) -> np.ndarray | None:
-        """Where the ray nearest the horizontal bearing of ``direction_building`` (a direction in the building
-        frame) hit (building frame, metres); None when that ray has no return or the bearing is outside the
-        fan."""
+    def ray_toward(self, direction_building: Sequence[float]) -> tuple[np.ndarray, float] | None:
+        """The ray nearest the horizontal bearing of ``direction_building`` (a direction in the building
+        frame): its direction (building frame, unit) and range (``inf``: no return); None when the bearing is
+        outside the fan."""
         d = self.T_building_lidar[:3, :3].T @ np.asarray(direction_building, dtype=float)
         bearing = float(np.arctan2(d[1], d[0]))
         off = np.abs(np.angle(np.exp(1j * (self.angles_rad - bearing))))
         ray = int(np.argmin(off))
         spacing = float(np.median(np.abs(np.diff(self.angles_rad)))) if len(self.angles_rad) > 1 else np.inf
-        if off[ray] > spacing or not np.isfinite(self.ranges_m[ray]):
+        if off[ray] > spacing:
             return None
-        a, r = self.angles_rad[ray], float(self.ranges_m[ray])
-        return (self.T_building_lidar @ np.array([r * np.cos(a), r * np.sin(a), 0.0, 1.0]))[:3]
+        a = self.angles_rad[ray]
+        return self.T_building_lidar[:3, :3] @ np.array([np.cos(a), np.sin(a), 0.0]), float(self.ranges_m[ray])
+
+    def return_toward(self, direction_building: Sequence[float]) -> np.ndarray | None:
+        """Where the ray nearest the horizontal bearing of ``direction_building`` (a direction in the building
+        frame) hit (building frame, metres); None when that ray has no return or the bearing is outside the
+        fan."""
+        ray = self.ray_toward(direction_building)
+        if ray is None or not np.isfinite(ray[1]):
+            return None
+        return self.T_building_lidar[:3, 3] + ray[1] * ray[0]
 
 
 @dataclass(frozen=True)

@@ -607,9 +607,10 @@ def test_every_goal_on_the_sample_flat_duplex_and_ifcopenhouse_frames_its_items(
         # them, and two skylights; before both faces of doors and windows and the flats: 16); with the PTZ's
         # tilt the two high windows too; three items of Level 1 whose poses only a disc of the Scout's half width
         # reaches, not its 0.93 x 0.70 m base (corners it cannot turn through), once it is set down in that part
-        # of Level 1 too (`storey_regions`); and two tall doors seen from their rooms' diagonals, 60 degrees off
-        # their normals, past the side of their openings (`opening_min_coverage`): 30. IfcOpenHouse 6 of 6.
-        assert served >= min(total, 30), (served, total)
+        # of Level 1 too (`storey_regions`); and four tall doors seen from their rooms' diagonals, 60 and 70
+        # degrees off their normals, past the side of their openings (`opening_min_coverage`): 32 (the other 4
+        # doors: at most 36 % of the face seen; 2 skylights). IfcOpenHouse 6 of 6.
+        assert served >= min(total, 32), (served, total)
 
 
 def test_the_goals_command_prints_the_plan_and_refuses_an_unknown_item(capsys: pytest.CaptureFixture[str]) -> None:
@@ -646,8 +647,8 @@ def test_the_simulated_camera_at_each_goal_shows_its_items_whole(model) -> None:
                 assert views[guid].visible_share >= least, (guid, views[guid].visible_share)
                 checked += 1
     # duplex: 26 with a level camera, and two windows 1.75 m up facing shallow landings with the PTZ tilted up,
-    # and two tall doors seen past the side of their openings (80 % of their faces)
-    assert checked == {"sample-flat": 14, "duplex": 30, "IfcOpenHouse_IFC4": 6}[name]
+    # and two tall doors seen past the side of their openings (80 % of their faces), two more from 70 degrees
+    assert checked == {"sample-flat": 14, "duplex": 32, "IfcOpenHouse_IFC4": 6}[name]
 
 
 def test_the_sample_flat_in_feet_gets_the_goals_it_gets_in_millimetres(tmp_path: Path) -> None:

@@ -275,3 +275,69 @@ def test_a_window_over_an_empty_opening_is_placed_where_the_ray_crossed_that_ope
         assert np.linalg.norm(placed.centre_building_m - face) < 0.015
         alone = at_its_face(seen, upper, recess, CAMERA, T, fan, others=[upper])
         assert np.linalg.norm(alone.centre_building_m - face) > 1.5
+
+
+def test_a_window_over_an_empty_opening_that_looks_out_is_placed_where_the_ray_left_through_it():
+    """The same two casements, the lower one not installed and the opening looking outdoors: no ray through
+    it returns (neither toward the upper window's box nor ahead), and eq. 6's D, the fan's fullest depth, is
+    a wall beside the opening flush with the panes (duplex, Level 2, seed 1 driven: 22 cm off). The ray
+    toward the box left through the lower one's BIM rectangle: the face is where it crossed, within 1.5 cm,
+    where D taken for the host wall's face (its recess added) puts the window 18 cm behind its pane."""
+    pose, T, lower, upper, wall = _two_casements()
+    recess = face_recess_m(upper, wall)
+    outdoors = _fan_to(wall_site.WALL_X_M, pose)
+    outdoors = FrontalFan(outdoors.angles_rad, np.full(len(outdoors.angles_rad), np.inf), outdoors.T_building_lidar)
+    beside = _fan_to(wall_site.WALL_X_M + 0.18, pose)  # a wall flush with the panes, the fullest depth
+    depth = depth_from_frontal_range_m([float(beside.ranges_m[np.argmin(np.abs(beside.angles_rad))])], T_LIDAR_CAMERA)
+    seen = localise("window", 0.9, box_px(upper, pose), depth, CAMERA, T)
+    face = face_of(upper, samples_per_side=1).centre
+    placed = at_its_face(seen, upper, recess, CAMERA, T, outdoors, others=[lower, upper])
+    assert np.linalg.norm(placed.centre_building_m - face) < 0.015
+    alone = at_its_face(seen, upper, recess, CAMERA, T, outdoors, others=[upper])
+    assert np.linalg.norm(alone.centre_building_m - face) == pytest.approx(0.18, abs=0.03)
+    (verdict,) = filter_by_bim(
+        [seen], [upper], CAMERA, T, recess_m={"upper": recess}, fan=outdoors, neighbours=[lower, upper]
+    )
+    assert verdict.status == "installed" and verdict.localisation_error_m < 0.015
+
+
+def _door_in_wall() -> tuple[Component, object]:
+    """A 0.91 x 2.11 m door in a 0.17 m wall (its face at x = WALL_X_M, facing -x), its leaf midway through."""
+    x = wall_site.WALL_X_M
+    wall = box("wall", (x, -3.0, 0.0), (x + 0.17, 3.0, 2.7))
+    door = Component("door", "IfcDoor", "door", "Level 1", np.array([x + 0.085, 0.4, 0.0]), 0.91, 2.11, 0.17,
+                     np.array([-1.0, 0.0, 0.0]), "wall")  # fmt: skip
+    return door, wall
+
+
+@pytest.mark.parametrize(
+    ("off_normal_deg", "turn_deg"), [(45.0, 0.0), (65.0, 0.0), (70.0, 0.0), (72.0, 0.0), (70.0, 8.0)]
+)
+def test_a_door_seen_obliquely_is_judged_by_the_line_of_sight_to_its_box_not_the_cameras_heading(
+    off_normal_deg, turn_deg
+):
+    """A door framed from its room's diagonal (goal points go up to 70 degrees off its normal, past the side
+    of its opening): the camera 3.2 m from the leaf, looking at it (or turned ``turn_deg`` farther from the
+    normal, the door off the image's centre). Eq. 6 gives the box the camera's heading as its normal; the
+    filter takes the line of sight to the box, within 75 degrees, and places the box on the leaf, each
+    vertical edge at its own depth: installed within 1 cm (at 60 degrees on the heading, as before, every view
+    past 60 left the door not_installed; the heading of the turned view is 78 degrees off)."""
+    door, wall = _door_in_wall()
+    leaf = face_of(door, samples_per_side=1).centre
+    bearing = np.radians(180.0 - off_normal_deg)  # from the leaf toward the camera, off the normal (-x)
+    camera_xy = leaf[:2] + 3.2 * np.array([np.cos(bearing), np.sin(bearing)])
+    yaw = float(np.arctan2(*(leaf[:2] - camera_xy)[::-1])) - np.radians(turn_deg)
+    pose = Pose2D(*(camera_xy - PTZ.head_xyz_m[0] * np.array([np.cos(yaw), np.sin(yaw)])), yaw)
+    T = wall_site.T_building_camera(pose)
+    fan = _fan_to(wall_site.WALL_X_M + 0.085, pose)  # the rays toward the door end on its leaf
+    depth = depth_from_frontal_range_m([float(fan.ranges_m[np.argmin(np.abs(fan.angles_rad))])], T_LIDAR_CAMERA)
+    seen = localise("door", 0.9, box_px(door, pose), depth, CAMERA, T)
+    heading_off = np.degrees(np.arccos(np.clip(seen.normal_building @ np.array([-1.0, 0.0, 0.0]), -1, 1)))
+    assert heading_off == pytest.approx(off_normal_deg + turn_deg, abs=0.5)
+    recess = {"door": face_recess_m(door, wall)}
+    (verdict,) = filter_by_bim([seen], [door], CAMERA, T, recess_m=recess, fan=fan)
+    assert verdict.status == "installed" and verdict.localisation_error_m < 0.01
+    (strict,) = filter_by_bim(
+        [seen], [door], CAMERA, T, recess_m=recess, fan=fan, thresholds=FilterThresholds(max_normal_angle_deg=60.0)
+    )[:1]
+    assert strict.status == ("installed" if off_normal_deg <= 60.0 else "not_installed")
