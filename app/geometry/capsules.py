@@ -2,8 +2,8 @@
 
 A capsule is ``(p0_m, p1_m, radius_m)``. Its clearance to a box is the distance from its segment to the box
 minus the radius: negative when they interpenetrate. The distance from a point moving along a segment to a
-convex box is a convex function of the segment parameter, so a golden-section search on it finds the exact
-minimum; it runs on all capsule-box pairs at once.
+convex box is a convex function of the segment parameter, piecewise quadratic in it, so its exact minimum is
+found in closed form; it runs on all capsule-box pairs at once.
 """
 
 from __future__ import annotations
@@ -11,9 +11,6 @@ from __future__ import annotations
 import numpy as np
 
 from app.geometry.obb import OrientedBoxes, to_box_frame
-
-_GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0
-_ITERATIONS = 36  # shrinks the bracket on the segment parameter to 0.618**36, about 3e-8
 
 
 def point_box_distance_m(points_m: np.ndarray, boxes: OrientedBoxes) -> np.ndarray:
@@ -24,29 +21,30 @@ def point_box_distance_m(points_m: np.ndarray, boxes: OrientedBoxes) -> np.ndarr
 
 
 def segment_box_distance_m(p0_m: np.ndarray, p1_m: np.ndarray, boxes: OrientedBoxes) -> np.ndarray:
-    """Per pair: the shortest distance from segment i (``p0_m[i]`` to ``p1_m[i]``) to box i, metres."""
+    """Per pair: the shortest distance from segment i (``p0_m[i]`` to ``p1_m[i]``) to box i, metres (exact).
+
+    In the box's frame the point at parameter t is ``a + t d``, and its squared distance to the box is the sum
+    over the axes of ``max(|a + t d| - h, 0)**2``: a quadratic in t between the parameters where a coordinate
+    crosses a face's plane (``a + t d = +-h``). The least over those pieces of each piece's clipped vertex is
+    the minimum."""
     p0 = np.asarray(p0_m, dtype=float)
-    direction = np.asarray(p1_m, dtype=float) - p0
-
-    def distance(t: np.ndarray) -> np.ndarray:
-        return point_box_distance_m(p0 + t[:, None] * direction, boxes)
-
-    lo = np.zeros(len(p0))
-    hi = np.ones(len(p0))
-    x1 = hi - _GOLDEN * (hi - lo)
-    x2 = lo + _GOLDEN * (hi - lo)
-    f1, f2 = distance(x1), distance(x2)
-    for _ in range(_ITERATIONS):
-        left = f1 <= f2  # the minimum lies in [lo, x2]
-        hi = np.where(left, x2, hi)
-        lo = np.where(left, lo, x1)
-        x2_new = np.where(left, x1, lo + _GOLDEN * (hi - lo))
-        x1_new = np.where(left, hi - _GOLDEN * (hi - lo), x2)
-        f_new = distance(np.where(left, x1_new, x2_new))
-        f1, f2 = np.where(left, f_new, f2), np.where(left, f1, f_new)
-        x1, x2 = x1_new, x2_new
-    ends = np.minimum(distance(np.zeros(len(p0))), distance(np.ones(len(p0))))
-    return np.minimum(np.minimum(f1, f2), ends)
+    a = to_box_frame(p0, boxes)
+    d = np.einsum("nji,nj->ni", boxes.R, np.asarray(p1_m, dtype=float) - p0)
+    h = boxes.half_extents_m
+    with np.errstate(divide="ignore", invalid="ignore"):
+        crossings = np.concatenate(((h - a) / d, (-h - a) / d), axis=1)  # nan or +-inf along an axis d is 0 on
+    knots = np.sort(np.clip(np.nan_to_num(crossings, nan=0.0), 0.0, 1.0), axis=1)
+    ends = np.zeros((len(p0), 1)), np.ones((len(p0), 1))
+    bounds = np.concatenate((ends[0], knots, ends[1]), axis=1)
+    lo, hi = bounds[:, :-1, None], bounds[:, 1:, None]  # (N, 7, 1): the pieces
+    a, d, h = a[:, None], d[:, None], h[:, None]
+    q = a + (lo + hi) / 2 * d  # each piece's middle point: which coordinates lie outside, on which side
+    outside = np.abs(q) > h
+    slope = np.where(outside, d * d, 0.0).sum(axis=2, keepdims=True)
+    pull = np.where(outside, d * (np.sign(q) * h - a), 0.0).sum(axis=2, keepdims=True)
+    t = np.clip(np.divide(pull, slope, out=(lo + hi) / 2, where=slope > 0), lo, hi)
+    gap = np.maximum(np.abs(a + t * d) - h, 0.0)
+    return np.sqrt((gap * gap).sum(axis=2)).min(axis=1)
 
 
 def segment_point_distance_m(p0_m: np.ndarray, p1_m: np.ndarray, points_m: np.ndarray) -> np.ndarray:
