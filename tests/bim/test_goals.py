@@ -45,6 +45,7 @@ from app.bim.schemas import GoalRequest
 from app.bim.visibility import fills_opening
 from app.cli import main
 from app.core.problems import InputError
+from app.inspection.bim_filter import FilterThresholds
 from app.inspection.mission import goal_of_json
 from app.navigation.costmap import inflate, reachable_from
 from app.robots.scout.drive import Pose2D, T_from_pose
@@ -364,14 +365,14 @@ def test_a_tall_door_facing_a_shallow_room_is_seen_from_its_other_side_unless_th
     assert [g.items for g in plan.goals] == [["switch"]]  # the switch is small enough
 
 
-def tall_door_over_a_long_shallow_room(post: bool = False) -> Building:
-    """`wall_with_door` closed behind, a wall 1.7 m before the wall's face (y 1.1..1.3) all along it: the
-    level camera needs 1.51 m before the leaf (0.1 m into the wall) for the door's top, which leaves the
-    robot's rear (0.715 m behind its camera) in that wall; along the room's diagonal the distance is there,
-    and the side of the door's opening hides a strip of it. `post`: a 2.5 m post (0.1 x 0.1 m) just before
-    the door's west edge, which hides a strip of it from every pose."""
+def tall_door_over_a_long_shallow_room(post: bool = False, front_y_m: float = 1.1) -> Building:
+    """`wall_with_door` closed behind, a wall 1.7 m before the wall's face (y 1.1..1.3; `front_y_m` .. + 0.2)
+    all along it: the level camera needs 1.51 m before the leaf (0.1 m into the wall) for the door's top,
+    which leaves the robot's rear (0.715 m behind its camera) in that wall; along the room's diagonal the
+    distance is there, and the side of the door's opening hides a strip of it. `post`: a 2.5 m post (0.1 x
+    0.1 m) just before the door's west edge, which hides a strip of it from every pose."""
     building = closed_behind(wall_with_door())
-    building.elements.append(box("front", (0.0, 1.1, 0.0), (6.0, 1.3, 2.7)))
+    building.elements.append(box("front", (0.0, front_y_m, 0.0), (6.0, front_y_m + 0.2, 2.7)))
     if post:
         building.elements.append(box("post", (2.0, 2.8, 0.0), (2.1, 2.9, 2.5), "IfcFurnishingElement"))
     return building
@@ -398,6 +399,21 @@ def test_a_tall_door_over_a_shallow_room_is_framed_from_its_diagonal_past_the_si
     assert 0.1 * math.tan(math.radians(off_normal)) / 0.9 < 0.3
     plan = plan_for(tall_door_over_a_long_shallow_room(post=True), ["door"], start=(4.5, 2.0))
     assert plan.goals == [] and [u["guid"] for u in plan.unreachable] == ["door"]  # only its opening may hide it
+
+
+def test_a_tall_door_over_a_shallower_room_is_framed_from_70_degrees_off_its_normal() -> None:
+    """The room 1.5 m deep (the front wall at y 1.3..1.5): no pose within 60 degrees of the door's normal frames
+    it, one at 70 does (the candidates' farthest arc), past the side of its opening, within the BIM filter's
+    75 degrees for the line of sight (before: the filter's 60, and the door unreachable)."""
+    plan = plan_for(tall_door_over_a_long_shallow_room(front_y_m=1.3), ["door"], start=(4.5, 2.2))
+    (goal,) = plan.goals
+    assert plan.unreachable == [] and goal.coverage["door"] == CAMERA.opening_min_coverage
+    x, y, yaw = goal.pose
+    camera_xy = np.array([x, y]) + CAMERA.forward_m * np.array([math.cos(yaw), math.sin(yaw)])
+    off_normal = math.degrees(math.atan2(abs(camera_xy[0] - 2.45), 3.1 - camera_xy[1]))
+    assert 60.0 < off_normal <= math.degrees(OPENING_MAX_OFF_NORMAL_RAD) + 0.1
+    assert math.degrees(OPENING_MAX_OFF_NORMAL_RAD) == pytest.approx(70.0)
+    assert math.degrees(OPENING_MAX_OFF_NORMAL_RAD) < FilterThresholds().max_normal_angle_deg
 
 
 def high_window_in_a_shallow_room() -> Building:
