@@ -5,7 +5,9 @@ Extrinsics (eq. 1): the robot pinpoints >= 4 non-collinear points of the marker,
 ``T_camera_marker``, refined on the reprojection error of its corners; ``T_base_camera =
 inv(T_camera_marker @ T_marker_base)``. Given several placements of the marker, one registration of all
 their points fixes ``T_base_camera`` over the workspace they span. Validation (eq. 2) is the RMS distance
-between pinpointed points and the same points seen by the camera and mapped to the base.
+between pinpointed points and the same points seen by the camera and mapped to the base. The corners
+the camera sees come from the tags' detection refined by aligning the tags' known images to the image
+(``app.vision.marker_alignment``), unless ``align=False`` (the detector's corners, as the paper).
 """
 
 from __future__ import annotations
@@ -25,8 +27,9 @@ from app.geometry.registration import Registration, point_pairs, register_points
 from app.geometry.transforms import apply, inv, is_rigid, make_T
 from app.vision.bundles import TagBundle
 from app.vision.camera import Camera
+from app.vision.marker_alignment import PlaneTag, align_marker
 from app.vision.poses import refine_pose, reprojection_rms
-from app.vision.tags import TagDetector
+from app.vision.tags import TagDetection, TagDetector
 
 # Noise floors of the placements' adjustment: pinpointing is never better than this per axis, nor corners
 # better than this per image axis.
@@ -36,8 +39,9 @@ MIN_CORNER_SIGMA_PX = 0.02
 
 @dataclass(frozen=True)
 class MarkerView:
-    """The marker's pose in one image from its visible corners, and the reprojection RMS (pixels); the
-    corners as ``object_points`` (N x 3, marker frame) seen at ``ideal_points`` (N x 2, ideal pixels)."""
+    """The marker's pose in one image from its visible corners, and the reprojection RMS (pixels) of the
+    corners as detected; the corners as ``object_points`` (N x 3, marker frame) seen at ``ideal_points``
+    (N x 2, ideal pixels: where the alignment of the tags' edges puts them, if it did)."""
 
     T_camera_marker: np.ndarray
     reprojection_rms_px: float
@@ -65,9 +69,14 @@ def homography_pose(object_points: np.ndarray, ideal_points: np.ndarray, K: np.n
     return make_T(R, t)
 
 
-def observe_marker(gray: np.ndarray, camera: Camera, marker: TagBundle, detector: TagDetector) -> MarkerView:
+def observe_marker(
+    gray: np.ndarray, camera: Camera, marker: TagBundle, detector: TagDetector, align: bool = True
+) -> MarkerView:
     """The marker's pose: homography with ``K``, then refined on the reprojection error of all its
-    visible corners (the paper's eq. 1).
+    visible corners (the paper's eq. 1). With ``align``, the corners are first moved to where the
+    homography of every edge of the found tags puts them (``app.vision.marker_alignment``): on a 140 mm
+    marker at 1.1 m that halves the corners' error and the pose's (0.04 to 0.024 px; 0.33 to 0.13 mm at
+    0.45 m from the marker).
 
     Calibration is offline and wants every tenth of a millimetre, so the whole image is undistorted
     before detection: the detector fits straight lines to tag edges, and a distorted lens bends them
@@ -80,15 +89,38 @@ def observe_marker(gray: np.ndarray, camera: Camera, marker: TagBundle, detector
     if not found:
         raise InputError.at("Cannot calibrate", f"marker {marker.name!r} is not seen in the image", "image")
     object_points = np.concatenate([marker.by_id[d.id].corners_bundle() for d in found])
-    ideal_points = np.concatenate([d.corners_px for d in found])
+    detected = ideal_points = np.concatenate([d.corners_px for d in found])
     # Express the marker's points in its own plane (z = 0) for the homography, whatever its frame.
     T_marker_plane = _plane_frame(object_points)
     in_plane = apply(inv(T_marker_plane), object_points)
+    if align:
+        ideal_points = _aligned_corners(ideal_image, marker, found, T_marker_plane, in_plane, ideal_points)
     T_camera_plane = homography_pose(in_plane, ideal_points, camera.K)
     T_camera_plane = refine_pose(in_plane, ideal_points, camera.K, T_camera_plane)
     T_camera_marker = T_camera_plane @ inv(T_marker_plane)
-    rms = reprojection_rms(object_points, ideal_points, camera.K, T_camera_marker)
+    rms = reprojection_rms(object_points, detected, camera.K, T_camera_marker)
     return MarkerView(T_camera_marker, rms, object_points, ideal_points)
+
+
+def _aligned_corners(
+    ideal_image: np.ndarray,
+    marker: TagBundle,
+    found: Sequence[TagDetection],
+    T_marker_plane: np.ndarray,
+    in_plane: np.ndarray,
+    ideal_points: np.ndarray,
+) -> np.ndarray:
+    """The corners (ideal pixels) where the homography of every edge of the found tags puts them
+    (``app.vision.marker_alignment``); the detected ``ideal_points`` if that alignment fails."""
+    H, _ = cv2.findHomography(in_plane[:, :2], ideal_points, 0)
+    if H is None:
+        return ideal_points
+    in_marker = [marker.by_id[d.id] for d in found]
+    tags = [PlaneTag(t.id, t.size_m, (inv(T_marker_plane) @ t.T_bundle_tag)[:2, [0, 1, 3]]) for t in in_marker]
+    H_aligned = align_marker(ideal_image, tags, H, in_plane[:, :2])
+    if H_aligned is None:
+        return ideal_points
+    return cv2.perspectiveTransform(in_plane[None, :, :2], H_aligned)[0]
 
 
 def _plane_frame(points: np.ndarray) -> np.ndarray:
@@ -136,14 +168,20 @@ def calibrate_extrinsics(
     X_base: np.ndarray,
     X_marker: np.ndarray,
     detector: TagDetector | None = None,
+    align: bool = True,
 ) -> ExtrinsicCalibration:
     """``T_base_camera`` from pinpointed points (``X_base`` <-> ``X_marker``, N x 3 metres) and one image
     of the marker."""
-    return calibrate_extrinsics_placements([MarkerPlacement(gray, X_base, X_marker)], camera, marker, detector)
+    placements = [MarkerPlacement(gray, X_base, X_marker)]
+    return calibrate_extrinsics_placements(placements, camera, marker, detector, align)
 
 
 def calibrate_extrinsics_placements(
-    placements: Sequence[MarkerPlacement], camera: Camera, marker: TagBundle, detector: TagDetector | None = None
+    placements: Sequence[MarkerPlacement],
+    camera: Camera,
+    marker: TagBundle,
+    detector: TagDetector | None = None,
+    align: bool = True,
 ) -> ExtrinsicCalibration:
     """``T_base_camera`` from one or more placements of the marker.
 
@@ -151,8 +189,9 @@ def calibrate_extrinsics_placements(
     frame; one rigid registration of every placement's camera-frame points onto their pinpointed ``X_base``
     gives ``T_base_camera``. With one placement that is the paper's ``inv(T_camera_marker @
     T_marker_base)`` exactly. With one small marker, the pinpoint noise tilts ``T_marker_base`` (0.2 mm
-    over a 140 mm marker: about 1 mrad, a millimetre at a metre from it); placements spread over the
-    workspace fix the rotation over their whole spread instead.
+    over a 140 mm marker: about 1 mrad, a millimetre at a metre from it), and no image can fix that:
+    pinpointing each point several times can (the registration averages them), and placements spread
+    over the workspace fix the rotation over their whole spread. ``align``: see ``observe_marker``.
     """
     if not placements:
         raise InputError.at("Cannot calibrate", "at least one marker placement is needed", "placements")
@@ -160,7 +199,7 @@ def calibrate_extrinsics_placements(
     views, pairs = [], []
     for placement in placements:
         pairs.append(point_pairs(placement.X_marker, placement.X_base, min_points=1))
-        views.append(observe_marker(placement.gray, camera, marker, detector))
+        views.append(observe_marker(placement.gray, camera, marker, detector, align))
     X_camera = [apply(view.T_camera_marker, X_marker) for view, (X_marker, _) in zip(views, pairs, strict=True)]
     X_base = np.concatenate([X_base for _, X_base in pairs])
     T_base_camera = register_points(np.concatenate(X_camera), X_base).T_to_from
@@ -221,11 +260,13 @@ def validation_residual_mm(
     X_base: np.ndarray,
     X_marker: np.ndarray,
     detector: TagDetector | None = None,
+    align: bool = True,
 ) -> float:
     """The paper's eq. 2 at a new marker pose: RMS (mm) of ``X_base - T_base_camera @ X_camera``, where
-    ``X_camera`` are the marker points ``X_marker`` as the camera sees them."""
+    ``X_camera`` are the marker points ``X_marker`` as the camera sees them (``align``: see
+    ``observe_marker``)."""
     X_marker, X_base = point_pairs(X_marker, X_base, min_points=1)
-    view = observe_marker(gray, camera, marker, detector or TagDetector())
+    view = observe_marker(gray, camera, marker, detector or TagDetector(), align)
     return Registration.of(T_base_camera @ view.T_camera_marker, X_marker, X_base).rms_m * 1e3
 
 

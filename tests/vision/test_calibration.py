@@ -14,15 +14,15 @@ from app.vision.bundles import calibration_rig, tag_grid
 from app.vision.calibration import Correspondences, calibrate_planar, calibrate_rig, dlt, find_correspondences
 from app.vision.camera import Camera
 from app.vision.extrinsics import (
-    MarkerPlacement,
     calibrate_extrinsics,
     calibrate_extrinsics_placements,
     observe_marker,
     validation_residual_mm,
 )
 from app.vision.tags import TagDetector
+from bench.calibration import SMALL_CORNERS, SMALL_MARKER, T_BASE_CAMERA, error_at_mm, marker_image, pinpointed
 from sim.fiducials import bundle_quads
-from sim.render import Imaging, Renderer, Scene
+from sim.render import Renderer, Scene
 from tests.vision.conftest import IMAGING, FloorMarker
 
 RIG = calibration_rig()
@@ -168,9 +168,9 @@ def test_extrinsics_refuses_degenerate_input(camera: Camera, floor_marker: Floor
         validation_residual_mm(blank, camera, floor_marker.T_base_camera, marker, X_base, corners)
 
 
-# A small extrinsic calibration marker: 4 tags of 60 mm, 80 mm apart (140 mm across), about 1.1 m from the
-# camera, at three placements over the view and a fourth for validation (T_camera_marker: xyz m, abc deg).
-SMALL_MARKER = tag_grid("small-marker", 2, 2, 0.06, 0.08)
+# The small extrinsic calibration marker of ``bench.calibration``: 4 tags of 60 mm, 80 mm apart (140 mm
+# across), about 1.1 m from the camera, at three placements over the view and a fourth for validation
+# (T_camera_marker: xyz m, abc deg).
 SMALL_PLACEMENTS = [
     ((-0.3, -0.15, 1.1), (20, -35, 10)),
     ((0.3, 0.1, 1.1), (-15, 30, -20)),
@@ -179,38 +179,69 @@ SMALL_PLACEMENTS = [
 SMALL_VALIDATION = ((0.15, -0.2, 1.15), (-30, -20, 15))
 
 
-def test_several_placements_of_a_small_marker_validate_under_0_9_mm(camera: Camera, renderer: Renderer) -> None:
+@pytest.fixture(scope="module")
+def small_marker_images(renderer: Renderer) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``(T_base_marker, image)`` of the small marker at each of ``SMALL_PLACEMENTS``, then at
+    ``SMALL_VALIDATION``, with sensor noise and defocus."""
+    images = []
+    for seed, xyz_abc in zip((0, 1, 2, 9), [*SMALL_PLACEMENTS, SMALL_VALIDATION], strict=True):
+        T_base_marker = T_BASE_CAMERA @ T_from_xyzabc(*xyz_abc)
+        images.append((T_base_marker, marker_image(renderer, T_base_marker, seed)))
+    return images
+
+
+def test_several_placements_of_a_small_marker_validate_under_0_9_mm(
+    camera: Camera, small_marker_images: list[tuple[np.ndarray, np.ndarray]]
+) -> None:
     """One placement of a 140 mm marker pinpointed to 0.2 mm leaves its tilt uncertain by about 1 mrad:
-    1.1 mm at the validation placement (the paper's eq. 2). Three placements, adjusted together, reach
-    the residual the true extrinsics give (the pinpoint and corner noise of the validation itself)."""
-    T_base_camera = T_from_xyzabc((0.2, 0.1, 0.8), (-90, 0, -110))
-    corners = np.vstack([t.corners_bundle() for t in SMALL_MARKER.tags])
-    imaging = Imaging(noise_sigma=2.0, defocus_sigma_px=1.0)
+    1.1 mm at the validation placement (the paper's eq. 2), and still over 0.9 mm with the image's corners
+    from every edge of the tags (1.0 mm with them exact). Three placements, adjusted together, reach the
+    residual the true extrinsics give (the pinpoint and corner noise of the validation itself)."""
     rng = np.random.default_rng(6)
+    placements = [pinpointed(T, image, rng) for T, image in small_marker_images[:3]]
+    validation = pinpointed(*small_marker_images[3], rng)
+    T_base_validation = small_marker_images[3][0]
 
-    def placement(xyz_abc: tuple, seed: int) -> MarkerPlacement:
-        T_base_marker = T_base_camera @ T_from_xyzabc(*xyz_abc)
-        image = renderer.render(Scene(bundle_quads(SMALL_MARKER, T_base_marker), 90), inv(T_base_camera), imaging, seed)
-        return MarkerPlacement(image, apply(T_base_marker, corners) + rng.normal(0, 2e-4, corners.shape), corners)
+    def residual_mm(T: np.ndarray, align: bool = True) -> float:
+        X_base, X_marker = validation.X_base, validation.X_marker
+        return validation_residual_mm(validation.gray, camera, T, SMALL_MARKER, X_base, X_marker, align=align)
 
-    placements = [placement(xyz_abc, seed) for seed, xyz_abc in enumerate(SMALL_PLACEMENTS)]
-    validation = placement(SMALL_VALIDATION, 9)
-
-    def residual_mm(T: np.ndarray) -> float:
-        return validation_residual_mm(validation.gray, camera, T, SMALL_MARKER, validation.X_base, corners)
-
-    floor_mm = residual_mm(T_base_camera)
+    floor_mm = residual_mm(T_BASE_CAMERA)
     assert 0.25 < floor_mm < 0.5  # 0.2 mm per axis of pinpoint noise: 0.35 mm
     one = calibrate_extrinsics_placements(placements[:1], camera, SMALL_MARKER)
     assert one.placements == 1 and 0.1 < one.registration_rms_mm < 0.6
     # One placement: the paper's composition, inv(T_camera_marker @ T_marker_base).
     view = observe_marker(placements[0].gray, camera, SMALL_MARKER, TagDetector())
-    T_marker_base = register_points(placements[0].X_base, corners).T_to_from
+    T_marker_base = register_points(placements[0].X_base, SMALL_CORNERS).T_to_from
     np.testing.assert_allclose(one.T_base_camera, inv(view.T_camera_marker @ T_marker_base), atol=1e-9)
-    assert residual_mm(one.T_base_camera) > 1.0
+    # The detector's corners (as plain OpenCV) and the aligned ones alike: bound by the pinpoints.
+    plain = calibrate_extrinsics_placements(placements[:1], camera, SMALL_MARKER, align=False)
+    assert residual_mm(plain.T_base_camera, align=False) > 1.0
+    assert residual_mm(one.T_base_camera) > 0.9 and error_at_mm(one.T_base_camera, T_base_validation) > 0.9
+    T_camera_marker = inv(T_BASE_CAMERA) @ small_marker_images[0][0]
+    assert error_at_mm(inv(T_camera_marker @ T_marker_base), T_base_validation) > 0.9
     three = calibrate_extrinsics_placements(placements, camera, SMALL_MARKER)
     assert three.placements == 3 and three.reprojection_rms_px < 0.2
     assert residual_mm(three.T_base_camera) < min(0.9, floor_mm + 0.1)
-    assert np.linalg.norm(three.T_base_camera[:3, 3] - T_base_camera[:3, 3]) < 1.5e-3
+    assert error_at_mm(three.T_base_camera, T_base_validation) < 0.3  # 1.1 mm from one placement
+    assert np.linalg.norm(three.T_base_camera[:3, 3] - T_BASE_CAMERA[:3, 3]) < 1.5e-3
     with pytest.raises(InputError, match="at least one"):
         calibrate_extrinsics_placements([], camera, SMALL_MARKER)
+
+
+def test_one_image_of_a_small_marker_validates_under_0_9_mm_with_each_corner_pinpointed_4_times(
+    camera: Camera, small_marker_images: list[tuple[np.ndarray, np.ndarray]]
+) -> None:
+    """What a user can do with one image of the 140 mm marker: pinpoint each corner 4 times (0.2 mm each,
+    0.1 mm on average), so that the tilt is known to about 0.5 mrad, with the image's corners from every
+    edge of the tags (the default); each placement then validates under 0.9 mm (eq. 2)."""
+    rng = np.random.default_rng(8)
+    validation = pinpointed(*small_marker_images[3], rng)
+    for T_base_marker, image in small_marker_images[:3]:
+        placement = pinpointed(T_base_marker, image, rng, touches=4)
+        result = calibrate_extrinsics(image, camera, SMALL_MARKER, placement.X_base, placement.X_marker)
+        assert 0.1 < result.registration_rms_mm < 0.4 and result.reprojection_rms_px < 0.2
+        residual_mm = validation_residual_mm(
+            validation.gray, camera, result.T_base_camera, SMALL_MARKER, validation.X_base, validation.X_marker
+        )
+        assert residual_mm < 0.9
