@@ -25,14 +25,15 @@ setpoint where the arm stands.
 
 The commanded pose becomes joint angles through the arm's kinematics
 (``app.robots.arm.axis_step.follow_pose``: an adaptively damped least-squares step per cycle,
-warm-started at the current angles; at the wrist singularity A4 turned against A6 until A5 can make the
-turn the tool lacks); the joints then move within their speed and acceleration limits and joint limits.
-When the axes lag, the commanded pose runs no further ahead of the tool than ``max_lead_m`` and
-``max_lead_deg`` (the path slows, as a KR C4 slows the tool at a singularity), so corrections do not
-pile up for the arm to chase. The tool pose is computed once per move of the joints (the Jacobian's
-differences aside): the cycle's report, correction and listeners all use it. The
-arm is ``app.robots.arm.kinematics.KR_ARM`` (KUKA KR 120 R2500 pro, a KR 100-class arm) with the
-two-finger gripper's ``T_flange_tcp``.
+warm-started at the current angles; near the wrist singularity taken in the wrist's tilt coordinates, A4
+turning toward the tilt's direction, A6 against it); the joints then move within their speed and
+acceleration limits and joint limits. When the axes lag, the commanded pose runs no further ahead of the
+tool than ``max_lead_m`` and ``max_lead_deg`` (the path slows, as a KR C4 slows the tool at a singularity),
+and while A4 still turns toward a tilt the step asks for, the command is where the step's axes put the
+tool (the path waits for the wrist), so corrections do not pile up for the arm to chase. The tool pose is
+computed once per move of the joints: the cycle's report, correction and listeners all use it. The arm is
+``app.robots.arm.kinematics.KR_ARM`` (KUKA KR 120 R2500 pro, a KR 100-class arm) with the two-finger
+gripper's ``T_flange_tcp``.
 
 The controller drives the simulation's :class:`sim.world.SimClock`, one cycle at a time; at time scale 1
 the cycle is the real one.
@@ -149,7 +150,7 @@ class ControllerConfig:
                 (by default 24 mm and 3 degrees, 2 m/s and 250 deg/s at 12 ms); ``joint_accel_rad_s2``: every axis's
                 acceleration bound; ``ik_damping``: the largest damping of the fallback least-squares step (near a
             singularity, for a command beyond the joint limits); ``wrist_turn_deg_s``: how fast A4 turns against A6
-        at the wrist singularity to bring A5's axis round to a rotation the tool lacks; ``max_lead_m``/``max_lead_deg``:
+        near the wrist singularity to bring A5's axis round to a tilt the tool lacks; ``max_lead_m``/``max_lead_deg``:
     how far the commanded pose may run ahead of the tool when the axes lag (the path slows there, as a KR C4
     slows the tool at a singularity, instead of piling up corrections the arm then chases).
     """
@@ -314,16 +315,24 @@ class SimulatedKukaController:
             self.T_command = self._T_base_tcp.copy()
             self.T_command[:3, :3] = rotation_matrix(e_r) @ self.T_command[:3, :3]
             self.T_command[:3, 3] += e_p
-        return follow_pose(
+        goal = follow_pose(
             self.arm,
             self.q,
             self.T_flange_tcp,
             self._T_base_tcp,
-            self.T_command,
             np.concatenate([e_p, e_r]),
             self.config.ik_damping,
-            math.radians(self.config.wrist_turn_deg_s) * self.config.cycle_s,
+            self._wrist_turn_lead_rad(),
         )
+        if goal.wrist_lags:  # the path waits for the wrist: what the axes cannot make this cycle is not commanded
+            self.T_command = self.arm.fk(goal.q_rad) @ self.T_flange_tcp
+        return goal.q_rad
+
+    def _wrist_turn_lead_rad(self) -> float:
+        """How far A4's goal may lead A4 at the wrist singularity: as far as turns it at ``wrist_turn_deg_s``
+        within its acceleration bound (the distance it brakes in, and a cycle's turn)."""
+        speed = math.radians(self.config.wrist_turn_deg_s)
+        return speed**2 / (2.0 * self.config.joint_accel_rad_s2) + speed * self.config.cycle_s
 
     def _stop_rsi(self, reason: str) -> None:
         log.warning("%s", reason)

@@ -259,6 +259,39 @@ def test_a_turn_about_the_axis_the_singular_wrist_lacks_completes(pairs):
     assert abs(math.degrees(controller.q[4])) > 5.0  # A5 made the turn, after A4 brought its axis round
 
 
+# Grasps whose wrist is exactly singular (A5 = 0, and -0.1 deg as block15's of the 1 m quarter arc), about 1.05 m
+# from A1 with the gripper down, and the tilt of the block's estimated pose (A, B, C about the tool, degrees).
+SINGULAR_GRASPS = [
+    ([-7.69, -48.51, 138.51, 0.0, 0.0, -109.56], [0.0, 0.6, -0.5]),
+    ([39.71, -50.59, 140.69, 0.0, -0.1, -159.8], [0.0, -0.13, 0.58]),
+    ([-7.69, -48.51, 138.51, 0.0, 0.0, -109.56], [0.0, -0.4, 0.3]),
+]
+
+
+@pytest.mark.parametrize(("grasp_deg", "tilt_deg"), SINGULAR_GRASPS)
+def test_a_descent_onto_a_grasp_at_the_singular_wrist_completes(pairs, grasp_deg, tilt_deg):
+    """The descent from 0.3 m above onto a grasp with A5 = 0 (or -0.1 deg), the target tilted a few tenths of
+    a degree as an estimated block pose is: the target's wrist then wants A4 turned 60 to 90 degrees, which
+    the axes' damped step never does (it stalled 2.6 to 4 mm and 0.16 to 0.47 deg short after 1500 cycles, A4
+    swinging to and fro as the command ran ahead). Stepped in the wrist's tilt coordinates, A4 turns toward
+    the tilt's direction while the path waits for it, and the move completes."""
+    grasp = KR_ARM.fk(np.radians(grasp_deg)) @ KR_GRIPPER.T_flange_tcp
+    target = grasp @ T_from_xyzabc([0.0, 0.0, 0.0], tilt_deg)
+    above = grasp @ T_from_xyzabc([0.0, 0.0, 0.0], [1.5, 0.0, 0.0])
+    above[2, 3] += 0.3
+    q0 = KR_ARM.ik(above @ np.linalg.inv(KR_GRIPPER.T_flange_tcp), np.radians(grasp_deg))
+    controller, gateway = pairs(q0_rad=q0)
+    command = gateway.move_to(target)
+    for cycles in range(1, 601):  # 7.2 s; it takes 150 to 400 cycles
+        state = controller.state(cycles)
+        step(controller, gateway, 1)
+        if gateway.status(command) != CommandStatus.running:
+            break
+    assert gateway.status(command) == CommandStatus.done, (cycles, errors(target, controller.T_base_tcp()))
+    position_error_m, angle_error_deg = errors(target, state.T_base_tcp)  # the tool as the gateway saw it done
+    assert position_error_m <= 0.0005 and angle_error_deg <= 0.1
+
+
 def test_a_restarted_gateway_keeps_the_gripper_closed(pairs):
     """A gateway process restarted while the robot holds a block adopts the robot's outputs."""
     controller, gateway = pairs()
