@@ -75,8 +75,9 @@ def observe_marker(
     """The marker's pose: homography with ``K``, then refined on the reprojection error of all its
     visible corners (the paper's eq. 1). With ``align``, the corners are first moved to where the
     homography of every edge of the found tags puts them (``app.vision.marker_alignment``): on a 140 mm
-    marker at 1.1 m that halves the corners' error and the pose's (0.04 to 0.024 px; 0.33 to 0.13 mm at
-    0.45 m from the marker).
+    marker at 1.1 m (``bench.calibration``) the corners are then 0.003-0.008 px off instead of 0.02-0.03,
+    and the pose's error moves points 0.35-0.6 m from the marker by 0.08 mm RMS instead of 0.6 (at most
+    0.16 mm instead of 2.5, at a 61 degree tilt).
 
     Calibration is offline and wants every tenth of a millimetre, so the whole image is undistorted
     before detection: the detector fits straight lines to tag edges, and a distorted lens bends them

@@ -19,6 +19,7 @@ from app.vision.extrinsics import (
     observe_marker,
     validation_residual_mm,
 )
+from app.vision.marker_alignment import PlaneTag, align_marker
 from app.vision.tags import TagDetector
 from bench.calibration import SMALL_CORNERS, SMALL_MARKER, T_BASE_CAMERA, error_at_mm, marker_image, pinpointed
 from sim.fiducials import bundle_quads
@@ -245,3 +246,23 @@ def test_one_image_of_a_small_marker_validates_under_0_9_mm_with_each_corner_pin
             validation.gray, camera, result.T_base_camera, SMALL_MARKER, validation.X_base, validation.X_marker
         )
         assert residual_mm < 0.9
+
+
+def test_aligned_edges_place_the_small_marker_s_corners_within_0_01_px(
+    camera: Camera, small_marker_images: list[tuple[np.ndarray, np.ndarray]]
+) -> None:
+    """The detector's corners of the small marker are 0.02-0.03 px off (ideal pixels); aligned to every
+    edge of the tags' known images, 0.003-0.008 px. An image without the marker aligns to nothing."""
+    detector = TagDetector()
+    for T_base_marker, image in small_marker_images:
+        T_camera_marker = inv(T_BASE_CAMERA) @ T_base_marker
+        errors_px = []
+        for align in (False, True):
+            view = observe_marker(image, camera, SMALL_MARKER, detector, align)
+            truth = camera.ideal().project(apply(T_camera_marker, view.object_points))
+            errors_px.append(np.sqrt(np.mean(np.sum((view.ideal_points - truth) ** 2, axis=1))))
+        assert errors_px[1] < 0.01 and errors_px[1] < errors_px[0] / 2.5
+    tags = [PlaneTag(t.id, t.size_m, t.T_bundle_tag[:2, [0, 1, 3]]) for t in SMALL_MARKER.tags]
+    H = camera.K @ inv(T_BASE_CAMERA)[:3] @ small_marker_images[0][0][:, [0, 1, 3]]
+    blank = np.full((camera.height, camera.width), 90, np.uint8)
+    assert align_marker(blank, tags, H, SMALL_CORNERS[:, :2]) is None
