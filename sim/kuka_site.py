@@ -91,7 +91,12 @@ class KukaSite:
         self.camera = StreamedCameraPoses(self.site, design_json, self.clock, seed, target, wire_clock=time.time)
         self.resumed = state is not None and state.exists()
         if self.resumed:
-            restore_site(self, json.loads(state.read_text()))
+            try:
+                restore_site(self, json.loads(state.read_text()))
+            except ValueError:  # another design's site: its file stays as it is
+                self.controller.close()
+                self.camera.close()
+                raise
 
     def start(self, gateway_wait_s: float = GATEWAY_WAIT_S) -> KukaSite:
         """The camera streaming (it has sent one frame and heard its result), then, once the robot's gateway

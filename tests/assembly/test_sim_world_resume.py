@@ -18,7 +18,7 @@ from app.assembly.sequence import assembly_sequence, generate_plan
 from app.geometry.transforms import T_from_xyzabc, inv
 from app.robots.arm.kinematics import KR_ARM, KR_GRIPPER
 from sim.assembly import START_T_BASE_TCP, AssemblySimulation, SimulationConfig, first_blocks_steps
-from sim.site_state import restore_site, site_snapshot
+from sim.site_state import SimulatedSite, restore_site, site_snapshot
 from workers.achiever import RunLease, claim_run, drive_on_simulated_site
 
 DESIGN = json.loads((Path(__file__).parents[2] / "examples" / "curved-wall.json").read_text())
@@ -29,6 +29,12 @@ def mid_run_site(tmp_path: Path) -> tuple[AssemblySimulation, np.ndarray]:
     """A simulated site (not started) as it stands after the first block was placed: the block on the wall,
     another held in the gripper, the arm off its start pose; and the first block's wall pose."""
     simulation = AssemblySimulation(DESIGN, SimulationConfig(), tmp_path / "run.json")
+    return simulation, put_mid_run(simulation)
+
+
+def put_mid_run(simulation: SimulatedSite) -> np.ndarray:
+    """Put a simulated site of the curved wall (not started) where :func:`mid_run_site` has it; the first
+    block's wall pose."""
     world = simulation.site.world
     design = parse_design(DESIGN)
     layout = lay_out(design)
@@ -43,7 +49,7 @@ def mid_run_site(tmp_path: Path) -> tuple[AssemblySimulation, np.ndarray]:
         START_T_BASE_TCP @ T_from_xyzabc([0.1, 0.05, 0.0], [0.0, 0.0, 0.0]) @ inv(KR_GRIPPER.T_flange_tcp)
     )
     simulation.controller.digital_outputs[1] = True
-    return simulation, T_wall
+    return T_wall
 
 
 def test_a_simulated_site_restored_from_its_json_is_the_same_site(tmp_path):
