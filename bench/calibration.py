@@ -15,7 +15,11 @@ true view of them (no validation noise). Compared:
   ``exact image`` (the pinpoints' alone: the true ``T_camera_marker``), and ``true extrinsics`` (the
   validation's own floor, with aligned corners).
 
+``--pinpoint-bound`` gives the residual one placement would have with an exact image, over 15 x ``--cases``
+placements and 20 pinpoint draws each (no rendering): the pinpoints' share alone.
+
     python -m bench.calibration --cases 20
+    python -m bench.calibration --cases 20 --pinpoint-bound
 """
 
 from __future__ import annotations
@@ -37,7 +41,7 @@ from app.vision.extrinsics import (
     validation_residual_mm,
 )
 from app.vision.tags import TagDetector
-from bench.tags import CAMERA
+from bench.render import CAMERA
 from sim.fiducials import bundle_quads
 from sim.render import Imaging, Renderer, Scene
 
@@ -56,14 +60,18 @@ def marker_image(renderer: Renderer, T_base_marker: np.ndarray, seed: int) -> np
     return renderer.render(scene, inv(T_BASE_CAMERA), IMAGING, seed)
 
 
+def pinpoints(T_base_marker: np.ndarray, rng: np.random.Generator, touches: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """``(X_base, X_marker)``: each of the marker's 16 corners pinpointed ``touches`` times, ``PINPOINT_SIGMA_M``
+    per axis each time."""
+    X_marker = np.tile(SMALL_CORNERS, (touches, 1))
+    return apply(T_base_marker, X_marker) + rng.normal(0, PINPOINT_SIGMA_M, X_marker.shape), X_marker
+
+
 def pinpointed(
     T_base_marker: np.ndarray, image: np.ndarray, rng: np.random.Generator, touches: int = 1
 ) -> MarkerPlacement:
-    """The placement with each of the marker's 16 corners pinpointed ``touches`` times, ``PINPOINT_SIGMA_M``
-    per axis each time."""
-    X_marker = np.tile(SMALL_CORNERS, (touches, 1))
-    X_base = apply(T_base_marker, X_marker) + rng.normal(0, PINPOINT_SIGMA_M, X_marker.shape)
-    return MarkerPlacement(image, X_base, X_marker)
+    """The placement seen in ``image`` with its corners pinpointed as ``pinpoints`` does."""
+    return MarkerPlacement(image, *pinpoints(T_base_marker, rng, touches))
 
 
 def error_at_mm(T_base_camera: np.ndarray, T_base_marker: np.ndarray) -> float:
@@ -123,6 +131,31 @@ def run_case(renderer: Renderer, seed: int) -> dict[str, tuple[float, float, flo
     return out
 
 
+def pinpoint_bound(rng: np.random.Generator, geometries: int, draws: int, touches: int) -> dict[str, float]:
+    """The validation residual (eq. 2) one placement gives with an exact image, over random placements (as
+    ``run_case`` draws them) and pinpoint noise: what no image can improve on. No rendering: the camera's
+    view of both placements is exact, the calibration's ``T_marker_base`` and the validation's ``X_base``
+    carry the pinpoint noise."""
+    residuals = []
+    for _ in range(geometries):
+        T_camera_marker, T_camera_validation = _random_T_camera_marker(rng), _random_T_camera_marker(rng)
+        while np.linalg.norm(T_camera_validation[:3, 3] - T_camera_marker[:3, 3]) < MIN_VALIDATION_DISTANCE_M:
+            T_camera_validation = _random_T_camera_marker(rng)
+        X_validation = apply(T_camera_validation, SMALL_CORNERS)
+        for _ in range(draws):
+            T_marker_base = register_points(*pinpoints(T_BASE_CAMERA @ T_camera_marker, rng, touches)).T_to_from
+            X_base, _ = pinpoints(T_BASE_CAMERA @ T_camera_validation, rng)
+            mapped = apply(inv(T_camera_marker @ T_marker_base), X_validation)
+            residuals.append(np.sqrt(np.mean(np.sum((mapped - X_base) ** 2, axis=1))) * 1e3)
+    r = np.array(residuals)
+    return {
+        "residual_mm_mean": float(r.mean()),
+        "residual_mm_p95": float(np.percentile(r, 95)),
+        "over_0_9_mm": float(np.mean(r >= 0.9)),
+        "over_1_0_mm": float(np.mean(r >= 1.0)),
+    }
+
+
 def summarise(cases: list[dict[str, tuple[float, float, float]]]) -> dict[str, dict[str, float]]:
     results = {}
     for name in cases[0]:
@@ -158,7 +191,15 @@ def main() -> None:
     parser.add_argument("--cases", type=int, default=20)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", action="store_true", help="print JSON instead of the markdown table")
+    parser.add_argument(
+        "--pinpoint-bound", action="store_true", help="only the exact-image residual of one placement, no rendering"
+    )
     args = parser.parse_args()
+    if args.pinpoint_bound:
+        rng = np.random.default_rng(args.seed)
+        bounds = {f"{k} touches": pinpoint_bound(rng, 15 * args.cases, 20, k) for k in (1, 4)}
+        print(json.dumps(bounds))
+        return
     cv2.setNumThreads(1)
     renderer = Renderer(CAMERA)
     cases = [run_case(renderer, args.seed * 1000 + i) for i in range(args.cases)]
