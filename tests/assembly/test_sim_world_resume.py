@@ -52,6 +52,19 @@ def put_mid_run(simulation: SimulatedSite) -> np.ndarray:
     return T_wall
 
 
+def assert_same_mid_run_site(before: SimulatedSite, after: SimulatedSite, T_wall: np.ndarray) -> None:
+    """``after`` is the site ``before`` is (:func:`put_mid_run`'s): every block, the arm, its command, the gripper."""
+    stored, restored = before.site.world.block_poses(), after.site.world.block_poses()
+    assert {n: s for n, (_, s) in restored.items()} == {n: s for n, (_, s) in stored.items()}
+    assert restored[BLOCK][1] == "placed"
+    assert np.linalg.norm(restored[BLOCK][0][:2, 3] - T_wall[:2, 3]) < 1e-9  # where it was released
+    for name, (T, _) in stored.items():
+        np.testing.assert_allclose(restored[name][0], T, atol=1e-12)
+    np.testing.assert_allclose(after.controller.q, before.controller.q, atol=1e-12)
+    np.testing.assert_allclose(after.controller.T_command, before.controller.T_base_tcp(), atol=1e-12)
+    assert after.controller.digital_outputs[1] is True
+
+
 def test_a_simulated_site_restored_from_its_json_is_the_same_site(tmp_path):
     before, T_wall = mid_run_site(tmp_path)
     after = AssemblySimulation(DESIGN, SimulationConfig(), tmp_path / "again.json")
@@ -59,15 +72,7 @@ def test_a_simulated_site_restored_from_its_json_is_the_same_site(tmp_path):
         fresh = after.site.world.block_poses()
         assert fresh[BLOCK][1] == "staged"
         restore_site(after, json.loads(json.dumps(site_snapshot(before))))
-        stored, restored = before.site.world.block_poses(), after.site.world.block_poses()
-        assert {n: s for n, (_, s) in restored.items()} == {n: s for n, (_, s) in stored.items()}
-        assert restored[BLOCK][1] == "placed"
-        assert np.linalg.norm(restored[BLOCK][0][:2, 3] - T_wall[:2, 3]) < 1e-9  # where it was released
-        for name, (T, _) in stored.items():
-            np.testing.assert_allclose(restored[name][0], T, atol=1e-12)
-        np.testing.assert_allclose(after.controller.q, before.controller.q, atol=1e-12)
-        np.testing.assert_allclose(after.controller.T_command, before.controller.T_base_tcp(), atol=1e-12)
-        assert after.controller.digital_outputs[1] is True
+        assert_same_mid_run_site(before, after, T_wall)
         # The held block keeps its grasp: moved with the tool, it lands where the original's does.
         T_tool = START_T_BASE_TCP @ T_from_xyzabc([0.0, 0.2, 0.1], [20.0, 0.0, 0.0])
         for simulation in (before, after):

@@ -6,13 +6,12 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
 import pytest
 
 from sim.base_camera import StreamTarget
 from sim.kuka import ControllerConfig
 from sim.kuka_site import KukaSite
-from tests.assembly.test_sim_world_resume import BLOCK, DESIGN, put_mid_run
+from tests.assembly.test_sim_world_resume import BLOCK, DESIGN, assert_same_mid_run_site, put_mid_run
 
 TARGET = StreamTarget("http://127.0.0.1:9", 1, "token")  # never reached: the sites here do not start
 
@@ -32,15 +31,7 @@ def test_a_site_started_with_its_state_file_is_the_site_that_kept_it(tmp_path):
     again = kuka_site(state)
     try:
         assert again.resumed
-        kept, resumed = first.site.world.block_poses(), again.site.world.block_poses()
-        assert {n: s for n, (_, s) in resumed.items()} == {n: s for n, (_, s) in kept.items()}
-        assert resumed[BLOCK][1] == "placed"
-        assert np.linalg.norm(resumed[BLOCK][0][:2, 3] - T_wall[:2, 3]) < 1e-9  # where it was released
-        for name, (T, _) in kept.items():
-            np.testing.assert_allclose(resumed[name][0], T, atol=1e-12)
-        np.testing.assert_allclose(again.controller.q, first.controller.q, atol=1e-12)
-        np.testing.assert_allclose(again.controller.T_command, first.controller.T_base_tcp(), atol=1e-9)
-        assert again.controller.digital_outputs[1] is True
+        assert_same_mid_run_site(first, again, T_wall)
     finally:
         again.close()
 
