@@ -52,6 +52,7 @@ from app.robots.scout.drive import Pose2D, T_from_pose
 from app.robots.scout.ptz import PtzMount
 from app.vision.camera import Camera
 from sim.bim_world import bim_world, project_components
+from tests.bim.imported import imported
 from tests.bim.synthetic import box, wall_with_door
 from tests.conftest import shared_data
 
@@ -595,8 +596,8 @@ def region_plans(building: Building, camera: ViewingCamera, travel: str = "path"
 @pytest.fixture(scope="module", params=["sample-flat", "duplex", "IfcOpenHouse_IFC4"])
 def model(request: pytest.FixtureRequest) -> tuple[str, Building]:
     if request.param == "sample-flat":
-        return request.param, read_ifc(EXAMPLES / "sample-flat.ifc")
-    return request.param, read_ifc(shared_data(SHARED_IFC / f"{request.param}.ifc", "an IFC model"))
+        return request.param, imported(EXAMPLES / "sample-flat.ifc")
+    return request.param, imported(shared_data(SHARED_IFC / f"{request.param}.ifc", "an IFC model"))
 
 
 def test_every_goal_on_the_sample_flat_duplex_and_ifcopenhouse_frames_its_items(model) -> None:

@@ -22,6 +22,7 @@ import shapely
 from app.bim.building import Building, Component
 from app.bim.ifc import SHARED_IFC_DIR, read_ifc
 from app.bim.sample_flat import write_sample_flat
+from tests.bim.imported import imported
 from tests.conftest import shared_data
 
 DUPLEX = SHARED_IFC_DIR / "duplex.ifc"
@@ -85,13 +86,13 @@ def _component_counts(model: ifcopenshell.file, classes: tuple[str, ...]) -> Cou
 @pytest.fixture(scope="module")
 def duplex() -> tuple[ifcopenshell.file, Building]:
     path = shared_data(DUPLEX, "the duplex model")
-    return ifcopenshell.open(str(path)), read_ifc(path)
+    return ifcopenshell.open(str(path)), imported(path)
 
 
 @pytest.fixture(scope="module")
 def open_house() -> tuple[ifcopenshell.file, Building]:
     path = shared_data(OPEN_HOUSE, "the IfcOpenHouse model")
-    return ifcopenshell.open(str(path)), read_ifc(path)
+    return ifcopenshell.open(str(path)), imported(path)
 
 
 def test_duplex_counts_units_and_storeys(duplex: tuple[ifcopenshell.file, Building]) -> None:

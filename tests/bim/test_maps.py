@@ -20,6 +20,7 @@ from app.bim.maps import DOOR_CLASSES, ROBOT_HEIGHT_M, map_png, occupancy_grid, 
 from app.cli import main
 from app.core.problems import InputError
 from app.navigation.grid import OccupancyGrid
+from tests.bim.imported import imported
 from tests.bim.synthetic import box, wall_with_door
 from tests.conftest import require_service
 
@@ -183,9 +184,7 @@ WALLS = ("IfcWall", "IfcWallStandardCase")
 def model(request: pytest.FixtureRequest) -> Building:
     path = MODELS[request.param]
     require_service(f"IFC model {path}", path.is_file())
-    from app.bim.ifc import read_ifc
-
-    return read_ifc(path)
+    return imported(path)
 
 
 def section_polygon(element: Element, height_m: float) -> shapely.Geometry:

@@ -22,6 +22,7 @@ from sim.bim_world import (
     site_truth,
 )
 from sim.render import Imaging
+from tests.bim.imported import imported
 from tests.bim.synthetic import box, wall_with_door
 from tests.conftest import require_service
 
@@ -181,11 +182,10 @@ GOAL_MODELS = {
 @pytest.mark.parametrize("model", sorted(GOAL_MODELS))
 def test_every_goal_point_frames_its_items_fully_in_the_simulated_camera(model: str) -> None:
     from app.bim.goals import ViewingCamera, default_start, goal_points, items_to_inspect
-    from app.bim.ifc import read_ifc
 
     path = GOAL_MODELS[model]
     require_service(f"IFC model {path}", path.is_file())
-    building = read_ifc(path)
+    building = imported(path)
     camera = ViewingCamera.from_json((Path(__file__).resolve().parents[2] / "examples" / "camera.json").read_text())
     served = 0
     for name in sorted({c.storey for c in building.components if c.storey}):
