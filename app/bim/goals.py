@@ -368,8 +368,8 @@ BASE_CANNOT_REACH = (
 OCCLUDED = "occluded"
 NO_ROOM = "no room in front to frame it"
 LIES_FLAT = (
-    "not inspected: lies flat (a skylight); a ground robot inspects upright faces, its planar lidar cannot range"
-    " a flat one"
+    "not inspected: lies flat (a skylight), and a ground robot inspects upright faces: its planar lidar cannot"
+    " range a flat one"
 )
 OUTSIDE_M = 30.0  # a face whose horizontal ray meets nothing this far looks out of the building
 
