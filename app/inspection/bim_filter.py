@@ -10,8 +10,9 @@ height, horizontal normal). Like is compared with like: eq. 6 puts a detected bo
 item's face may lie behind that face (a window's pane 18 cm into a 36 cm wall) or before it (a switch's
 front); so for each item of the box's class that the camera sees it from (its line of sight to the box
 within ``max_normal_angle_deg`` of the item's normal) the box is placed again on that item's face
-(:func:`at_its_face`, the BIM's :func:`face_recess_m` added to D), and compared with it there: it must lie near the face (``plane_tolerance_m``: the wall the lidar measured is
-the item's host wall where the BIM has it), and its IoU with the item's rectangle is taken on the face.
+(:func:`at_its_face`, the BIM's :func:`face_recess_m` added to D), and compared with it there: it must lie
+near the face (``plane_tolerance_m``: the wall the lidar measured is the item's host wall where the BIM has
+it), and its IoU with the item's rectangle is taken on the face.
 Boxes and items are paired one to one by IoU (the Hungarian assignment, SciPy); a pair at IoU of at least
 ``iou_threshold`` confirms the item ``installed``, localised where it was placed on its face. Where the
 lidar's ray toward a box stops well before the item (something between, which the camera sees over), the
