@@ -4,6 +4,7 @@ camera of their size for the robot's hello, and the detector settings of the det
 from __future__ import annotations
 
 import shutil
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -81,8 +82,14 @@ def _one_thread(detector: Detector) -> Detector:
 
 def direct_boxes(settings: Settings, jpeg: bytes) -> list[dict[str, Any]]:
     """What the deployment's detector finds in the frame, asked directly."""
-    detector = Detector(settings.detector_weights, settings.detector_min_confidence)
-    return [box.to_json() for box in _one_thread(detector).detect(jpeg)]
+    detector = _direct_detector(settings.detector_weights, settings.detector_min_confidence)
+    return [box.to_json() for box in detector.detect(jpeg)]
+
+
+@lru_cache(maxsize=2)
+def _direct_detector(weights: Path, min_confidence: float) -> Detector:
+    """The deployment's detector, loaded once for a test's frames (a load costs about a second of CPU)."""
+    return _one_thread(Detector(weights, min_confidence))
 
 
 def assert_same_boxes(found: list[dict[str, Any]], expected: list[dict[str, Any]]) -> None:
