@@ -31,12 +31,28 @@ def postgres_reachable() -> bool:
         return False
 
 
+def database_url(name: str) -> str:
+    """The SQLAlchemy URL of the database ``name`` on the test server."""
+    return f"postgresql+asyncpg://{PG_USER}@{PG_HOST}:{PG_PORT}/{name}"
+
+
+def create_database(name: str, template: str | None = None) -> str:
+    """A new database ``name``: empty, or a copy of the database ``template`` (nobody may be connected to it);
+    its SQLAlchemy URL."""
+    asyncio.run(_admin(f'CREATE DATABASE "{name}"' + (f' TEMPLATE "{template}"' if template else "")))
+    return database_url(name)
+
+
+def drop_database(name: str) -> None:
+    asyncio.run(_admin(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+
+
 @contextmanager
-def scratch_database() -> Iterator[str]:
-    """A new, empty database for one test; its SQLAlchemy URL. Dropped afterwards."""
+def scratch_database(template: str | None = None) -> Iterator[str]:
+    """A new database for one test (empty, or a copy of ``template``); its SQLAlchemy URL. Dropped afterwards."""
     name = f"insitu_test_{uuid.uuid4().hex[:10]}"
-    asyncio.run(_admin(f'CREATE DATABASE "{name}"'))
+    url = create_database(name, template)
     try:
-        yield f"postgresql+asyncpg://{PG_USER}@{PG_HOST}:{PG_PORT}/{name}"
+        yield url
     finally:
-        asyncio.run(_admin(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+        drop_database(name)

@@ -7,10 +7,12 @@ database and Redis (db 15, a key prefix of its own per test), both real; absent 
 
 from __future__ import annotations
 
+import atexit
 import uuid
 from collections.abc import AsyncIterator, Iterator
 from contextlib import asynccontextmanager, contextmanager
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +32,7 @@ from app.streaming.frame_bus import create_frame_bus
 from app.vision.camera import Camera
 from app.vision.models import CameraRecord
 from tests.conftest import REDIS_URL, require_service
-from tests.pg import postgres_reachable, scratch_database
+from tests.pg import create_database, drop_database, postgres_reachable, scratch_database
 
 CAMERA = Camera.from_intrinsics(1000.0, 1000.0, 640.0, 480.0, 1280, 960)
 MODES = ["embedded", "distributed"]
@@ -51,6 +53,18 @@ def drop_keys(url: str, prefix: str) -> None:
     client.close()
 
 
+@cache
+def migrated_postgres() -> str:
+    """A PostgreSQL database migrated to head once per test process, which each distributed deployment's
+    database copies (``CREATE DATABASE ... TEMPLATE``: a tenth of a second, against a second for the
+    migrations; tests/test_migrations.py runs them); dropped when the process ends."""
+    name = f"insitu_template_{uuid.uuid4().hex[:10]}"
+    url = create_database(name)
+    atexit.register(drop_database, name)
+    command.upgrade(alembic_config(url), "head")
+    return name
+
+
 @contextmanager
 def mode_settings(mode: str, tmp_path: Path, sqlite_template: Path, **overrides: Any) -> Iterator[Settings]:
     """Settings of a fresh, migrated deployment in ``mode``; its databases and keys are dropped afterwards."""
@@ -61,8 +75,7 @@ def mode_settings(mode: str, tmp_path: Path, sqlite_template: Path, **overrides:
     require_service("PostgreSQL", postgres_reachable())
     require_service("Redis", redis_reachable())
     prefix = f"insitu-test:{uuid.uuid4().hex[:8]}:"
-    with scratch_database() as url:
-        command.upgrade(alembic_config(url), "head")
+    with scratch_database(template=migrated_postgres()) as url:
         try:
             yield Settings(data_dir=tmp_path, database_url=url, broker_url=REDIS_URL, key_prefix=prefix, **overrides)
         finally:
