@@ -186,7 +186,8 @@ def _parse_line(raw: str, line_no: int, problems: list[InputProblem]) -> Entry |
 
 
 def parse(text: str) -> Plan:
-    """Read a plan; every malformed line is reported (line, column) in one :class:`InputError`."""
+    """Read a plan; every malformed line is reported (line, column) in one :class:`InputError`, and so is a
+    plan without an instruction (a run of it would complete at once with nothing built)."""
     problems: list[InputProblem] = []
     entries = []
     lines = text.split("\n")
@@ -196,6 +197,11 @@ def parse(text: str) -> Plan:
         entry = _parse_line(raw.rstrip("\r"), line_no, problems)
         if entry is not None:
             entries.append(entry)
+    plan = Plan(tuple(entries))
+    if not problems and not plan.steps:
+        problems.append(
+            InputProblem("no instruction (Gripper, Goto or Shift): nothing for a robot to do", line=1, column=1)
+        )
     if problems:
         raise InputError(TITLE, problems)
-    return Plan(tuple(entries))
+    return plan

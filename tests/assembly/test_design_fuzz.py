@@ -104,7 +104,7 @@ instruction = st.one_of(
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
-@given(st.lists(instruction, max_size=12), pose)
+@given(st.lists(instruction, min_size=1, max_size=12), pose)
 def test_any_plan_is_simulated_step_by_step(lines, base):
     wall = build_wall(PAPER)
     plan = parse("".join(line + "\n" for line in lines))

@@ -88,6 +88,13 @@ def test_malformed_plans_report_every_error_at_its_line_and_column():
     assert "6 argument(s), got 3" in got[3][2]
 
 
+def test_a_plan_without_an_instruction_is_refused_at_its_first_line():
+    for text in ("", "\n\n", "# staging only\n   # and a note\n"):
+        got = errors(text)
+        assert [(line, col) for line, col, _ in got] == [(1, 1)] and "no instruction" in got[0][2], text
+    assert len(parse("# the first block\nGripper 0\n").steps) == 1
+
+
 def test_simulation_of_the_paper_wall_plan_passes_from_the_building_origin(paper_plan):
     design, layout, plan, staged = paper_plan
     report = check_plan(parse(emit(plan)), np.eye(4), staged, block=design.block)
