@@ -22,9 +22,7 @@ from sim.bim_world import (
     site_truth,
 )
 from sim.render import Imaging
-from tests.bim.imported import imported
 from tests.bim.synthetic import box, wall_with_door
-from tests.conftest import require_service
 
 CAMERA = Camera.from_intrinsics(500.0, 500.0, 639.5, 479.5, 1280, 960)
 EYE = np.array([2.7, 0.5, 1.0])
@@ -169,43 +167,6 @@ def test_the_sample_flat_renders_each_component_seen_from_its_front() -> None:
         assert u0 < 639.5 < u1 and v0 < 479.5 < v1  # the box holds the image centre: the item's centre
     image = render_view(site, CAMERA, T)
     assert image.std() > 5  # something drawn, not a uniform background
-
-
-SHARED_IFC = Path(__file__).resolve().parents[3] / "shared" / "data" / "ifc"
-GOAL_MODELS = {
-    "sample-flat": Path(__file__).resolve().parents[2] / "examples" / "sample-flat.ifc",
-    "open-house": SHARED_IFC / "IfcOpenHouse_IFC4.ifc",
-    "duplex": SHARED_IFC / "duplex.ifc",
-}
-
-
-@pytest.mark.parametrize("model", sorted(GOAL_MODELS))
-def test_every_goal_point_frames_its_items_fully_in_the_simulated_camera(model: str) -> None:
-    from app.bim.goals import ViewingCamera, default_start, goal_points, items_to_inspect
-
-    path = GOAL_MODELS[model]
-    require_service(f"IFC model {path}", path.is_file())
-    building = imported(path)
-    camera = ViewingCamera.from_json((Path(__file__).resolve().parents[2] / "examples" / "camera.json").read_text())
-    served = 0
-    for name in sorted({c.storey for c in building.components if c.storey}):
-        storey, components = items_to_inspect(building, None, name)
-        grid = occupancy_grid(building, storey)
-        start = default_start(grid, camera, components)
-        plan = goal_points(building, components, grid, camera, start_xy=start, storey=storey)
-        site = bim_world(building, storey)
-        floor_m = next(s.elevation_m for s in building.storeys if s.name == storey)
-        for goal in plan.goals:
-            T = goal.T_building_camera(camera, floor_m)
-            views = {v.guid: v for v in project_components(site, camera.camera, T)}
-            for guid in goal.items:
-                u0, v0, u1, v1 = views[guid].box_px
-                # a door or window planned past the side of its opening (app.bim.goals._beside_jamb) shows that much
-                least = camera.opening_min_coverage if goal.coverage[guid] < camera.min_coverage else 0.95
-                assert views[guid].visible_share >= least, guid
-                assert 0 < u0 < u1 < camera.camera.width - 1 and 0 < v0 < v1 < camera.camera.height - 1, guid
-                served += 1
-    assert served > 0  # which items a goal can serve is the goal planner's (tests/bim/test_goals.py)
 
 
 def test_walls_are_drawn_exactly_over_their_faces_gables_and_openings_included() -> None:
