@@ -8,13 +8,15 @@
 # their own seed; insitu sim inspect seeds its sites directly (seeds 0-2), which these datasets do not contain.
 #
 # Long on two CPU cores: run it under nohup (`nohup nice -n 12 models/train-wall-defects.sh &`). Stopped, it
-# resumes from var/train-wall-defects/wall_defects/weights/last.pt when started again.
+# resumes from var/train-wall-defects/wall_defects/weights/last.pt when started again. STAGES picks the runs
+# (default "1 2"; "3" goes on from the second run's best weights; empty: only the views are rendered).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export YOLO_OFFLINE=1
 OUT=${OUT:-var/synth-cracks}
 IMAGES=${IMAGES:-300}
 HOURS=${HOURS:-1.3}
+STAGES=${STAGES-"1 2"}
 PY=.venv/bin/python
 
 declare -A IFC=(
@@ -34,10 +36,21 @@ done
 names=("${!IFC[@]}")
 $PY -m sim.inspection_data --out "$OUT/wall_defects.yaml" --merge "${names[@]/#/$OUT/}"
 
-.venv/bin/insitu detect train --task wall_defects --data "$OUT/wall_defects.yaml" \
-  --out var/train-wall-defects --hours "$HOURS" --image-size 320 --batch 16 --warmup-epochs 0.5
+if [[ " $STAGES " == *" 1 "* ]]; then
+  .venv/bin/insitu detect train --task wall_defects --data "$OUT/wall_defects.yaml" \
+    --out var/train-wall-defects --hours "$HOURS" --image-size 320 --batch 16 --warmup-epochs 0.5
+fi
 
 # A second run from the first one's last weights, its learning rate ramped up again and down over its own time.
-.venv/bin/insitu detect train --task wall_defects --data "$OUT/wall_defects.yaml" \
-  --from var/train-wall-defects/wall_defects/weights/last.pt --out var/train-wall-defects-2 \
-  --hours "${MORE_HOURS:-0.4}" --image-size 320 --batch 16 --warmup-epochs 0.5
+if [[ " $STAGES " == *" 2 "* ]]; then
+  .venv/bin/insitu detect train --task wall_defects --data "$OUT/wall_defects.yaml" \
+    --from var/train-wall-defects/wall_defects/weights/last.pt --out var/train-wall-defects-2 \
+    --hours "${MORE_HOURS:-0.4}" --image-size 320 --batch 16 --warmup-epochs 0.5
+fi
+
+# A third (STAGES="3"), the same again from the second's best weights (the model shipped after it, by default).
+if [[ " $STAGES " == *" 3 "* ]]; then
+  .venv/bin/insitu detect train --task wall_defects --data "$OUT/wall_defects.yaml" \
+    --from "${THIRD_FROM:-var/train-wall-defects-2/wall_defects/weights/best.pt}" --out var/train-wall-defects-3 \
+    --hours "${THIRD_HOURS:-0.6}" --image-size 320 --batch 16 --warmup-epochs 0.5
+fi
