@@ -41,7 +41,7 @@ from app.bim.maps import (
     rasterise_band,
     storey_named,
 )
-from app.bim.visibility import FACE_SAMPLES_PER_SIDE
+from app.bim.visibility import FACE_SAMPLES_PER_SIDE, VISIBLE_PART_SAMPLES_PER_SIDE, seen_extent
 from app.geometry.transforms import apply, inv
 from app.navigation.grid import OccupancyGrid
 from app.vision.camera import Camera
@@ -478,12 +478,19 @@ def _in_view(world: BimWorld, renderer: Renderer, T_camera_building: np.ndarray)
 
 
 def project_components(
-    world: BimWorld, camera: Camera, T_building_camera: np.ndarray, *, samples: int = FACE_SAMPLES_PER_SIDE
+    world: BimWorld,
+    camera: Camera,
+    T_building_camera: np.ndarray,
+    *,
+    samples: int = FACE_SAMPLES_PER_SIDE,
+    visible_boxes: bool = False,
 ) -> list[ComponentView]:
     """Every component and distractor the camera sees at ``T_building_camera``: its face's pixel box (the
-    image of its outline, distortion included, clipped to the image) and the share of ``samples`` x
-    ``samples`` points on its face (cell centres, as goal points sample a face: ``app.bim.visibility``) that
-    are in the image and not hidden by another quad of the world."""
+    image of its outline, distortion included, clipped to the image; with ``visible_boxes``, of the outline
+    of the part of it no other quad hides, :func:`_unhidden_part`, as a trained detector boxes what it sees
+    where a wall or a jamb hides a strip) and the share of ``samples`` x ``samples`` points on its face
+    (cell centres, as goal points sample a face: ``app.bim.visibility``) that are in the image and not
+    hidden by another quad of the world."""
     T_camera_building = inv(T_building_camera)
     eye = T_building_camera[:3, 3]
     occluders = world.corners
@@ -492,10 +499,13 @@ def project_components(
         centre = item.face.mean(axis=0)
         if not item.double_sided and item.normal @ (eye - centre) <= 0:
             continue  # seen from behind
-        outline = _face_points(item.face, np.linspace(0.0, 1.0, 9), edges_only=True)
-        uv = camera.project(apply(T_camera_building, outline))
-        if np.isnan(uv).any():
+        if np.isnan(camera.project(apply(T_camera_building, item.face))).any():
             continue  # partly behind the camera
+        part = _unhidden_part(eye, item.face, occluders[world.quad_item != index]) if visible_boxes else item.face
+        if part is None:
+            continue
+        outline = _face_points(part, np.linspace(0.0, 1.0, 9), edges_only=True)
+        uv = camera.project(apply(T_camera_building, outline))
         lo = np.clip(uv.min(axis=0), 0.0, [camera.width - 1, camera.height - 1])
         hi = np.clip(uv.max(axis=0), 0.0, [camera.width - 1, camera.height - 1])
         if (hi <= lo).any():
@@ -755,6 +765,24 @@ def _face_points(face: np.ndarray, steps: np.ndarray, edges_only: bool = False) 
         s, t = s[on_edge], t[on_edge]
     tl, tr, _, bl = face
     return tl + s[:, None] * (tr - tl) + t[:, None] * (bl - tl)
+
+
+def _unhidden_part(eye: np.ndarray, face: np.ndarray, quads: np.ndarray) -> np.ndarray | None:
+    """The part of a quad ``face`` (TL, TR, BR, BL) that ``quads`` leave in sight of ``eye``, as a quad: the
+    bounding rectangle of its unhidden samples on a ``VISIBLE_PART_SAMPLES_PER_SIDE`` grid
+    (:func:`app.bim.visibility.seen_extent`); None when all are hidden. Only the quads whose bounding boxes
+    meet that of the eye and the face can hide it."""
+    n = VISIBLE_PART_SAMPLES_PER_SIDE
+    points = _face_points(face, (np.arange(n) + 0.5) / n)  # rows downward from TL, columns rightward
+    span = np.vstack([face, eye[None]])
+    near = (quads.min(axis=1) <= span.max(axis=0)).all(axis=1) & (quads.max(axis=1) >= span.min(axis=0)).all(axis=1)
+    extent = seen_extent(~_hidden(eye, points, quads[near]).reshape(n, n))
+    if extent is None:
+        return None
+    c0, c1, r0, r1 = extent
+    tl, tr, _, bl = face
+    right, down = tr - tl, bl - tl
+    return np.array([tl + c * right + r * down for c, r in ((c0, r0), (c1, r0), (c1, r1), (c0, r1))])
 
 
 def _hidden(eye: np.ndarray, points: np.ndarray, quads: np.ndarray) -> np.ndarray:

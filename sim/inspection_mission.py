@@ -10,7 +10,9 @@ view: rendering the full 1280 x 960 frame takes seconds).
 :class:`SimulatedDetector` is NOT a trained model: a seeded, documented noise model of an installation
 detector working on what the camera sees (``project_components``), kept to judge the pipeline alone, and
 labelled ``simulated`` in everything it produces. Per frame, every installed component seen at least
-``min_visible_share`` gets its class's box with Gaussian jitter on each edge (``jitter_px``), dropped with
+``min_visible_share`` gets its class's box, around the part of it in view as a trained model boxes it (where a
+wall or the side of its opening hides a strip, not the whole outline: ``project_components``'s
+``visible_boxes``), with Gaussian jitter on each edge (``jitter_px``), dropped with
 ``dropout``; confidences are uniform in ``confidence``; a distractor (the thermostat, a look-alike of a
 switch) is taken for a switch with ``lookalike_rate`` (a wall crack for nothing); and with
 ``false_box_rate`` a frame gets one false box of a random class at a random place, confidence in
@@ -302,7 +304,7 @@ class SimulatedInspectionSite:
         T_base_camera = self.scout.ptz.T_base_camera(self.scout.pan_rad, self.scout.tilt_rad)
         T_true = self.T_building_map @ self.scout.T_building_camera()
         T_believed = self.T_building_map @ T_from_pose(self.gateway.pose) @ T_base_camera
-        views = project_components(self.world, self.camera, T_true)
+        views = project_components(self.world, self.camera, T_true, visible_boxes=True)
         T_building_lidar = self.T_building_map @ self.scout.T_building_base() @ T_base_lidar(self.scout.lidar)
         fan = self.surface_lidar.fan(T_building_lidar)
         frames, ranges, readings = [], [], []
@@ -452,7 +454,7 @@ def inspect_mission(
             items = [by_guid[g] for g in goal.items]
             outcome: GoalOutcome = visit_goal(
                 site, index, goal, items, closer, recess_m=recess, tasks=frozenset(task_detectors),
-                neighbours=neighbours,
+                neighbours=neighbours, occluders=planner.occluders,
             )  # fmt: skip
             findings = merged_findings(findings, outcome)
             for v in outcome.verdicts:

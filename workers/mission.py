@@ -358,6 +358,7 @@ class MissionDriver:
                 recess_m=recess,
                 tasks=self.tasks,
                 neighbours=neighbours,
+                occluders=stretch.planner.occluders,
             )
             observed = outcome.window.captured_at if outcome.window is not None else utcnow()
             lines = item_reports(outcome, [components[g] for g in goal.items], observed)

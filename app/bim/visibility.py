@@ -6,6 +6,8 @@ frame (x right, y down, z forward) in the building frame. A face point counts as
 the image and the segment from the camera to it meets no element of the building other than the item itself;
 hits inside the item's own volume (its host wall when the wall was not cut by an opening) do not count either,
 but the sides of a wall's opening do: seen obliquely, they hide part of a door or window.
+:func:`visible_part` gives the part of a face a camera sees (the bounding rectangle, on the face, of its samples
+seen), which a detector boxes and the BIM filter judges a partly hidden item from.
 """
 
 from __future__ import annotations
@@ -99,8 +101,9 @@ class Occluders:
         mesh = trimesh.Trimesh(np.concatenate(vertices) - self._offset, faces, process=False)
         self._rays = mesh.ray
 
-    def blocked(self, origins: np.ndarray, targets: np.ndarray, item: Component) -> np.ndarray:
-        """Whether each segment origin -> target (N, 3) meets an element other than `item` before its end."""
+    def blocked(self, origins: np.ndarray, targets: np.ndarray, item: Component, own_volume: bool = True) -> np.ndarray:
+        """Whether each segment origin -> target (N, 3) meets an element other than `item` before its end
+        (hits inside the item's own volume not counted, unless `own_volume` is False)."""
         origins = np.asarray(origins, dtype=float).reshape(-1, 3)
         targets = np.asarray(targets, dtype=float).reshape(-1, 3)
         blocked = np.zeros(len(origins), dtype=bool)
@@ -121,7 +124,8 @@ class Occluders:
             points = locations + self._offset
             t = np.einsum("ij,ij->i", points - origins[rays], directions[rays])
             before_end = t < lengths[rays] - _SKIP_M
-            own = (self.guids[self._face_element[hit_faces]] == item.guid) | box.contains(points)
+            own = self.guids[self._face_element[hit_faces]] == item.guid
+            own |= box.contains(points) if own_volume else False
             blocked[rays[before_end & ~own]] = True
             live = rays[before_end & own]  # rays that went through the item's own geometry go on
             if not len(live):
@@ -129,6 +133,13 @@ class Occluders:
             travelled[live] = t[before_end & own] + _SKIP_M
         blocked[live] = True
         return blocked
+
+    def cut_for(self, item: Component) -> bool:
+        """Whether a door's or window's host wall is cut for it: the line along its normal through its face's
+        centre, across its depth, meets no other element."""
+        face = face_of(item, samples_per_side=1)
+        reach = face.normal * (item.depth_m / 2 + _BOX_MARGIN_M)
+        return not self.blocked((face.centre + reach)[None], (face.centre - reach)[None], item, own_volume=False)[0]
 
 
 class _ItemBox:
@@ -170,15 +181,95 @@ def views_of(
     """
     face = face_of(item)
     T = np.asarray(T_building_camera, dtype=float).reshape(-1, 4, 4)
-    origins = T[:, :3, 3]
-    facing = (origins - face.centre) @ face.normal > 0
+    facing = (T[:, :3, 3] - face.centre) @ face.normal > 0
     corners_uv = pixels_of(face.corners, T, camera)
     enlarged = face.centre + (face.corners - face.centre) * (1 + margin)
     framed = facing & inside_image(pixels_of(enlarged, T, camera), camera).all(axis=1)
-    seen = inside_image(pixels_of(face.points, T, camera), camera) & facing[:, None]
-    if occluders is not None and seen.any():
-        pose, point = np.nonzero(seen)
-        seen[pose, point] = ~occluders.blocked(origins[pose], face.points[point], item)
+    seen = _seen_points(item, face, T, camera, occluders)
     before = facing & np.isfinite(corners_uv).all(axis=(1, 2))
     v = np.where(before[:, None], corners_uv[..., 1], 0.0)
     return Views(framed, seen.mean(axis=1), v.max(axis=1) - v.min(axis=1))
+
+
+def _seen_points(
+    item: Component, face: Face, T: np.ndarray, camera: Camera, occluders: Occluders | None, own_volume: bool = True
+) -> np.ndarray:
+    """(P, N): whether each of the face's sample points is in the image of each camera (P, 4, 4) facing the
+    face, and (with `occluders`) unoccluded (`Occluders.blocked`'s `own_volume`)."""
+    origins = T[:, :3, 3]
+    facing = (origins - face.centre) @ face.normal > 0
+    seen = inside_image(pixels_of(face.points, T, camera), camera) & facing[:, None]
+    if occluders is not None and seen.any():
+        pose, point = np.nonzero(seen)
+        seen[pose, point] = ~occluders.blocked(origins[pose], face.points[point], item, own_volume)
+    return seen
+
+
+VISIBLE_PART_SAMPLES_PER_SIDE = 20  # a face's visible part to a twentieth of its width and height
+
+
+def seen_extent(seen: np.ndarray) -> tuple[float, float, float, float] | None:
+    """The bounding rectangle of the seen cells of a grid of face samples (`seen`: rows x columns, bool, one
+    sample at each cell's centre), each seen cell whole: (first, last) column and (first, last) row as
+    fractions 0..1 of the grid's width and height, `(c0, c1, r0, r1)`; None when no sample is seen. A column
+    (row) counts when at least half as many of its samples are seen as of the fullest column's (row's): a
+    ray now and then slipping between the triangles of a wall at a grazing angle does not widen it."""
+    if not seen.any():
+        return None
+    cols, rows = seen.sum(axis=0), seen.sum(axis=1)
+    cols, rows = np.flatnonzero(2 * cols >= cols.max()), np.flatnonzero(2 * rows >= rows.max())
+    n_rows, n_cols = seen.shape
+    return cols.min() / n_cols, (cols.max() + 1) / n_cols, rows.min() / n_rows, (rows.max() + 1) / n_rows
+
+
+@dataclass(frozen=True)
+class VisiblePart:
+    """The part of a component's face a camera sees: the bounding rectangle of its unoccluded in-image face
+    samples, in the face's plane about its centre (`right_m` along `Face.right`, `up_m` upward; each a
+    (low, high) pair), and the share of the samples seen."""
+
+    right_m: tuple[float, float]
+    up_m: tuple[float, float]
+    share: float
+
+    @property
+    def width_m(self) -> float:
+        return self.right_m[1] - self.right_m[0]
+
+    @property
+    def height_m(self) -> float:
+        return self.up_m[1] - self.up_m[0]
+
+    @property
+    def centre_m(self) -> tuple[float, float]:
+        """Its centre (right, up) from the face's centre."""
+        return (self.right_m[0] + self.right_m[1]) / 2, (self.up_m[0] + self.up_m[1]) / 2
+
+    def is_whole(self, item: Component, tolerance_m: float = 1e-6) -> bool:
+        """Whether it is `item`'s whole face."""
+        return self.width_m >= item.width_m - tolerance_m and self.height_m >= item.height_m - tolerance_m
+
+
+def visible_part(
+    item: Component,
+    T_building_camera: np.ndarray,
+    camera: Camera,
+    occluders: Occluders | None,
+    samples_per_side: int = VISIBLE_PART_SAMPLES_PER_SIDE,
+) -> VisiblePart | None:
+    """The part of `item`'s face (:func:`face_of`, seen from the side its normal points to) the camera at
+    `T_building_camera` (4, 4) sees: face samples on a `samples_per_side` grid in the image and unoccluded
+    (as :func:`views_of` counts them; where its wall is cut for it, `Occluders.cut_for`, whatever of the wall
+    lies within its volume hides too: an opening narrower than the door the BIM sizes with its casing,
+    duplex's 1.02 m doors in 0.86 m openings, hides the leaf's edges midway through the wall), bounded by
+    :func:`seen_extent`; None when it sees none of it."""
+    face = face_of(item, samples_per_side)
+    T = np.asarray(T_building_camera, dtype=float).reshape(1, 4, 4)
+    own_volume = occluders is None or not (fills_opening(item) and occluders.cut_for(item))
+    seen = _seen_points(item, face, T, camera, occluders, own_volume)
+    extent = seen_extent(seen[0].reshape(samples_per_side, samples_per_side))  # rows upward, columns rightward
+    if extent is None:
+        return None
+    c0, c1, r0, r1 = extent
+    w, h = item.width_m, item.height_m
+    return VisiblePart((w * (c0 - 0.5), w * (c1 - 0.5)), (h * (r0 - 0.5), h * (r1 - 0.5)), float(seen.mean()))

@@ -23,19 +23,26 @@ the goal's view of it was good, and ``needs_review`` when it was poor: its expec
 BIM face projected from the camera's pose) covers less than ``min_coverage`` of the image, less than
 ``min_visible_share`` of its face is seen, or the box closest to it is of its class but under
 ``iou_threshold`` or ``min_confidence``.
+
+Where the goal sees only part of an item (its ``visible_part``, :func:`app.bim.visibility.visible_part`:
+the bounding rectangle, on the face, of the face samples in the image and unoccluded; a door behind a
+guard rail, past the side of its opening), a detector boxes that part, not the whole outline: the box is
+compared with that part's rectangle on the face, the item's position is the box's shifted by the BIM's
+offset from that part's centre to the face's, and the view is good enough to call the item missing when
+that part holds ``min_partial_share`` of the face. Items seen whole are judged as before.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from app.bim.building import Component, Element, component_kind
-from app.bim.visibility import Face, face_of, fills_opening, inside_image, pixels_of
+from app.bim.visibility import Face, VisiblePart, face_of, fills_opening, inside_image, pixels_of
 from app.core.problems import InputError
 from app.inspection.localise import FrontalFan, LocalisedBox, localise_on_plane
 from app.inspection.stabilise import iou_matrix
@@ -57,20 +64,30 @@ class FilterThresholds:
     the fine manoeuvre's moves add a little."""
     min_coverage: float = 0.002  # expected box area over image area (a 57 x 43 px box in 1280 x 960)
     min_visible_share: float = 0.8  # of the item's face inside the image (and unoccluded, when known)
+    min_partial_share: float = 0.35
+    """Where the goal sees part of an item (a ``visible_part``), the share of its face that part must hold for
+    a view with no box there to say the item is missing: the goal planner's partial views
+    (`app.bim.goals.PARTIAL_MIN_SHARE`)."""
     min_confidence: float = 0.25
 
 
-def rectangle_iou(box: LocalisedBox, item: Component) -> float:
-    """IoU of the localised box and the item's face, both as rectangles on the item's wall plane (its
-    right and up axes); 0 when the box is off the plane. Callers check normals and classes."""
+def rectangle_iou(box: LocalisedBox, item: Component, part: VisiblePart | None = None) -> float:
+    """IoU of the localised box and the item's face (or ``part`` of it, in the face's plane coordinates), both
+    as rectangles on the item's wall plane (its right and up axes); 0 when the box is off the plane. Callers
+    check normals and classes."""
     face = face_of(item, samples_per_side=1)
     offset = box.centre_building_m - face.centre
     r, u = float(offset @ face.right), float(offset[2])
-    overlap_w = max(0.0, min(r + box.width_m / 2, item.width_m / 2) - max(r - box.width_m / 2, -item.width_m / 2))
-    overlap_h = max(0.0, min(u + box.height_m / 2, item.height_m / 2) - max(u - box.height_m / 2, -item.height_m / 2))
+    (r0, r1), (u0, u1) = (part.right_m, part.up_m) if part else _whole(item)
+    overlap_w = max(0.0, min(r + box.width_m / 2, r1) - max(r - box.width_m / 2, r0))
+    overlap_h = max(0.0, min(u + box.height_m / 2, u1) - max(u - box.height_m / 2, u0))
     inter = overlap_w * overlap_h
-    union = box.width_m * box.height_m + item.width_m * item.height_m - inter
+    union = box.width_m * box.height_m + (r1 - r0) * (u1 - u0) - inter
     return inter / union if union > 0 else 0.0
+
+
+def _whole(item: Component) -> tuple[tuple[float, float], tuple[float, float]]:
+    return (-item.width_m / 2, item.width_m / 2), (-item.height_m / 2, item.height_m / 2)
 
 
 def _facing(box: LocalisedBox, item: Component, eye: np.ndarray, thresholds: FilterThresholds) -> bool:
@@ -133,6 +150,7 @@ def filter_by_bim(
     T_building_camera: np.ndarray,
     *,
     visible_share: Mapping[str, float] | None = None,
+    visible_part: Mapping[str, VisiblePart] | None = None,
     recess_m: Mapping[str, float] | None = None,
     fan: FrontalFan | None = None,
     neighbours: Sequence[Component] = (),
@@ -140,7 +158,9 @@ def filter_by_bim(
 ) -> list[ItemVerdict]:
     """One verdict per checklist item of this goal (in ``items``' order), then one ``false_detection`` per
     box matching none. ``visible_share``: per item GUID, the share of its face unoccluded from this pose
-    when the caller knows it (goal points do); otherwise only the image's edges count. ``recess_m``: per item
+    when the caller knows it (goal points do); otherwise only the image's edges count. ``visible_part``: per
+    item GUID seen only in part, that part of the face as the camera looks at it (goal points give it where
+    they see less than their ``min_coverage`` of it); the box is judged against it. ``recess_m``: per item
     GUID, :func:`face_recess_m` of it and its host wall; an item without one gets the host-less rule.
     ``fan``: the lidar's rays ahead, for the range toward each box (:func:`at_its_face`); ``neighbours``: the
     storey's other components (other goals' items: the casement below in the same opening) whose faces that
@@ -149,6 +169,7 @@ def filter_by_bim(
     eye = T_building_camera[:3, 3]
     recess = [(recess_m or {}).get(item.guid, face_recess_m(item, None)) for item in items]
     views = [expected_view(item, camera, T_building_camera) for item in items]
+    parts = [(visible_part or {}).get(item.guid) for item in items]
     iou = np.zeros((len(boxes), len(items)))
     placed: dict[tuple[int, int], LocalisedBox] = {}
     blocked: dict[tuple[int, int], float] = {}
@@ -162,7 +183,7 @@ def filter_by_bim(
                 continue
             if _on_plane(on_face, item, thresholds):
                 placed[i, j] = on_face
-                iou[i, j] = rectangle_iou(on_face, item)
+                iou[i, j] = rectangle_iou(on_face, item, parts[j])
                 continue
             ahead_m = _lidar_blocked_m(box, item, recess[j], T_building_camera, fan, thresholds)
             if ahead_m is not None and views[j].box_px is not None:
@@ -178,10 +199,13 @@ def filter_by_bim(
             if (i, j) in blocked:
                 verdicts.append(_seen_not_localised(boxes[i], item, float(iou[i, j]), blocked[i, j], camera))
             else:
-                verdicts.append(_installed(placed[i, j], item, float(iou[i, j]), camera))
+                verdicts.append(_installed(placed[i, j], item, float(iou[i, j]), camera, parts[j]))
             continue
         view = views[j]
         share = min(view.visible_share, (visible_share or {}).get(item.guid, 1.0))
+        if parts[j] is not None:  # judged from the part in view: good when that part is large enough
+            view = replace(view, visible_share=1.0)
+            share = 1.0 if parts[j].share >= thresholds.min_partial_share else parts[j].share
         near = [i for i in range(len(boxes)) if (i not in matched.values() or matched.get(j) == i) and iou[i, j] > 0]
         verdicts.append(_unmatched(item, view, share, [(boxes[i], float(iou[i, j])) for i in near], thresholds))
     used = set(matched.values())  # a matched box of too low a confidence is the item's needs_review evidence
@@ -376,18 +400,28 @@ def _face_hit(hit: np.ndarray, item: Component, others: Sequence[Component]) -> 
     return None
 
 
-def _installed(box: LocalisedBox, item: Component, iou: float, camera: Camera) -> ItemVerdict:
-    error_m = float(np.linalg.norm(box.centre_building_m - face_of(item, samples_per_side=1).centre))
+def _installed(
+    box: LocalisedBox, item: Component, iou: float, camera: Camera, part: VisiblePart | None = None
+) -> ItemVerdict:
+    """The item confirmed by ``box``; seen in ``part`` only, it lies where the box is shifted by the BIM's
+    offset from that part's centre to the face's."""
+    face = face_of(item, samples_per_side=1)
+    centre, against = box.centre_building_m, "the BIM rectangle"
+    if part is not None:
+        r, u = part.centre_m
+        centre = centre - r * face.right - np.array([0.0, 0.0, u])
+        size = f"{part.width_m:.2f} x {part.height_m:.2f} m, {part.share:.0%}"
+        against = f"the part of the BIM rectangle in view ({size})"
     return ItemVerdict(
         item.guid,
         "installed",
         box.confidence,
         box_coverage(box.box_px, camera),
-        _xyz(box.centre_building_m),
-        error_m,
+        _xyz(centre),
+        float(np.linalg.norm(centre - face.centre)),
         box.box_px,
         box.frame_seq,
-        f"{box.class_name} at IoU {iou:.2f} with the BIM rectangle",
+        f"{box.class_name} at IoU {iou:.2f} with {against}",
     )
 
 

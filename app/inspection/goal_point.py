@@ -19,6 +19,7 @@ import numpy as np
 
 from app.bim.building import Component
 from app.bim.goals import facing
+from app.bim.visibility import Occluders, VisiblePart, visible_part
 from app.inspection.bim_filter import FilterThresholds, filter_by_bim
 from app.inspection.localise import FrontalFan, LocalisedBox, depth_from_frontal_range_m, localise
 from app.inspection.stabilise import (
@@ -53,6 +54,7 @@ def inspect_goal(
     T_lidar_camera: np.ndarray,
     *,
     visible_share: Mapping[str, float] | None = None,
+    occluders: Occluders | None = None,
     recess_m: Mapping[str, float] | None = None,
     fan: FrontalFan | None = None,
     neighbours: Sequence[Component] = (),
@@ -66,11 +68,19 @@ def inspect_goal(
     wall's distance along the tilted axis, :func:`~app.inspection.localise.depth_from_frontal_range_m`);
     ``recess_m``: per item GUID, how far its face lies behind its host wall's
     (:func:`app.inspection.bim_filter.face_recess_m`); ``fan``: the lidar's rays ahead, for the range toward
-    each box once matched; ``neighbours``: the storey's other components whose faces that range may end on
+    each box once matched; ``occluders``: the building as a ray-casting scene, with which an item the
+    camera sees only in part (:func:`app.bim.visibility.visible_part`: a strip hidden by the side of its
+    opening, its lower part by a guard rail) is judged from that part; ``neighbours``: the
+    storey's other components whose faces that range may end on
     (:func:`~app.inspection.bim_filter.filter_by_bim`). A door or window is judged by the face the
     camera looks at (goal points may see it from either side of its wall: :func:`app.bim.goals.sides_of`)."""
     items = [facing(item, T_building_camera[:3, 3]) for item in items]
     neighbours = [facing(other, T_building_camera[:3, 3]) for other in neighbours]
+    parts: dict[str, VisiblePart] = {}
+    for item in items if occluders is not None else ():
+        part = visible_part(item, T_building_camera, camera, occluders)
+        if part is not None and not part.is_whole(item):
+            parts[item.guid] = part
     stable = stabilise(frames, method=method, min_support=min_support)
     depth_m = depth_from_frontal_range_m(frontal_ranges_m, T_lidar_camera)
     localised = [
@@ -82,6 +92,7 @@ def inspect_goal(
         camera,
         T_building_camera,
         visible_share=visible_share,
+        visible_part=parts,
         recess_m=recess_m,
         fan=fan,
         neighbours=neighbours,

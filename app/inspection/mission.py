@@ -19,6 +19,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from datetime import datetime
+from functools import cached_property
 from typing import Protocol
 
 import numpy as np
@@ -27,6 +28,7 @@ from app.bim.building import Building, Component, Element
 from app.bim.goals import Goal, GoalPlan, ViewingCamera, goal_points, storey_regions
 from app.bim.goals import default_start as goals_start
 from app.bim.maps import occupancy_grid
+from app.bim.visibility import Occluders
 from app.detection.detector import Box
 from app.geometry.transforms import inv
 from app.inspection.bim_filter import FilterThresholds, face_recess_m, unreachable
@@ -118,6 +120,11 @@ class MissionPlanner:
         filter adds to the lidar's range D to localise a confirmed item on its own face."""
         hosts: dict[str, Element] = {e.guid: e for e in self.building.elements}
         return {c.guid: face_recess_m(c, hosts.get(c.host_guid or "")) for c in items}
+
+    @cached_property
+    def occluders(self) -> Occluders:
+        """The building as one ray-casting scene: what hides part of an item from a goal's camera."""
+        return Occluders(self.building.elements)
 
     def on_storey(self, items: Sequence[Component]) -> list[Component]:
         """The ones of ``items`` on the planner's storey (a goal's neighbours: :func:`visit_goal`)."""
@@ -255,6 +262,7 @@ def visit_goal(
     recess_m: Mapping[str, float] | None = None,
     tasks: frozenset[str] = frozenset(),
     neighbours: Sequence[Component] = (),
+    occluders: Occluders | None = None,
 ) -> GoalOutcome:
     """Drive to ``goal`` and judge ``items`` (the components it serves) from a window of frames there, after
     the fine manoeuvre (:func:`look_closely`). Items left ``needs_review`` get one closer look: ``closer``
@@ -263,8 +271,10 @@ def visit_goal(
     (:meth:`MissionPlanner.recess_m`). ``tasks``: the checklist's other tasks (:data:`FINDING_SECTIONS`,
     ``ppe``), whose sightings at the goal's last window come with the outcome (:func:`task_sightings`).
     ``neighbours``: the storey's checklist components (:meth:`MissionPlanner.on_storey`), whose faces a lidar
-    return may lie on (:func:`~app.inspection.bim_filter.at_its_face`)."""
-    outcome = look_closely(site, goal_index, goal, items, window_frames, recess_m, neighbours=neighbours)
+    return may lie on (:func:`~app.inspection.bim_filter.at_its_face`). ``occluders``: the building
+    (:attr:`MissionPlanner.occluders`), to judge an item seen only in part from that part
+    (:func:`~app.inspection.goal_point.inspect_goal`)."""
+    outcome = look_closely(site, goal_index, goal, items, window_frames, recess_m, neighbours, occluders)
     review = [c for c, v in zip(items, outcome.verdicts, strict=True) if v.status == "needs_review"]
     if closer is None or not review:
         return _with_tasks(outcome, tasks)
@@ -275,7 +285,7 @@ def visit_goal(
     window, steps = outcome.window, outcome.fine_steps
     for second in closer(review):
         chosen = [by_guid[g] for g in second.items]
-        look = look_closely(site, goal_index, second, chosen, window_frames, recess_m, neighbours=neighbours)
+        look = look_closely(site, goal_index, second, chosen, window_frames, recess_m, neighbours, occluders)
         if look.window is not None:
             verdicts.update({v.guid: v for v in look.verdicts})
             windows.update({v.guid: look.window_of(v) for v in look.verdicts})
@@ -299,8 +309,9 @@ def look_closely(
     items: Sequence[Component],
     window_frames: int = WINDOW_FRAMES,
     recess_m: Mapping[str, float] | None = None,
-    max_steps: int = FINE_STEPS,
     neighbours: Sequence[Component] = (),
+    occluders: Occluders | None = None,
+    max_steps: int = FINE_STEPS,
 ) -> GoalOutcome:
     """Drive to ``goal``, the camera at its tilt, detect, then the fine manoeuvre (eqs. 8-12) on the goal's
     items' stable boxes: yaw and move toward the view the goal was planned for (each box as tall as
@@ -313,7 +324,7 @@ def look_closely(
     if reason is not None:
         return GoalOutcome(goal_index, unreachable(items, f"goal not reached: {reason}"), [], None)
     guids = {c.guid for c in items}
-    window, inspection = _look(site, goal, items, window_frames, recess_m, neighbours)
+    window, inspection = _look(site, goal, items, window_frames, recess_m, neighbours, occluders)
     verdicts = {v.guid: v for v in inspection.verdicts if v.guid in guids}
     windows = dict.fromkeys(verdicts, window)
     steps = 0
@@ -322,7 +333,7 @@ def look_closely(
         if manoeuvre is None or manoeuvre_done(manoeuvre) or site.drive_to(manoeuvre.goal) is not None:
             break
         steps += 1
-        window, inspection = _look(site, goal, items, window_frames, recess_m, neighbours)
+        window, inspection = _look(site, goal, items, window_frames, recess_m, neighbours, occluders)
         for v in inspection.verdicts:
             if v.guid in guids and not (v.status == "needs_review" and verdicts[v.guid].status in DECIDED):
                 verdicts[v.guid], windows[v.guid] = v, window
@@ -356,6 +367,7 @@ def _look(
     frames: int,
     recess_m: Mapping[str, float] | None,
     neighbours: Sequence[Component],
+    occluders: Occluders | None,
 ) -> tuple[FrameWindow, GoalInspection]:
     window = site.take_window(frames)
     inspection = inspect_goal(
@@ -366,6 +378,7 @@ def _look(
         window.T_building_camera,
         window.T_lidar_camera,
         visible_share=goal.coverage,
+        occluders=occluders,
         recess_m=recess_m,
         fan=window.fan(),
         neighbours=neighbours,
