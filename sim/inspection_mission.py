@@ -284,7 +284,10 @@ class SimulatedInspectionSite:
             if not self._room_at(pose):
                 return "no path: goal_in_collision"
             tilt_rad = self.scout.tilt_rad
-            self.scout = SimulatedScout(self.scout.world, pose, seed=int(self.rng.integers(2**31)))
+            try:
+                self.scout = SimulatedScout(self.scout.world, pose, seed=int(self.rng.integers(2**31)))
+            except ValueError:  # an obstacle the map lacks (a pallet) stands there
+                return "no path: goal_in_collision"
             self.scout.tilt_rad = tilt_rad
             self.gateway = ScoutGateway(self.scout, self.map, pose)
             return None

@@ -47,7 +47,7 @@ import numpy as np
 from scipy.sparse.csgraph import connected_components
 
 from app.bim.building import Building, Component
-from app.bim.visibility import Occluders, face_of, fills_opening, views_of
+from app.bim.visibility import Occluders, face_of, fills_opening, pixels_of, views_of, visible_parts
 from app.core.problems import InputError, InputProblem
 from app.navigation.costmap import clearance_m, component_labels, inflate, reachable_from
 from app.navigation.footprint import PoseSpace
@@ -78,6 +78,12 @@ OPENING_MIN_COVERAGE = 0.8
 """The share of a door's or window's face a goal may see when its own opening's side hides the rest: one of
 the five columns of face samples (`app.bim.visibility`), as much as the BIM filter still judges an item from
 (`app.inspection.bim_filter.FilterThresholds.min_visible_share`)."""
+PARTIAL_MIN_SHARE = 0.55
+"""The share of a door's or window's face a goal that sees it only in part must see (`ViewingCamera`'s
+`partial_min_share`): over the BIM filter's `min_partial_share` (0.5), which the pose at the goal and the fine
+manoeuvre must still leave in view. At 0.4 duplex's two 1.02 m doors behind a landing's guard rail got goals
+seeing 49-50 % of them, and the simulated detector, which boxes what it sees of half a face or more, found
+neither: both `not_installed`, wrongly."""
 OPENING_MAX_OFF_NORMAL_RAD = ARC_MAX_RAD
 """How far off its normal a door or window may be seen past the side of its opening: as far as any candidate
 (70 degrees), within the BIM filter's limit for the line of sight to a box
@@ -112,7 +118,8 @@ class ViewingCamera:
     rectangle must be clear of obstacles at the goal's heading; an item must appear at least `min_height_px`
     tall (this bounds how far a goal may move away) and `min_coverage` of its face must be seen; a door or window
     no such pose serves may be served where the side of its own opening hides a strip of it and
-    `opening_min_coverage` is seen (:func:`_beside_jamb`).
+    `opening_min_coverage` is seen (:func:`_beside_jamb`), else where a part of it holding
+    `partial_min_share` of its face is seen (:func:`_in_part`; 0 turns that off).
     `tilt_min_deg` .. `tilt_max_deg` is the PTZ's tilt range (degrees, positive looking down; 0 must be in
     it), which goals use where the level camera frames an item from nowhere. The defaults are the Scout's.
     """
@@ -128,6 +135,7 @@ class ViewingCamera:
     min_height_px: float = 24.0
     min_coverage: float = 0.95
     opening_min_coverage: float = OPENING_MIN_COVERAGE
+    partial_min_share: float = PARTIAL_MIN_SHARE
     tilt_min_deg: float = SCOUT_TILT_MIN_DEG
     tilt_max_deg: float = SCOUT_TILT_MAX_DEG
 
@@ -151,9 +159,10 @@ class ViewingCamera:
                 "min_height_px",
                 "min_coverage",
                 "opening_min_coverage",
+                "partial_min_share",
             )
         }
-        for name in ("min_coverage", "opening_min_coverage"):
+        for name in ("min_coverage", "opening_min_coverage", "partial_min_share"):
             if values[name] > 1:
                 problems.append(InputProblem("must be at most 1", (name,)))
         tilts = {name: source.get(name, getattr(defaults, name)) for name in ("tilt_min_deg", "tilt_max_deg")}
@@ -649,6 +658,51 @@ def _beside_jamb(item: Component, site: _Site, building: Building) -> tuple[np.n
     return None
 
 
+PARTIAL_MIN_WIDTH = 0.85
+"""How much of the face's width that part must span: both sides of the leaf or pane in view, so the box fixes
+the item along its wall; 0.85, not 1, since an opening narrower than the door the BIM sizes with its casing
+hides its edges (duplex: 0.86 m openings for 1.02 m doors, 0.91 of the width in view at best)."""
+PART_FRACTIONS = ((0.5, 1.0), (0.0, 0.5))
+"""The parts of a face (fractions of its height from the bottom) that :func:`_in_part` frames: the upper half
+(over a guard rail or a counter), then the lower half."""
+
+
+def _in_part(item: Component, site: _Site) -> tuple[np.ndarray, float, float] | None:
+    """A pose (x, y, yaw, tilt) the robot reaches from which it sees a large part of a door or window that no
+    pose frames whole (a guard rail before one face, a tall door over a shallow room): the camera framing
+    its upper or lower half (:data:`PART_FRACTIONS`, :func:`_candidates` with the tilt), within
+    `OPENING_MAX_OFF_NORMAL_RAD` of its normal, where the part of its face in view
+    (:func:`app.bim.visibility.visible_part`) holds `partial_min_share` of it, spans `PARTIAL_MIN_WIDTH` of
+    its width and stands `min_height_px` tall in the image. The largest such part, the nearer pose on a tie;
+    with its share and its height in pixels (the fine manoeuvre's anchor: the box is of that part). None
+    when there is none."""
+    camera = site.camera
+    best: tuple[np.ndarray, float, float] | None = None
+    for side in sides_of(item):
+        face = face_of(side, samples_per_side=1)
+        for low, high in PART_FRACTIONS:
+            bottom = np.asarray(side.position, dtype=float) + np.array([0.0, 0.0, low * side.height_m])
+            half = replace(side, position=bottom, height_m=(high - low) * side.height_m)
+            poses = _candidates([half], site, tilted=True)
+            poses = poses[site.standable(poses)[1]] if len(poses) else poses
+            poses = np.array([p for p in poses if _off_normal_rad(side, p, site) <= OPENING_MAX_OFF_NORMAL_RAD + 1e-9])
+            if not len(poses):
+                continue
+            T = site.cameras(poses)
+            parts = visible_parts(side, T, camera.camera, site.occluders)
+            for pose, T_pose, part in zip(poses, T, parts, strict=True):
+                if part is None or part.share < camera.partial_min_share:
+                    continue
+                if part.width_m < PARTIAL_MIN_WIDTH * side.width_m - 1e-9 or (best and part.share <= best[1]):
+                    continue
+                (r0, r1), (u0, u1) = part.right_m, part.up_m
+                corners = [face.centre + r * face.right + np.array([0.0, 0.0, u]) for r in (r0, r1) for u in (u0, u1)]
+                v = pixels_of(np.array(corners), T_pose, camera.camera)[0, :, 1]
+                if np.isfinite(v).all() and v.max() - v.min() >= camera.min_height_px:
+                    best = (pose, part.share, float(v.max() - v.min()))
+    return best
+
+
 def _off_normal_rad(side: Component, pose: np.ndarray, site: _Site) -> float:
     """The angle between the face's normal and the horizontal line from its centre to the camera at `pose`."""
     face = face_of(side, samples_per_side=1)
@@ -1058,14 +1112,21 @@ def goal_points(
         poses_arr = np.vstack([poses_arr, tilted])
         sees, coverage, height_px = (np.vstack(pair) for pair in zip((sees, coverage, height_px), more, strict=True))
 
-    # A door or window still without a goal, seen past the side of its own opening (:func:`_beside_jamb`).
-    beside = []
+    # A door or window still without a goal, seen past the side of its own opening (:func:`_beside_jamb`),
+    # else in part (:func:`_in_part`).
+    finders = []
     if camera.opening_min_coverage < camera.min_coverage:
+        finders.append(lambda item: _beside_jamb(item, site, building))
+    if camera.partial_min_share > 0:
+        finders.append(lambda item: _in_part(item, site))
+    for find in finders:
+        beside = []
         for j in np.flatnonzero(~sees.any(axis=0)):
             if j not in flat and fills_opening(components[j]):
-                found = _beside_jamb(components[j], site, building)
+                found = find(components[j])
                 beside += [(j, *found)] if found is not None else []
-    if beside:
+        if not beside:
+            continue
         rows = np.array([pose if len(pose) == 4 else [*pose, 0.0] for _, pose, _, _ in beside])
         more = _views(rows, components, site)
         for row, (j, _, share, height) in enumerate(beside):

@@ -134,6 +134,7 @@ class GoalRequest(ApiModel):
         description="camera JSON (K, dist, width, height) and optionally height_m, forward_m, scaling_factor, "
         "sharing_radius_m, footprint_radius_m, footprint_length_m, footprint_width_m, min_height_px, min_coverage, "
         "opening_min_coverage (a door's or window's share seen past the side of its opening), "
+        "partial_min_share (the share of a door or window a goal seeing only part of it must see; 0: none), "
         "tilt_min_deg, tilt_max_deg (the PTZ's tilt range, degrees, positive looking down) (the Scout's by default)"
     )
     start_xy_m: list[FiniteFloat] | None = Field(

@@ -263,13 +263,29 @@ def visible_part(
     lies within its volume hides too: an opening narrower than the door the BIM sizes with its casing,
     duplex's 1.02 m doors in 0.86 m openings, hides the leaf's edges midway through the wall), bounded by
     :func:`seen_extent`; None when it sees none of it."""
+    return visible_parts(item, np.asarray(T_building_camera, dtype=float).reshape(1, 4, 4), camera, occluders,
+                         samples_per_side)[0]  # fmt: skip
+
+
+def visible_parts(
+    item: Component,
+    T_building_camera: np.ndarray,
+    camera: Camera,
+    occluders: Occluders | None,
+    samples_per_side: int = VISIBLE_PART_SAMPLES_PER_SIDE,
+) -> list[VisiblePart | None]:
+    """:func:`visible_part` from each of the camera poses `T_building_camera` (P, 4, 4)."""
     face = face_of(item, samples_per_side)
-    T = np.asarray(T_building_camera, dtype=float).reshape(1, 4, 4)
+    T = np.asarray(T_building_camera, dtype=float).reshape(-1, 4, 4)
     own_volume = occluders is None or not (fills_opening(item) and occluders.cut_for(item))
     seen = _seen_points(item, face, T, camera, occluders, own_volume)
-    extent = seen_extent(seen[0].reshape(samples_per_side, samples_per_side))  # rows upward, columns rightward
-    if extent is None:
-        return None
-    c0, c1, r0, r1 = extent
     w, h = item.width_m, item.height_m
-    return VisiblePart((w * (c0 - 0.5), w * (c1 - 0.5)), (h * (r0 - 0.5), h * (r1 - 0.5)), float(seen.mean()))
+    parts: list[VisiblePart | None] = []
+    for row in seen:
+        extent = seen_extent(row.reshape(samples_per_side, samples_per_side))  # rows upward, columns rightward
+        if extent is None:
+            parts.append(None)
+            continue
+        c0, c1, r0, r1 = extent
+        parts.append(VisiblePart((w * (c0 - 0.5), w * (c1 - 0.5)), (h * (r0 - 0.5), h * (r1 - 0.5)), float(row.mean())))
+    return parts

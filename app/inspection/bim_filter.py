@@ -16,7 +16,8 @@ it), and its IoU with the item's rectangle is taken on the face.
 Boxes and items are paired one to one by IoU (the Hungarian assignment, SciPy); a pair at IoU of at least
 ``iou_threshold`` confirms the item ``installed``, localised where it was placed on its face. Where the
 lidar's ray toward a box stops well before the item (something between, which the camera sees over), the
-box is compared with the item's face projected into the image instead and, confirmed, is not localised. A
+box is compared with the item's face (or the part of it in view) projected into the image instead and,
+confirmed, is not localised. A
 box matching no
 item is a ``false_detection`` (kept, listed apart). An item with no matching box is ``not_installed`` when
 the goal's view of it was good, and ``needs_review`` when it was poor: its expected box in the image (the
@@ -64,9 +65,10 @@ class FilterThresholds:
     the fine manoeuvre's moves add a little."""
     min_coverage: float = 0.002  # expected box area over image area (a 57 x 43 px box in 1280 x 960)
     min_visible_share: float = 0.8  # of the item's face inside the image (and unoccluded, when known)
-    min_partial_share: float = 0.35
+    min_partial_share: float = 0.5
     """Where the goal sees part of an item (a ``visible_part``), the share of its face that part must hold for
-    a view with no box there to say the item is missing: the goal planner's partial views
+    a view with no box there to say the item is missing: half of it, what a detector still tells a door by
+    (the simulated one boxes an item from half its face in view); the goal planner's partial views see more
     (`app.bim.goals.PARTIAL_MIN_SHARE`)."""
     min_confidence: float = 0.25
 
@@ -137,6 +139,21 @@ def expected_view(item: Component, camera: Camera, T_building_camera: np.ndarray
     return ExpectedView((float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])), area, share)
 
 
+def _part_box_px(
+    item: Component, part: VisiblePart, camera: Camera, T_building_camera: np.ndarray
+) -> tuple[float, float, float, float] | None:
+    """The box in the image of ``part`` of the item's face (its corners projected, clipped to the image)."""
+    face = face_of(item, samples_per_side=1)
+    (r0, r1), (u0, u1) = part.right_m, part.up_m
+    corners = [face.centre + r * face.right + np.array([0.0, 0.0, u]) for r in (r0, r1) for u in (u0, u1)]
+    uv = pixels_of(np.array(corners), T_building_camera, camera)[0]
+    if not np.isfinite(uv).all():
+        return None
+    lo = np.clip(uv.min(axis=0), -0.5, [camera.width - 0.5, camera.height - 0.5])
+    hi = np.clip(uv.max(axis=0), -0.5, [camera.width - 0.5, camera.height - 0.5])
+    return None if (hi <= lo).any() else (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+
+
 def box_coverage(box_px: Sequence[float], camera: Camera) -> float:
     """The paper's coverage (V-C): a detected box's area over the image's."""
     x1, y1, x2, y2 = box_px
@@ -170,6 +187,10 @@ def filter_by_bim(
     recess = [(recess_m or {}).get(item.guid, face_recess_m(item, None)) for item in items]
     views = [expected_view(item, camera, T_building_camera) for item in items]
     parts = [(visible_part or {}).get(item.guid) for item in items]
+    expected = [
+        view.box_px if part is None else _part_box_px(item, part, camera, T_building_camera)
+        for item, view, part in zip(items, views, parts, strict=True)
+    ]
     iou = np.zeros((len(boxes), len(items)))
     placed: dict[tuple[int, int], LocalisedBox] = {}
     blocked: dict[tuple[int, int], float] = {}
@@ -186,8 +207,8 @@ def filter_by_bim(
                 iou[i, j] = rectangle_iou(on_face, item, parts[j])
                 continue
             ahead_m = _lidar_blocked_m(box, item, recess[j], T_building_camera, fan, thresholds)
-            if ahead_m is not None and views[j].box_px is not None:
-                in_image = float(iou_matrix([box.box_px], [views[j].box_px])[0, 0])
+            if ahead_m is not None and expected[j] is not None:
+                in_image = float(iou_matrix([box.box_px], [expected[j]])[0, 0])
                 if in_image >= thresholds.iou_threshold:  # a box merely overlapping it in the image is no evidence
                     blocked[i, j], iou[i, j] = ahead_m, in_image
     rows, cols = linear_sum_assignment(-iou) if iou.size else (np.array([], int), np.array([], int))

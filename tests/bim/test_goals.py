@@ -210,6 +210,9 @@ def assert_goals_frame_their_items(plan: GoalPlan, building: Building, camera: V
     w, h = camera.camera.width, camera.camera.height
     for goal in plan.goals:
         for guid in goal.items:
+            if fills_opening(components[guid]) and goal.coverage[guid] < camera.opening_min_coverage:
+                assert goal.coverage[guid] >= camera.partial_min_share, (guid, goal.coverage[guid])  # seen in part
+                continue
             uv = pinhole_pixels(face_corners(components[guid]), goal.pose, camera, floor, goal.tilt_rad)
             assert (uv >= -0.5).all() and (uv[:, 0] <= w - 0.5).all() and (uv[:, 1] <= h - 0.5).all(), (guid, uv)
             least = camera.opening_min_coverage if fills_opening(components[guid]) else camera.min_coverage
@@ -382,7 +385,7 @@ def tall_door_over_a_long_shallow_room(post: bool = False, front_y_m: float = 1.
 def test_a_tall_door_over_a_shallow_room_is_framed_from_its_diagonal_past_the_side_of_its_opening() -> None:
     building = tall_door_over_a_long_shallow_room()
     (door,) = [c for c in building.components if c.guid == "door"]
-    whole = replace(CAMERA, opening_min_coverage=CAMERA.min_coverage)
+    whole = replace(CAMERA, opening_min_coverage=CAMERA.min_coverage, partial_min_share=0.0)
     grid = occupancy_grid(building, "Ground")
     plan = goal_points(building, [door], grid, whole, start_xy=(4.5, 2.0), storey="Ground")
     (unreachable,) = plan.unreachable
@@ -398,8 +401,13 @@ def test_a_tall_door_over_a_shallow_room_is_framed_from_its_diagonal_past_the_si
     assert np.linalg.norm(camera_xy - [2.45, 3.1]) > 1.5125  # farther than the level camera needs head-on
     # by the pinhole, the strip the opening's side hides (0.1 m of wall before the leaf) is under 0.3 of its width
     assert 0.1 * math.tan(math.radians(off_normal)) / 0.9 < 0.3
-    plan = plan_for(tall_door_over_a_long_shallow_room(post=True), ["door"], start=(4.5, 2.0))
+    behind_a_post = tall_door_over_a_long_shallow_room(post=True)
+    grid = occupancy_grid(behind_a_post, "Ground")
+    whole = replace(CAMERA, partial_min_share=0.0)
+    plan = goal_points(behind_a_post, [door], grid, whole, start_xy=(4.5, 2.0), storey="Ground")
     assert plan.goals == [] and [u["guid"] for u in plan.unreachable] == ["door"]  # only its opening may hide it
+    (goal,) = plan_for(behind_a_post, ["door"], start=(4.5, 2.0)).goals  # seen in part, past the post
+    assert CAMERA.partial_min_share <= goal.coverage["door"] < CAMERA.opening_min_coverage
 
 
 def test_a_tall_door_over_a_shallower_room_is_framed_from_70_degrees_off_its_normal() -> None:
@@ -434,7 +442,9 @@ def high_window_in_a_shallow_room() -> Building:
 def test_a_high_window_in_a_shallow_room_gets_a_goal_looking_up_that_frames_it_with_the_margin() -> None:
     building = high_window_in_a_shallow_room()
     # level and seen whole: an oblique view past the side of its opening (`opening_min_coverage`) not taken
-    level = replace(CAMERA, tilt_min_deg=0.0, tilt_max_deg=0.0, opening_min_coverage=CAMERA.min_coverage)
+    level = replace(
+        CAMERA, tilt_min_deg=0.0, tilt_max_deg=0.0, opening_min_coverage=CAMERA.min_coverage, partial_min_share=0.0
+    )
     grid = occupancy_grid(building, "Ground")
     (window,) = [c for c in building.components if c.guid == "window"]
     plan = goal_points(building, [window], grid, level, start_xy=(4.5, 1.9), storey="Ground")
@@ -626,8 +636,9 @@ def test_every_goal_on_the_sample_flat_duplex_and_ifcopenhouse_frames_its_items(
         # reaches, not its 0.93 x 0.70 m base (corners it cannot turn through), once it is set down in that part
         # of Level 1 too (`storey_regions`); and four tall doors seen from their rooms' diagonals, 60 and 70
         # degrees off their normals, past the side of their openings (`opening_min_coverage`): 32 (the other 4
-        # doors: at most 36 % of the face seen; 2 skylights). IfcOpenHouse 6 of 6.
-        assert served >= min(total, 32), (served, total)
+        # doors: at most 36 % of the face seen; 2 skylights); and one 0.91 m door whose upper part, 60 % of
+        # its face and its whole width, a goal sees (`partial_min_share`): 33. IfcOpenHouse 6 of 6.
+        assert served >= min(total, 33), (served, total)
 
 
 def test_the_goals_command_prints_the_plan_and_refuses_an_unknown_item(capsys: pytest.CaptureFixture[str]) -> None:
@@ -658,14 +669,19 @@ def test_the_simulated_camera_at_each_goal_shows_its_items_whole(model) -> None:
             T = goal.T_building_camera(camera, world.storey.elevation_m)
             views = {v.guid: v for v in project_components(world, camera.camera, T)}
             for guid in goal.items:
+                if goal.coverage[guid] < camera.opening_min_coverage:  # seen in part: as the detector needs it
+                    assert views[guid].visible_share >= 0.5, guid  # the simulated detector boxes it from 0.5
+                    checked += 1
+                    continue
                 u0, v0, u1, v1 = views[guid].box_px  # clipped to the image: touching its edge means cut off
                 assert 0 < u0 < u1 < camera.camera.width - 1 and 0 < v0 < v1 < camera.camera.height - 1, guid
                 least = camera.opening_min_coverage if goal.coverage[guid] < camera.min_coverage else 0.95
                 assert views[guid].visible_share >= least, (guid, views[guid].visible_share)
                 checked += 1
     # duplex: 26 with a level camera, and two windows 1.75 m up facing shallow landings with the PTZ tilted up,
-    # and two tall doors seen past the side of their openings (80 % of their faces), two more from 70 degrees
-    assert checked == {"sample-flat": 14, "duplex": 32, "IfcOpenHouse_IFC4": 6}[name]
+    # and two tall doors seen past the side of their openings (80 % of their faces), two more from 70 degrees,
+    # one more in part (`partial_min_share`)
+    assert checked == {"sample-flat": 14, "duplex": 33, "IfcOpenHouse_IFC4": 6}[name]
 
 
 def test_the_sample_flat_in_feet_gets_the_goals_it_gets_in_millimetres(tmp_path: Path) -> None:

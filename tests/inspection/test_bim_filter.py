@@ -343,17 +343,17 @@ def test_a_door_seen_obliquely_is_judged_by_the_line_of_sight_to_its_box_not_the
     assert strict.status == ("installed" if off_normal_deg <= 60.0 else "not_installed")
 
 
-# A 0.9 x 2 m door seen over a guard rail from 3.25 m: only its upper 0.9 m, full width (45 %), is in view, and
+# A 0.9 x 2 m door seen over a guard rail from 3.25 m: only its upper 1.1 m, full width (55 %), is in view, and
 # the detector boxes that part.
 PARTIAL_POSE = Pose2D(1.5, 0.0, 0.0)
 PARTIAL_DOOR = on_wall("door", 0.0, 0.0, 0.9, 2.0, "IfcDoor")
-DOOR_IN_VIEW = VisiblePart((-0.45, 0.45), (0.1, 1.0), 0.45)
+DOOR_IN_VIEW = VisiblePart((-0.45, 0.45), (-0.1, 1.0), 0.55)
 
 
 def _door_part_box(rng):
     ranges = [frontal_range_m(PARTIAL_POSE, rng) for _ in range(15)]
     depth = depth_from_frontal_range_m(ranges, T_LIDAR_CAMERA)
-    part = on_wall("door-part", 0.0, 1.1, 0.9, 0.9, "IfcDoor")
+    part = on_wall("door-part", 0.0, 0.9, 0.9, 1.1, "IfcDoor")
     box = box_px(part, PARTIAL_POSE, rng, 1.0)
     return localise("door", 0.9, box, depth, CAMERA, wall_site.T_building_camera(PARTIAL_POSE), frame_seq=3)
 
@@ -361,23 +361,22 @@ def _door_part_box(rng):
 def test_a_box_of_the_part_in_view_confirms_a_door_seen_in_part():
     boxes = [_door_part_box(np.random.default_rng(5))]
     T = wall_site.T_building_camera(PARTIAL_POSE)
-    assert rectangle_iou(boxes[0], PARTIAL_DOOR) == pytest.approx(0.45, abs=0.02)  # under 0.5 against the whole
+    assert rectangle_iou(boxes[0], PARTIAL_DOOR) == pytest.approx(0.55, abs=0.02)
     assert rectangle_iou(boxes[0], PARTIAL_DOOR, DOOR_IN_VIEW) > 0.9
     (judged,) = filter_by_bim(boxes, [PARTIAL_DOOR], CAMERA, T, visible_part={"door": DOOR_IN_VIEW})
-    assert judged.status == "installed" and "part of the BIM rectangle in view (0.90 x 0.90 m, 45%)" in judged.reason
+    assert judged.status == "installed" and "part of the BIM rectangle in view (0.90 x 1.10 m, 55%)" in judged.reason
     # its position is the box's shifted by the part's offset from the door's centre: the door's centre
     assert judged.localisation_error_m < 0.03
-    whole = filter_by_bim(boxes, [PARTIAL_DOOR], CAMERA, T, visible_share={"door": 0.45})
-    # against the whole face, IoU 0.45: the door doubtful and its own box a false detection
-    assert [v.status for v in whole] == ["needs_review", "false_detection"]
+    (whole,) = filter_by_bim(boxes, [PARTIAL_DOOR], CAMERA, T, visible_share={"door": 0.55})
+    assert whole.status == "installed" and whole.localisation_error_m > 0.4  # against the whole: the part's centre
 
 
 def test_nothing_at_the_part_in_view_is_not_installed_a_smaller_part_needs_review():
     T = wall_site.T_building_camera(PARTIAL_POSE)
     (judged,) = filter_by_bim([], [PARTIAL_DOOR], CAMERA, T, visible_part={"door": DOOR_IN_VIEW})
     assert judged.status == "not_installed"
-    (judged,) = filter_by_bim([], [PARTIAL_DOOR], CAMERA, T, visible_share={"door": 0.45})
-    assert judged.status == "needs_review"  # 45 % of the whole face, under min_visible_share
-    sliver = VisiblePart((-0.45, 0.45), (0.7, 1.0), 0.15)
+    (judged,) = filter_by_bim([], [PARTIAL_DOOR], CAMERA, T, visible_share={"door": 0.55})
+    assert judged.status == "needs_review"  # 55 % of the whole face, under min_visible_share
+    sliver = VisiblePart((-0.45, 0.45), (0.2, 1.0), 0.4)
     (judged,) = filter_by_bim([], [PARTIAL_DOOR], CAMERA, T, visible_part={"door": sliver})
-    assert judged.status == "needs_review" and "15% of its face in view" in judged.reason
+    assert judged.status == "needs_review" and "40% of its face in view" in judged.reason
