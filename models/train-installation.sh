@@ -11,12 +11,14 @@
 # building, rendered with seeds of their own: CLOSE_UP_SHARE of them face a switch, outlet, board or thermostat
 # from where a mission's own goal and fine manoeuvre see it (0.35 to 2.4 m), the others are views as stage 1's
 # (so doors and windows stay learnt; stage 1's 1,800 views beside them would make an epoch three times longer).
-# STAGES=2 FROM=models/installation-yolov3-tinyu.pt goes on from the shipped stage 1.
+# STAGES=2 FROM=models/installation-yolov3-tinyu.pt goes on from the shipped stage 1. Not yet of use, so not run
+# by default: 0.85 h (5 epochs, 2026-12-18) left switches and outlets at AP50 0 (only the sample flat has any: 95
+# boxes of its 240 close-ups, most still 11-30 px tall at 640 x 480) and windows and boards a little worse.
 #
 # Run it under nohup (`nohup nice -n 8 models/train-installation.sh &`), or where a GPU is lent. Stopped, a stage
 # resumes from its last.pt (var/train-installation/installation/weights/, var/train-installation-close-ups/...)
-# when started again. Copy the last stage's best.pt to models/installation-yolov3-tinyu.pt and fill the
-# registry's checkpoint and card.
+# when started again. Copy stage 1's best.pt to models/installation-yolov3-tinyu.pt and fill the registry's
+# checkpoint and card.
 #
 # Another architecture or schedule (models/compare-architectures.sh): ARCH (an Ultralytics architecture file,
 # e.g. yolov8n), IMAGE_SIZE, BATCH, EPOCHS (that many epochs instead of HOURS), BUILDINGS (the datasets trained
@@ -33,7 +35,7 @@ BATCH=${BATCH:-16}
 EPOCHS=${EPOCHS:-}
 BUILDINGS=${BUILDINGS:-"sample-flat duplex openhouse"}
 TRAIN_OUT=${TRAIN_OUT:-var/train-installation}
-STAGES=${STAGES:-"1 2"}
+STAGES=${STAGES:-1}
 FROM=${FROM:-$TRAIN_OUT/installation/weights/best.pt}
 CLOSE_UPS=${CLOSE_UPS:-300}
 CLOSE_UP_SHARE=${CLOSE_UP_SHARE:-0.5}
