@@ -12,7 +12,7 @@
 # from where a mission's own goal and fine manoeuvre see it (0.35 to 2.4 m), the others are views as stage 1's
 # (so doors and windows stay learnt; stage 1's 1,800 views beside them would make an epoch three times longer).
 # STAGES=2 FROM=models/installation-yolov3-tinyu.pt goes on from the shipped stage 1. Not yet of use, so not run
-# by default: 0.85 h (5 epochs, 2026-12-18) left switches and outlets at AP50 0 (only the sample flat has any: 95
+# by default: 0.86 h (6 epochs, 2026-12-18) left switches and outlets at AP50 0 (only the sample flat has any: 95
 # boxes of its 240 close-ups, most still 11-30 px tall at 640 x 480) and windows and boards a little worse.
 #
 # Run it under nohup (`nohup nice -n 8 models/train-installation.sh &`), or where a GPU is lent. Stopped, a stage
