@@ -58,8 +58,9 @@ models:
     card: null
   # Wall cracks: models/train-wall-defects.sh, 300 synthetic views of each of two buildings' simulated sites with
   # 3 to 8 cracks in their walls' plaster (70 % of the views facing a crack from 0.4 to 1.6 m), 320 px: 8 epochs
-  # (1.3 h, the machine shared with four engineers' work) and 10 more from those weights (0.4 h, quiet). Weak:
-  # precision 0.37, recall 0.47 on its 120 val views; its mAP50 was still rising when the time ran out.
+  # (1.3 h, the machine shared with four engineers' work), 10 more from those weights (0.4 h, quiet; mAP50 0.361)
+  # and 14 more from those (0.6 h, load 3-6), the best at the third run's 11th: precision 0.57, recall 0.54 on its
+  # 120 val views (0.37 and 0.47 before the third run).
   wall-defects-yolov3-tinyu:
     checkpoint: wall-defects-yolov3-tinyu.pt
     architecture: yolov3-tinyu
@@ -68,11 +69,11 @@ models:
     card:
       data: synthetic views (sim/inspection_data.py --task wall_defects) of examples/sample-flat.ifc and IfcOpenHouse_IFC4.ifc, 300 each (seeds 11, 13), every fifth site held out
       split_seed: 11
-      epochs: 18
-      training_hours: 1.7
+      epochs: 32
+      training_hours: 2.3
       machine: 2 CPU cores, no GPU
-      mAP50: 0.361
-      mAP50_95: 0.104
+      mAP50: 0.580
+      mAP50_95: 0.227
   tile-defects-yolov3-tinyu:
     checkpoint: null
     architecture: yolov3-tinyu

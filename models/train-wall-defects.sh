@@ -9,14 +9,14 @@
 #
 # Long on two CPU cores: run it under nohup (`nohup nice -n 12 models/train-wall-defects.sh &`). Stopped, it
 # resumes from var/train-wall-defects/wall_defects/weights/last.pt when started again. STAGES picks the runs
-# (default "1 2"; "3" goes on from the second run's best weights; empty: only the views are rendered).
+# (default all three, as the shipped model had them; empty: only the views are rendered).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export YOLO_OFFLINE=1
 OUT=${OUT:-var/synth-cracks}
 IMAGES=${IMAGES:-300}
 HOURS=${HOURS:-1.3}
-STAGES=${STAGES-"1 2"}
+STAGES=${STAGES-"1 2 3"}
 PY=.venv/bin/python
 
 declare -A IFC=(
@@ -48,7 +48,7 @@ if [[ " $STAGES " == *" 2 "* ]]; then
     --hours "${MORE_HOURS:-0.4}" --image-size 320 --batch 16 --warmup-epochs 0.5
 fi
 
-# A third (STAGES="3"), the same again from the second's best weights (the model shipped after it, by default).
+# A third, the same again from the second's best weights (0.6 h: 14 epochs at load 3-6, the best the 11th).
 if [[ " $STAGES " == *" 3 "* ]]; then
   .venv/bin/insitu detect train --task wall_defects --data "$OUT/wall_defects.yaml" \
     --from "${THIRD_FROM:-var/train-wall-defects-2/wall_defects/weights/best.pt}" --out var/train-wall-defects-3 \

@@ -1,5 +1,5 @@
 """The shipped wall defects model (YOLOv3-tiny, ``models/train-wall-defects.sh``) on views of a simulated site it
-never saw (another seed than its training data's): it finds wall cracks, weakly, as its model card says."""
+never saw (another seed than its training data's): it finds wall cracks, as its model card says."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from app.detection.registry import load_registry
 from tests.detection.conftest import evaluate_on_unseen_views
 
 UNSEEN_SEED = 21  # the flat's training views are seed 11's
-AP50_FLOOR = 0.2  # well under the card's 0.361 on its val views (30 views are few), far over an untrained model's 0
+AP50_FLOOR = 0.5  # 0.92 here (30 views are few); the two-run model before the third run had 0.33
 
 
 def test_the_wall_defects_model_finds_cracks_in_views_it_never_saw(tmp_path: Path) -> None:
