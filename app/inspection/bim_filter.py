@@ -131,12 +131,19 @@ def expected_view(item: Component, camera: Camera, T_building_camera: np.ndarray
     if not facing or not np.isfinite(uv).all():
         return ExpectedView(None, 0.0, 0.0)
     share = float(inside_image(uv[4:], camera).mean())
-    lo = np.clip(uv[:4].min(axis=0), -0.5, [camera.width - 0.5, camera.height - 0.5])
-    hi = np.clip(uv[:4].max(axis=0), -0.5, [camera.width - 0.5, camera.height - 0.5])
-    if (hi <= lo).any():
+    box = _clipped_box(uv[:4], camera)
+    if box is None:
         return ExpectedView(None, 0.0, share)
-    area = float(np.prod(hi - lo)) / (camera.width * camera.height)
-    return ExpectedView((float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])), area, share)
+    area = (box[2] - box[0]) * (box[3] - box[1]) / (camera.width * camera.height)
+    return ExpectedView(box, area, share)
+
+
+def _clipped_box(uv: np.ndarray, camera: Camera) -> tuple[float, float, float, float] | None:
+    """The box (x1, y1, x2, y2) around projected corners ``uv`` (N, 2) clipped to the image; None when nothing
+    of it is left inside."""
+    lo = np.clip(uv.min(axis=0), -0.5, [camera.width - 0.5, camera.height - 0.5])
+    hi = np.clip(uv.max(axis=0), -0.5, [camera.width - 0.5, camera.height - 0.5])
+    return None if (hi <= lo).any() else (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
 
 
 def _part_box_px(
@@ -147,11 +154,7 @@ def _part_box_px(
     (r0, r1), (u0, u1) = part.right_m, part.up_m
     corners = [face.centre + r * face.right + np.array([0.0, 0.0, u]) for r in (r0, r1) for u in (u0, u1)]
     uv = pixels_of(np.array(corners), T_building_camera, camera)[0]
-    if not np.isfinite(uv).all():
-        return None
-    lo = np.clip(uv.min(axis=0), -0.5, [camera.width - 0.5, camera.height - 0.5])
-    hi = np.clip(uv.max(axis=0), -0.5, [camera.width - 0.5, camera.height - 0.5])
-    return None if (hi <= lo).any() else (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+    return _clipped_box(uv, camera) if np.isfinite(uv).all() else None
 
 
 def box_coverage(box_px: Sequence[float], camera: Camera) -> float:
