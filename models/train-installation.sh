@@ -14,6 +14,12 @@
 # STAGES=2 FROM=models/installation-yolov3-tinyu.pt goes on from the shipped stage 1. Not yet of use, so not run
 # by default: 0.86 h (6 epochs, 2026-12-18) left switches and outlets at AP50 0 (only the sample flat has any: 95
 # boxes of its 240 close-ups, most still 11-30 px tall at 640 x 480) and windows and boards a little worse.
+# Stage 3, fine-tuning FROM (by default the shipped models/installation-yolov3-tinyu.pt) for STAGE3_HOURS on the
+# sample flat's switches and outlets (the other buildings have none): FLAT_CLOSE_UPS views of the flat, a share
+# FLAT_CLOSE_UP_SHARE of them aimed at a switch, outlet, board or thermostat (by CLOSE_UP_WEIGHTS) from 0.3 to
+# 2.2 m from the camera (a mission's own goals see a switch from 0.33 m, an outlet from 1.83 m: 124 and 21 px
+# tall at 640 x 480), beside ORDINARY views as stage 1's of duplex and IfcOpenHouse (so their doors, windows
+# and boards stay learnt), every dataset rendered with a seed of its own.
 #
 # Run it under nohup (`nohup nice -n 8 models/train-installation.sh &`), or where a GPU is lent. Stopped, a stage
 # resumes from its last.pt (var/train-installation/installation/weights/, var/train-installation-close-ups/...)
@@ -40,6 +46,11 @@ FROM=${FROM:-$TRAIN_OUT/installation/weights/best.pt}
 CLOSE_UPS=${CLOSE_UPS:-300}
 CLOSE_UP_SHARE=${CLOSE_UP_SHARE:-0.5}
 FINE_TUNE_HOURS=${FINE_TUNE_HOURS:-0.85}
+FLAT_CLOSE_UPS=${FLAT_CLOSE_UPS:-600}
+FLAT_CLOSE_UP_SHARE=${FLAT_CLOSE_UP_SHARE:-0.8}
+CLOSE_UP_WEIGHTS=${CLOSE_UP_WEIGHTS:-switch=3,outlet=3,board=1,thermostat=1}
+ORDINARY=${ORDINARY:-120}
+STAGE3_HOURS=${STAGE3_HOURS:-1.1}
 PY=.venv/bin/python
 
 declare -A IFC=(
@@ -49,6 +60,7 @@ declare -A IFC=(
 )
 declare -A SEED=([sample-flat]=1 [duplex]=2 [openhouse]=3)
 declare -A CLOSE_UP_SEED=([sample-flat]=31 [duplex]=32 [openhouse]=33)
+declare -A STAGE3_SEED=([sample-flat]=41 [duplex]=42 [openhouse]=43)
 read -r -a names <<<"$BUILDINGS"
 
 if [[ " $STAGES " == *" 1 "* ]]; then
@@ -75,4 +87,23 @@ if [[ " $STAGES " == *" 2 "* ]]; then
   $PY -m sim.inspection_data --out "$OUT/installation-close-ups.yaml" --merge "${close_ups[@]/#/$OUT/}"
   .venv/bin/insitu detect train --task installation --data "$OUT/installation-close-ups.yaml" --from "$FROM" \
     --out var/train-installation-close-ups --hours "$FINE_TUNE_HOURS" --image-size 416 --batch 16 --warmup-epochs 0.5
+fi
+
+if [[ " $STAGES " == *" 3 "* ]]; then
+  stage3=("$OUT/sample-flat-aimed" "$OUT/duplex-ordinary" "$OUT/openhouse-ordinary")
+  if [ ! -f "${stage3[0]}/data.yaml" ]; then
+    $PY -m sim.inspection_data --out "${stage3[0]}" --images "$FLAT_CLOSE_UPS" --seed "${STAGE3_SEED[sample-flat]}" \
+      --ifc "${IFC[sample-flat]}" --close-up-share "$FLAT_CLOSE_UP_SHARE" --close-up-weights "$CLOSE_UP_WEIGHTS" \
+      --close-up-camera-m 0.3 2.2
+  fi
+  for name in duplex openhouse; do
+    if [ ! -f "$OUT/$name-ordinary/data.yaml" ]; then
+      $PY -m sim.inspection_data --out "$OUT/$name-ordinary" --images "$ORDINARY" --seed "${STAGE3_SEED[$name]}" \
+        --ifc "${IFC[$name]}"
+    fi
+  done
+  $PY -m sim.inspection_data --out "$OUT/installation-stage3.yaml" --merge "${stage3[@]}"
+  .venv/bin/insitu detect train --task installation --data "$OUT/installation-stage3.yaml" \
+    --from "${FROM_STAGE3:-models/installation-yolov3-tinyu.pt}" --out var/train-installation-stage3 \
+    --hours "$STAGE3_HOURS" --image-size 416 --batch 16 --warmup-epochs 0.5
 fi

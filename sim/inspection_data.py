@@ -23,7 +23,10 @@ components and distractors are the unlabelled look-alikes. A crack is labelled b
 An installation dataset may also take ``close_up_share`` of its views *close up*: facing a switch, outlet or
 board (installed or a bare box) or a thermostat from ``CLOSE_UP_DISTANCE_M``, the distances a mission's own
 goal for such an item and its fine manoeuvre see it from; from the goal points' usual distances a switch is
-10 to 17 px across (6 to 8 px at 416 px), too small to be learnt.
+10 to 17 px across (6 to 8 px at 416 px), too small to be learnt. Those close-ups, 0.35 to 2.4 m from the robot's
+base and up to 0.6 m aside, still showed most switches 11 to 30 px tall or not at all; *aimed* close-ups
+(``close_up_camera_m``) take the distance from the camera and keep the item in view, 20 to 140 px tall for a
+switch, and ``close_up_weights`` draws the kinds faced by weight (switches and outlets most).
 
 Every image is a function of the seed and its index, so a dataset is the same for a seed, whatever size it
 is cut to. A site's views are all train or all val (every fifth site is val), so no val image shares its
@@ -37,7 +40,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -84,6 +87,11 @@ CLOSE_UP_DISTANCE_M = (0.35, 2.4)
 2.1 m (a level camera frames it no nearer), for a board 2.7 m (``MissionPlanner.plan`` on the sample flat), and
 its fine manoeuvre keeps the item at the height that goal planned: 40 to 250 px of the full 1280 x 960 frame."""
 CLOSE_UP_TILT_DEG = 15.0  # a close-up's camera tilted this much either way from facing the item's centre
+AIMED_CLOSE_UP_TILT_DEG = 30.0
+"""An aimed close-up's camera tilt at most (the Scout's PTZ, ``examples/camera.json``), positive down."""
+AIMED_CLOSE_UP_SPAN = 0.7
+"""An aimed close-up keeps the item's centre within this share of the half field of view of the image's centre,
+both ways: near an edge, as a level camera sees an outlet near the floor, but in view."""
 MIN_VISIBLE_SHARE = 0.6  # a component less seen than this is not labelled (nor is it in the image, mostly)
 MIN_VISIBLE_DEFECT_SHARE = 0.2  # a crack cut by the image's edge still shows as one: labelled from this share
 MIN_BOX_PX = 4.0  # nor is one whose box is narrower or lower than this
@@ -168,6 +176,40 @@ def _camera_at_item(site: SyntheticSite, item: SiteItem, rng: np.random.Generato
     return _camera_facing(site, item.face, item.normal, rng, CLOSE_UP_DISTANCE_M, CLOSE_UP_TILT_DEG)
 
 
+def _camera_aimed_at_item(
+    site: SyntheticSite, item: SiteItem, rng: np.random.Generator, distance_m: tuple[float, float]
+) -> np.ndarray:
+    """``T_building_camera`` of the Scout's camera ``distance_m`` from ``item``'s wall (log-uniform: the item's
+    height in pixels spread evenly over its octaves), measured from the camera (0.26 m before the robot's base),
+    up to half that distance aside, turned and tilted (within the PTZ's
+    ``AIMED_CLOSE_UP_TILT_DEG``) so that the item's centre falls anywhere within ``AIMED_CLOSE_UP_SPAN`` of the
+    image's half field of view: the item is always in view, unlike in a close-up of :func:`_camera_at_item`,
+    whose robot-base distance and 0.6 m aside lose a switch from 0.35 m. A pose is drawn again (20 tries) while
+    the robot's base is not on free floor or the item is too far below or above to be framed (an outlet near the
+    floor from 0.3 m)."""
+    viewing, camera = site.viewing, site.camera
+    centre = item.face.mean(axis=0)
+    n = item.normal[:2] / np.linalg.norm(item.normal[:2])
+    along = np.array([-n[1], n[0]])
+    half_h, half_v = math.atan(camera.width / 2 / camera.fx), math.atan(camera.height / 2 / camera.fy)
+    limit = math.radians(AIMED_CLOSE_UP_TILT_DEG)
+    floor_z = site.floor_z_m + rng.uniform(-0.1, 0.1)
+    for _ in range(20):
+        distance = math.exp(rng.uniform(math.log(distance_m[0]), math.log(distance_m[1])))
+        camera_xy = centre[:2] + n * distance + along * distance * rng.uniform(-0.5, 0.5)
+        to_item = centre[:2] - camera_xy
+        yaw = math.atan2(to_item[1], to_item[0]) + AIMED_CLOSE_UP_SPAN * half_h * rng.uniform(-1.0, 1.0)
+        base_xy = camera_xy - viewing.T_building_camera(np.array([0.0, 0.0, yaw]), 0.0)[:2, 3]
+        rel = inv(viewing.T_building_camera(np.array([*base_xy, yaw]), floor_z)) @ np.r_[centre, 1.0]
+        elevation = math.atan2(rel[1], rel[2])  # of the item below the level camera's axis
+        cell = site.grid.cell_of(base_xy)
+        framed = abs(elevation) <= limit + AIMED_CLOSE_UP_SPAN * half_v
+        if framed and site.grid.inside(cell) and not site.grid.occupied[tuple(cell)]:
+            break
+    tilt = float(np.clip(elevation + AIMED_CLOSE_UP_SPAN * half_v * rng.uniform(-1.0, 1.0), -limit, limit))
+    return viewing.T_building_camera(np.array([*base_xy, yaw, tilt]), floor_z)
+
+
 def _camera_facing(
     site: SyntheticSite,
     face: np.ndarray,
@@ -246,14 +288,25 @@ class SyntheticViews:
         seed: int,
         views_per_site: int = 10,
         close_up_share: float = 0.0,
+        close_up_weights: Mapping[str, float] | None = None,
+        close_up_camera_m: tuple[float, float] | None = None,
     ) -> None:
         unknown = [c for c in classes if c not in KINDS + DEFECT_KINDS]
         if unknown:
             raise InputError.at("Invalid classes", f"the simulated site draws no {', '.join(unknown)}", "classes")
         if not 0.0 <= close_up_share <= 1.0:
             raise InputError.at("Invalid dataset", "must be between 0 and 1", "close_up_share")
+        weights = dict(close_up_weights) if close_up_weights is not None else None
+        if weights is not None and (
+            set(weights) - set(CLOSE_UP_KINDS) or min(weights.values(), default=0.0) < 0 or not sum(weights.values())
+        ):
+            raise InputError.at(
+                "Invalid dataset", f"weights >= 0, not all 0, of {', '.join(CLOSE_UP_KINDS)}", "close_up_weights"
+            )
+        if close_up_camera_m is not None and not 0.0 < close_up_camera_m[0] <= close_up_camera_m[1]:
+            raise InputError.at("Invalid dataset", "must be 0 < nearest <= furthest", "close_up_camera_m")
         self.site, self.classes, self.seed, self.views_per_site = site, tuple(classes), seed, views_per_site
-        self.close_up_share = close_up_share
+        self.close_up_share, self.close_up_weights, self.close_up_camera_m = close_up_share, weights, close_up_camera_m
         self.cracked = "wall_crack" in self.classes
         self._world: tuple[int, BimWorld] | None = None  # views are asked for site by site: keep the last
 
@@ -283,15 +336,33 @@ class SyntheticViews:
         self._world = (site_index, bim_world(self.site.building, self.site.storey, truth))
         return self._world[1]
 
+    def _close_up_item(self, small: Sequence[SiteItem], rng: np.random.Generator) -> SiteItem:
+        """The item a close-up faces: any of ``small`` alike, or with ``close_up_weights`` a kind drawn by its
+        weight among the kinds of ``small`` (the site's items of a weight over 0), then one of its items
+        (installed or not) alike."""
+        if self.close_up_weights is None:
+            return small[rng.integers(len(small))]
+        kinds = sorted({item.kind for item in small})
+        weights = np.array([self.close_up_weights[k] for k in kinds])
+        kind = kinds[rng.choice(len(kinds), p=weights / weights.sum())]
+        of_kind = [item for item in small if item.kind == kind]
+        return of_kind[rng.integers(len(of_kind))]
+
     def view(self, index: int) -> SyntheticView:
         rng = np.random.default_rng([self.seed, index, 1])
         world = self.world(self.site_of(index))
-        small = [item for item in world.items if item.kind in CLOSE_UP_KINDS]
+        weights = self.close_up_weights
+        small = [i for i in world.items if i.kind in CLOSE_UP_KINDS and (weights is None or weights.get(i.kind, 0) > 0)]
         if self.cracked and world.truth.cracks and rng.random() < AT_CRACK_SHARE:
             crack = world.truth.cracks[rng.integers(len(world.truth.cracks))]
             T_building_camera = _camera_at_crack(self.site, crack, rng)
         elif self.close_up_share and small and rng.random() < self.close_up_share:
-            T_building_camera = _camera_at_item(self.site, small[rng.integers(len(small))], rng)
+            item = self._close_up_item(small, rng)
+            T_building_camera = (
+                _camera_at_item(self.site, item, rng)
+                if self.close_up_camera_m is None
+                else _camera_aimed_at_item(self.site, item, rng, self.close_up_camera_m)
+            )
         else:
             T_building_camera = _jittered_camera(self.site, rng)
         imaging = _imaging(rng)
@@ -319,15 +390,20 @@ def write_dataset(
     storey: str | None = None,
     views_per_site: int = 10,
     close_up_share: float = 0.0,
+    close_up_weights: Mapping[str, float] | None = None,
+    close_up_camera_m: tuple[float, float] | None = None,
 ) -> Path:
     """``images`` labelled views of ``ifc``'s storey (default: its first with components) as a YOLO dataset
     under ``out_dir``; the path of its ``data.yaml``. JPEG images (quality 90), deterministic per seed.
-    ``close_up_share`` of the views face a switch, outlet, board or thermostat from a mission's distance."""
+    ``close_up_share`` of the views face a switch, outlet, board or thermostat from a mission's distance (with
+    ``close_up_weights``, kinds drawn by weight; with ``close_up_camera_m``, aimed from that far, as
+    :class:`SyntheticViews` takes them)."""
     if images < 1:
         raise InputError.at("Invalid dataset", "must be at least 1", "images")
     building = read_ifc(ifc, threads=1)  # with threads the elements' order varies, and the drawing with it
     storey = storey or next(s.name for s in building.storeys if any(c.storey == s.name for c in building.components))
-    views = SyntheticViews(synthetic_site(building, storey), classes, seed, views_per_site, close_up_share)
+    site = synthetic_site(building, storey)
+    views = SyntheticViews(site, classes, seed, views_per_site, close_up_share, close_up_weights, close_up_camera_m)
     for split in ("train", "val"):
         (out_dir / "images" / split).mkdir(parents=True, exist_ok=True)
         (out_dir / "labels" / split).mkdir(parents=True, exist_ok=True)
@@ -346,6 +422,11 @@ def write_dataset(
         "names": dict(enumerate(classes)),
         "source": {"ifc": str(ifc), "storey": storey, "seed": seed, "images": images, "close_up_share": close_up_share},
     }
+    if close_up_weights is not None or close_up_camera_m is not None:
+        config["source"] |= {
+            "close_up_weights": dict(close_up_weights) if close_up_weights is not None else None,
+            "close_up_camera_m": list(close_up_camera_m) if close_up_camera_m is not None else None,
+        }
     data_yaml = out_dir / "data.yaml"
     data_yaml.write_text(yaml.safe_dump(config, sort_keys=False))
     return data_yaml
@@ -367,6 +448,14 @@ def merge_datasets(data_yaml: Path, datasets: Sequence[Path]) -> Path:
     return data_yaml
 
 
+def _kind_weights(text: str) -> dict[str, float]:
+    """``switch=3,outlet=3,board=1`` as ``{"switch": 3.0, ...}`` (the kinds are checked by SyntheticViews)."""
+    try:
+        return {kind.strip(): float(weight) for kind, weight in (part.split("=") for part in text.split(","))}
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not KIND=WEIGHT,...: {text!r}") from None
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", required=True, help="dataset folder (with --merge: the data.yaml to write)")
@@ -377,6 +466,18 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument(
         "--close-up-share", type=float, default=0.0, help="share of views facing a switch, outlet, board or thermostat"
     )
+    parser.add_argument(
+        "--close-up-weights",
+        type=_kind_weights,
+        help="close-ups' kinds by weight, e.g. switch=3,outlet=3,board=1,thermostat=1 (default: every item alike)",
+    )
+    parser.add_argument(
+        "--close-up-camera-m",
+        type=float,
+        nargs=2,
+        metavar=("NEAREST", "FURTHEST"),
+        help="aim close-ups from this far, from the camera (default: 0.35-2.4 m from the robot's base, 0.6 m aside)",
+    )
     parser.add_argument("--merge", nargs="+", metavar="DATASET", help="only write one data.yaml over these datasets")
     args = parser.parse_args(argv)
     if args.merge:
@@ -384,7 +485,14 @@ def main(argv: Sequence[str] | None = None) -> None:
         return
     classes = load_registry().task(args.task).classes
     data_yaml = write_dataset(
-        Path(args.out), classes, args.images, seed=args.seed, ifc=Path(args.ifc), close_up_share=args.close_up_share
+        Path(args.out),
+        classes,
+        args.images,
+        seed=args.seed,
+        ifc=Path(args.ifc),
+        close_up_share=args.close_up_share,
+        close_up_weights=args.close_up_weights,
+        close_up_camera_m=tuple(args.close_up_camera_m) if args.close_up_camera_m else None,
     )
     print(data_yaml)
 

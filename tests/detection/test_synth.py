@@ -155,3 +155,34 @@ def test_close_up_views_show_switches_and_outlets_as_large_as_a_mission_sees_the
     assert len(close_up["outlet"]) > len(usual["outlet"]), (usual, close_up)
     with pytest.raises(InputError, match="between 0 and 1"):
         SyntheticViews(views.site, CLASSES, seed=5, close_up_share=1.5)
+
+
+def test_aimed_close_ups_frame_their_kinds_from_the_camera_distances_a_mission_sees_them_from(
+    views: SyntheticViews,
+) -> None:
+    """Close-ups aimed from 0.3-2.2 m of the camera (``close_up_camera_m``) at switches only
+    (``close_up_weights``): every view has a switch (installed or a bare box) well in view, its wall that far from
+    the camera; the installed ones are labelled 20 to over 100 px tall, as a mission's own goals see a switch
+    (124 px at 0.33 m) and an outlet (21 px at 1.83 m) in these 640 x 480 frames."""
+    aimed = SyntheticViews(
+        views.site, CLASSES, seed=5, views_per_site=4, close_up_share=1.0,
+        close_up_weights={"switch": 1.0}, close_up_camera_m=(0.3, 2.2),
+    )  # fmt: skip
+    items = {i.guid: i for i in aimed.world(0).items} | {i.guid: i for i in aimed.world(1).items}
+    labelled = []
+    for index in range(8):
+        view = aimed.view(index)
+        camera_xyz = view.T_building_camera[:3, 3]
+        distances = [
+            float(np.dot(camera_xyz - items[v.guid].face.mean(axis=0), items[v.guid].normal))
+            for v in view.views
+            if v.kind == "switch" and v.visible_share >= MIN_VISIBLE_SHARE
+        ]
+        assert any(0.3 - 1e-6 <= d <= 2.2 + 1e-6 for d in distances), (index, distances)
+        labelled += [b[3] - b[1] for c, b in view.labels if CLASSES[c] == "switch"]
+    assert len(labelled) >= 4 and min(labelled) < 40.0 and max(labelled) > 60.0, labelled
+    assert np.array_equal(aimed.view(3).image, aimed.view(3).image)
+    with pytest.raises(InputError, match="weights"):
+        SyntheticViews(views.site, CLASSES, seed=5, close_up_weights={"door": 1.0})
+    with pytest.raises(InputError, match="nearest"):
+        SyntheticViews(views.site, CLASSES, seed=5, close_up_camera_m=(0.0, 1.0))
