@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from app.bim.building import Building, Element
+from app.bim.building import Building, Component, Element
 from app.bim.maps import occupancy_grid
 from app.geometry.transforms import make_T
 from app.vision.camera import Camera
@@ -110,6 +110,26 @@ def test_only_what_the_camera_sees_is_projected() -> None:
     building.elements.append(box("column", (2.3, 1.5, 0.0), (2.5, 1.7, 2.7), "IfcColumn"))
     door = {v.guid: v for v in project_components(world(building=building), CAMERA, T_BUILDING_CAMERA)}["door"]
     assert 0.5 < door.visible_share < 0.95
+
+
+def test_a_storey_draws_the_walls_of_the_storey_below_that_rise_into_it() -> None:
+    """An IFC holds a wall in the storey it starts on (duplex's Level 1 holds two walls up to the roof, one the
+    host of a Level 2 door): the upper storey's site draws it as the BIM's visibility sees it, and not the
+    storey below's walls that end under its floor."""
+    building = wall_with_door()  # Ground at 0 m (its walls 2.7 m high), Upper at 3 m
+    building.elements.append(box("upper-wall", (0.0, 3.0, 3.0), (6.0, 3.2, 5.7), storey="Upper"))
+    building.components.append(
+        Component("upper-switch", "IfcSwitchingDevice", "upper-switch", "Upper", np.array([2.7, 2.99, 4.05]), 0.08,
+                  0.08, 0.02, np.array([0.0, -1.0, 0.0]), "upper-wall")
+    )  # fmt: skip
+    above = T_BUILDING_CAMERA.copy()
+    above[2, 3] += 3.0  # the camera 1 m over the Upper floor, looking at the switch
+    assert [v.guid for v in project_components(bim_world(building, "Upper"), CAMERA, above)] == ["upper-switch"]
+    building.elements.append(box("rising", (2.0, 1.5, 0.0), (3.5, 1.7, 6.0), storey="Ground"))
+    site = bim_world(building, "Upper")
+    drawn = {q.name for q in site.scene.quads}
+    assert "rising" in drawn and not drawn & {"wall-left", "wall-right", "wall-head"}
+    assert project_components(site, CAMERA, above) == []  # the Ground wall before it hides the switch
 
 
 def test_the_site_truth_is_seeded_and_its_obstacles_reach_the_lidar_map() -> None:
