@@ -13,8 +13,9 @@ A batch's frames are letterboxed each to its own shape and run together per shap
 one), so a batch gives each frame what it would get alone. The export is Ultralytics' (``cached_export``:
 dynamic batch and image shape), made once per checkpoint and kept in a cache folder, never downloaded. Where
 the checkpoint has an INT8 model beside it (``app.detection.quantize``, shipped for the PPE model), that one
-runs instead: the same mAP, its convolutions on 8-bit integers; it ends at the head's last convolutions, and
-the boxes are decoded here (``decode_head``), for the candidates above the threshold only. Not thread-safe:
+runs instead: the same mAP, its convolutions on 8-bit integers; it takes the letterboxed frames' BGR bytes as
+they are (no float planes), it ends at the head's last convolutions, and the boxes are decoded here
+(``decode_head``), for the candidates above the threshold only. Not thread-safe:
 keep one per thread (or process).
 """
 
@@ -237,6 +238,7 @@ class OnnxDetector:
         self.model = model
         self.input_name = self.session.get_inputs()[0].name
         self.raw_head = len(self.session.get_outputs()) > 1  # the INT8 model ends at the head's last convolutions
+        self.pixels_in = self.session.get_inputs()[0].type == "tensor(uint8)"  # the INT8 model reads the frames' bytes
         self.class_ids = None if classes is None else [i for i, name in self.names.items() if name in set(classes)]
         self.min_confidence = min_confidence
         self.image_size_px = image_size_px
@@ -252,7 +254,8 @@ class OnnxDetector:
         found: list[list[Box]] = [[] for _ in frames]
         for shape in {image.shape for image in letterboxed}:
             indices = [i for i, image in enumerate(letterboxed) if image.shape == shape]
-            batch = to_model_input([letterboxed[i] for i in indices])
+            frames_of_shape = [letterboxed[i] for i in indices]
+            batch = np.stack(frames_of_shape) if self.pixels_in else to_model_input(frames_of_shape)
             outputs = self.session.run(None, {self.input_name: batch})
             for k, i in enumerate(indices):
                 if self.raw_head:

@@ -9,6 +9,12 @@ quantized, their one shared 8-bit scale for box pixels and class scores together
 INT8 model ends at those last convolutions: ``OnnxDetector`` decodes the boxes of the candidates above its
 threshold only.
 
+The INT8 model takes the letterboxed frames as they are, 8-bit BGR (batch, height, width, 3), not the float
+export's RGB 0-to-1 planes: the calibrated scale of the input is 1/255 with zero point 0, so its quantized input
+is the pixels themselves; the input's quantization is dropped, the first convolution's weights take the channels
+in BGR order, and the model reads the frames' bytes (ONNX Runtime's int8 convolutions run on pixels last
+anyway). The same outputs to the bit; the conversion to float planes, and back, was about 5 % of a frame's time.
+
 Weights are quantized to 7 bits (ONNX Runtime's ``reduce_range``): on x86 CPUs without VNNI (AVX2 only, as
 here) its 8-bit kernel sums pairs of products in 16 bits, which saturate with 8-bit weights; with them the
 shipped PPE model's mAP50 fell from 0.508 to 0.480, with 7 bits it stays 0.507 (``bench/RESULTS.md``).
@@ -94,6 +100,42 @@ def _without_decoding(model: Any) -> Any:
     return cut
 
 
+def _pixels_in(model: Any) -> Any:
+    """``model`` taking the letterboxed frames' bytes (uint8 BGR, batch x height x width x 3) instead of float RGB
+    planes from 0 to 1: its input quantization (scale 1/255, zero point 0: the quantized input is the pixel
+    value) replaced by a transpose to planes, the first convolution's weights in BGR channel order. The same
+    quantized input, so the same outputs to the bit."""
+    import onnx
+    from onnx import numpy_helper
+
+    graph = model.graph
+    images = graph.input[0].name
+    quantize = next(node for node in graph.node if node.op_type == "QuantizeLinear" and node.input[0] == images)
+    constants = {tensor.name: tensor for tensor in graph.initializer}
+    scale, zero_point = (numpy_helper.to_array(constants[name]) for name in quantize.input[1:])
+    if scale != np.float32(1 / 255) or zero_point != 0 or zero_point.dtype != np.uint8:
+        raise InputError.at(
+            "Invalid calibration", f"the input was calibrated to scale {scale}, not 1/255", "calibration"
+        )
+    dequantized = {
+        node.output[0] for node in graph.node if node.op_type == "DequantizeLinear" and quantize.output[0] in node.input
+    }
+    weight_of = {node.output[0]: node.input[0] for node in graph.node if node.op_type == "DequantizeLinear"}
+    for conv in (node for node in graph.node if node.op_type == "Conv" and node.input[0] in dequantized):
+        weights = constants[weight_of[conv.input[1]]]  # output, input (RGB), height, width channels
+        flipped = np.ascontiguousarray(numpy_helper.to_array(weights)[:, ::-1])
+        weights.CopyFrom(numpy_helper.from_array(flipped, weights.name))
+    graph.node.insert(
+        list(graph.node).index(quantize),
+        onnx.helper.make_node("Transpose", [images], [quantize.output[0]], name="images_to_planes", perm=[0, 3, 1, 2]),
+    )
+    graph.node.remove(quantize)
+    graph.input.remove(graph.input[0])
+    pixels = onnx.helper.make_tensor_value_info(images, onnx.TensorProto.UINT8, ["batch", "height", "width", 3])
+    graph.input.insert(0, pixels)
+    return model
+
+
 def quantize(fp32_model: Path, checkpoint: Path, calibration: Sequence[Path], image_size_px: int) -> Path:
     """``fp32_model`` (the ONNX export of ``checkpoint``) quantized to INT8 on the ``calibration`` images and
     written to ``int8_path(checkpoint)``, whole or not at all; its path."""
@@ -120,7 +162,7 @@ def quantize(fp32_model: Path, checkpoint: Path, calibration: Sequence[Path], im
             calibrate_method=CalibrationMethod.MinMax,
             nodes_to_exclude=float_nodes([node.name for node in graph.graph.node]),
         )
-        model = _without_decoding(onnx.load(str(quantized)))
+        model = _pixels_in(_without_decoding(onnx.load(str(quantized))))
         entry = model.metadata_props.add()
         entry.key, entry.value = INT8_SOURCE_KEY, checkpoint_digest(checkpoint)
         onnx.save(model, str(quantized))
