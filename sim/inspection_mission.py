@@ -100,7 +100,12 @@ class SimulatedDetector:
     lookalike_rate: float = 0.9
     false_box_rate: float = 0.1
     false_confidence: tuple[float, float] = (0.25, 0.5)
-    min_visible_share: float = 0.5
+    min_visible_share: float = 0.35
+    """The share of an item's face in view (``project_components``' samples) it is boxed from: a trained model
+    tells a door by its upper or lower part, leaf and frame across its width (duplex: doors behind a landing's
+    guard rail, 48-50 % in view). Under the BIM filter's ``min_partial_share`` (0.4), which calls an item
+    missing from a view of that much with no box there: the BIM's part and the drawn site's differ by a few
+    per cent (duplex: one door's 50.8 % by the BIM is 47.7 % drawn)."""
     kind: str = "simulated"
 
     def detect(self, views: Sequence[ComponentView], camera: Camera, rng: np.random.Generator) -> list[Box]:
@@ -369,7 +374,8 @@ class _Tally:
 def _tally_frame(tally: _Tally, boxes: Sequence[Box], views: Sequence[ComponentView], items: set[str], image_px: float):
     """The detector alone on one frame: a box is right when it overlaps (IoU >= 0.5) an installed checklist
     item of its class that the frame shows; an item shown without such a box is a misdetection."""
-    truth = [v for v in views if v.in_bim and v.installed and v.guid in items and v.visible_share >= 0.5]
+    shown = SimulatedDetector.min_visible_share  # as much of it as a detector tells it by
+    truth = [v for v in views if v.in_bim and v.installed and v.guid in items and v.visible_share >= shown]
     hit: set[str] = set()
     for box in boxes:
         same = [v for v in truth if v.kind == box.class_name and v.guid not in hit]

@@ -78,12 +78,13 @@ OPENING_MIN_COVERAGE = 0.8
 """The share of a door's or window's face a goal may see when its own opening's side hides the rest: one of
 the five columns of face samples (`app.bim.visibility`), as much as the BIM filter still judges an item from
 (`app.inspection.bim_filter.FilterThresholds.min_visible_share`)."""
-PARTIAL_MIN_SHARE = 0.55
+PARTIAL_MIN_SHARE = 0.45
 """The share of a door's or window's face a goal that sees it only in part must see (`ViewingCamera`'s
-`partial_min_share`): over the BIM filter's `min_partial_share` (0.5), which the pose at the goal and the fine
-manoeuvre must still leave in view. At 0.4 duplex's two 1.02 m doors behind a landing's guard rail got goals
-seeing 49-50 % of them, and the simulated detector, which boxes what it sees of half a face or more, found
-neither: both `not_installed`, wrongly."""
+`partial_min_share`): over the BIM filter's `min_partial_share` (0.4), which the pose at the goal and the fine
+manoeuvre must still leave in view, itself over the share a detector boxes an item from (the simulated one:
+0.35). Duplex's two 1.02 m doors behind a landing's guard rail are seen 48.5-51 % at most; when the simulated
+detector boxed only from 50 % (on its 5 x 5 samples, 48 % at those goals) and the filter judged from 50 %,
+both came out `needs_review` or `not_installed` while installed."""
 OPENING_MAX_OFF_NORMAL_RAD = ARC_MAX_RAD
 """How far off its normal a door or window may be seen past the side of its opening: as far as any candidate
 (70 degrees), within the BIM filter's limit for the line of sight to a box
@@ -987,22 +988,25 @@ def _base_parts(
 ) -> list[tuple[np.ndarray, list[Component]]]:
     """One region's items split by the parts of it the robot's rectangle can reach (the components of its pose
     space `base`): a disc of its width passes a 0.75 m passage that the 0.93 m long base cannot turn into, so
-    the rooms behind it are a leg of their own, the robot set down there. An item stays with `start` when the
-    cells it faces (:func:`_faced_cells`) hold a pose of the start's component, or no pose of a component
-    the robot can turn in anywhere; else it goes to the component of those it faces that the most of the
-    region's items face (the larger on a tie), started at that component's cell nearest its items'
-    centroid where the robot can turn on the spot with a margin (`TURN_CLEARANCE_M`, as the simulated Scout
-    is set down), or where it can turn at all. The start's part first, the others in their first item's
-    order."""
+    the rooms behind it are a leg of their own, the robot set down there. An item stays with `start` unless
+    a component the robot can turn in holds a pose in more of the cells it faces (:func:`_faced_cells`) than
+    the start's components do (duplex, Level 2: of the 80 cells before the 0.91 m door ...$i, 45 on the
+    landing hold a pose of such a component, 2 one of the start's); else it goes to the one of those components
+    that the most of the region's items face so (the larger on a tie), started at that component's cell
+    nearest its items' centroid where the robot can turn on the spot with a margin (`TURN_CLEARANCE_M`, as
+    the simulated Scout is set down), or where it can turn at all. The start's part first, the others in
+    their first item's order."""
     turns = np.where((base.labels > 0).all(axis=0) & region, base.labels[0], 0)  # a cell to turn on: its label
     sizes = np.bincount(turns.ravel())
     sizes[0] = 0
-    at_start = set(start_components(base, start).tolist())
+    at_start = start_components(base, start)
     faced = []
     for item in items:
         stretch = _faced_cells(grid, item)
-        found = set(np.unique(base.labels[:, stretch[:, 0], stretch[:, 1]]).tolist()) - {0}
-        faced.append(set() if found & at_start else {m for m in found if m < len(sizes) and sizes[m]})
+        labels = base.labels[:, stretch[:, 0], stretch[:, 1]]  # (headings, cells)
+        cells_of = {m: int((labels == m).any(axis=0).sum()) for m in np.unique(labels).tolist() if m}
+        of_start = int(np.isin(labels, at_start).any(axis=0).sum())
+        faced.append({m for m, n in cells_of.items() if n > of_start and m < len(sizes) and sizes[m]})
     votes = np.bincount([m for f in faced for m in f], minlength=len(sizes))
     parts: dict[int, list[Component]] = {0: []}
     for item, found in zip(items, faced, strict=True):

@@ -65,11 +65,12 @@ class FilterThresholds:
     the fine manoeuvre's moves add a little."""
     min_coverage: float = 0.002  # expected box area over image area (a 57 x 43 px box in 1280 x 960)
     min_visible_share: float = 0.8  # of the item's face inside the image (and unoccluded, when known)
-    min_partial_share: float = 0.5
+    min_partial_share: float = 0.4
     """Where the goal sees part of an item (a ``visible_part``), the share of its face that part must hold for
-    a view with no box there to say the item is missing: half of it, what a detector still tells a door by
-    (the simulated one boxes an item from half its face in view); the goal planner's partial views see more
-    (`app.bim.goals.PARTIAL_MIN_SHARE`)."""
+    a view with no box there to say the item is missing: what a detector still tells a door by, with a
+    margin (the simulated one boxes an item from 35 % of its face in view: the BIM's part and the drawn
+    site's differ by a few per cent); the goal planner's partial views see more
+    (`app.bim.goals.PARTIAL_MIN_SHARE`, 0.45)."""
     min_confidence: float = 0.25
 
 

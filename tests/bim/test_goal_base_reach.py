@@ -21,8 +21,10 @@ from app.bim.goals import (
 from app.bim.maps import occupancy_grid
 from app.navigation.costmap import inflate, reachable_from
 from app.robots.scout.gateway import ScoutGatewayConfig
+from tests.bim.imported import imported
 from tests.bim.synthetic import box
-from tests.bim.test_goals import CAMERA
+from tests.bim.test_goals import CAMERA, EXAMPLE_CAMERA, SHARED_IFC
+from tests.conftest import shared_data
 
 START = (2.0, 2.0)
 IN_POCKET = np.array([7.2, 5.625, 0.0])  # the base in the bend's east leg, on its centre line, facing x = 8
@@ -129,3 +131,22 @@ def test_a_room_only_a_disc_reaches_is_a_region_of_its_own_where_the_base_is_set
     (goal,) = goal_points(building, [room], grid, CAMERA, start_xy=room_start, storey="Ground").goals
     assert goal.items == ["room"] and base.label_at(np.array(goal.pose)) in start_components(base, room_start)
     assert goal.coverage["room"] >= CAMERA.min_coverage
+
+
+def test_duplex_a_door_before_a_landing_the_start_touches_at_one_cell_is_a_leg_of_its_own() -> None:
+    """Duplex, Level 2's west flat: before the 0.91 m door ...$i (a tall cabinet 0.4 m before its other face)
+    lies a landing the rectangle reaches only when set down there; of the 80 cells along its normals, 45 hold a
+    pose of the landing's part, 2 one of the start's. It goes to the landing's part (it stayed with the start
+    while one such cell sufficed, where no goal sees it), whose start serves it: the camera tilted, a part of it in
+    view (`partial_min_share`; 58 % of its face with this camera, 50 % with the simulated Scout's)."""
+    building = imported(shared_data(SHARED_IFC / "duplex.ifc", "an IFC model"))
+    grid = occupancy_grid(building, "Level 2")
+    camera = EXAMPLE_CAMERA
+    regions = storey_regions(grid, camera, [c for c in building.components if c.storey == "Level 2"])
+    assert sorted(len(items) for _, items in regions) == [1, 12, 13]
+    ((start, (door,)),) = [(s, items) for s, items in regions if len(items) == 1]
+    assert door.guid == "1aj$VJZFn2TxepZUBcKp$i" and np.linalg.norm(start - [3.23, -8.08]) < 0.1
+    base = base_pose_space(grid, camera)
+    (goal,) = goal_points(building, [door], grid, camera, start_xy=start, storey="Level 2").goals
+    assert base.label_at(np.array(goal.pose)) in start_components(base, start)
+    assert camera.partial_min_share <= goal.coverage[door.guid] < camera.opening_min_coverage and goal.tilt_rad != 0

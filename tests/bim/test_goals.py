@@ -52,6 +52,7 @@ from app.robots.scout.drive import Pose2D, T_from_pose
 from app.robots.scout.ptz import PtzMount
 from app.vision.camera import Camera
 from sim.bim_world import bim_world, project_components
+from sim.inspection_mission import SimulatedDetector
 from tests.bim.imported import imported
 from tests.bim.synthetic import box, wall_with_door
 from tests.conftest import shared_data
@@ -637,8 +638,11 @@ def test_every_goal_on_the_sample_flat_duplex_and_ifcopenhouse_frames_its_items(
         # of Level 1 too (`storey_regions`); and four tall doors seen from their rooms' diagonals, 60 and 70
         # degrees off their normals, past the side of their openings (`opening_min_coverage`): 32 (the other 4
         # doors: at most 36 % of the face seen; 2 skylights); and one 0.91 m door whose upper part, 60 % of
-        # its face and its whole width, a goal sees (`partial_min_share`): 33. IfcOpenHouse 6 of 6.
-        assert served >= min(total, 33), (served, total)
+        # its face and its whole width, a goal sees (`partial_min_share`): 33; with `partial_min_share` 0.45
+        # the two 1.02 m doors seen 48.5 and 51 % over a landing's guard rail: 35; and the 0.91 m door ...$i,
+        # seen in part from the landing before it, a part of Level 2 of its own (`_base_parts`): 36.
+        # IfcOpenHouse 6 of 6.
+        assert served >= min(total, 36), (served, total)
 
 
 def test_the_goals_command_prints_the_plan_and_refuses_an_unknown_item(capsys: pytest.CaptureFixture[str]) -> None:
@@ -670,7 +674,7 @@ def test_the_simulated_camera_at_each_goal_shows_its_items_whole(model) -> None:
             views = {v.guid: v for v in project_components(world, camera.camera, T)}
             for guid in goal.items:
                 if goal.coverage[guid] < camera.opening_min_coverage:  # seen in part: as the detector needs it
-                    assert views[guid].visible_share >= 0.5, guid  # the simulated detector boxes it from 0.5
+                    assert views[guid].visible_share >= SimulatedDetector.min_visible_share, guid  # it is boxed
                     checked += 1
                     continue
                 u0, v0, u1, v1 = views[guid].box_px  # clipped to the image: touching its edge means cut off
@@ -680,8 +684,8 @@ def test_the_simulated_camera_at_each_goal_shows_its_items_whole(model) -> None:
                 checked += 1
     # duplex: 26 with a level camera, and two windows 1.75 m up facing shallow landings with the PTZ tilted up,
     # and two tall doors seen past the side of their openings (80 % of their faces), two more from 70 degrees,
-    # one more in part (`partial_min_share`)
-    assert checked == {"sample-flat": 14, "duplex": 33, "IfcOpenHouse_IFC4": 6}[name]
+    # four more in part (`partial_min_share`)
+    assert checked == {"sample-flat": 14, "duplex": 36, "IfcOpenHouse_IFC4": 6}[name]
 
 
 def test_the_sample_flat_in_feet_gets_the_goals_it_gets_in_millimetres(tmp_path: Path) -> None:

@@ -377,6 +377,11 @@ def test_nothing_at_the_part_in_view_is_not_installed_a_smaller_part_needs_revie
     assert judged.status == "not_installed"
     (judged,) = filter_by_bim([], [PARTIAL_DOOR], CAMERA, T, visible_share={"door": 0.55})
     assert judged.status == "needs_review"  # 55 % of the whole face, under min_visible_share
-    sliver = VisiblePart((-0.45, 0.45), (0.2, 1.0), 0.4)
+    # over a landing's guard rail (duplex: 48.5-51 % of a 1.02 m door): judged from that part, down to 40 %
+    assert FilterThresholds().min_partial_share == 0.4
+    over_a_rail = VisiblePart((-0.45, 0.45), (0.1, 1.0), 0.45)
+    (judged,) = filter_by_bim([], [PARTIAL_DOOR], CAMERA, T, visible_part={"door": over_a_rail})
+    assert judged.status == "not_installed"
+    sliver = VisiblePart((-0.45, 0.45), (0.3, 1.0), 0.35)
     (judged,) = filter_by_bim([], [PARTIAL_DOOR], CAMERA, T, visible_part={"door": sliver})
-    assert judged.status == "needs_review" and "40% of its face in view" in judged.reason
+    assert judged.status == "needs_review" and "35% of its face in view" in judged.reason
