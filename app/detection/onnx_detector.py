@@ -14,9 +14,9 @@ one), so a batch gives each frame what it would get alone. The export is Ultraly
 dynamic batch and image shape), made once per checkpoint and kept in a cache folder, never downloaded. Where
 the checkpoint has an INT8 model beside it (``app.detection.quantize``, shipped for the PPE model), that one
 runs instead: the same mAP, its convolutions on 8-bit integers; it takes the letterboxed frames' BGR bytes as
-they are (no float planes), it ends at the head's last convolutions, and the boxes are decoded here
-(``decode_head``), for the candidates above the threshold only. Not thread-safe:
-keep one per thread (or process).
+they are (no float planes; a YOLOv8's in 2 x 2 blocks, ``pixel_blocks``), it ends at the head's last
+convolutions, and the boxes are decoded here (``decode_head``), for the candidates above the threshold only.
+Not thread-safe: keep one per thread (or process).
 """
 
 from __future__ import annotations
@@ -64,6 +64,15 @@ def to_model_input(letterboxed: Sequence[np.ndarray]) -> np.ndarray:
     """Letterboxed BGR frames of one shape as the model's input: (batch, RGB, height, width), 0 to 1."""
     batch = np.stack(letterboxed)[..., ::-1].transpose(0, 3, 1, 2)
     return np.ascontiguousarray(batch, dtype=np.float32) / 255.0
+
+
+def pixel_blocks(letterboxed: Sequence[np.ndarray]) -> np.ndarray:
+    """Letterboxed BGR frames of one shape (even sides) as the INT8 model of a YOLOv8 reads them
+    (``app.detection.quantize``): each 2 x 2 block of pixels as 12 channels, (batch, height/2, width/2, 12: top-left,
+    top-right, bottom-left, bottom-right pixel, BGR each)."""
+    height, width = letterboxed[0].shape[:2]
+    rows = [frame.reshape(height // 2, 2, width // 2, 6) for frame in letterboxed]  # pixel pairs, by row pairs
+    return np.stack([cv2.merge([pairs[:, 0], pairs[:, 1]]) for pairs in rows])
 
 
 def scale_boxes(boxes: np.ndarray, input_hw: tuple[int, int], frame_hw: tuple[int, int]) -> np.ndarray:
@@ -238,7 +247,9 @@ class OnnxDetector:
         self.model = model
         self.input_name = self.session.get_inputs()[0].name
         self.raw_head = len(self.session.get_outputs()) > 1  # the INT8 model ends at the head's last convolutions
-        self.pixels_in = self.session.get_inputs()[0].type == "tensor(uint8)"  # the INT8 model reads the frames' bytes
+        # How the model reads a frame: float RGB planes (the export), its BGR pixels or 2 x 2 blocks of them (INT8).
+        pixels, channels = self.session.get_inputs()[0].type == "tensor(uint8)", self.session.get_inputs()[0].shape[-1]
+        self.reads = pixel_blocks if pixels and channels == 12 else np.stack if pixels else to_model_input
         self.class_ids = None if classes is None else [i for i, name in self.names.items() if name in set(classes)]
         self.min_confidence = min_confidence
         self.image_size_px = image_size_px
@@ -254,8 +265,7 @@ class OnnxDetector:
         found: list[list[Box]] = [[] for _ in frames]
         for shape in {image.shape for image in letterboxed}:
             indices = [i for i, image in enumerate(letterboxed) if image.shape == shape]
-            frames_of_shape = [letterboxed[i] for i in indices]
-            batch = np.stack(frames_of_shape) if self.pixels_in else to_model_input(frames_of_shape)
+            batch = self.reads([letterboxed[i] for i in indices])
             outputs = self.session.run(None, {self.input_name: batch})
             for k, i in enumerate(indices):
                 if self.raw_head:

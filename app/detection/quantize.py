@@ -14,6 +14,10 @@ export's RGB 0-to-1 planes: the calibrated scale of the input is 1/255 with zero
 is the pixels themselves; the input's quantization is dropped, the first convolution's weights take the channels
 in BGR order, and the model reads the frames' bytes (ONNX Runtime's int8 convolutions run on pixels last
 anyway). The same outputs to the bit; the conversion to float planes, and back, was about 5 % of a frame's time.
+Where the first convolution is YOLOv8's (3 x 3, stride 2), it reads each 2 x 2 block of pixels as 12 channels
+instead (``onnx_detector.pixel_blocks``), a 2 x 2 convolution of stride 1 with the same weights rearranged and
+zeros where a block's pixel is outside the 3 x 3 window: integer sums equal term for term, so again the same
+outputs, in 2 of its ~9 ms (ONNX Runtime's int8 convolution on three channels is slow).
 
 Weights are quantized to 7 bits (ONNX Runtime's ``reduce_range``): on x86 CPUs without VNNI (AVX2 only, as
 here) its 8-bit kernel sums pairs of products in 16 bits, which saturate with 8-bit weights; with them the
@@ -26,6 +30,7 @@ checkpoint replaced under the same name. The same checkpoint, images and ONNX Ru
 
 from __future__ import annotations
 
+import itertools
 import re
 import tempfile
 from collections.abc import Iterator, Sequence
@@ -136,6 +141,45 @@ def _pixels_in(model: Any) -> Any:
     return model
 
 
+def _on_pixel_blocks(model: Any) -> Any:
+    """``model`` (taking pixels, ``_pixels_in``) taking each 2 x 2 block of pixels as 12 channels (batch x
+    height/2 x width/2 x 12: top-left, top-right, bottom-left, bottom-right pixel, BGR each) where its first
+    convolution is 3 x 3 of stride 2 padded by 1: that convolution becomes a 2 x 2 one of stride 1 over blocks,
+    padded by one block above and left (pixel row 2i + r of the window of output row i lies in block row
+    i - 1 + (r + 1) // 2); the other models as they are."""
+    import onnx
+    from onnx import numpy_helper
+
+    graph = model.graph
+    pixels = next(node for node in graph.node if node.input[0] == graph.input[0].name).output[0]  # the transpose
+    reads = {node.output[0] for node in graph.node if node.op_type == "DequantizeLinear" and node.input[0] == pixels}
+    first = [node for node in graph.node if node.op_type == "Conv" and node.input[0] in reads]
+    attributes = {a.name: onnx.helper.get_attribute_value(a) for a in first[0].attribute} if len(first) == 1 else {}
+    yolov8_first = {"kernel_shape": [3, 3], "strides": [2, 2], "pads": [1, 1, 1, 1], "group": 1, "dilations": [1, 1]}
+    if not attributes or any(attributes.get(name, value) != value for name, value in yolov8_first.items()):
+        return model
+    conv = first[0]
+    constants = {tensor.name: tensor for tensor in graph.initializer}
+    weight_of = {node.output[0]: node.input[0] for node in graph.node if node.op_type == "DequantizeLinear"}
+    weights = constants[weight_of[conv.input[1]]]
+    window = numpy_helper.to_array(weights)  # output, BGR, row, column
+    # output, row and column within the block, BGR, block row and column (0: the one above or left)
+    blocks = np.zeros((window.shape[0], 2, 2, 3, 2, 2), window.dtype)
+    for block_row, row, block_column, column in itertools.product(range(2), repeat=4):
+        r, c = 2 * block_row + row - 1, 2 * block_column + column - 1  # in the 3 x 3 window; -1: outside it
+        if r >= 0 and c >= 0:
+            blocks[:, row, column, :, block_row, block_column] = window[:, :, r, c]
+    weights.CopyFrom(numpy_helper.from_array(blocks.reshape(window.shape[0], 12, 2, 2), weights.name))
+    del conv.attribute[:]
+    on_blocks = {"kernel_shape": [2, 2], "strides": [1, 1], "pads": [1, 1, 0, 0], "group": 1, "dilations": [1, 1]}
+    conv.attribute.extend(onnx.helper.make_attribute(name, value) for name, value in on_blocks.items())
+    images = graph.input[0].name
+    graph.input.remove(graph.input[0])
+    shape = ["batch", "half_height", "half_width", 12]
+    graph.input.insert(0, onnx.helper.make_tensor_value_info(images, onnx.TensorProto.UINT8, shape))
+    return model
+
+
 def quantize(fp32_model: Path, checkpoint: Path, calibration: Sequence[Path], image_size_px: int) -> Path:
     """``fp32_model`` (the ONNX export of ``checkpoint``) quantized to INT8 on the ``calibration`` images and
     written to ``int8_path(checkpoint)``, whole or not at all; its path."""
@@ -162,7 +206,7 @@ def quantize(fp32_model: Path, checkpoint: Path, calibration: Sequence[Path], im
             calibrate_method=CalibrationMethod.MinMax,
             nodes_to_exclude=float_nodes([node.name for node in graph.graph.node]),
         )
-        model = _pixels_in(_without_decoding(onnx.load(str(quantized))))
+        model = _on_pixel_blocks(_pixels_in(_without_decoding(onnx.load(str(quantized)))))
         entry = model.metadata_props.add()
         entry.key, entry.value = INT8_SOURCE_KEY, checkpoint_digest(checkpoint)
         onnx.save(model, str(quantized))

@@ -21,10 +21,11 @@ from app.detection.onnx_detector import (
     decode_head,
     int8_path,
     letterbox,
+    pixel_blocks,
     runnable_model,
     to_model_input,
 )
-from app.detection.quantize import float_nodes
+from app.detection.quantize import _on_pixel_blocks, _pixels_in, float_nodes
 from app.vision.pipeline import decode_image
 from tests.detection.test_dataset import DATASET, needs_dataset
 
@@ -148,3 +149,59 @@ def test_exporting_int8_needs_calibration_images_and_an_onnx_export(tmp_path: Pa
         assert main(["detect", "export", *argv]) == 2
         assert refusal in capsys.readouterr().err
     assert not list(tmp_path.iterdir())
+
+
+def _first_conv_model(stride: int) -> object:
+    """A QDQ graph as the quantizer leaves a YOLO's input: float RGB planes quantized at scale 1/255 (zero point
+    0), a 3 x 3 convolution of ``stride`` padded by 1 on 8-bit weights (random, fixed seed), its float output."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    weights = np.random.default_rng(1).integers(-63, 64, (4, 3, 3, 3)).astype(np.int8)
+    constants = [
+        numpy_helper.from_array(np.array(1 / 255, np.float32), "images_scale"),
+        numpy_helper.from_array(np.array(0, np.uint8), "images_zero_point"),
+        numpy_helper.from_array(weights, "w_quantized"),
+        numpy_helper.from_array(np.full(4, 0.01, np.float32), "w_scale"),
+        numpy_helper.from_array(np.zeros(4, np.int8), "w_zero_point"),
+    ]
+    nodes = [
+        helper.make_node("QuantizeLinear", ["images", "images_scale", "images_zero_point"], ["q"]),
+        helper.make_node("DequantizeLinear", ["q", "images_scale", "images_zero_point"], ["x"]),
+        helper.make_node("DequantizeLinear", ["w_quantized", "w_scale", "w_zero_point"], ["w"], axis=0),
+        helper.make_node("Conv", ["x", "w"], ["y"], kernel_shape=[3, 3], strides=[stride] * 2, pads=[1] * 4),
+    ]
+    graph = helper.make_graph(
+        nodes,
+        "first_conv",
+        [helper.make_tensor_value_info("images", TensorProto.FLOAT, ["batch", 3, "height", "width"])],
+        [helper.make_tensor_value_info("y", TensorProto.FLOAT, None)],
+        constants,
+    )
+    return helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+
+
+@pytest.mark.parametrize("stride", [2, 1])
+def test_the_int8_model_reads_pixels_and_blocks_of_them_with_the_same_outputs(stride: int) -> None:
+    """The INT8 model's input rewritten to the frames' BGR bytes (``_pixels_in``) and, for YOLOv8's first
+    convolution (stride 2), to 2 x 2 blocks of them (``_on_pixel_blocks``; a stride-1 one is left as it is)
+    gives the float-planes model's outputs on random frames of two shapes, to float rounding."""
+    import onnxruntime
+
+    run = lambda model, x: onnxruntime.InferenceSession(model.SerializeToString()).run(None, {"images": x})[0]  # noqa: E731
+    for height, width in ((64, 96), (32, 32)):
+        frames = list(np.random.default_rng(height).integers(0, 256, (2, height, width, 3), dtype=np.uint8))
+        expected = run(_first_conv_model(stride), to_model_input(frames))
+        pixels = _pixels_in(_first_conv_model(stride))
+        np.testing.assert_allclose(run(pixels, np.stack(frames)), expected, rtol=1e-5, atol=1e-4)
+        blocks = _on_pixel_blocks(_pixels_in(_first_conv_model(stride)))
+        reads_blocks = blocks.graph.input[0].type.tensor_type.shape.dim[-1].dim_value == 12
+        assert reads_blocks == (stride == 2)
+        x = pixel_blocks(frames) if reads_blocks else np.stack(frames)
+        np.testing.assert_allclose(run(blocks, x), expected, rtol=1e-5, atol=1e-4)
+
+
+def test_pixel_blocks_are_each_2x2_blocks_pixels_row_by_row() -> None:
+    frame = np.arange(4 * 6 * 3, dtype=np.uint8).reshape(4, 6, 3)
+    blocks = pixel_blocks([frame, frame])
+    assert blocks.shape == (2, 2, 3, 12)
+    np.testing.assert_array_equal(blocks[1, 1, 2], np.concatenate([frame[2, 4], frame[2, 5], frame[3, 4], frame[3, 5]]))
