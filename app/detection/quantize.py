@@ -12,12 +12,13 @@ threshold only.
 The INT8 model takes the letterboxed frames as they are, 8-bit BGR (batch, height, width, 3), not the float
 export's RGB 0-to-1 planes: the calibrated scale of the input is 1/255 with zero point 0, so its quantized input
 is the pixels themselves; the input's quantization is dropped, the first convolution's weights take the channels
-in BGR order, and the model reads the frames' bytes (ONNX Runtime's int8 convolutions run on pixels last
-anyway). The same outputs to the bit; the conversion to float planes, and back, was about 5 % of a frame's time.
-Where the first convolution is YOLOv8's (3 x 3, stride 2), it reads each 2 x 2 block of pixels as 12 channels
-instead (``onnx_detector.pixel_blocks``), a 2 x 2 convolution of stride 1 with the same weights rearranged and
-zeros where a block's pixel is outside the 3 x 3 window: integer sums equal term for term, so again the same
-outputs, in 2 of its ~9 ms (ONNX Runtime's int8 convolution on three channels is slow).
+in BGR order, and the model reads the frames' bytes (ONNX Runtime's int8 convolutions run on pixels, channels
+last, anyway). The same outputs to the bit; making float planes of a frame, and quantizing them back, was about
+5 % of its time on one core. Where the first convolution is YOLOv8's (3 x 3, stride 2), the model reads each
+2 x 2 block of pixels as 12 channels instead (``onnx_detector.pixel_blocks``): that convolution is a 2 x 2 one
+of stride 1 with the same weights rearranged, zeros where a block's pixel is outside the 3 x 3 window; integer
+sums equal term for term, so again the same outputs, ~2 ms sooner (ONNX Runtime's int8 convolution on three
+channels took ~9 ms, 7 % of the model's time, for 1 % of its arithmetic).
 
 Weights are quantized to 7 bits (ONNX Runtime's ``reduce_range``): on x86 CPUs without VNNI (AVX2 only, as
 here) its 8-bit kernel sums pairs of products in 16 bits, which saturate with 8-bit weights; with them the
