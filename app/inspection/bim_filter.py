@@ -31,6 +31,16 @@ guard rail, past the side of its opening), a detector boxes that part, not the w
 compared with that part's rectangle on the face, the item's position is the box's shifted by the BIM's
 offset from that part's centre to the face's, and the view is good enough to call the item missing when
 that part holds ``min_partial_share`` of the face. Items seen whole are judged as before.
+
+Items of one class that abut on one plane, aligned (:func:`stacks`: casements one above another in one
+opening, duplex's 0.82 x 0.76 m windows three to an opening, 6-7 cm apart), look like one item: a trained
+model may box the run of them as one (duplex: the installation YOLOv3-tiny boxed a middle casement with the
+one over it; matched to the middle one alone at IoU 0.62, it was placed 19-22 cm off). Each box is also
+compared with the rectangle of each run of adjacent members (the part of it in the image); a box that
+overlaps a run at ``iou_threshold`` or more, and better than it overlaps any one member, confirms that
+run's members (each placed where the box's position puts it in the run), before the one-to-one pairing
+of the other boxes and items. A run with a missing member is a different rectangle (a third smaller or
+larger): the run that best fits the box is the one confirmed.
 """
 
 from __future__ import annotations
@@ -43,7 +53,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from app.bim.building import Component, Element, component_kind
-from app.bim.visibility import Face, VisiblePart, face_of, fills_opening, inside_image, pixels_of
+from app.bim.visibility import Face, VisiblePart, face_of, fills_opening, inside_image, pixels_of, visible_part
 from app.core.problems import InputError
 from app.inspection.localise import FrontalFan, LocalisedBox, localise_on_plane
 from app.inspection.stabilise import iou_matrix
@@ -164,6 +174,85 @@ def box_coverage(box_px: Sequence[float], camera: Camera) -> float:
     return max(0.0, (x2 - x1) * (y2 - y1)) / (camera.width * camera.height)
 
 
+STACK_GAP_M = 0.15
+"""Items of one class this close edge to edge (a casement's frame and the transom between: duplex's stacked
+casements 6-7 cm apart), their other edges aligned within ``STACK_ALIGN_M``, make a stack (:func:`stacks`)."""
+STACK_ALIGN_M = 0.05
+
+
+@dataclass(frozen=True)
+class Stack:
+    """A run of adjacent items of one class on one plane (:func:`stacks`), which a detector may box as one:
+    its members and the item-like rectangle around them (``union``: the first member with the run's
+    centre and size), against which a box is judged."""
+
+    members: tuple[Component, ...]
+    union: Component
+
+
+def stacks(items: Sequence[Component], others: Sequence[Component] = ()) -> list[Stack]:
+    """The runs of two or more adjacent items (one above another or side by side, their faces on one plane,
+    within ``FACE_HIT_M``, facing one way, of one kind, ``STACK_GAP_M`` apart at most, aligned) that hold one
+    of ``items`` at least; ``others`` (the storey's other components) may complete a run. Every contiguous
+    run is listed (a stack of three gives two pairs and the three), each once."""
+    pool = list({c.guid: c for c in [*items, *others]}.values())
+    found: dict[tuple[str, ...], Stack] = {}
+    for item in items:
+        face = face_of(item, samples_per_side=1)
+        kind = component_kind(item.ifc_class)
+        rects = {}
+        for other in pool:
+            f = face_of(other, samples_per_side=1)
+            offset = f.centre - face.centre
+            if component_kind(other.ifc_class) != kind or not _same_facing(f, face.normal):
+                continue
+            if abs(float(offset @ face.normal)) > FACE_HIT_M:
+                continue
+            r, u = float(offset @ face.right), float(offset[2])
+            rects[other.guid] = (
+                other,
+                (r - other.width_m / 2, r + other.width_m / 2),
+                (u - other.height_m / 2, u + other.height_m / 2),
+            )
+        for along in (1, 0):  # 1: a column (one above another), 0: a row (side by side)
+            _, *own = rects[item.guid]
+            line = [
+                v
+                for v in rects.values()
+                if all(abs(a - b) <= STACK_ALIGN_M for a, b in zip(v[2 - along], own[1 - along], strict=True))
+            ]
+            line.sort(key=lambda v: v[1 + along][0])
+            runs: list[list[tuple]] = [[line[0]]] if line else []
+            for v in line[1:]:
+                gap = v[1 + along][0] - runs[-1][-1][1 + along][1]
+                if -STACK_ALIGN_M <= gap <= STACK_GAP_M:
+                    runs[-1].append(v)
+                else:
+                    runs.append([v])
+            for run in runs:
+                for a in range(len(run)):
+                    for b in range(a + 2, len(run) + 1):
+                        members = run[a:b]
+                        if item.guid in {m[0].guid for m in members}:
+                            key = tuple(sorted(m[0].guid for m in members))
+                            found.setdefault(key, _stack(item, face, members))
+    return list(found.values())
+
+
+def _stack(item: Component, face: Face, members: list[tuple]) -> Stack:
+    """The stack of ``members`` (each ``(component, (r0, r1), (u0, u1))`` in ``item``'s face coordinates)."""
+    r0, r1 = min(m[1][0] for m in members), max(m[1][1] for m in members)
+    u0, u1 = min(m[2][0] for m in members), max(m[2][1] for m in members)
+    rc, uc = (r0 + r1) / 2, (u0 + u1) / 2
+    position = (
+        np.asarray(item.position, float)
+        + rc * face.right
+        + np.array([0.0, 0.0, uc + item.height_m / 2 - (u1 - u0) / 2])
+    )
+    union = replace(item, guid=f"stack:{item.guid}", position=position, width_m=r1 - r0, height_m=u1 - u0)
+    return Stack(tuple(m[0] for m in members), union)
+
+
 def filter_by_bim(
     boxes: Sequence[LocalisedBox],
     items: Sequence[Component],
@@ -215,10 +304,17 @@ def filter_by_bim(
                 in_image = float(iou_matrix([box.box_px], [expected[j]])[0, 0])
                 if in_image >= thresholds.iou_threshold:  # a box merely overlapping it in the image is no evidence
                     blocked[i, j], iou[i, j] = ahead_m, in_image
+    in_stack = _stack_matches(boxes, items, neighbours, placed, iou, camera, T_building_camera, thresholds)
+    for j, (i, *_) in in_stack.items():
+        iou[i, :], iou[:, j] = 0.0, 0.0  # the box is the stack's: neither it nor its members pair otherwise
     rows, cols = linear_sum_assignment(-iou) if iou.size else (np.array([], int), np.array([], int))
     matched = {int(j): int(i) for i, j in zip(rows, cols, strict=True) if iou[i, j] >= thresholds.iou_threshold}
     verdicts = []
     for j, item in enumerate(items):
+        if j in in_stack and boxes[in_stack[j][0]].confidence >= thresholds.min_confidence:
+            i, stack, stack_iou, part = in_stack[j]
+            verdicts.append(_installed_in_stack(placed[i, j], item, stack, part, stack_iou, camera))
+            continue
         if j in matched and boxes[matched[j]].confidence >= thresholds.min_confidence:
             i = matched[j]
             if (i, j) in blocked:
@@ -233,7 +329,8 @@ def filter_by_bim(
             share = 1.0 if parts[j].share >= thresholds.min_partial_share else parts[j].share
         near = [i for i in range(len(boxes)) if (i not in matched.values() or matched.get(j) == i) and iou[i, j] > 0]
         verdicts.append(_unmatched(item, view, share, [(boxes[i], float(iou[i, j])) for i in near], thresholds))
-    used = set(matched.values())  # a matched box of too low a confidence is the item's needs_review evidence
+    used = {*matched.values(), *(i for i, *_ in in_stack.values())}  # a matched box of too low a confidence
+    # is the item's needs_review evidence
     for n, i in enumerate(i for i in range(len(boxes)) if i not in used):
         box = boxes[i]
         verdicts.append(
@@ -250,6 +347,68 @@ def filter_by_bim(
             )
         )
     return verdicts
+
+
+def _stack_matches(
+    boxes: Sequence[LocalisedBox],
+    items: Sequence[Component],
+    neighbours: Sequence[Component],
+    placed: Mapping[tuple[int, int], LocalisedBox],
+    iou: np.ndarray,
+    camera: Camera,
+    T_building_camera: np.ndarray,
+    thresholds: FilterThresholds,
+) -> dict[int, tuple[int, Stack, float, VisiblePart]]:
+    """Per index of ``items`` confirmed as a member of a stack (:func:`stacks`) boxed as one: the box's index,
+    the stack, their IoU on the face and the stack's part in the image it was judged against
+    (:func:`~app.bim.visibility.visible_part` without occluders). A box goes to the stack it overlaps most,
+    when at least ``iou_threshold`` and more than it overlaps any one item (``iou``, boxes x items); best
+    pairs first, each box and item once."""
+    index = {item.guid: j for j, item in enumerate(items)}
+    candidates = []
+    for stack in stacks(items, neighbours):
+        goal_members = [index[m.guid] for m in stack.members if m.guid in index]
+        part = visible_part(stack.union, T_building_camera, camera, None)
+        if part is None:
+            continue
+        for i in range(len(boxes)):
+            placements = [placed[i, j] for j in goal_members if (i, j) in placed]
+            if len(placements) < len(goal_members):
+                continue  # not of the stack's class, not facing it, or off its plane
+            overlap = rectangle_iou(placements[0], stack.union, None if part.is_whole(stack.union) else part)
+            if overlap >= thresholds.iou_threshold and overlap > max(iou[i, j] for j in goal_members):
+                candidates.append((overlap, i, stack, goal_members, part))
+    chosen: dict[int, tuple[int, Stack, float, VisiblePart]] = {}
+    taken: set[int] = set()
+    for overlap, i, stack, goal_members, part in sorted(candidates, key=lambda c: -c[0]):
+        if i not in taken and not any(j in chosen for j in goal_members):
+            taken.add(i)
+            chosen.update({j: (i, stack, overlap, part) for j in goal_members})
+    return chosen
+
+
+def _installed_in_stack(
+    box: LocalisedBox, item: Component, stack: Stack, part: VisiblePart, iou: float, camera: Camera
+) -> ItemVerdict:
+    """``item`` confirmed by ``box`` (placed on its face) around the run ``stack``, of which the image holds
+    ``part``: it lies where the box's centre, that part's, puts it by the BIM's offset from there to its own."""
+    union, face = face_of(stack.union, samples_per_side=1), face_of(item, samples_per_side=1)
+    r, u = part.centre_m
+    part_centre = union.centre + r * union.right + np.array([0.0, 0.0, u])
+    centre = box.centre_building_m + (face.centre - part_centre)
+    others = ", ".join(m.guid for m in stack.members if m.guid != item.guid)
+    return ItemVerdict(
+        item.guid,
+        "installed",
+        box.confidence,
+        box_coverage(box.box_px, camera),
+        _xyz(centre),
+        float(np.linalg.norm(centre - face.centre)),
+        box.box_px,
+        box.frame_seq,
+        f"{box.class_name} at IoU {iou:.2f} with the run of {len(stack.members)} {box.class_name}s it stands in"
+        f" (with {others}), boxed as one",
+    )
 
 
 def _lidar_blocked_m(

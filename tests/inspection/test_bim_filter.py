@@ -17,6 +17,7 @@ from app.inspection.bim_filter import (
     face_recess_m,
     filter_by_bim,
     rectangle_iou,
+    stacks,
     unreachable,
 )
 from app.inspection.localise import FrontalFan, T_base_lidar, depth_from_frontal_range_m, localise
@@ -299,6 +300,78 @@ def test_a_window_over_an_empty_opening_that_looks_out_is_placed_where_the_ray_l
         [seen], [upper], CAMERA, T, recess_m={"upper": recess}, fan=outdoors, neighbours=[lower, upper]
     )
     assert verdict.status == "installed" and verdict.localisation_error_m < 0.015
+
+
+def _casement_stack():
+    """Three 0.82 x 0.66 m casements one above another in one opening, 7 cm apart (duplex's stacks), panes
+    18 cm into a 36 cm wall, the camera 3 m before it: the pose, ``T_building_camera``, the three, the wall."""
+    pose = Pose2D(wall_site.WALL_X_M - 3.0, 0.3, np.radians(5.0))
+    pane, wall = _window_in_wall(0.18)
+    casements = [
+        dataclasses.replace(
+            pane, guid=guid, position=np.array([pane.position[0], 0.4, bottom_m]), width_m=0.82, height_m=0.66
+        )
+        for guid, bottom_m in [("lower", 0.1), ("middle", 0.83), ("upper", 1.56)]
+    ]
+    return pose, wall_site.T_building_camera(pose), casements, wall
+
+
+def _box_around(members, pose, T, wall, fan):
+    """A window box around ``members`` as the camera images them (the detector boxing them as one)."""
+    uv = np.array([box_px(m, pose) for m in members])
+    union = (uv[:, 0].min(), uv[:, 1].min(), uv[:, 2].max(), uv[:, 3].max())
+    depth = depth_from_frontal_range_m([float(fan.ranges_m[np.argmin(np.abs(fan.angles_rad))])], T_LIDAR_CAMERA)
+    return localise("window", 0.8, union, depth, CAMERA, T)
+
+
+def test_stacks_are_the_runs_of_adjacent_casements_of_one_opening():
+    _, _, (lower, middle, upper), _ = _casement_stack()
+    runs = {tuple(m.guid for m in s.members) for s in stacks([lower], [lower, middle, upper])}
+    assert runs == {("lower", "middle"), ("lower", "middle", "upper")}
+    (whole,) = [s for s in stacks([middle], [lower, middle, upper]) if len(s.members) == 3]
+    assert whole.union.width_m == pytest.approx(0.82) and whole.union.height_m == pytest.approx(2.12)
+    assert face_of(whole.union, 1).centre == pytest.approx(np.array([wall_site.WALL_X_M + 0.18, 0.4, 1.16]))
+    apart = dataclasses.replace(upper, position=upper.position + np.array([0.0, 0.0, 0.2]))  # 27 cm over
+    assert {len(s.members) for s in stacks([upper], [lower, middle, upper])} == {2, 3}
+    assert stacks([apart], [lower, middle, apart]) == []
+    beside = dataclasses.replace(middle, guid="beside", position=middle.position + np.array([0.0, 0.87, 0.0]))
+    assert [m.guid for s in stacks([beside], [middle, beside]) for m in s.members] == ["middle", "beside"]
+
+
+def test_a_box_around_a_stack_of_casements_confirms_the_casements_it_holds_and_places_each():
+    """YOLO boxes a stack of casements as one window (duplex, Level 2, seeds 0 and 1: a box around a middle
+    0.82 x 0.76 m casement and the one over it, at IoU 0.62 with the middle one, placed it 19-22 cm off).
+    The box against the run's rectangle confirms all three,
+    each placed by the BIM's offset from the run's centre within 1.5 cm; with the upper one missing, a box
+    around the lower two fits that pair best (IoU ~1, the three 0.65): the upper one is not_installed. Boxes
+    of each casement alone pair one to one as before, and a box over one casement and a quarter of the next
+    confirms that one alone (IoU 0.74 with it, 0.64 with the pair: the run must fit better than any member)."""
+    pose, T, (lower, middle, upper), wall = _casement_stack()
+    fan = _fan_to(wall_site.WALL_X_M + 0.18, pose)  # the rays through the opening end on the lower pane
+    recess = {c.guid: face_recess_m(c, wall) for c in (lower, middle, upper)}
+    items = [lower, middle, upper]
+
+    def judged(boxes):
+        return filter_by_bim(boxes, items, CAMERA, T, recess_m=recess, fan=fan, neighbours=items)
+
+    whole = judged([_box_around(items, pose, T, wall, fan)])
+    assert [v.status for v in whole] == ["installed"] * 3
+    assert max(v.localisation_error_m for v in whole) < 0.015
+    assert "run of 3 windows" in whole[0].reason
+    alone = [filter_by_bim([_box_around(items, pose, T, wall, fan)], [c], CAMERA, T, recess_m=recess, fan=fan)[0]
+             for c in items]  # fmt: skip
+    assert [v.status for v in alone] == ["needs_review"] * 3  # a box at IoU 0.33 with each: no stack alone
+    pair = judged([_box_around([lower, middle], pose, T, wall, fan)])
+    assert [v.status for v in pair] == ["installed", "installed", "not_installed"]
+    assert "run of 2 windows" in pair[0].reason
+    each = judged([_box_around([c], pose, T, wall, fan) for c in items])
+    assert [v.status for v in each] == ["installed"] * 3
+    assert all("BIM rectangle" in v.reason for v in each) and max(v.localisation_error_m for v in each) < 0.015
+    uv_lower, uv_middle = box_px(lower, pose), box_px(middle, pose)
+    straddling = (uv_middle[0], uv_middle[3] - (uv_middle[3] - uv_middle[1]) / 4, uv_lower[2], uv_lower[3])
+    depth = depth_from_frontal_range_m([float(fan.ranges_m[np.argmin(np.abs(fan.angles_rad))])], T_LIDAR_CAMERA)
+    odd = judged([localise("window", 0.8, straddling, depth, CAMERA, T)])
+    assert [v.status for v in odd[:3]] == ["installed", "not_installed", "not_installed"]
 
 
 def _door_in_wall() -> tuple[Component, object]:
