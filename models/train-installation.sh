@@ -19,7 +19,10 @@
 # FLAT_CLOSE_UP_SHARE of them aimed at a switch, outlet, board or thermostat (by CLOSE_UP_WEIGHTS) from 0.3 to
 # 2.2 m from the camera (a mission's own goals see a switch from 0.33 m, an outlet from 1.83 m: 124 and 21 px
 # tall at 640 x 480), beside ORDINARY views as stage 1's of duplex and IfcOpenHouse (so their doors, windows
-# and boards stay learnt), every dataset rendered with a seed of its own.
+# and boards stay learnt), every dataset rendered with a seed of its own. Not yet of use, so not run by default:
+# 6 epochs (1.16 h, 2026-12-18, load 6-18) took switches 0 -> 0.60 and outlets 0 -> 0.14 AP50 on its 160 val
+# views, but on stage 1's val split boards 0.995 -> 0.656 (doors 0.976 -> 0.942, windows 0.951 -> 0.922), and
+# the flat's mission still misses its outlets (21 px at 640 x 480 from their goals): not shipped.
 #
 # Run it under nohup (`nohup nice -n 8 models/train-installation.sh &`), or where a GPU is lent. Stopped, a stage
 # resumes from its last.pt (var/train-installation/installation/weights/, var/train-installation-close-ups/...)
