@@ -309,6 +309,8 @@ def filter_by_bim(
         iou[i, :], iou[:, j] = 0.0, 0.0  # the box is the stack's: neither it nor its members pair otherwise
     rows, cols = linear_sum_assignment(-iou) if iou.size else (np.array([], int), np.array([], int))
     matched = {int(j): int(i) for i, j in zip(rows, cols, strict=True) if iou[i, j] >= thresholds.iou_threshold}
+    mine = {*matched.values(), *(i for i, *_ in in_stack.values())}
+    theirs = _neighbours_boxes(boxes, items, neighbours, camera, T_building_camera, thresholds) - mine
     verdicts = []
     for j, item in enumerate(items):
         if j in in_stack and boxes[in_stack[j][0]].confidence >= thresholds.min_confidence:
@@ -327,10 +329,14 @@ def filter_by_bim(
         if parts[j] is not None:  # judged from the part in view: good when that part is large enough
             view = replace(view, visible_share=1.0)
             share = 1.0 if parts[j].share >= thresholds.min_partial_share else parts[j].share
-        near = [i for i in range(len(boxes)) if (i not in matched.values() or matched.get(j) == i) and iou[i, j] > 0]
+        near = [
+            i
+            for i in range(len(boxes))
+            if (i not in matched.values() or matched.get(j) == i) and i not in theirs and iou[i, j] > 0
+        ]
         verdicts.append(_unmatched(item, view, share, [(boxes[i], float(iou[i, j])) for i in near], thresholds))
-    used = {*matched.values(), *(i for i, *_ in in_stack.values())}  # a matched box of too low a confidence
-    # is the item's needs_review evidence
+    # a matched box of too low a confidence is the item's needs_review evidence; a neighbour's is its own goal's
+    used = mine | theirs
     for n, i in enumerate(i for i in range(len(boxes)) if i not in used):
         box = boxes[i]
         verdicts.append(
@@ -349,6 +355,34 @@ def filter_by_bim(
     return verdicts
 
 
+def _neighbours_boxes(
+    boxes: Sequence[LocalisedBox],
+    items: Sequence[Component],
+    neighbours: Sequence[Component],
+    camera: Camera,
+    T_building_camera: np.ndarray,
+    thresholds: FilterThresholds,
+) -> set[int]:
+    """The indices of ``boxes`` that another checklist item of the storey (one of ``neighbours`` not in
+    ``items``: another goal's) explains: of its class, at IoU over the threshold in the image with its expected
+    box, clipped to the image. Such a box is neither a false detection nor doubt about this goal's items (a
+    window cut by the image's edge beside a missing one): that item is judged at its own goal."""
+    guids = {item.guid for item in items}
+    views = [
+        (component_kind(other.ifc_class), view.box_px)
+        for other in neighbours
+        if other.guid not in guids and (view := expected_view(other, camera, T_building_camera)).box_px is not None
+    ]
+    return {
+        i
+        for i, box in enumerate(boxes)
+        if any(
+            kind == box.class_name and iou_matrix([box.box_px], [px])[0, 0] >= thresholds.iou_threshold
+            for kind, px in views
+        )
+    }
+
+
 def _stack_matches(
     boxes: Sequence[LocalisedBox],
     items: Sequence[Component],
@@ -362,8 +396,9 @@ def _stack_matches(
     """Per index of ``items`` confirmed as a member of a stack (:func:`stacks`) boxed as one: the box's index,
     the stack, their IoU on the face and the stack's part in the image it was judged against
     (:func:`~app.bim.visibility.visible_part` without occluders). A box goes to the stack it overlaps most,
-    when at least ``iou_threshold`` and more than it overlaps any one item (``iou``, boxes x items); best
-    pairs first, each box and item once."""
+    when at least ``iou_threshold`` and more than it overlaps any one member (``iou``, boxes x items, for this
+    goal's; a neighbour's own rectangle for the others: one window's box beside a missing one is that window's);
+    best pairs first, each box and item once."""
     index = {item.guid: j for j, item in enumerate(items)}
     candidates = []
     for stack in stacks(items, neighbours):
@@ -376,7 +411,8 @@ def _stack_matches(
             if len(placements) < len(goal_members):
                 continue  # not of the stack's class, not facing it, or off its plane
             overlap = rectangle_iou(placements[0], stack.union, None if part.is_whole(stack.union) else part)
-            if overlap >= thresholds.iou_threshold and overlap > max(iou[i, j] for j in goal_members):
+            alone = [rectangle_iou(placements[0], m) for m in stack.members if m.guid not in index]
+            if overlap >= thresholds.iou_threshold and overlap > max(*alone, *(iou[i, j] for j in goal_members)):
                 candidates.append((overlap, i, stack, goal_members, part))
     chosen: dict[int, tuple[int, Stack, float, VisiblePart]] = {}
     taken: set[int] = set()

@@ -107,6 +107,25 @@ def test_low_confidence_or_occluded_needs_review_and_threshold_is_a_parameter():
     assert [v.status for v in strict] == ["needs_review", "false_detection"]
 
 
+def test_a_box_another_goals_item_explains_is_neither_doubt_nor_a_false_detection():
+    # IfcOpenHouse: a missing window's goal sees its installed neighbour cut by the image's edge, boxed, its box
+    # overlapping the missing one's rectangle a little (IoU 0.03-0.04)
+    rng = np.random.default_rng(5)
+    missing = on_wall("missing", 0.0, 1.30, 0.086, 0.086)
+    beside = on_wall("beside", 0.07, 1.30, 0.086, 0.086)  # 7 cm along: its box overlaps the missing switch's
+    T = wall_site.T_building_camera(POSE)
+    boxes = [_observed(beside, rng)]
+    assert 0 < rectangle_iou(boxes[0], missing) < 0.5
+    alone = filter_by_bim(boxes, [missing], CAMERA, T)
+    assert [v.status for v in alone] == ["needs_review", "false_detection"]
+    judged = filter_by_bim(boxes, [missing], CAMERA, T, neighbours=[missing, beside])
+    assert [(v.guid, v.status) for v in judged] == [("missing", "not_installed")]
+    # an item of another class explains nothing: the box stays doubt about the missing switch
+    as_window = dataclasses.replace(beside, ifc_class="IfcWindow")
+    judged = filter_by_bim(boxes, [missing], CAMERA, T, neighbours=[as_window])
+    assert [v.status for v in judged] == ["needs_review", "false_detection"]
+
+
 def _window_in_wall(recess_m: float, thickness_m: float = 0.36):
     """A 1.2 x 1.0 m window whose pane stands ``recess_m`` behind the face of a wall ``thickness_m`` thick
     (its face at x = WALL_X_M, facing -x), the wall one element around the opening."""
