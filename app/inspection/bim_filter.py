@@ -433,17 +433,29 @@ def _installed_in_stack(
     part_centre = union.centre + r * union.right + np.array([0.0, 0.0, u])
     centre = box.centre_building_m + (face.centre - part_centre)
     others = ", ".join(m.guid for m in stack.members if m.guid != item.guid)
+    return _confirmed(
+        item,
+        box,
+        centre,
+        camera,
+        f"{box.class_name} at IoU {iou:.2f} with the run of {len(stack.members)} {box.class_name}s it stands in"
+        f" (with {others}), boxed as one",
+    )
+
+
+def _confirmed(item: Component, box: LocalisedBox, centre: np.ndarray, camera: Camera, reason: str) -> ItemVerdict:
+    """``item`` ``installed``, confirmed by ``box`` and localised at ``centre`` (its error: the distance to the
+    centre of the item's BIM face)."""
     return ItemVerdict(
         item.guid,
         "installed",
         box.confidence,
         box_coverage(box.box_px, camera),
         _xyz(centre),
-        float(np.linalg.norm(centre - face.centre)),
+        float(np.linalg.norm(centre - face_of(item, samples_per_side=1).centre)),
         box.box_px,
         box.frame_seq,
-        f"{box.class_name} at IoU {iou:.2f} with the run of {len(stack.members)} {box.class_name}s it stands in"
-        f" (with {others}), boxed as one",
+        reason,
     )
 
 
@@ -632,17 +644,7 @@ def _installed(
         centre = centre - r * face.right - np.array([0.0, 0.0, u])
         size = f"{part.width_m:.2f} x {part.height_m:.2f} m, {part.share:.0%}"
         against = f"the part of the BIM rectangle in view ({size})"
-    return ItemVerdict(
-        item.guid,
-        "installed",
-        box.confidence,
-        box_coverage(box.box_px, camera),
-        _xyz(centre),
-        float(np.linalg.norm(centre - face.centre)),
-        box.box_px,
-        box.frame_seq,
-        f"{box.class_name} at IoU {iou:.2f} with {against}",
-    )
+    return _confirmed(item, box, centre, camera, f"{box.class_name} at IoU {iou:.2f} with {against}")
 
 
 def _unmatched(
