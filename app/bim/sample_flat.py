@@ -191,6 +191,16 @@ def _item_truth(
     }
 
 
+def _round_placements(model: ifcopenshell.file) -> None:
+    """Points to 1e-9 and directions to 1e-12 of the unit: the relative placements IfcOpenShell computes carry
+    rounding noise that differs between CPUs (-8.9e-13 mm or 0 for one point), and the file must be the same
+    byte for byte wherever it is written (``examples/sample-flat.ifc``)."""
+    for point in model.by_type("IfcCartesianPoint"):
+        point.Coordinates = tuple(round(c, 9) + 0.0 for c in point.Coordinates)  # + 0.0: no -0.0
+    for direction in model.by_type("IfcDirection"):
+        direction.DirectionRatios = tuple(round(c, 12) + 0.0 for c in direction.DirectionRatios)
+
+
 def write_sample_flat(
     path: str | os.PathLike[str], *, length_unit: str = "MILLIMETRE", seed: int = SEED
 ) -> dict[str, Any]:
@@ -263,6 +273,7 @@ def write_sample_flat(
     rng = random.Random(seed)
     for root in sorted(w.model.by_type("IfcRoot"), key=lambda e: e.id()):
         root.GlobalId = ifcopenshell.guid.compress(uuid.UUID(int=rng.getrandbits(128)).hex)
+    _round_placements(w.model)
     w.model.header.file_name.time_stamp = TIME_STAMP
     w.model.header.file_name.name = Path(path).name
     Path(path).parent.mkdir(parents=True, exist_ok=True)
