@@ -373,13 +373,13 @@ def _neighbours_boxes(
         for other in neighbours
         if other.guid not in guids and (view := expected_view(other, camera, T_building_camera)).box_px is not None
     ]
+    if not boxes or not views:
+        return set()
+    iou = iou_matrix([box.box_px for box in boxes], [px for _, px in views])
     return {
         i
         for i, box in enumerate(boxes)
-        if any(
-            kind == box.class_name and iou_matrix([box.box_px], [px])[0, 0] >= thresholds.iou_threshold
-            for kind, px in views
-        )
+        if any(kind == box.class_name and iou[i, k] >= thresholds.iou_threshold for k, (kind, _) in enumerate(views))
     }
 
 
@@ -437,22 +437,25 @@ def _installed_in_stack(
         item,
         box,
         centre,
+        face,
         camera,
         f"{box.class_name} at IoU {iou:.2f} with the run of {len(stack.members)} {box.class_name}s it stands in"
         f" (with {others}), boxed as one",
     )
 
 
-def _confirmed(item: Component, box: LocalisedBox, centre: np.ndarray, camera: Camera, reason: str) -> ItemVerdict:
+def _confirmed(
+    item: Component, box: LocalisedBox, centre: np.ndarray, face: Face, camera: Camera, reason: str
+) -> ItemVerdict:
     """``item`` ``installed``, confirmed by ``box`` and localised at ``centre`` (its error: the distance to the
-    centre of the item's BIM face)."""
+    centre of ``face``, the item's BIM face)."""
     return ItemVerdict(
         item.guid,
         "installed",
         box.confidence,
         box_coverage(box.box_px, camera),
         _xyz(centre),
-        float(np.linalg.norm(centre - face_of(item, samples_per_side=1).centre)),
+        float(np.linalg.norm(centre - face.centre)),
         box.box_px,
         box.frame_seq,
         reason,
@@ -644,7 +647,7 @@ def _installed(
         centre = centre - r * face.right - np.array([0.0, 0.0, u])
         size = f"{part.width_m:.2f} x {part.height_m:.2f} m, {part.share:.0%}"
         against = f"the part of the BIM rectangle in view ({size})"
-    return _confirmed(item, box, centre, camera, f"{box.class_name} at IoU {iou:.2f} with {against}")
+    return _confirmed(item, box, centre, face, camera, f"{box.class_name} at IoU {iou:.2f} with {against}")
 
 
 def _unmatched(
