@@ -29,7 +29,11 @@ async def test_a_commit_cancelled_at_any_point_is_whole_and_the_pool_stays_quiet
     finished: list[str] = []
     cancelled = 0
     try:
-        for steps in range(120):  # cancel after 0, 1, 2, ... loop turns: before, during and after the commit
+        # cancel after 0, 1, 2, ... loop turns: before, during and after the commit; at least 120, and on until a
+        # commit has finished (a loaded machine's SQLite thread takes more turns), 5000 at most
+        for steps in range(5000):
+            if steps >= 120 and finished:
+                break
             name = f"site {steps}"
             task = asyncio.create_task(add(name))
             for _ in range(steps):
