@@ -260,7 +260,7 @@ def _inspect(args: argparse.Namespace) -> int:
         )
         if result["uninspectable"]:
             print(
-                f"{len(result['uninspectable'])} not inspected, no ground robot can (unreachable: a skylight): "
+                f"{len(result['uninspectable'])} not inspected, no ground robot can (a skylight): "
                 f"{', '.join(result['uninspectable'])}; {result['status_accuracy_inspectable']:.0%} of the others right"
             )
     return 0 if result["status_accuracy"] == 1.0 else 1

@@ -42,8 +42,9 @@ import numpy as np
 import trimesh
 
 from app.bim.building import Building
-from app.bim.goals import LIES_FLAT, items_to_inspect
+from app.bim.goals import LIES_FLAT, items_to_inspect, lies_flat
 from app.bim.maps import occupancy_grid
+from app.core.problems import InputError
 from app.detection.cli import ultralytics_output_on_stderr
 from app.detection.detector import Box, Detector
 from app.detection.onnx_detector import OnnxDetector
@@ -412,12 +413,13 @@ def inspect_mission(
     stairs: :func:`~app.inspection.mission.region_legs`): the Scout is carried to each region's start, each
     storey's site seeded alike (``legs``: each leg's storey, region index, start and items). The detector
     alone (``yolo_only``) is judged on the first window at each planned goal, before the pipeline's fine
-    manoeuvre. An ``unreachable`` item carries the ``reason`` (the goal plan's, or navigation's);
-    ``uninspectable`` lists those no ground robot's camera can face (a skylight: ``app.bim.goals.LIES_FLAT``),
-    whose right answer is ``unreachable`` with that reason, and ``status_accuracy_inspectable`` is
-    ``status_accuracy`` over the others (``status_accuracy`` counts every item: an ``unreachable`` one is never
-    right). ``task_detectors``: models of the checklist's other tasks run on the same frames
-    (``wall_defects``: its findings are judged against the site's cracks, :func:`judge_cracks`)."""
+    manoeuvre. An ``unreachable`` item carries the ``reason`` (the goal plan's, or navigation's).
+    ``uninspectable`` lists the components no ground robot's camera can face (a skylight:
+    :func:`app.bim.goals.lies_flat`): without ``guids`` they are left out of the checklist (and of ``items``);
+    named in ``guids`` they are ``unreachable`` with the plan's reason ``LIES_FLAT``, and
+    ``status_accuracy_inspectable`` is ``status_accuracy`` over the others (``status_accuracy`` counts every item:
+    an ``unreachable`` one is never right). ``task_detectors``: models of the checklist's other tasks run on the
+    same frames (``wall_defects``: its findings are judged against the site's cracks, :func:`judge_cracks`)."""
     task_detectors = dict(task_detectors or {})
     detector = detector or SimulatedDetector()
     with_components = {c.storey for c in building.components if c.storey}
@@ -425,6 +427,11 @@ def inspect_mission(
         components = [c for c in building.components if c.storey]
     else:
         storey, components = items_to_inspect(building, guids, storey)
+    # Without a checklist, the Scout's is what a ground robot can inspect: a skylight is listed apart.
+    left_out = [c.guid for c in components if guids is None and lies_flat(c)]
+    components = [c for c in components if c.guid not in left_out]
+    if not components:
+        raise InputError.at("Nothing to inspect", "only components no ground robot can inspect (skylights)", "items")
     camera = scout_camera(1.0)
     verdicts: dict[str, tuple[str, float | None]] = {}
     reasons: dict[str, str] = {}  # why an item is unreachable: its goal plan's reason, or navigation's
@@ -507,7 +514,7 @@ def inspect_mission(
         "seed": seed,
         "items": rows,
         "status_accuracy": round(right / len(rows), 4),
-        "uninspectable": [r["guid"] for r in rows if r.get("reason") == LIES_FLAT],
+        "uninspectable": left_out + [r["guid"] for r in rows if r.get("reason") == LIES_FLAT],
         "status_accuracy_inspectable": (
             round(sum(r["status"] == r["truth"] for r in inspectable) / len(inspectable), 4) if inspectable else None
         ),

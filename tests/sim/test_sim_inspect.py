@@ -150,17 +150,37 @@ def test_a_storey_of_two_disconnected_regions_is_inspected_in_two_legs():
     assert [(i["guid"], i["status"]) for i in result["items"]] == [("switch", "installed"), ("out", "installed")]
 
 
-def test_a_skylight_is_unreachable_with_its_reason_and_left_out_of_the_inspectable_items():
+def with_skylight():
     building = closed_room(door=True)
     building.components.append(Component("skylight", "IfcWindow", "skylight", "Ground", np.array([5.5, 5.5, 2.6]),
                                          1.0, 0.1, 1.0, np.array([1.0, 0.0, 0.0])))  # fmt: skip
-    result = inspect_mission(building, missing_share=0.0, distractors=0, cracks=0, navigation="placed", seed=0)
+    return building
+
+
+def test_a_skylight_named_in_the_checklist_is_unreachable_with_its_reason_and_apart_from_the_inspectable():
+    result = inspect_mission(with_skylight(), ["switch", "skylight"], missing_share=0.0, distractors=0, cracks=0,
+                             navigation="placed", seed=0)  # fmt: skip
     assert [(i["guid"], i["status"], i.get("reason")) for i in result["items"]] == [
         ("switch", "installed", None),
         ("skylight", "unreachable", LIES_FLAT),
     ]
     assert result["uninspectable"] == ["skylight"]
     assert (result["status_accuracy"], result["status_accuracy_inspectable"]) == (0.5, 1.0)
+
+
+def test_without_a_checklist_a_skylight_is_left_out_of_the_scouts_and_listed_apart():
+    result = inspect_mission(with_skylight(), missing_share=0.0, distractors=0, cracks=0, navigation="placed", seed=0)
+    assert [(i["guid"], i["status"]) for i in result["items"]] == [("switch", "installed")]
+    assert result["uninspectable"] == ["skylight"]
+    assert (result["status_accuracy"], result["status_accuracy_inspectable"], result["misdetections"]) == (1.0, 1.0, 0)
+
+
+def test_a_storey_of_skylights_alone_is_refused():
+    building = with_skylight()
+    building.components = [c for c in building.components if c.guid == "skylight"]
+    with pytest.raises(InputError) as refused:
+        inspect_mission(building, missing_share=0.0, distractors=0, cracks=0, navigation="placed", seed=0)
+    assert refused.value.problems[0].loc == ("items",)
 
 
 def test_a_high_board_is_inspected_from_a_tilted_goal_on_the_simulated_site_within_3_cm():
