@@ -45,12 +45,25 @@ def split(dataset_dir: Path, val_fraction: float = VAL_FRACTION, seed: int = SEE
 
 
 def write_split(dataset: Split, out_dir: Path) -> Path:
-    """``train.txt``, ``val.txt`` and ``data.yaml`` for Ultralytics under ``out_dir``; the yaml's path."""
+    """``train.txt``, ``val.txt`` and ``data.yaml`` for Ultralytics under ``out_dir``; the yaml's path.
+
+    The lists name each image through ``out_dir/images``, a link to the dataset's images, beside
+    ``out_dir/labels``, one to its labels: Ultralytics writes its ``labels.cache`` beside the labels folder it
+    reads, so into ``out_dir``, never into the dataset (the shared one is read-only data)."""
+    folders = {p.parent.resolve() for p in dataset.train + dataset.val}
+    if len(folders) != 1:
+        raise ValueError(f"a split's images lie in one folder, not {len(folders)}")
+    (images,) = folders
+    out_dir = out_dir.resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
+    for link, target in ((out_dir / "images", images), (out_dir / "labels", images.parent / "labels")):
+        if link.is_symlink():
+            link.unlink()
+        link.symlink_to(target, target_is_directory=True)
     for name, paths in (("train", dataset.train), ("val", dataset.val)):
-        (out_dir / f"{name}.txt").write_text("".join(f"{p.resolve()}\n" for p in paths))
+        (out_dir / f"{name}.txt").write_text("".join(f"{out_dir / 'images' / p.name}\n" for p in paths))
     config = {
-        "path": str(out_dir.resolve()),
+        "path": str(out_dir),
         "train": "train.txt",
         "val": "val.txt",
         "names": dataset.names,

@@ -29,8 +29,14 @@ def test_written_split_is_what_ultralytics_reads(tmp_path: Path) -> None:
     config = yaml.safe_load(write_split(dataset, tmp_path).read_text())
     assert config["names"] == dataset.names and Path(config["path"]) == tmp_path.resolve()
     val = (tmp_path / config["val"]).read_text().splitlines()
-    assert [Path(p) for p in val] == [p.resolve() for p in dataset.val]
+    assert [Path(p).resolve() for p in val] == [p.resolve() for p in dataset.val]
     assert all(Path(p.replace("/images/", "/labels/")).with_suffix(".txt").is_file() for p in val[:20])
+    # Ultralytics' labels.cache goes beside the labels folder it reads: here, not into the shared dataset.
+    assert {Path(p.replace("/images/", "/labels/")).parent.with_suffix(".cache") for p in val} == {
+        tmp_path.resolve() / "labels.cache"
+    }
+    write_split(dataset, tmp_path)  # written again over its own links
+    assert (tmp_path / "labels").resolve() == (DATASET / "labels").resolve()
 
 
 def test_a_folder_without_data_yaml_is_refused(tmp_path: Path) -> None:
