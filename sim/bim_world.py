@@ -4,7 +4,8 @@ The second paper (section III.C.1, Fig. 4) generates its 3D simulation world fro
 one storey of a :class:`~app.bim.building.Building`, drawn with the project's renderer (``sim.render``):
 
 - :class:`SiteTruth` says what the site holds, as the BIM does not: per component GUID whether it is
-  installed (a seeded share is missing), *distractors* (things on walls that look like components where the
+  installed (a seeded share of places is missing; components the BIM holds twice at one place are one
+  object, installed or missing together), *distractors* (things on walls that look like components where the
   BIM has none, such as the paper's thermal controller), *wall cracks* (thin dark branching lines in the
   plaster beside components, :class:`WallCrack`) and *unmapped obstacles* (a pallet) as footprints;
 - :func:`bim_world` turns the storey into textured quads: every wall's (and column's) planar faces split into
@@ -33,6 +34,7 @@ import cv2
 import numpy as np
 
 from app.bim.building import Building, Component, Element, Storey, component_kind
+from app.bim.coincident import coincident_groups, group_of
 from app.bim.maps import (
     FLOOR_CLEARANCE_M,
     NON_PHYSICAL_CLASSES,
@@ -143,15 +145,24 @@ def site_truth(
     cracks: int = 0,
     seed: int = 0,
 ) -> SiteTruth:
-    """A seeded site for ``storey``: ``missing_share`` of its components not installed, ``distractors``
+    """A seeded site for ``storey``: ``missing_share`` of its components' places not installed, ``distractors``
     thermostats on wall faces that face the building's inside, away from every component, ``obstacles``
     pallets on free floor inside (at least 0.3 m from walls and each other) and ``cracks`` wall cracks
     beside components (:func:`_place_cracks`). The cracks are drawn last, so a site's other contents are
-    the same for a seed whatever their number."""
+    the same for a seed whatever their number.
+
+    A place is one component, or a coincident group (:func:`app.bim.coincident.coincident_groups`: the BIM
+    holds one object there twice), which is one physical object: its members are installed or missing
+    together, as a camera sees them. Without such groups the places are the components, drawn as before."""
     rng = np.random.default_rng(seed)
     level = storey_named(building, storey)
-    guids = sorted(c.guid for c in building.components if c.storey == storey)
-    missing = set(rng.choice(guids, size=round(missing_share * len(guids)), replace=False)) if guids else set()
+    components = [c for c in building.components if c.storey == storey]
+    guids = sorted(c.guid for c in components)
+    groups = group_of(coincident_groups(components))
+    place = {g: groups[g].guids[0] if g in groups else g for g in guids}
+    places = sorted(set(place.values()))
+    drawn = set(rng.choice(places, size=round(missing_share * len(places)), replace=False)) if places else set()
+    missing = {g for g in guids if place[g] in drawn}
     grid = occupancy_grid(building, storey)
     inside = _inside(building, storey, grid)
     placed = _place_distractors(building, level, distractors, grid, inside, rng)

@@ -41,6 +41,12 @@ overlaps a run at ``iou_threshold`` or more, and better than it overlaps any one
 run's members (each placed where the box's position puts it in the run), before the one-to-one pairing
 of the other boxes and items. A run with a missing member is a different rectangle (a third smaller or
 larger): the run that best fits the box is the one confirmed.
+
+Items the BIM holds twice at one place (:mod:`app.bim.coincident`: one kind, faces on one plane at IoU 0.9 or
+more; an instance pasted twice) are one object: a detector boxes it once, and the one-to-one pairing gives
+that box to one of them. Each member of such a group takes the group's strongest verdict (a box confirming
+one confirms all, each ``installed`` and localised against its own face; else doubt about one is doubt about
+all), its reason naming its duplicates. Items that abut or overlap in part are not grouped: stacks stay stacks.
 """
 
 from __future__ import annotations
@@ -53,6 +59,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from app.bim.building import Component, Element, component_kind
+from app.bim.coincident import coincident_groups, group_of
 from app.bim.visibility import Face, VisiblePart, face_of, fills_opening, inside_image, pixels_of, visible_part
 from app.core.problems import InputError
 from app.inspection.localise import FrontalFan, LocalisedBox, localise_on_plane
@@ -335,6 +342,7 @@ def filter_by_bim(
             if (i not in matched.values() or matched.get(j) == i) and i not in theirs and iou[i, j] > 0
         ]
         verdicts.append(_unmatched(item, view, share, [(boxes[i], float(iou[i, j])) for i in near], thresholds))
+    verdicts = _judged_alike(verdicts, items)
     # a matched box of too low a confidence is the item's needs_review evidence; a neighbour's is its own goal's
     used = mine | theirs
     for n, i in enumerate(i for i in range(len(boxes)) if i not in used):
@@ -353,6 +361,42 @@ def filter_by_bim(
             )
         )
     return verdicts
+
+
+STATUS_RANK = {"installed": 2, "needs_review": 1}
+"""Which verdict of a coincident group its members take: a box confirming one confirms all; else doubt about
+one is doubt about all; else all are ``not_installed``."""
+
+
+def _judged_alike(verdicts: list[ItemVerdict], items: Sequence[Component]) -> list[ItemVerdict]:
+    """The verdicts of ``items`` (in their order), those of a coincident group
+    (:func:`app.bim.coincident.coincident_groups`: the BIM holds one object at one place more than once) made
+    alike: a detector boxes that object once and one box pairs with one item, so each member takes the
+    group's strongest verdict (``STATUS_RANK``: the confirmed one's box, localised against its own face), its
+    reason naming its duplicates; a member confirmed itself (a detector boxing each copy) says so too."""
+    groups = group_of(coincident_groups(items))
+    if not groups:
+        return verdicts
+    by_guid = {v.guid: v for v in verdicts}
+    alike = []
+    for item, verdict in zip(items, verdicts, strict=True):
+        group = groups.get(item.guid)
+        if group is None:
+            alike.append(verdict)
+            continue
+        twins = ", ".join(group.others(item.guid))
+        one_object = f"one object with {twins} (the BIM's duplicates: faces at IoU {group.iou:.2f})"
+        strongest = max((by_guid[g] for g in group.guids), key=lambda v: STATUS_RANK.get(v.status, 0))
+        if STATUS_RANK.get(strongest.status, 0) <= STATUS_RANK.get(verdict.status, 0):
+            alike.append(replace(verdict, reason=f"{verdict.reason}; {one_object}"))
+            continue
+        position = strongest.position_building_m
+        error = None
+        if position is not None and strongest.localisation_error_m is not None:
+            error = float(np.linalg.norm(np.asarray(position) - face_of(item, samples_per_side=1).centre))
+        reason = f"{strongest.status} as {strongest.guid}, {one_object}: {strongest.reason}"
+        alike.append(replace(strongest, guid=item.guid, localisation_error_m=error, reason=reason))
+    return alike
 
 
 def _neighbours_boxes(
