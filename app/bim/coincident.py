@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -118,3 +119,19 @@ def coincident_groups(components: Iterable[Component], iou_threshold: float = CO
 def group_of(groups: Sequence[CoincidentGroup]) -> dict[str, CoincidentGroup]:
     """Per GUID in one of ``groups``, its group."""
     return {guid: group for group in groups for guid in group.guids}
+
+
+def coincident_warnings(components: Sequence[Component]) -> list[dict[str, Any]]:
+    """One entry of ``Building.warnings`` per member of a coincident group: the BIM holds the object at its
+    place more than once (worth cleaning in the authoring tool; an inspection judges the members alike)."""
+    classes = {c.guid: c.ifc_class for c in components}
+    return [
+        {
+            "guid": guid,
+            "ifc_class": classes[guid],
+            "message": f"at one place with {', '.join(group.others(guid))} (faces at IoU {group.iou:.2f}): the"
+            " BIM holds one object more than once; inspections judge them alike",
+        }
+        for group in coincident_groups(components)
+        for guid in group.guids
+    ]

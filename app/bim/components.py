@@ -20,6 +20,7 @@ import numpy as np
 import shapely
 
 from app.bim.building import Component, Element
+from app.bim.coincident import coincident_warnings
 
 WALL_CLASS = "IfcWall"  # IfcWallStandardCase and IfcWallElementedCase are subclasses
 OPENING_FILLERS = ("IfcDoor", "IfcWindow")
@@ -218,7 +219,8 @@ def measure_components(
     meshes: Mapping[int, Element],
     storey_of: Callable[[ifcopenshell.entity_instance], str | None],
 ) -> tuple[list[Component], list[dict[str, Any]]]:
-    """Components of the candidate products whose geometry was built, and a warning for each that has none."""
+    """Components of the candidate products whose geometry was built, and a warning for each that has none
+    and for each the BIM holds more than once at one place (:func:`app.bim.coincident.coincident_warnings`)."""
     orienter = _Orienter(meshes, (w.id() for w in model.by_type(WALL_CLASS)))
     components: list[Component] = []
     warnings: list[dict[str, Any]] = []
@@ -232,7 +234,7 @@ def measure_components(
             warnings.append(element_warning(product, "no geometry to measure"))
         else:
             components.append(component)
-    return components, warnings
+    return components, warnings + coincident_warnings(components)
 
 
 def component_json(component: Component) -> dict[str, Any]:

@@ -4,13 +4,18 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+from pathlib import Path
 
+import ifcopenshell
+import ifcopenshell.guid
+import ifcopenshell.util.element
 import numpy as np
 import pytest
 
 from app.bim.building import Component
 from app.bim.coincident import COINCIDENT_IOU, coincident_groups, face_iou
-from app.bim.ifc import SHARED_IFC_DIR
+from app.bim.ifc import SHARED_IFC_DIR, read_ifc
+from app.bim.sample_flat import write_sample_flat
 from app.bim.visibility import face_of
 from tests.bim.imported import imported
 from tests.conftest import shared_data
@@ -82,3 +87,23 @@ def test_duplex_holds_no_coincident_items_its_window_pairs_are_the_two_flats_twi
         assert a.centre[2] == pytest.approx(b.centre[2]) and a.normal @ b.normal == pytest.approx(-1.0)
         assert np.linalg.norm(a.centre - b.centre) > 13.0 and face_iou(by_guid[guid], by_guid[twin]) == 0.0
     assert COINCIDENT_IOU == 0.9
+
+
+def test_the_import_warns_of_a_window_pasted_twice(tmp_path: Path):
+    """The sample flat with one window copied in place (its placement and body deep-copied, a new GUID, in
+    the same storey): both are imported, one warning each naming the other; the flat itself has none."""
+    write_sample_flat(tmp_path / "flat.ifc")
+    model = ifcopenshell.open(str(tmp_path / "flat.ifc"))
+    window = model.by_type("IfcWindow")[0]
+    copy = ifcopenshell.util.element.copy_deep(model, window)
+    copy.GlobalId = ifcopenshell.guid.new()
+    for rel in window.ContainedInStructure:
+        rel.RelatedElements = [*rel.RelatedElements, copy]
+    model.write(str(tmp_path / "pasted-twice.ifc"))
+    assert read_ifc(tmp_path / "flat.ifc").warnings == []
+    building = read_ifc(tmp_path / "pasted-twice.ifc")
+    assert len(building.components) == 15  # the flat's 14 and the copy
+    pair = sorted([window.GlobalId, copy.GlobalId])
+    assert [(w["guid"], w["ifc_class"]) for w in building.warnings] == [(g, "IfcWindow") for g in pair]
+    for warning, other in zip(building.warnings, reversed(pair), strict=True):
+        assert warning["message"].startswith(f"at one place with {other} (faces at IoU 1.00): the BIM holds one")
