@@ -23,6 +23,12 @@
 # 6 epochs (1.16 h, 2026-12-18, load 6-18) took switches 0 -> 0.60 and outlets 0 -> 0.14 AP50 on its 160 val
 # views, but on stage 1's val split boards 0.995 -> 0.656 (doors 0.976 -> 0.942, windows 0.951 -> 0.922), and
 # the flat's mission still misses its outlets (21 px at 640 x 480 from their goals): not shipped.
+# Stage 4, stage 3 without its forgetting: fine-tuning FROM_STAGE4 (by default the shipped weights) for
+# STAGE4_HOURS at a lower learning rate (AdamW at STAGE4_LR0, half of what Ultralytics' auto picks, a quarter
+# epoch of warm-up) on STAGE4_AIMED views of the flat, FLAT_CLOSE_UP_SHARE of them aimed from 0.3 to 2.2 m at a
+# switch, outlet, board or thermostat drawn by STAGE4_WEIGHTS (outlets most, the mission's misses), beside
+# STAGE4_ORDINARY views as stage 1's of each of the three buildings, the flat included (its boards, doors and
+# windows stay learnt), each dataset with a seed of its own (var/synth/stage4/, var/train-installation-stage4/).
 #
 # Run it under nohup (`nohup nice -n 8 models/train-installation.sh &`), or where a GPU is lent. Stopped, a stage
 # resumes from its last.pt (var/train-installation/installation/weights/, var/train-installation-close-ups/...)
@@ -54,6 +60,11 @@ FLAT_CLOSE_UP_SHARE=${FLAT_CLOSE_UP_SHARE:-0.8}
 CLOSE_UP_WEIGHTS=${CLOSE_UP_WEIGHTS:-switch=3,outlet=3,board=1,thermostat=1}
 ORDINARY=${ORDINARY:-120}
 STAGE3_HOURS=${STAGE3_HOURS:-1.1}
+STAGE4_AIMED=${STAGE4_AIMED:-400}
+STAGE4_WEIGHTS=${STAGE4_WEIGHTS:-switch=2,outlet=4,board=1,thermostat=1}
+STAGE4_ORDINARY=${STAGE4_ORDINARY:-150}
+STAGE4_HOURS=${STAGE4_HOURS:-0.9}
+STAGE4_LR0=${STAGE4_LR0:-0.0005}
 PY=.venv/bin/python
 
 declare -A IFC=(
@@ -64,6 +75,7 @@ declare -A IFC=(
 declare -A SEED=([sample-flat]=1 [duplex]=2 [openhouse]=3)
 declare -A CLOSE_UP_SEED=([sample-flat]=31 [duplex]=32 [openhouse]=33)
 declare -A STAGE3_SEED=([sample-flat]=41 [duplex]=42 [openhouse]=43)
+declare -A STAGE4_SEED=([sample-flat-aimed]=51 [sample-flat]=52 [duplex]=53 [openhouse]=54)
 read -r -a names <<<"$BUILDINGS"
 
 if [[ " $STAGES " == *" 1 "* ]]; then
@@ -109,4 +121,24 @@ if [[ " $STAGES " == *" 3 "* ]]; then
   .venv/bin/insitu detect train --task installation --data "$OUT/installation-stage3.yaml" \
     --from "${FROM_STAGE3:-models/installation-yolov3-tinyu.pt}" --out var/train-installation-stage3 \
     --hours "$STAGE3_HOURS" --image-size 416 --batch 16 --warmup-epochs 0.5
+fi
+
+if [[ " $STAGES " == *" 4 "* ]]; then
+  stage4="$OUT/stage4"
+  if [ ! -f "$stage4/sample-flat-aimed/data.yaml" ]; then
+    $PY -m sim.inspection_data --out "$stage4/sample-flat-aimed" --images "$STAGE4_AIMED" \
+      --seed "${STAGE4_SEED[sample-flat-aimed]}" --ifc "${IFC[sample-flat]}" --close-up-share "$FLAT_CLOSE_UP_SHARE" \
+      --close-up-weights "$STAGE4_WEIGHTS" --close-up-camera-m 0.3 2.2
+  fi
+  for name in sample-flat duplex openhouse; do
+    if [ ! -f "$stage4/$name/data.yaml" ]; then
+      $PY -m sim.inspection_data --out "$stage4/$name" --images "$STAGE4_ORDINARY" --seed "${STAGE4_SEED[$name]}" \
+        --ifc "${IFC[$name]}"
+    fi
+  done
+  $PY -m sim.inspection_data --out "$OUT/installation-stage4.yaml" \
+    --merge "$stage4/sample-flat-aimed" "$stage4/sample-flat" "$stage4/duplex" "$stage4/openhouse"
+  .venv/bin/insitu detect train --task installation --data "$OUT/installation-stage4.yaml" \
+    --from "${FROM_STAGE4:-models/installation-yolov3-tinyu.pt}" --out var/train-installation-stage4 \
+    --hours "$STAGE4_HOURS" --image-size 416 --batch 16 --warmup-epochs 0.25 --lr0 "$STAGE4_LR0"
 fi

@@ -46,6 +46,7 @@ def _train(args: argparse.Namespace) -> int:
     best = train(
         data, out, args.hours, architecture=architecture, name=task.name, image_size_px=size,
         batch=args.batch, warmup_epochs=args.warmup_epochs, initial=args.initial, epochs=args.epochs,
+        lr0=args.lr0,
     )  # fmt: skip
     print(f"best weights: {best} (copy them under models/ and set {task.model.name}'s checkpoint and card)")
     return 0
@@ -177,6 +178,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     train.add_argument("--image-size", type=int, help="training image size in pixels (default: the registry's)")
     train.add_argument("--batch", type=int, default=32, help="images per optimizer step")
     train.add_argument("--warmup-epochs", type=float, default=3.0, help="epochs the learning rate ramps up over")
+    train.add_argument("--lr0", type=float, help="AdamW at this initial learning rate (default: Ultralytics' auto)")
     train.add_argument(
         "--from", dest="initial", type=Path, help="weights a new run starts from (fine-tuning) instead of random ones"
     )

@@ -34,6 +34,7 @@ def train(
     batch: int = 32,
     warmup_epochs: float = 3.0,
     initial: Path | None = None,
+    lr0: float | None = None,
 ) -> Path:
     """Train (or resume) ``architecture`` under ``out_dir / name``; the best checkpoint's path. ``data`` is a
     split YOLO ``data.yaml``, or a dataset folder (``data.yaml``, ``images``, ``labels``) split here, seeded.
@@ -41,7 +42,9 @@ def train(
     learning rate ramps up over them: Ultralytics' default of 3 would be most of the run). ``initial``: the
     weights a new run starts from (fine-tuning, e.g. the shipped model at a larger image size) instead of the
     architecture's random ones. ``epochs``: that many epochs instead of the time budget (``hours`` is then
-    ignored), e.g. to train two architectures alike."""
+    ignored), e.g. to train two architectures alike. ``lr0``: AdamW at that initial learning rate, e.g. lower
+    for a fine-tune that should not forget, instead of Ultralytics' ``auto`` choice (AdamW at 0.002 * 5 / (4 +
+    classes) for runs this short, which ignores a given ``lr0``); the biases' warm-up starts at 0 as ``auto``'s."""
     os.environ.setdefault("YOLO_OFFLINE", "1")
     from ultralytics import YOLO
 
@@ -53,6 +56,7 @@ def train(
     # A finished run (its time budget spent) goes on from its last weights for another ``hours``.
     start = last if last.is_file() else initial
     model = YOLO(str(start)) if start is not None else YOLO(f"{architecture}.yaml")
+    optimizer = {} if lr0 is None else {"optimizer": "AdamW", "lr0": lr0, "warmup_bias_lr": 0.0}
     model.train(
         data=str(data_yaml.resolve()),
         epochs=epochs or 300,
@@ -71,6 +75,7 @@ def train(
         deterministic=True,
         patience=1000,
         warmup_epochs=warmup_epochs,
+        **optimizer,
     )
     return out_dir / name / "weights" / "best.pt"
 

@@ -247,9 +247,11 @@ def test_train_runs_the_registry_s_architecture_and_plain_train_is_still_the_ppe
     assert main(["detect", "train", "--from", "models/ppe-yolov8n.pt", "--image-size", "512", "--batch", "16"]) == 0
     fixed = ["--arch", "yolov8n", "--epochs", "3"]
     assert main(["detect", "train", "--task", "installation", "--data", data, *fixed]) == 0
+    gentle = ["--from", "models/installation-yolov3-tinyu.pt", "--lr0", "0.0005", "--warmup-epochs", "0.25"]
+    assert main(["detect", "train", "--task", "installation", "--data", data, *gentle]) == 0
     plain = {
         "architecture": "yolov8n", "name": "ppe", "image_size_px": 480, "batch": 32, "warmup_epochs": 3.0,
-        "initial": None, "epochs": None,
+        "initial": None, "epochs": None, "lr0": None,
     }  # fmt: skip
     assert runs == [
         (DATASET, Path("var/train-ppe"), 0.9, plain),
@@ -276,6 +278,20 @@ def test_train_runs_the_registry_s_architecture_and_plain_train_is_still_the_ppe
             Path("var/train-installation-yolov8n"),
             0.9,
             {**plain, "name": "installation", "image_size_px": 416, "epochs": 3},
+        ),
+        (  # a fine-tune at a lower learning rate, against forgetting (models/train-installation.sh's stage 4)
+            Path(data),
+            Path("var/train-installation"),
+            0.9,
+            {
+                **plain,
+                "architecture": "yolov3-tinyu",
+                "name": "installation",
+                "image_size_px": 416,
+                "warmup_epochs": 0.25,
+                "initial": Path("models/installation-yolov3-tinyu.pt"),
+                "lr0": 0.0005,
+            },
         ),
     ]
 
