@@ -80,14 +80,15 @@ def coincident_groups(components: Iterable[Component], iou_threshold: float = CO
     """The groups of two or more components at one place (faces on one plane, one kind, IoU of their
     rectangles at least ``iou_threshold``, linked pair by pair), sorted by their first GUID; items of
     different storeys are never grouped. A KD-tree over the face centres keeps a large model's pairs few:
-    rectangles at IoU ``t`` have centres at most ``1 - t`` of the larger one's diagonal apart (each side's
-    overlap holds ``t`` of the longer side), plus the plane's tolerance."""
+    at IoU ``t`` each side's overlap holds ``t`` of the longer of the two sides, so the centres lie at most
+    ``1 - t`` of the longer sides apart along each axis, and the longer sides are at most ``1 / t`` of either
+    rectangle's: within ``(1 - t) / t`` of the largest diagonal, plus the plane's tolerance."""
     items = list(components)
     if len(items) < 2:
         return []
     faces = [face_of(c, samples_per_side=1) for c in items]
     diagonal = max(float(np.hypot(c.width_m, c.height_m)) for c in items)
-    radius = (1.0 - iou_threshold) * diagonal + COINCIDENT_PLANE_M
+    radius = (1.0 - iou_threshold) / iou_threshold * diagonal + COINCIDENT_PLANE_M
     parent = list(range(len(items)))
 
     def root(k: int) -> int:

@@ -53,6 +53,26 @@ def test_a_window_pasted_twice_is_one_group_and_abutting_or_other_items_are_not(
     assert coincident_groups([WINDOW]) == [] and coincident_groups([]) == []
 
 
+@pytest.mark.parametrize("threshold", [0.5, 0.9])
+def test_the_kd_tree_finds_every_pair_a_comparison_of_all_pairs_finds(threshold: float):
+    """300 pairs, 10 m apart from each other, the second of each smaller by up to half of ``1 - threshold``
+    per side, moved by up to that share of each side along its wall and up and by up to 15 cm off its plane:
+    grouped exactly when their faces' IoU reaches the threshold (147 and 98 of them)."""
+    rng = np.random.default_rng(4)
+    spread = (1.0 - threshold) / 2
+    pairs = []
+    for k in range(300):
+        size = rng.uniform(0.1, 3.0, 2)
+        a = _moved(WINDOW, f"a{k}", by=(10.0 * k, 0.0, 0.0), width_m=size[0], height_m=size[1])
+        along, off, up = rng.uniform(-spread, spread), rng.uniform(-0.15, 0.15), rng.uniform(-spread, spread)
+        shift = (along * size[0], off, up * size[1])
+        scale = rng.uniform(1.0 - spread, 1.0, 2)
+        pairs.append((a, _moved(a, f"b{k}", by=shift, width_m=size[0] * scale[0], height_m=size[1] * scale[1])))
+    grouped = {g.guids for g in coincident_groups([c for pair in pairs for c in pair], iou_threshold=threshold)}
+    expected = {(a.guid, b.guid) for a, b in pairs if face_iou(a, b) >= threshold}
+    assert grouped == expected and len(expected) == {0.5: 147, 0.9: 98}[threshold]
+
+
 def test_switches_back_to_back_on_a_partition_are_two_objects_a_switch_placed_twice_one():
     switch = Component(
         "switch", "IfcSwitchingDevice", "switch", "Level 1", np.array([1.0, -0.01, 1.05]), 0.08, 0.08, 0.02,
