@@ -46,7 +46,8 @@ Items the BIM holds twice at one place (:mod:`app.bim.coincident`: one kind, fac
 more; an instance pasted twice) are one object: a detector boxes it once, and the one-to-one pairing gives
 that box to one of them. Each member of such a group takes the group's strongest verdict (a box confirming
 one confirms all, each ``installed`` and localised against its own face; else doubt about one is doubt about
-all), its reason naming its duplicates. Items that abut or overlap in part are not grouped: stacks stay stacks.
+all), its reason naming its duplicates. In a stack such a place is one member (a run of three casements, the
+middle one listed twice, is still a run of three). Items that abut or overlap in part are not grouped.
 """
 
 from __future__ import annotations
@@ -201,20 +202,29 @@ def stacks(items: Sequence[Component], others: Sequence[Component] = ()) -> list
     """The runs of two or more adjacent items (one above another or side by side, their faces on one plane,
     within ``FACE_HIT_M``, facing one way, of one kind, ``STACK_GAP_M`` apart at most, aligned) that hold one
     of ``items`` at least; ``others`` (the storey's other components) may complete a run. Every contiguous
-    run is listed (a stack of three gives two pairs and the three), each once."""
+    run is listed (a stack of three gives two pairs and the three), each once. A place the BIM holds more
+    than once (:func:`app.bim.coincident.coincident_groups`) is one member of a run: the item itself, else
+    the first of its copies (the others are judged alike with it, :func:`_judged_alike`)."""
     pool = list({c.guid: c for c in [*items, *others]}.values())
+    copies = group_of(coincident_groups(pool))
     found: dict[tuple[str, ...], Stack] = {}
     for item in items:
         face = face_of(item, samples_per_side=1)
         kind = component_kind(item.ifc_class)
         rects = {}
+        places = {copies[item.guid].guids} if item.guid in copies else set()
         for other in pool:
+            place = copies[other.guid].guids if other.guid in copies and other.guid != item.guid else None
+            if place in places:
+                continue
             f = face_of(other, samples_per_side=1)
             offset = f.centre - face.centre
             if component_kind(other.ifc_class) != kind or not _same_facing(f, face.normal):
                 continue
             if abs(float(offset @ face.normal)) > FACE_HIT_M:
                 continue
+            if place is not None:
+                places.add(place)
             r, u = float(offset @ face.right), float(offset[2])
             rects[other.guid] = (
                 other,
@@ -385,7 +395,7 @@ def _judged_alike(verdicts: list[ItemVerdict], items: Sequence[Component]) -> li
             alike.append(verdict)
             continue
         twins = ", ".join(group.others(item.guid))
-        one_object = f"one object with {twins} (the BIM's duplicates: faces at IoU {group.iou:.2f})"
+        one_object = f"the BIM holds it again at its place as {twins} (faces at IoU {group.iou:.2f})"
         strongest = max((by_guid[g] for g in group.guids), key=lambda v: STATUS_RANK.get(v.status, 0))
         if STATUS_RANK.get(strongest.status, 0) <= STATUS_RANK.get(verdict.status, 0):
             alike.append(replace(verdict, reason=f"{verdict.reason}; {one_object}"))
@@ -394,7 +404,7 @@ def _judged_alike(verdicts: list[ItemVerdict], items: Sequence[Component]) -> li
         error = None
         if position is not None and strongest.localisation_error_m is not None:
             error = float(np.linalg.norm(np.asarray(position) - face_of(item, samples_per_side=1).centre))
-        reason = f"{strongest.status} as {strongest.guid}, {one_object}: {strongest.reason}"
+        reason = f"{one_object}; {strongest.status} as {strongest.guid}: {strongest.reason}"
         alike.append(replace(strongest, guid=item.guid, localisation_error_m=error, reason=reason))
     return alike
 
