@@ -37,10 +37,10 @@ from app.bim.building import Building, Component, Element, Storey, component_kin
 from app.bim.coincident import coincident_groups, group_of
 from app.bim.maps import (
     FLOOR_CLEARANCE_M,
-    NON_PHYSICAL_CLASSES,
     ROBOT_HEIGHT_M,
     occupancy_grid,
     rasterise_band,
+    standing_in,
     storey_named,
 )
 from app.bim.visibility import FACE_SAMPLES_PER_SIDE, VISIBLE_PART_SAMPLES_PER_SIDE, seen_extent
@@ -817,29 +817,19 @@ def _hidden(eye: np.ndarray, points: np.ndarray, quads: np.ndarray) -> np.ndarra
 
 
 def _storey_elements(building: Building, storey: str) -> list[Element]:
-    """The elements the site of ``storey`` draws: its own, those without a storey that start below 3 m over
-    its floor, and those of another storey but slabs that rise into it (solid between its floor, plus
-    ``FLOOR_CLEARANCE_M``, and the next storey's floor, less that): an IFC holds a wall or a stair's
-    railing in the storey it starts on, and duplex's Level 1 holds two walls up to the roof (2.6-6.0 m), one
-    the host of a Level 2 door, which the BIM's visibility (``app.bim.visibility.Occluders``, every
-    element) sees hiding the door's edges and top."""
+    """The elements the site of ``storey`` draws: those that stand in its space up to the next storey's floor
+    (:func:`app.bim.maps.standing_in` over the band from ``FLOOR_CLEARANCE_M`` above its floor to that much
+    below the next floor, 3 m without one), the map's rule, but another storey's slabs, which the floor and
+    ceiling quads stand for. Duplex's Level 2 draws the two Level 1 walls up to the roof, one the host of a
+    Level 2 door, which the BIM's visibility (``app.bim.visibility.Occluders``, every element) sees hiding
+    the door's edges and top."""
     level = storey_named(building, storey)
     above = [s.elevation_m for s in building.storeys if s.elevation_m > level.elevation_m]
-    z0, z1 = level.elevation_m + FLOOR_CLEARANCE_M, min(above, default=level.elevation_m + 3.0) - FLOOR_CLEARANCE_M
-
-    def rises_into(e: Element) -> bool:
-        return bool(e.vertices[:, 2].max() > z0 and e.vertices[:, 2].min() < z1)
-
+    height_m = min(above, default=level.elevation_m + 3.0) - level.elevation_m
     return [
         e
-        for e in building.elements
-        if len(e.faces)
-        and e.ifc_class not in NON_PHYSICAL_CLASSES
-        and (
-            e.storey == storey
-            or (e.storey is None and e.vertices[:, 2].min() < level.elevation_m + 3.0)
-            or (e.storey is not None and e.ifc_class not in FLOOR_CLASSES and rises_into(e))
-        )
+        for e in standing_in(building, storey, (FLOOR_CLEARANCE_M, height_m - FLOOR_CLEARANCE_M))
+        if e.storey in (storey, None) or e.ifc_class not in FLOOR_CLASSES
     ]
 
 

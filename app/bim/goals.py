@@ -907,6 +907,14 @@ TURN_CLEARANCE_M = 0.05
 sets the simulated Scout down so)."""
 
 
+PART_FACTOR = 2.0
+"""An item leaves the start's part of a region (:func:`_base_parts`) for a part whose poses stand in more than
+this many times as many of the cells before it. Where both hold few, the start's sees it off its normal:
+duplex Level 2's 1.02 m door ...R4 has 6 such cells in the 0.9 m passage beside the stairwell's guard rail
+and 9 in the 1.6 m deep room behind it, which cannot frame it; the start's part sees 48.5 % of it from the
+landing, 40 degrees off its normal."""
+
+
 def _faced_cells(grid: OccupancyGrid, item: Component) -> np.ndarray:
     """Cells (K, 2) before `item`'s face: along its normal, beyond its own wall and up to the next obstacle on
     the map or `FACING_M`; both ways for a door or window."""
@@ -948,9 +956,9 @@ def storey_regions(
     (:func:`_base_parts`: on duplex's Level 1 the rooms past a 0.75 m passage). Each item goes to the region
     it faces that the most items face, indoor regions (not reaching the map's edge) first and the larger on a
     tie; an item that faces none indoors (furniture before it) to the nearest of those the others face, if
-    within `FACING_M` before it; each start is the region's cell nearest to its items' centroid (a part split
-    off: :func:`_base_parts`). Its goal plan says why an item is unreachable
-    from there. In the order of each region's first item."""
+    within `FACING_M` before it; each start is the region's cell nearest to its items' centroid, or the
+    nearest cell to it where the robot turns on the spot (a part split off: :func:`_base_parts`). Its goal
+    plan says why an item is unreachable from there. In the order of each region's first item."""
     labels = component_labels(inflate(grid, camera.footprint_radius_m))
     sizes = np.bincount(labels.ravel())
     sizes[0] = 0
@@ -1006,19 +1014,32 @@ def _base_parts(
         labels = base.labels[:, stretch[:, 0], stretch[:, 1]]  # (headings, cells)
         cells_of = {m: int((labels == m).any(axis=0).sum()) for m in np.unique(labels).tolist() if m}
         of_start = int(np.isin(labels, at_start).any(axis=0).sum())
-        faced.append({m for m, n in cells_of.items() if n > of_start and m < len(sizes) and sizes[m]})
+        faced.append({m for m, n in cells_of.items() if n > PART_FACTOR * of_start and m < len(sizes) and sizes[m]})
     votes = np.bincount([m for f in faced for m in f], minlength=len(sizes))
     parts: dict[int, list[Component]] = {0: []}
     for item, found in zip(items, faced, strict=True):
         parts.setdefault(max(found, key=lambda m: (votes[m], sizes[m])) if found else 0, []).append(item)
-    out = [(start, parts.pop(0))] if parts[0] else []
     roomy = clearance_m(grid) >= ScoutBody().circumscribed_radius_m + TURN_CLEARANCE_M
+    out = [(_room_to_turn(grid, start, roomy & np.isin(turns, at_start)), parts.pop(0))] if parts[0] else []
     for m, part in parts.items():
         cells = np.argwhere((turns == m) & roomy)
         cells = cells if len(cells) else np.argwhere(turns == m)
         xy = grid.centre_of(cells)
         out.append((xy[int(np.argmin(np.linalg.norm(xy - _centroid(part), axis=1)))], part))
     return out
+
+
+def _room_to_turn(grid: OccupancyGrid, start: np.ndarray, roomy: np.ndarray) -> np.ndarray:
+    """``start``, or, where the robot set down there cannot turn on the spot, the nearest of the ``roomy``
+    cells (where it can, in the parts its rectangle reaches from the start). Duplex's Level 2: the cell
+    nearest the west flat's items is in the 0.9 m passage between the stairwell's guard rail and a wall; the
+    nearest cell to turn on, across that wall, is in a room the rectangle cannot leave for the other goals
+    (the simulated Scout set down there reached none of them)."""
+    cell = grid.cell_of(np.asarray(start, dtype=float))
+    if not roomy.any() or (grid.inside(cell) and roomy[tuple(cell)]):
+        return start
+    xy = grid.centre_of(np.argwhere(roomy))
+    return xy[int(np.argmin(np.linalg.norm(xy - start, axis=1)))]
 
 
 def default_start(grid: OccupancyGrid, camera: ViewingCamera, components: Sequence[Component]) -> np.ndarray:

@@ -56,6 +56,17 @@ NON_PHYSICAL_CLASSES = frozenset(
 
 DOOR_CLASSES = frozenset({"IfcDoor", "IfcDoorStandardCase"})
 
+STAIR_CLASSES = frozenset({"IfcStair", "IfcStairFlight"})
+RISER_M = 0.25
+"""A flight of another storey that comes up to within this of a storey's floor ends at that floor: the floor
+has a hole over it (the stairwell), which a wheeled robot must keep out of."""
+
+MAP_VERSION = 2
+"""Raised whenever the same ``Building`` gives a different map, so that maps stored under an older rule are
+rendered again (the API keeps a model's maps in a folder named by it). 2: elements of other storeys that
+stand in the band count, and the stairwells over other storeys' flights (duplex's Level 2 gained two Level 1
+walls, four stair railings and two stairwells)."""
+
 FREE_VALUE, OCCUPIED_VALUE = 254, 0  # map_server's trinary image values with negate 0
 _MAX_CELLS = 200_000_000  # refuse a map larger than this (a hostile extent or a too fine resolution)
 _SUBPIXEL_BITS = 8  # fixed-point bits of the outline coordinates handed to OpenCV
@@ -72,7 +83,8 @@ def occupancy_grid(
 ) -> OccupancyGrid:
     """The cells of ``storey`` where an element has solid within ``band_m`` (metres above the storey's floor).
 
-    Elements of that storey count, and elements without a storey whose geometry reaches into the band;
+    The elements that stand in the storey's space count (:func:`standing_in`: its own, and those of another
+    storey or of none that reach into the band, as a wall of the storey below that rises through it does);
     spaces, openings and other non-physical classes never do. Doors are left out when ``doors="open"``
     (the wall's opening is already cut out of the wall's solid) and drawn when ``"closed"``. The grid covers
     the XY extent of the storey's elements plus ``margin_m``, its origin snapped to a multiple of
@@ -87,12 +99,7 @@ def occupancy_grid(
     if not z1 > z0:
         raise InputError.at("Invalid map", "the band's top must be above its bottom", "band_m")
     elements = [
-        e
-        for e in building.elements
-        if len(e.faces)
-        and e.ifc_class not in NON_PHYSICAL_CLASSES
-        and not (doors == "open" and e.ifc_class in DOOR_CLASSES)
-        and (e.storey == storey or (e.storey is None and _reaches(e, z0, z1)))
+        e for e in standing_in(building, storey, band_m) if not (doors == "open" and e.ifc_class in DOOR_CLASSES)
     ]
     extent = [e.vertices[:, :2] for e in elements if e.storey == storey] or [e.vertices[:, :2] for e in elements]
     if not extent:
@@ -104,7 +111,50 @@ def occupancy_grid(
         raise InputError.at("Invalid map", f"{shape[0]} x {shape[1]} cells is too many", "resolution_m")
     grid = OccupancyGrid(np.zeros(tuple(shape), bool), float(resolution_m), (float(lo[0]), float(lo[1])))
     rasterise_band(grid, elements, z0, z1)
+    wells = stairwells(building, storey)
+    if wells:  # their whole footprint: their solid from its lowest point up to the band's top
+        rasterise_band(grid, wells, min(e.vertices[:, 2].min() for e in wells), z1)
     return grid
+
+
+def standing_in(building: Building, storey: str, band_m: tuple[float, float]) -> list[Element]:
+    """The physical elements that stand in ``storey``'s space: all of its own, and those of another storey
+    or of none whose geometry reaches into ``band_m`` (metres above the storey's floor, ends included).
+
+    An IFC holds an element in the storey it starts on: duplex's Level 1 holds two partition walls up to the
+    roof (2.6-6.0 m, one the host of a Level 2 door) and four stair railings up to Level 2 + 1.1 m, which a
+    robot on Level 2 meets all the same. An element of the storey above that hangs down into the band (a
+    beam, a flight reaching down) counts likewise, and so does a slab that reaches in (a landing); the
+    floor slab of the storey above, over the robot's band, does not. A flight of the storey below that ends
+    at this storey's floor stays out, its treads under the band: the map takes its stairwell apart
+    (:func:`stairwells`). Only each mesh's height range is tested;
+    :func:`rasterise_band` clips the solids to the band. Spaces, openings, other non-physical classes and
+    elements without faces never count."""
+    level = storey_named(building, storey).elevation_m
+    z0, z1 = level + band_m[0], level + band_m[1]
+    return [
+        e
+        for e in building.elements
+        if len(e.faces) and e.ifc_class not in NON_PHYSICAL_CLASSES and (e.storey == storey or _reaches(e, z0, z1))
+    ]
+
+
+def stairwells(building: Building, storey: str) -> list[Element]:
+    """The stair flights of other storeys that come up through ``storey``'s floor, or to within ``RISER_M``
+    of it: the storey's floor is open over them, and the map marks their whole footprint. Duplex's two
+    Level 1 flights end 5 cm under Level 2's floor (3.05 m), under the map's band, where only their guard
+    rails stand: the stairwell between a rail and the outer wall was free on Level 2's map, and the start of
+    a leg lay in it. A storey's own flights are left to the band, as every element of it: their lower steps
+    are in its map, the part a robot passes under is not."""
+    level = storey_named(building, storey).elevation_m
+    return [
+        e
+        for e in building.elements
+        if e.ifc_class in STAIR_CLASSES
+        and e.storey != storey
+        and len(e.faces)
+        and e.vertices[:, 2].min() < level - RISER_M <= e.vertices[:, 2].max()
+    ]
 
 
 def rasterise_band(grid: OccupancyGrid, elements: list[Element], z0: float, z1: float) -> None:

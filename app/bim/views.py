@@ -27,7 +27,7 @@ from sqlalchemy.exc import IntegrityError
 from app.bim.building import Building
 from app.bim.cache import load_building
 from app.bim.goals import ViewingCamera, default_start, goal_points, items_to_inspect
-from app.bim.maps import map_png, occupancy_grid, write_ros_map
+from app.bim.maps import MAP_VERSION, map_png, occupancy_grid, write_ros_map
 from app.bim.models import BimModel, Checklist
 from app.bim.scene import building_glb
 from app.bim.schemas import (
@@ -239,7 +239,7 @@ async def read_map(
         known = ", ".join(repr(s["name"]) for s in model.summary.get("storeys", [])) or "none"
         raise Problem(404, "Not Found", f"bim model {model_id} has no storey {storey!r}; it has {known}")
     name = _map_name(storeys[storey], resolution, doors)
-    folder = model_dir(_data_dir(request), model.sha256) / "maps"
+    folder = model_dir(_data_dir(request), model.sha256) / f"maps-v{MAP_VERSION}"  # older rules' maps stay unread
     path = folder / f"{name}.{format}"
     if not path.exists():
         building = await asyncio.to_thread(_building, model, _data_dir(request))

@@ -13,13 +13,15 @@ from app.bim.building import Building, Component, Storey
 from app.bim.goals import (
     BASE_CANNOT_REACH,
     BASE_MARGIN_M,
+    TURN_CLEARANCE_M,
     base_pose_space,
     goal_points,
     start_components,
     storey_regions,
 )
 from app.bim.maps import occupancy_grid
-from app.navigation.costmap import inflate, reachable_from
+from app.navigation.costmap import clearance_m, inflate, reachable_from
+from app.robots.scout.drive import ScoutBody
 from app.robots.scout.gateway import ScoutGatewayConfig
 from tests.bim.imported import imported
 from tests.bim.synthetic import box
@@ -138,15 +140,26 @@ def test_duplex_a_door_before_a_landing_the_start_touches_at_one_cell_is_a_leg_o
     lies a landing the rectangle reaches only when set down there; of the 80 cells along its normals, 45 hold a
     pose of the landing's part, 2 one of the start's. It goes to the landing's part (it stayed with the start
     while one such cell sufficed, where no goal sees it), whose start serves it: the camera tilted, a part of it in
-    view (`partial_min_share`; 58 % of its face with this camera, 50 % with the simulated Scout's)."""
+    view (`partial_min_share`; 58 % of its face with this camera, 50 % with the simulated Scout's). Each part's
+    start is where the base turns on the spot: the east flat's 1.02 m door ...PL and the door ...ac beside it
+    (25 and 10 of their cells before them in the landing's part, 6 and 0 in the start's) are a part of their
+    own since the map holds the stairwells and their guard rails (`app.bim.maps.stairwells`); the west flat's
+    ...R4 (6 in the start's, 9 in the room behind it, which cannot frame it) stays with the start
+    (`PART_FACTOR`)."""
     building = imported(shared_data(SHARED_IFC / "duplex.ifc", "an IFC model"))
     grid = occupancy_grid(building, "Level 2")
     camera = EXAMPLE_CAMERA
     regions = storey_regions(grid, camera, [c for c in building.components if c.storey == "Level 2"])
-    assert sorted(len(items) for _, items in regions) == [1, 12, 13]
+    parts = {tuple(sorted(c.guid[-3:] for c in items)): start for start, items in regions}
+    assert sorted(len(guids) for guids in parts) == [1, 2, 11, 12]
+    assert ("pac", "vPL") in parts and any("vR4" in guids and "SFK" in guids for guids in parts)
+    base = base_pose_space(grid, camera)
+    roomy = clearance_m(grid) >= ScoutBody().circumscribed_radius_m + TURN_CLEARANCE_M
+    for start in parts.values():
+        i, j = grid.cell_of(start)
+        assert (base.labels[:, i, j] > 0).all() and roomy[i, j]  # the base turns on the spot where it is set down
     ((start, (door,)),) = [(s, items) for s, items in regions if len(items) == 1]
     assert door.guid == "1aj$VJZFn2TxepZUBcKp$i" and np.linalg.norm(start - [3.23, -8.08]) < 0.1
-    base = base_pose_space(grid, camera)
     (goal,) = goal_points(building, [door], grid, camera, start_xy=start, storey="Level 2").goals
     assert base.label_at(np.array(goal.pose)) in start_components(base, start)
     assert camera.partial_min_share <= goal.coverage[door.guid] < camera.opening_min_coverage and goal.tilt_rad != 0

@@ -16,7 +16,16 @@ from shapely.geometry import Polygon
 from shapely.geometry import box as rectangle
 
 from app.bim.building import Building, Element, Storey
-from app.bim.maps import DOOR_CLASSES, ROBOT_HEIGHT_M, map_png, occupancy_grid, read_ros_map, write_ros_map
+from app.bim.maps import (
+    DOOR_CLASSES,
+    ROBOT_HEIGHT_M,
+    map_png,
+    occupancy_grid,
+    read_ros_map,
+    stairwells,
+    standing_in,
+    write_ros_map,
+)
 from app.cli import main
 from app.core.problems import InputError
 from app.navigation.grid import OccupancyGrid
@@ -105,6 +114,50 @@ def test_the_band_keeps_low_obstacles_and_drops_what_the_robot_passes_under() ->
     upper = occupancy_grid(building, "Upper", resolution_m=0.05)
     upstairs = shapely.union_all([rectangle(0.0, 2.0, 4.0, 2.2), rectangle(2.5, 2.5, 2.8, 2.8)])
     assert_within_one_cell(upper, expected_cells(upper, upstairs))
+
+
+def test_elements_of_other_storeys_that_stand_in_the_band_are_in_its_map() -> None:
+    """An IFC holds an element in the storey it starts on: a wall of the storey below that rises through the
+    band, and what the storey above hangs down into it, are obstacles all the same, and so is the stairwell
+    of a flight that comes up to the floor; a wall or a slab that stays out of the band is not."""
+    storeys = [Storey("g", "Ground", 0.0), Storey("u", "Upper", 3.0), Storey("r", "Roof", 6.0)]
+    elements = [
+        box("upper-wall", (0.0, 0.0, 3.0), (0.2, 4.0, 5.7), storey="Upper"),
+        box("rising", (1.0, 0.0, 0.0), (1.2, 3.0, 6.0)),  # Ground's, up to the roof
+        box("stopping", (2.0, 0.0, 0.0), (2.2, 3.0, 2.9)),  # Ground's, under Upper's floor
+        box("flight", (3.0, 0.0, 0.0), (4.0, 3.0, 2.85), "IfcStairFlight"),  # Ground's, a riser under Upper's floor
+        box("hanging", (0.5, 3.5, 3.6), (4.0, 3.7, 6.0), "IfcBeam", "Roof"),  # down into Upper's band
+        box("overhead", (0.5, 2.0, 4.2), (4.0, 2.2, 6.0), "IfcBeam", "Roof"),  # over the robot
+        box("landing", (4.5, 0.0, 3.5), (5.5, 1.0, 3.6), "IfcSlab", "Roof"),  # a slab in Upper's band
+        box("upper-floor", (0.0, 0.0, 2.8), (5.5, 4.0, 3.0), "IfcSlab", "Upper"),  # under it
+    ]
+    building = Building("IFC4", 1.0, storeys, elements, [])
+    upper = occupancy_grid(building, "Upper", resolution_m=0.05)
+    counted = shapely.union_all(
+        [
+            rectangle(0.0, 0.0, 0.2, 4.0),
+            rectangle(1.0, 0.0, 1.2, 3.0),
+            rectangle(0.5, 3.5, 4.0, 3.7),
+            rectangle(4.5, 0.0, 5.5, 1.0),
+            rectangle(3.0, 0.0, 4.0, 3.0),
+        ]
+    )
+    assert_within_one_cell(upper, expected_cells(upper, counted))
+    assert [e.guid for e in stairwells(building, "Upper")] == ["flight"] and not stairwells(building, "Ground")
+    assert [e.guid for e in standing_in(building, "Upper", (0.05, ROBOT_HEIGHT_M))] == [
+        "upper-wall",
+        "rising",
+        "hanging",
+        "landing",
+        "upper-floor",
+    ]
+    # The storey's own elements are taken as before: the Ground map holds its walls and the flight's lower
+    # steps, and nothing of the storeys above.
+    ground = occupancy_grid(building, "Ground", resolution_m=0.05)
+    own = shapely.union_all(
+        [rectangle(1.0, 0.0, 1.2, 3.0), rectangle(2.0, 0.0, 2.2, 3.0), rectangle(3.0, 0.0, 4.0, 3.0)]
+    )
+    assert_within_one_cell(ground, expected_cells(ground, own))
 
 
 def test_open_doors_leave_the_opening_free_and_closed_ones_fill_it() -> None:
@@ -212,6 +265,33 @@ def test_walls_of_real_models_are_where_their_own_meshes_are(model: Building) ->
             assert touched.sum() > 0
             checked += 1
     assert checked >= 4
+
+
+def test_duplex_level_2_holds_the_level_1_walls_and_railings_that_rise_into_it() -> None:
+    """Duplex's Level 1 holds two partition walls up to the roof (one the host of Level 2 door ...SFK) and the
+    stairs' four railings up to Level 2 + 1.1 m: on Level 2's map their sections are occupied (before, the
+    map took a storey's own elements only: 11 % and 7 % of the walls' cells, where Level 2's own elements
+    cross them, and none of the guard rails'); so are the stairwells between those rails and the outer walls."""
+    require_service(f"IFC model {MODELS['duplex']}", MODELS["duplex"].is_file())
+    duplex = imported(MODELS["duplex"])
+    level = next(s for s in duplex.storeys if s.name == "Level 2")
+    risen = [e for e in standing_in(duplex, level.name, (0.05, ROBOT_HEIGHT_M)) if e.storey != level.name]
+    assert (
+        sorted((e.ifc_class, e.storey) for e in risen)
+        == [("IfcRailing", "Level 1")] * 4 + [("IfcWallStandardCase", "Level 1")] * 2
+    )
+    door = next(c for c in duplex.components if c.guid == "1hOSvn6df7F8_7GcBWlSFK")
+    assert door.storey == level.name and door.host_guid in {e.guid for e in risen}
+    grid = occupancy_grid(duplex, level.name)
+    for element in risen:
+        inside, touched = expected_cells(grid, section_polygon(element, level.elevation_m + 0.5))
+        assert grid.occupied[inside].all() and grid.occupied[touched].mean() > 0.95, element.guid
+    # The stairwells beside the guard rails: the two Level 1 flights end 5 cm under Level 2's floor.
+    wells = stairwells(duplex, level.name)
+    assert sorted((e.ifc_class, e.storey) for e in wells) == [("IfcStairFlight", "Level 1")] * 2
+    for flight in wells:
+        inside, _ = expected_cells(grid, shapely.MultiPoint(flight.vertices[:, :2]).convex_hull)
+        assert inside.sum() > 1000 and grid.occupied[inside].all(), flight.guid
 
 
 def test_open_doors_of_real_models_leave_a_gap_as_wide_as_the_door(model: Building) -> None:
