@@ -18,7 +18,7 @@ from sqlalchemy import func, select
 
 from app.bim import jobs as bim_jobs
 from app.bim.ifc import SHARED_IFC_DIR
-from app.bim.maps import read_ros_map
+from app.bim.maps import MAP_VERSION, read_ros_map
 from app.bim.models import BimComponent
 from app.bim.sample_flat import write_sample_flat
 from app.core.models import utcnow
@@ -209,8 +209,9 @@ async def test_duplex_in_ifc2x3_pages_and_filters(app, client, tokens) -> None:
     assert unknown.status_code == 422 and unknown.json()["errors"][0]["loc"] == ["query", "ifc_class"]
 
 
-async def test_maps_are_ros_maps_in_the_building_frame(app, client, tokens, tmp_path) -> None:
-    model_id = (await imported(app, client, tokens, SAMPLE_FLAT))["id"]
+async def test_maps_are_ros_maps_in_the_building_frame(app, client, tokens, tmp_path, settings) -> None:
+    model = await imported(app, client, tokens, SAMPLE_FLAT)
+    model_id = model["id"]
     url, viewer = f"/api/v1/bim/{model_id}/maps/Flat", tokens.header("viewer")
     files = {}
     for fmt in ("yaml", "pgm", "png"):
@@ -221,6 +222,9 @@ async def test_maps_are_ros_maps_in_the_building_frame(app, client, tokens, tmp_
         files[fmt].write_bytes(response.content)
     assert files["pgm"].read_bytes().startswith(b"P5")
     assert files["yaml"].read_text().splitlines()[0] == f"image: {files['pgm'].name}"
+    # Stored under the map rule's version: a map rendered under an older rule is never served again.
+    stored = settings.data_dir / "bim" / model["sha256"] / f"maps-v{MAP_VERSION}"
+    assert sorted(p.name for p in stored.iterdir()) == sorted(f.name for f in files.values())
     grid = read_ros_map(files["yaml"])
     assert grid.resolution_m == pytest.approx(0.05)
     png = cv2.imdecode(np.frombuffer(files["png"].read_bytes(), np.uint8), cv2.IMREAD_GRAYSCALE)
