@@ -84,7 +84,8 @@ def occupancy_grid(
     """The cells of ``storey`` where an element has solid within ``band_m`` (metres above the storey's floor).
 
     The elements that stand in the storey's space count (:func:`standing_in`: its own, and those of another
-    storey or of none that reach into the band, as a wall of the storey below that rises through it does);
+    storey or of none that reach into the band, as a wall of the storey below that rises through it does),
+    and so does the whole footprint of another storey's flight that comes up to the floor (:func:`stairwells`);
     spaces, openings and other non-physical classes never do. Doors are left out when ``doors="open"``
     (the wall's opening is already cut out of the wall's solid) and drawn when ``"closed"``. The grid covers
     the XY extent of the storey's elements plus ``margin_m``, its origin snapped to a multiple of
