@@ -268,7 +268,11 @@ def write_sample_flat(
         ifcopenshell.api.type.assign_type(w.model, related_objects=[product], relating_type=types[item.ifc_class])
         contained.append(product)
         item_truth[product] = _item_truth(item, spec, centre, normal_xy, STOREY_ELEVATION_M)
-    ifcopenshell.api.spatial.assign_container(w.model, products=contained, relating_structure=storey)
+    # One product at a time, then the list set in this order: assign_container walks a set of products, whose
+    # order (so the new placements' ids and the list's order) varies with the process's memory.
+    for product in contained:
+        ifcopenshell.api.spatial.assign_container(w.model, products=[product], relating_structure=storey)
+    storey.ContainsElements[0].RelatedElements = contained
 
     rng = random.Random(seed)
     for root in sorted(w.model.by_type("IfcRoot"), key=lambda e: e.id()):
