@@ -16,7 +16,11 @@ on arcs, to the nearest that passes (a door or window from either face of its wa
 it joined only by stairs, such as two flats, are separate regions, and so are rooms behind a passage a disc of
 the robot's width passes but its rectangle cannot turn through), with a start in each. A greedy set cover
 then picks the fewest goals that see every reachable item (eq. 5 generalised: any goal may serve any items
-it sees), and the visit order minimises travel (nearest neighbour, then 2-opt).
+it sees), each item from a goal that shows it tall enough for the detector where one can
+(`ViewingCamera.detector_min_height_px`: 64 px at the installation model's 416 px, 197 px in the Scout's
+1280 x 960 frame; an item only seen smaller is placed again alone, level and tilted, where the base gets
+without sliding sideways; one no goal shows so tall is served as before: `_large_enough`), and the visit
+order minimises travel (nearest neighbour, then 2-opt).
 
 What the level camera cannot frame from anywhere the robot fits (a tall door or a high window facing a
 shallow room: its face's angular height needs a distance the room lacks) is placed again with the PTZ's tilt
@@ -91,6 +95,18 @@ OPENING_MAX_OFF_NORMAL_RAD = ARC_MAX_RAD
 (`app.inspection.bim_filter.FilterThresholds.max_normal_angle_deg`, 75: the robot's pose at the goal and the
 fine manoeuvre add a little). At 60 the filter compared the camera's heading instead and refused a door seen
 from 70 degrees (duplex, Level 1: the two 0.91 m doors are framed from there alone)."""
+DETECTOR_INPUT_PX = 416
+"""The side the detector scales a frame's longer side to: the installation model's `image_size_px`
+(`models/registry.yaml`, `installation-yolov3-tinyu`), which boxes the doors and windows goals frame."""
+DETECTOR_MIN_INPUT_PX = 64.0
+"""How tall goals should show an item in the detector's input (`ViewingCamera.detector_min_input_px`): two cells
+of the coarser of YOLOv3-tiny's two output grids (stride 32). The installation model boxed none of duplex's
+0.82 x 0.76 m casements from the goal they shared with a 2.8 m window 5 m away (50-54 px at 416 px, seeds 0
+and 1), and its doors and windows from their own goals (170-270 px there) nearly always."""
+SLIDE_FREE_STEP_DEG = 30.0
+"""`PoseSpace`'s `max_step_off_heading_deg` for the poses the detector's preference moves an item to: steps
+within 30 degrees of the heading's line, forward or back, as a differential drive moves (the least the pose
+space allows; every heading has such a neighbouring cell)."""
 BASE_MARGIN_M = 0.01
 """The robot's rectangle is grown by this all round for its reachability: the margin of the gateway's tight pose
 routes (`ScoutGatewayConfig.tight_lattice_margin_m`), the least it drives with."""
@@ -122,7 +138,11 @@ class ViewingCamera:
     `opening_min_coverage` is seen (:func:`_beside_jamb`), else where a part of it holding
     `partial_min_share` of its face is seen (:func:`_in_part`; 0 turns that off).
     `tilt_min_deg` .. `tilt_max_deg` is the PTZ's tilt range (degrees, positive looking down; 0 must be in
-    it), which goals use where the level camera frames an item from nowhere. The defaults are the Scout's.
+    it), which goals use where the level camera frames an item from nowhere. An item is served, where some
+    goal can, from one showing it at least `detector_min_input_px` tall in the detector's input (the frame's
+    longer side scaled to `detector_input_px`; :attr:`detector_min_height_px` in the frame); an item no goal
+    shows so tall is served as before (0 turns the preference off). The defaults are the Scout's and the
+    installation model's.
     """
 
     camera: Camera
@@ -139,6 +159,8 @@ class ViewingCamera:
     partial_min_share: float = PARTIAL_MIN_SHARE
     tilt_min_deg: float = SCOUT_TILT_MIN_DEG
     tilt_max_deg: float = SCOUT_TILT_MAX_DEG
+    detector_input_px: float = DETECTOR_INPUT_PX
+    detector_min_input_px: float = DETECTOR_MIN_INPUT_PX
 
     @classmethod
     def from_json(cls, source: str | bytes | dict[str, Any]) -> ViewingCamera:
@@ -161,11 +183,15 @@ class ViewingCamera:
                 "min_coverage",
                 "opening_min_coverage",
                 "partial_min_share",
+                "detector_input_px",
+                "detector_min_input_px",
             )
         }
         for name in ("min_coverage", "opening_min_coverage", "partial_min_share"):
             if values[name] > 1:
                 problems.append(InputProblem("must be at most 1", (name,)))
+        if values["detector_input_px"] == 0:
+            problems.append(InputProblem("must be positive", ("detector_input_px",)))
         tilts = {name: source.get(name, getattr(defaults, name)) for name in ("tilt_min_deg", "tilt_max_deg")}
         for name, value in tilts.items():
             if isinstance(value, bool) or not isinstance(value, int | float) or not -90.0 < value < 90.0:
@@ -177,6 +203,13 @@ class ViewingCamera:
         if problems:
             raise InputError("Invalid camera", problems)
         return replace(defaults, **values)
+
+    @property
+    def detector_min_height_px(self) -> float:
+        """`detector_min_input_px` in the frame's pixels: the detector scales the frame's longer side to
+        `detector_input_px` (1280 x 960 to 416 px: 64 px there is 197 px here)."""
+        c = self.camera
+        return self.detector_min_input_px * max(c.width, c.height) / self.detector_input_px
 
     @property
     def tilt_range_rad(self) -> tuple[float, float]:
@@ -484,9 +517,12 @@ _BASES: dict[tuple, PoseSpace] = {}
 _KEEP_BASES = 4
 
 
-def base_pose_space(grid: OccupancyGrid, camera: ViewingCamera) -> PoseSpace:
+def base_pose_space(
+    grid: OccupancyGrid, camera: ViewingCamera, max_step_off_heading_deg: float | None = None
+) -> PoseSpace:
     """The free poses of the robot's rectangle (grown by `BASE_MARGIN_M`) on a storey's `grid`, built once per
-    map and footprint (the last few kept): a mission plans a storey's goals many times."""
+    map, footprint and step rule (`PoseSpace`'s `max_step_off_heading_deg`; the last few kept): a mission
+    plans a storey's goals many times."""
     key = (
         hashlib.sha1(np.packbits(grid.occupied)).hexdigest(),
         grid.shape,
@@ -494,11 +530,18 @@ def base_pose_space(grid: OccupancyGrid, camera: ViewingCamera) -> PoseSpace:
         tuple(grid.origin_xy),
         camera.footprint_length_m,
         camera.footprint_width_m,
+        max_step_off_heading_deg,
     )
     if key not in _BASES:
         while len(_BASES) >= _KEEP_BASES:
             _BASES.pop(next(iter(_BASES)))
-        _BASES[key] = PoseSpace(grid, camera.footprint_length_m, camera.footprint_width_m, margin_m=BASE_MARGIN_M)
+        _BASES[key] = PoseSpace(
+            grid,
+            camera.footprint_length_m,
+            camera.footprint_width_m,
+            margin_m=BASE_MARGIN_M,
+            max_step_off_heading_deg=max_step_off_heading_deg,
+        )
     return _BASES[key]
 
 
@@ -794,6 +837,50 @@ def _targets(components: Sequence[Component], sharing_radius_m: float) -> list[l
         if len(along) > 2:
             targets.extend([a, b] for a, b in itertools.pairwise(along))
     return targets
+
+
+def _large_enough(
+    poses: np.ndarray,
+    sees: np.ndarray,
+    coverage: np.ndarray,
+    height_px: np.ndarray,
+    components: Sequence[Component],
+    site: _Site,
+    start_xy: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The poses (P, 4) and their (sees, coverage, height_px), each (P, items), with the poses that show an item
+    the others show too small for the detector (`ViewingCamera.detector_min_height_px`) added, and `large`:
+    which pose shows which item so tall. An item seen, but from no pose so large, is placed again alone, level
+    and tilted (:func:`_place`), each pose kept where it shows it so large. The set cover serves an item
+    from a pose in `large` where it has one (a casement beside a large window no longer rides along on the
+    window's goal 5 m away), else from any that sees it, as before.
+
+    A pose counts in `large` only where the base reaches it without sliding sideways (`site`'s pose space
+    with steps along the heading, `SLIDE_FREE_STEP_DEG`: the gateway's pose routes drive forward or back),
+    since such a goal replaces one the base got to: on duplex's Level 2 the nearest poses before two
+    casements stand in a strip the base enters only sideways, and the gateway refused them."""
+    camera = site.camera
+    min_px = camera.detector_min_height_px
+    if min_px <= 0:
+        return poses, sees, coverage, height_px, sees
+    strict_base = base_pose_space(site.grid, camera, SLIDE_FREE_STEP_DEG)
+    strict = replace(site, base=strict_base, start_labels=start_components(strict_base, start_xy))
+    large = sees & (height_px >= min_px) & strict.standable(poses)[1][:, None]
+    found, placed_for = [], []
+    for j in np.flatnonzero(sees.any(axis=0) & ~large.any(axis=0)):
+        for side in sides_of(components[j]):
+            for tilted in (False, True) if camera.tilt_min_deg < 0 or camera.tilt_max_deg > 0 else (False,):
+                pose = _place([side], strict, explain=False, tilted=tilted)[0]
+                if pose is not None:
+                    found.append(pose if len(pose) == 4 else [*pose, 0.0])
+                    placed_for.append(j)
+    if not found:
+        return poses, sees, coverage, height_px, large
+    more = _views(np.array(found), components, site)
+    keep = [r for r, j in enumerate(placed_for) if more[2][r, j] >= min_px]
+    more_large = more[0][keep] & (more[2][keep] >= min_px)
+    stacked = (np.vstack([a, b[keep]]) for a, b in zip((sees, coverage, height_px), more, strict=True))
+    return np.vstack([poses, np.array(found)[keep]]), *stacked, np.vstack([large, more_large])
 
 
 def _set_cover(sees: np.ndarray, height_px: np.ndarray) -> list[tuple[int, list[int]]]:
@@ -1159,6 +1246,9 @@ def goal_points(
         poses_arr = np.vstack([poses_arr, rows])
         sees, coverage, height_px = (np.vstack(pair) for pair in zip((sees, coverage, height_px), more, strict=True))
 
+    poses_arr, sees, coverage, height_px, large = _large_enough(
+        poses_arr, sees, coverage, height_px, components, site, start
+    )
     goals = [
         Goal(
             tuple(float(v) for v in poses_arr[p, :3]),  # type: ignore[arg-type]
@@ -1167,7 +1257,7 @@ def goal_points(
             {components[j].guid: float(height_px[p, j]) for j in served},
             float(poses_arr[p, 3]),
         )
-        for p, served in _set_cover(sees, height_px)
+        for p, served in _set_cover(np.where(large.any(axis=0), large, sees), height_px)
     ]
     # The given order: goals by their first item's place in the checklist.
     place = {c.guid: i for i, c in enumerate(components)}

@@ -135,7 +135,9 @@ class GoalRequest(ApiModel):
         "sharing_radius_m, footprint_radius_m, footprint_length_m, footprint_width_m, min_height_px, min_coverage, "
         "opening_min_coverage (a door's or window's share seen past the side of its opening), "
         "partial_min_share (the share of a door or window a goal seeing only part of it must see; 0: none), "
-        "tilt_min_deg, tilt_max_deg (the PTZ's tilt range, degrees, positive looking down) (the Scout's by default)"
+        "tilt_min_deg, tilt_max_deg (the PTZ's tilt range, degrees, positive looking down), "
+        "detector_input_px, detector_min_input_px (the detector's input size and the least item height there "
+        "goals prefer; 0: no preference) (the Scout's and the installation model's by default)"
     )
     start_xy_m: list[FiniteFloat] | None = Field(
         None,

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from app.bim import goals as goals_module
 from app.bim.building import Building, Component, Storey
 from app.bim.cli import goal_line
 from app.bim.goals import (
@@ -236,12 +237,14 @@ def assert_free_on_the_inflated_map(plan: GoalPlan, grid, camera: ViewingCamera)
         assert grid.inside(ij).all() and not grid.occupied[ij[:, 0], ij[:, 1]].any(), goal.pose
 
 
-def plan_for(building: Building, guids: list[str], start=(3.0, 0.5), travel="path") -> GoalPlan:
+def plan_for(
+    building: Building, guids: list[str], start=(3.0, 0.5), travel="path", camera: ViewingCamera = CAMERA
+) -> GoalPlan:
     grid = occupancy_grid(building, "Ground")
     items = [c for c in building.components if c.guid in guids]
-    plan = goal_points(building, items, grid, CAMERA, start_xy=start, storey="Ground", travel=travel)
-    assert_goals_frame_their_items(plan, building, CAMERA, "Ground")
-    assert_free_on_the_inflated_map(plan, grid, CAMERA)
+    plan = goal_points(building, items, grid, camera, start_xy=start, storey="Ground", travel=travel)
+    assert_goals_frame_their_items(plan, building, camera, "Ground")
+    assert_free_on_the_inflated_map(plan, grid, camera)
     return plan
 
 
@@ -261,6 +264,63 @@ def test_a_door_and_a_switch_beside_it_share_one_goal_as_close_as_their_faces_fi
     assert paper.goal.items == ("door", "switch") and paper.goal.viewing_distance_m == pytest.approx(1.5125)
     assert paper.reachable and not paper.passes and paper.framed == {"door": False, "switch": True}
     assert paper.height_px["door"] > CAMERA.camera.height / (1 + CAMERA.scaling_factor)
+
+
+def test_the_detectors_least_height_is_its_input_height_in_the_frames_pixels() -> None:
+    # The Scout's 1280 x 960 frame scaled to the installation model's 416 px: 64 px there, 197 px here.
+    scout = ViewingCamera(Camera.from_intrinsics(1040, 1040, 639.5, 479.5, 1280, 960))
+    assert (scout.detector_input_px, scout.detector_min_input_px) == (416, 64.0)
+    assert scout.detector_min_height_px == pytest.approx(64 * 1280 / 416)
+    assert CAMERA.detector_min_height_px == pytest.approx(64 * 1000 / 416)
+    source = CAMERA.camera.to_json()
+    assert ViewingCamera.from_json({**source, "detector_min_input_px": 0}).detector_min_height_px == 0.0
+    assert ViewingCamera.from_json({**source, "detector_input_px": 640}).detector_min_height_px == 100.0
+    with pytest.raises(InputError) as error:
+        ViewingCamera.from_json({**source, "detector_input_px": 0, "detector_min_input_px": -1})
+    assert {tuple(p.loc) for p in error.value.problems} == {("detector_input_px",), ("detector_min_input_px",)}
+
+
+def test_an_item_shown_too_small_for_the_detector_from_a_shared_goal_gets_a_closer_one_where_there_is() -> None:
+    # The switch beside the door is 28.7 px tall from the door's goal; 0.28 m before it, 143.5 px.
+    shared = plan_for(wall_with_door(), ["door", "switch"], camera=replace(CAMERA, detector_min_input_px=0.0))
+    assert [g.items for g in shared.goals] == [["door", "switch"]]
+    assert shared.goals[0].height_px["switch"] == pytest.approx(28.7, abs=0.1)
+    for least_px in (60.0, 143.0):  # in the frame: the detector's input here is the frame's 1000 px
+        camera = replace(CAMERA, detector_input_px=1000, detector_min_input_px=least_px)
+        plan = plan_for(wall_with_door(), ["door", "switch"], camera=camera)
+        (own,) = [g for g in plan.goals if "switch" in g.items]
+        assert own.items == ["switch"] and own.height_px["switch"] == pytest.approx(143.5, abs=0.1)
+        assert own.pose[:2] == pytest.approx((3.24, 2.451), abs=1e-3)  # on its normal, its front at the wall
+        (door,) = [g for g in plan.goals if "door" in g.items]  # from its other face: as close, as tall
+        assert door.items == ["door"] and door.height_px["door"] == pytest.approx(shared.goals[0].height_px["door"])
+
+
+def test_an_item_no_goal_shows_large_enough_for_the_detector_keeps_its_shared_goal() -> None:
+    shared = plan_for(wall_with_door(), ["door", "switch"], camera=replace(CAMERA, detector_min_input_px=0.0))
+    # Nowhere 150 px tall: the robot's front stops the camera 0.28 m before the wall (143.5 px at most).
+    unreachable_size = replace(CAMERA, detector_input_px=1000, detector_min_input_px=150.0)
+    assert plan_for(wall_with_door(), ["door", "switch"], camera=unreachable_size).to_json() == shared.to_json()
+    # A low crate before the switch keeps the robot 1 m off its wall, where the switch is under 60 px tall.
+    building = wall_with_door()
+    building.elements.append(box("crate", (2.95, 2.0, 0.0), (4.5, 3.0, 0.4), "IfcFurnishingElement"))
+    crate_free = replace(CAMERA, detector_input_px=1000, detector_min_input_px=60.0)
+    plan = plan_for(building, ["door", "switch"], camera=crate_free)
+    assert [(g.items, g.pose) for g in plan.goals] == [(["door", "switch"], shared.goals[0].pose)]
+
+
+def test_an_item_keeps_its_shared_goal_where_the_base_gets_closer_only_sliding_sideways(monkeypatch) -> None:
+    # A low kerb 1.1 m before the wall: the 0.93 x 0.70 m base fits across the strip facing the wall, but
+    # cannot turn in it (1.16 m across its corners), so it gets before the switch only by sliding sideways.
+    building = wall_with_door()
+    building.elements.append(box("kerb", (3.0, 1.8, 0.0), (6.5, 1.9, 0.4)))
+    camera = replace(CAMERA, detector_input_px=1000, detector_min_input_px=100.0)
+    shared = plan_for(building, ["door", "switch"], camera=camera)
+    assert [(g.items, g.height_px["switch"]) for g in shared.goals] == [
+        (["door", "switch"], pytest.approx(28.7, abs=0.1))
+    ]
+    monkeypatch.setattr(goals_module, "SLIDE_FREE_STEP_DEG", None)  # the pose space's 8-connected steps
+    sliding = plan_for(building, ["door", "switch"], camera=camera)
+    assert [g.pose[:2] for g in sliding.goals if g.items == ["switch"]] == [pytest.approx((3.24, 2.451), abs=1e-3)]
 
 
 def closed_behind(building: Building) -> Building:
@@ -519,9 +579,15 @@ def test_three_switches_in_a_row_share_one_goal_where_the_paper_needs_two() -> N
     building.components = [switch(f"s{k}", 0.01, 2.0 + k, z=1.1) for k in range(3)]
     building.elements += [box(f"s{k}", (0.0, 1.96 + k, 1.1), (0.02, 2.04 + k, 1.18), "IfcSwitchingDevice")
                           for k in range(3)]  # fmt: skip
-    plan = plan_for(building, ["s0", "s1", "s2"], start=(2.0, 8.0))
+    sharing = replace(CAMERA, detector_min_input_px=0.0)
+    plan = plan_for(building, ["s0", "s1", "s2"], start=(2.0, 8.0), camera=sharing)
     assert [sorted(g.items) for g in plan.goals] == [["s0", "s1", "s2"]]
     assert [g.goal.items for g in plan.paper_goals] == [("s0", "s1"), ("s2",)]
+    # The detector's 64 px at its 416 px input (154 px here) are the shared goal's 8 cm switches seen from
+    # close up, one goal each.
+    close = plan_for(building, ["s0", "s1", "s2"], start=(2.0, 8.0))
+    assert sorted(g.items[0] for g in close.goals) == ["s0", "s1", "s2"] and len(close.goals) == 3
+    assert min(g.height_px[g.items[0]] for g in close.goals) >= CAMERA.detector_min_height_px
 
 
 def test_the_visit_order_never_travels_more_than_the_checklist_order() -> None:
