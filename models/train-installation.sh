@@ -29,6 +29,11 @@
 # switch, outlet, board or thermostat drawn by STAGE4_WEIGHTS (outlets most, the mission's misses), beside
 # STAGE4_ORDINARY views as stage 1's of each of the three buildings, the flat included (its boards, doors and
 # windows stay learnt), each dataset with a seed of its own (var/synth/stage4/, var/train-installation-stage4/).
+# Not yet of use, so not run by default: 5 epochs (0.93 h, 2026-12-18 13:08-14:04, load 2.5-6) on 680 train views
+# (320 aimed: 44 switch, 93 outlet boxes) took switches 0 -> 0.25 and outlets 0 -> 0 AP50 on its 170 val views
+# (boards 0.86 -> 0.99), and on stage 1's val split kept doors (0.976 -> 0.988) and nearly windows (0.951 ->
+# 0.934) but not boards (0.995 -> 0.955, 9 boxes); the flat's mission the same 32/42 right (its 8 outlets and 2
+# switches missed): not shipped. The lower rate forgets less than stage 3 but learns the small items slower.
 #
 # Run it under nohup (`nohup nice -n 8 models/train-installation.sh &`), or where a GPU is lent. Stopped, a stage
 # resumes from its last.pt (var/train-installation/installation/weights/, var/train-installation-close-ups/...)
