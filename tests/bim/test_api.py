@@ -433,10 +433,20 @@ async def test_goal_points_for_a_checklist_frame_every_item(app, client, tokens)
     assert plan["storey"] == "Flat" and len(plan["start_xy_m"]) == 2
     served = [guid for goal in plan["goals"] for guid in goal["items"]]
     assert sorted(served + [u["guid"] for u in plan["unreachable"]]) == sorted(c["guid"] for c in components)
-    assert len(served) >= len(components) - 2 and len(plan["goals"]) < len(served)  # shared goals
+    assert len(served) >= len(components) - 2
+    detector_min_px = 64 * max(camera["width"], camera["height"]) / 416  # the detector's 64 px at its 416 px input
     for goal in plan["goals"]:
         assert all(goal["coverage"][guid] >= 0.95 for guid in goal["items"])
     assert plan["travel_m"] > 0 and plan["paper_goals"]
+    # Without the detector's size preference goals are shared: the switches ride along on their doors' goals.
+    unsized = {**request, "camera": {**camera, "detector_min_input_px": 0}}
+    shared = (await client.post(url, json=unsized, headers=viewer)).json()
+    assert sum(len(g["items"]) for g in shared["goals"]) == len(served) and len(shared["goals"]) < len(served)
+    heights = [{guid: g["height_px"][guid] for g in p["goals"] for guid in g["items"]} for p in (plan, shared)]
+    assert all(heights[0][guid] >= heights[1][guid] for guid in served)
+    # The three switches get their own goals (249 px tall, 31.5 px from their doors'); no pose shows the three
+    # low outlets so tall (42 px).
+    assert [sum(h < detector_min_px for h in sized.values()) for sized in heights] == [3, 6]
 
     bad_camera = await client.post(url, json={**request, "camera": {**camera, "K": [[0, 0, 0]]}}, headers=viewer)
     assert bad_camera.status_code == 422 and bad_camera.json()["errors"][0]["loc"] == ["body", "camera", "K"]
