@@ -41,7 +41,7 @@ import argparse
 import json
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -137,8 +137,12 @@ def scout_camera(scale: float = IMAGE_SCALE) -> Camera:
 
 
 def synthetic_site(building: Building, storey: str, camera: Camera | None = None) -> SyntheticSite:
-    """The storey's goal points for every component on it, seen by the Scout's camera (or ``camera``)."""
-    viewing = ViewingCamera.from_json(SCOUT_CAMERA.read_text())
+    """The storey's goal points for every component on it, seen by the Scout's camera (or ``camera``).
+
+    Planned without the goals' preference for items shown tall enough for the detector
+    (``ViewingCamera.detector_min_input_px`` 0): the ordinary views, planned as for the shipped models' data
+    (``models/train-installation.sh``); the close-ups (``close_up_share``) are the nearer ones."""
+    viewing = replace(ViewingCamera.from_json(SCOUT_CAMERA.read_text()), detector_min_input_px=0.0)
     components = [c for c in building.components if c.storey == storey]
     if not components:
         raise InputError.at("Invalid site", f"storey {storey!r} has no components to view", "storey")

@@ -58,11 +58,13 @@ def test_another_seed_gives_other_images(views: SyntheticViews) -> None:
 
 
 def test_labels_are_the_installed_components_seen_with_the_registry_class_ids(views: SyntheticViews) -> None:
-    """Over 8 views: every label is an installed BIM component seen enough, of its kind's class id; neither a
-    distractor nor a component not installed is labelled, though both are in view."""
+    """Over 8 views or more, until a distractor and a component not installed have been in view: every label is
+    an installed BIM component seen enough, of its kind's class id; neither of those is labelled."""
     seen_unlabelled = {"distractor": 0, "not_installed": 0}
     labelled = 0
-    for index in range(8):
+    for index in range(40):
+        if index >= 8 and min(seen_unlabelled.values()) >= 1:
+            break
         view = views.view(index)
         expected = [
             (CLASSES.index(v.kind), v.box_px)
