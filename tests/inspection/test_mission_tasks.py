@@ -68,11 +68,18 @@ def test_defects_and_ppe_found_at_goals_are_merged_and_reported_when_the_checkli
 def test_an_item_a_shared_goal_frames_too_small_gets_its_own_goal_right_after():
     """A 5 cm switch beside a door: the goal that frames the door from 2.8 m shows the switch 20 px tall, its
     expected box under the BIM filter's coverage (needs_review, and a second drive to decide it); the mission
-    plan gives it its own goal instead, right after the door's, framing it at least min_height_px tall."""
+    plan gives it its own goal instead, right after the door's, framing it at least min_height_px tall. (Goal
+    points sized for the detector give it one already: here their preference is off, to plan the shared goal.)"""
     building = wall_with_door()
     building.components[1] = dataclasses.replace(building.components[1], width_m=0.05, height_m=0.05)
-    planner = MissionPlanner.of(building, "Ground", scout_camera(1.0))
-    start = planner.start_xy(building.components)
+    sized = MissionPlanner.of(building, "Ground", scout_camera(1.0))
+    start = sized.start_xy(building.components)
+    own = goal_points(building, building.components, sized.grid, sized.viewing, start_xy=start, storey="Ground")
+    assert sorted(g.items for g in own.goals) == [["door"], ["switch"]]
+    assert own.goals[[g.items for g in own.goals].index(["switch"])].height_px["switch"] >= (
+        sized.viewing.detector_min_height_px
+    )
+    planner = dataclasses.replace(sized, viewing=dataclasses.replace(sized.viewing, detector_min_input_px=0.0))
     shared = goal_points(building, building.components, planner.grid, planner.viewing, start_xy=start, storey="Ground")
     assert [g.items for g in shared.goals] == [["door", "switch"]]
     assert shared.goals[0].height_px["switch"] < planner.viewing.min_height_px
