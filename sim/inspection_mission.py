@@ -42,7 +42,7 @@ import numpy as np
 import trimesh
 
 from app.bim.building import Building
-from app.bim.goals import LIES_FLAT, items_to_inspect, lies_flat
+from app.bim.goals import LIES_FLAT, items_to_inspect, lies_flat, room_to_turn, turning_room
 from app.bim.maps import occupancy_grid
 from app.core.problems import InputError
 from app.detection.cli import ultralytics_output_on_stderr
@@ -62,7 +62,7 @@ from app.inspection.mission import (
 from app.inspection.stabilise import DetectedFrame, iou_matrix
 from app.navigation.costmap import clearance_m
 from app.navigation.grid import OccupancyGrid
-from app.robots.scout.drive import SCOUT_2, Pose2D, T_from_pose
+from app.robots.scout.drive import Pose2D, T_from_pose
 from app.robots.scout.gateway import GoalStatus, ScoutGateway
 from app.robots.scout.lidar import PlanarLidar
 from app.vision.camera import Camera
@@ -239,11 +239,7 @@ class SurfaceLidar:
 def turning_start(grid: OccupancyGrid, start: Pose2D) -> Pose2D:
     """``start``, or where the map leaves it nearest room to turn in place (the goal planner's start only
     keeps the Scout's centre off the walls; its rectangle may still touch one)."""
-    usable = clearance_m(grid) >= SCOUT_2.circumscribed_radius_m + 0.05
-    if not usable.any() or usable[tuple(grid.cell_of(np.array(start[:2])))]:
-        return start
-    cells = grid.centre_of(np.argwhere(usable))
-    x, y = cells[int(np.argmin(np.linalg.norm(cells - np.array(start[:2]), axis=1)))]
+    x, y = room_to_turn(grid, np.array(start[:2], dtype=float), turning_room(grid))
     return Pose2D(float(x), float(y), start.yaw_rad)
 
 

@@ -1106,8 +1106,8 @@ def _base_parts(
     parts: dict[int, list[Component]] = {0: []}
     for item, found in zip(items, faced, strict=True):
         parts.setdefault(max(found, key=lambda m: (votes[m], sizes[m])) if found else 0, []).append(item)
-    roomy = clearance_m(grid) >= ScoutBody().circumscribed_radius_m + TURN_CLEARANCE_M
-    out = [(_room_to_turn(grid, start, roomy & np.isin(turns, at_start)), parts.pop(0))] if parts[0] else []
+    roomy = turning_room(grid)
+    out = [(room_to_turn(grid, start, roomy & np.isin(turns, at_start)), parts.pop(0))] if parts[0] else []
     for m, part in parts.items():
         cells = np.argwhere((turns == m) & roomy)
         cells = cells if len(cells) else np.argwhere(turns == m)
@@ -1116,7 +1116,13 @@ def _base_parts(
     return out
 
 
-def _room_to_turn(grid: OccupancyGrid, start: np.ndarray, roomy: np.ndarray) -> np.ndarray:
+def turning_room(grid: OccupancyGrid) -> np.ndarray:
+    """The cells (rows, cols) where the robot can turn on the spot, its turning circle `TURN_CLEARANCE_M`
+    clear of the walls."""
+    return clearance_m(grid) >= ScoutBody().circumscribed_radius_m + TURN_CLEARANCE_M
+
+
+def room_to_turn(grid: OccupancyGrid, start: np.ndarray, roomy: np.ndarray) -> np.ndarray:
     """``start``, or, where the robot set down there cannot turn on the spot, the nearest of the ``roomy``
     cells (where it can, in the parts its rectangle reaches from the start). Duplex's Level 2: the cell
     nearest the west flat's items is in the 0.9 m passage between the stairwell's guard rail and a wall; the
