@@ -89,11 +89,14 @@ def _end(process: subprocess.Popen[bytes], sig: signal.Signals) -> None:
 @dataclass(frozen=True)
 class ToolSample:
     """One gateway state message as heard: the gateway's UNIX time, the tool pose the controller reported
-    over RSI (robot base frame), whether the gateway holds an emergency stop."""
+    over RSI (robot base frame), whether the gateway holds an emergency stop, and the status of each of its
+    commands in the order they were sent (the deployment's first run sends one a step: ``commands[i]`` is
+    step ``i``'s)."""
 
     stamp_s: float
     T_base_tcp: np.ndarray
     estopped: bool
+    commands: tuple[str, ...]
 
 
 @dataclass
@@ -102,7 +105,7 @@ class Deployment:
     each a process of its own on the scratch PostgreSQL and Redis, the robot's gateway, the pose worker, the
     achiever worker of the robot and the simulated site (``insitu sim kuka --design``, its report of the
     wall in ``report``, itself in ``state``, its RSI sent to ``rsi_port``). ``samples``: every state message of the
-    robot's gateway since it started."""
+    robot's gateway since it started, each waking whoever awaits ``heard``."""
 
     settings: Settings
     tmp_path: Path
@@ -116,6 +119,7 @@ class Deployment:
     rsi_port: int
     processes: dict[str, subprocess.Popen[bytes]] = field(default_factory=dict)
     samples: list[ToolSample] = field(default_factory=list)
+    heard: asyncio.Event = field(default_factory=asyncio.Event)
 
     def start(self, name: str, args: list[str], **env: str) -> None:
         """``insitu ARGS`` as process ``name`` (a session of its own, so it ends with its children), its
@@ -212,9 +216,35 @@ class Deployment:
                 async for state in states:
                     if state.get("T_base_tcp") is not None:
                         pose = np.asarray(state["T_base_tcp"], dtype=float)
-                        self.samples.append(ToolSample(float(state["stamp_s"]), pose, bool(state["estopped"])))
+                        estopped, commands = bool(state["estopped"]), tuple(state["commands"].values())
+                        self.samples.append(ToolSample(float(state["stamp_s"]), pose, estopped, commands))
+                        self.heard.set()
         finally:
             await broker.close()
+
+    async def until_moving(self, step: int, distance_m: float, wall_s: float) -> None:
+        """Wait until the gateway's state messages show step ``step``'s move under way, the tool ``distance_m``
+        on (:func:`_under_way`), each message looked at as it comes; fail after ``wall_s``, when a process
+        ended, or when the move ended first."""
+        deadline = time.monotonic() + wall_s
+        while True:
+            self.heard.clear()
+            if _under_way(self.samples, step, distance_m):
+                return
+            assert time.monotonic() < deadline, f"step {step} not under way within {wall_s} s: {self.samples[-1:]}"
+            assert self.all_running(), ("a process of the deployment ended", self.logs())
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self.heard.wait(), 0.5)
+
+    async def next_sample(self, wall_s: float = 10.0) -> ToolSample:
+        """The gateway's first state message stamped from now on."""
+        now_s, deadline = time.time(), time.monotonic() + wall_s
+        while not self.samples or self.samples[-1].stamp_s < now_s:
+            assert time.monotonic() < deadline, "the gateway's state did not come"
+            self.heard.clear()
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self.heard.wait(), 0.5)
+        return self.samples[-1]
 
     def tool_speed_m_s(self) -> float:
         """The tool's speed between the last two state messages, metres per wall second."""
@@ -294,20 +324,17 @@ async def test_a_distributed_achiever_builds_the_first_blocks_through_the_gatewa
     assert all(0.0 <= age_s <= 2.0 for _, age_s in used)  # seconds of the robot's clock since the frame was taken
 
 
-def _under_way(deployment: Deployment, after_step: int, distance_m: float) -> Any:
-    """A run-state condition: step ``after_step`` completed and the tool ``distance_m`` on from where it stood
-    when the condition first saw that (the arm well into the next step's move, whatever the host's pace)."""
-    since: list[np.ndarray] = []
-
-    def reached(state: dict[str, Any]) -> bool:
-        if state["last_completed_step"] != after_step or not deployment.samples:
-            return False
-        here = deployment.samples[-1].T_base_tcp[:3, 3]
-        if not since:
-            since.append(here)
-        return float(np.linalg.norm(here - since[0])) >= distance_m
-
-    return reached
+def _under_way(samples: list[ToolSample], step: int, distance_m: float) -> bool:
+    """Whether the gateway's state messages show step ``step``'s move running still, the tool ``distance_m``
+    on from where the first message of it running had it (the arm well into that move, whatever the host's
+    pace). Told by the gateway as it drives the arm, not by the run as stored: a poll of the run can miss
+    the whole of a short move (the retreat takes 0.2 s), and then the condition would never hold. Fails
+    when the move ended before."""
+    moving = [s for s in samples if len(s.commands) > step and s.commands[step] == "running"]
+    if not moving or len(samples[-1].commands) <= step:
+        return False
+    assert samples[-1].commands[step] == "running", f"step {step}'s move ended ({samples[-1].commands[step]}) unseen"
+    return float(np.linalg.norm(moving[-1].T_base_tcp[:3, 3] - moving[0].T_base_tcp[:3, 3])) >= distance_m
 
 
 def _halt(samples: list[ToolSample], pressed_at_s: float, still_for_s: float) -> tuple[float, float, float] | None:
@@ -332,7 +359,7 @@ async def test_an_emergency_stop_through_the_api_halts_the_arm_and_pauses_the_ru
     async with deployment.api() as api:
         run_id, steps = await deployment.post_run(api, blocks=1)
         # Block100 in the gripper, on its way to the wall (step 6, the carry).
-        await deployment.wait_until(api, run_id, RUN_WAIT_S, _under_way(deployment, CARRY_STEP, 0.3))
+        await deployment.until_moving(CARRY_STEP + 1, 0.3, RUN_WAIT_S)
         speed_m_s = deployment.tool_speed_m_s()
         pressed_at_s = time.time()
         stop = await api.post(robot)
@@ -382,7 +409,7 @@ async def test_an_achiever_killed_mid_move_and_started_again_finishes_the_run_on
     async with deployment.api() as api:
         run_id, steps = await deployment.post_run(api, blocks=1)
         # Block100 released on the wall, the arm on its way up from it (step 9, the retreat).
-        await deployment.wait_until(api, run_id, RUN_WAIT_S, _under_way(deployment, RELEASE_STEP, 0.05))
+        await deployment.until_moving(RELEASE_STEP + 1, 0.05, RUN_WAIT_S)
         deployment.kill("achiever")
         killed_at = time.monotonic()
         await asyncio.sleep(0.3)  # the site's report after the release
@@ -404,10 +431,12 @@ async def test_the_simulated_site_killed_mid_move_and_started_again_resumes_with
     async with deployment.api() as api:
         run_id, steps = await deployment.post_run(api, blocks=1)
         # Block100 released on the wall, the arm on its way up from it (step 9, the retreat).
-        await deployment.wait_until(api, run_id, RUN_WAIT_S, _under_way(deployment, RELEASE_STEP, 0.05))
+        await deployment.until_moving(RELEASE_STEP + 1, 0.05, RUN_WAIT_S)
         deployment.kill("site")
         placed_before = deployment.blocks()[0]  # as the killed site last kept it
         assert placed_before["placed"], placed_before
+        retreat = (await deployment.next_sample()).commands[RELEASE_STEP + 1]
+        assert retreat == "running", f"the site was killed after the retreat ({retreat}), not in the middle of it"
         # The same arguments, its --state file among them. The gateway's retreat goes on once RSI is back: on a
         # fresh site (no --state) the run completes too, with block100 back in the staging area.
         deployment.start_site()
