@@ -30,7 +30,7 @@ models:
   # models/train-installation.sh: 600 synthetic views of each of three buildings' simulated sites. Per class on
   # its 360 val views (AP50 / AP50-95): door 0.994 / 0.868, window 0.961 / 0.824, board 0.995 / 0.631, switch and
   # outlet 0 / 0: switches and outlets, 10 to 17 px across in these views (6 to 8 px at 416 px) and 140 of the
-  # 1,315 training boxes, are not learnt in 7 epochs; the model does not find them.
+  # 1,315 training boxes, are not learnt in 7 epochs; the model does not find them. Its ROI model (below) does.
   installation-yolov3-tinyu:
     checkpoint: installation-yolov3-tinyu.pt
     architecture: yolov3-tinyu
@@ -44,6 +44,23 @@ models:
       machine: 2 CPU cores, no GPU (beside the PPE fine-tuning for its first 0.6 h)
       mAP50: 0.59
       mAP50_95: 0.465
+  # The installation task's second look (app/detection/roi.py): crops around where the BIM expects a switch,
+  # outlet or board, resized to 224 px. models/train-installation-roi.sh: from the installation model's weights
+  # (its head made anew for three classes), 11 epochs at 224 px in 0.86 h. Per class on its 389 val crops
+  # (AP50 / AP50-95): switch 0.987 / 0.851, outlet 0.994 / 0.811, board 0.995 / 0.829.
+  installation-roi-yolov3-tinyu:
+    checkpoint: installation-roi-yolov3-tinyu.pt
+    architecture: yolov3-tinyu
+    image_size_px: 224
+    classes: [switch, outlet, board]
+    card:
+      data: crops (sim/roi_data.py) of 1,000 synthetic views of examples/sample-flat.ifc for each of seeds 61 and 62, 80 % of them aimed at a small item (1,558 train, 392 val crops), every fifth site held out
+      split_seed: 61
+      epochs: 11
+      training_hours: 0.86
+      machine: 2 CPU cores, no GPU (beside mission runs for most of it)
+      mAP50: 0.992
+      mAP50_95: 0.830
   materials-yolov3-tinyu:
     checkpoint: null
     architecture: yolov3-tinyu
@@ -85,6 +102,7 @@ tasks:
   installation:
     model: installation-yolov3-tinyu
     min_confidence: 0.25
+    roi_model: installation-roi-yolov3-tinyu
   materials:
     model: materials-yolov3-tinyu
     min_confidence: 0.25

@@ -408,29 +408,45 @@ def write_dataset(
     storey = storey or next(s.name for s in building.storeys if any(c.storey == s.name for c in building.components))
     site = synthetic_site(building, storey)
     views = SyntheticViews(site, classes, seed, views_per_site, close_up_share, close_up_weights, close_up_camera_m)
-    for split in ("train", "val"):
-        (out_dir / "images" / split).mkdir(parents=True, exist_ok=True)
-        (out_dir / "labels" / split).mkdir(parents=True, exist_ok=True)
     for index in range(images):
         view = views.view(index)
-        split = "val" if views.is_val(index) else "train"
-        name = f"{seed:04d}-{index:06d}"
-        cv2.imwrite(str(out_dir / "images" / split / f"{name}.jpg"), view.image, [cv2.IMWRITE_JPEG_QUALITY, 90])
-        height, width = view.image.shape[:2]
-        rows = yolo_label_lines(view.labels, width, height)
-        (out_dir / "labels" / split / f"{name}.txt").write_text("".join(f"{r}\n" for r in rows))
+        write_example(out_dir, views.is_val(index), f"{seed:04d}-{index:06d}", view.image, view.labels)
+    source = {"ifc": str(ifc), "storey": storey, "seed": seed, "images": images, "close_up_share": close_up_share}
+    if close_up_weights is not None or close_up_camera_m is not None:
+        source |= {
+            "close_up_weights": dict(close_up_weights) if close_up_weights is not None else None,
+            "close_up_camera_m": list(close_up_camera_m) if close_up_camera_m is not None else None,
+        }
+    return write_data_yaml(out_dir, classes, source)
+
+
+def write_example(
+    out_dir: Path, val: bool, name: str, image: np.ndarray, labels: Sequence[tuple[int, tuple[float, ...]]]
+) -> None:
+    """One labelled image of a YOLO dataset under ``out_dir``: ``images/{train,val}/NAME.jpg`` (JPEG quality
+    90) and its label rows in ``labels/...``."""
+    split = "val" if val else "train"
+    for part in ("images", "labels"):
+        (out_dir / part / split).mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(out_dir / "images" / split / f"{name}.jpg"), image, [cv2.IMWRITE_JPEG_QUALITY, 90])
+    height, width = image.shape[:2]
+    rows = yolo_label_lines(labels, width, height)
+    (out_dir / "labels" / split / f"{name}.txt").write_text("".join(f"{r}\n" for r in rows))
+
+
+def write_data_yaml(out_dir: Path, classes: Sequence[str], source: Mapping[str, object]) -> Path:
+    """The ``data.yaml`` Ultralytics reads for the dataset under ``out_dir`` (both splits' folders made, an
+    empty one too), ``source`` telling how it was made; its path."""
+    for part in ("images", "labels"):
+        for split in ("train", "val"):
+            (out_dir / part / split).mkdir(parents=True, exist_ok=True)
     config = {
         "path": str(out_dir.resolve()),
         "train": "images/train",
         "val": "images/val",
         "names": dict(enumerate(classes)),
-        "source": {"ifc": str(ifc), "storey": storey, "seed": seed, "images": images, "close_up_share": close_up_share},
+        "source": dict(source),
     }
-    if close_up_weights is not None or close_up_camera_m is not None:
-        config["source"] |= {
-            "close_up_weights": dict(close_up_weights) if close_up_weights is not None else None,
-            "close_up_camera_m": list(close_up_camera_m) if close_up_camera_m is not None else None,
-        }
     data_yaml = out_dir / "data.yaml"
     data_yaml.write_text(yaml.safe_dump(config, sort_keys=False))
     return data_yaml

@@ -41,14 +41,23 @@ import cv2
 import numpy as np
 import trimesh
 
-from app.bim.building import Building
+from app.bim.building import Building, Component
 from app.bim.goals import LIES_FLAT, items_to_inspect, lies_flat, room_to_turn, turning_room
 from app.bim.maps import occupancy_grid
 from app.core.problems import InputError
 from app.detection.cli import ultralytics_output_on_stderr
 from app.detection.detector import Box, Detector
 from app.detection.onnx_detector import OnnxDetector
-from app.detection.registry import Registry, load_registry, load_task_detector
+from app.detection.registry import Registry, Task, load_registry, load_task_detector
+from app.detection.roi import (
+    CONTEXT,
+    FRAME_MODEL_CONTEXT,
+    LEAST_CONTEXT,
+    fitting_context,
+    look_in_regions,
+    merged_with_looks,
+    region_around,
+)
 from app.geometry.transforms import inv
 from app.inspection.findings import Finding
 from app.inspection.localise import T_base_lidar
@@ -59,6 +68,7 @@ from app.inspection.mission import (
     region_legs,
     visit_goal,
 )
+from app.inspection.second_look import boxes_to_look_at
 from app.inspection.stabilise import DetectedFrame, iou_matrix
 from app.navigation.costmap import clearance_m
 from app.navigation.grid import OccupancyGrid
@@ -132,8 +142,11 @@ class SimulatedDetector:
 
     needs_image = False
 
-    def boxes(self, views: Sequence[ComponentView], image: np.ndarray | None, camera: Camera, rng) -> list[Box]:
-        """One frame's boxes: from what the camera sees (``views``); no image is rendered for it."""
+    def boxes(
+        self, views: Sequence[ComponentView], image: np.ndarray | None, camera: Camera, rng, expected: Sequence = ()
+    ) -> list[Box]:
+        """One frame's boxes: from what the camera sees (``views``); no image is rendered for it (nor does it
+        look again at ``expected`` boxes: it boxes small items as large ones)."""
         return self.detect(views, camera, rng)
 
 
@@ -142,31 +155,75 @@ class YoloDetector:
     the checkpoint's export, or Ultralytics on the ``.pt``) on the frames the site renders with
     ``sim.bim_world.render_view``: each at ``FRAME_SCALE`` of the camera's resolution (the Scout's 1280 x 960
     at half, as the synthetic training views are: the model sees 224 to 416 px anyway) with its own sensor
-    noise; the boxes are scaled back to the camera's pixels. ``kind`` names the model."""
+    noise; the boxes are scaled back to the camera's pixels. ``kind`` names the model. With the task's ROI
+    model (``roi``), the regions where the BIM expects the goal's items (``expected``) are looked at again
+    (``app.detection.roi``): switches, outlets and boards by the ROI model, doors and windows by the frame's
+    model on a tighter crop, each where its region fits the frame whole."""
 
     needs_image = True
 
-    def __init__(self, detector: Detector | OnnxDetector, kind: str) -> None:
-        self.detector, self.kind = detector, kind
+    def __init__(
+        self, detector: Detector | OnnxDetector, kind: str, roi: Detector | OnnxDetector | None = None
+    ) -> None:
+        self.detector, self.kind, self.roi = detector, kind, roi
+        self.frame_boxes: list[Box] = []  # the frame model's own boxes of the last frame (plain YOLO)
 
     @classmethod
     def of_task(cls, task: str = "installation", registry: Registry | None = None) -> YoloDetector:
-        """The registry's model of ``task`` (refused with the registry's error when it has no weights)."""
+        """The registry's model of ``task`` (refused with the registry's error when it has no weights), with
+        its ROI model when the task names one with weights."""
         registry = registry or load_registry()
         onnx = onnx_available()
+        the_task = registry.task(task)
+        roi_model = the_task.roi_model
         with ultralytics_output_on_stderr():  # the first load exports to ONNX, which logs on stdout (--json)
-            detector = load_task_detector(task, registry, onnx=onnx)
-        model = registry.task(task).model
-        return cls(detector, f"yolo:{model.name}{' (onnx)' if onnx else ''}")
+            detector = load_task_detector(the_task, onnx=onnx)
+            roi = None
+            if roi_model is not None and roi_model.checkpoint is not None:
+                roi_task = Task(the_task.name, roi_model, roi_model.classes, the_task.min_confidence)
+                roi = load_task_detector(roi_task, onnx=onnx)
+        suffix = f" + roi:{roi_model.name}" if roi is not None and roi_model is not None else ""
+        return cls(detector, f"yolo:{the_task.model.name}{suffix}{' (onnx)' if onnx else ''}", roi)
 
-    def boxes(self, views: Sequence[ComponentView], image: np.ndarray | None, camera: Camera, rng) -> list[Box]:
-        """The model's boxes on the frame ``image`` (rendered smaller than ``camera``), in ``camera``'s pixels."""
+    @property
+    def roi_classes(self) -> tuple[str, ...]:
+        """The classes the ROI model looks for (none without one)."""
+        return () if self.roi is None else tuple(self.roi.names[i] for i in sorted(self.roi.names))
+
+    def boxes(
+        self,
+        views: Sequence[ComponentView],
+        image: np.ndarray | None,
+        camera: Camera,
+        rng,
+        expected: Sequence[tuple[str, Sequence[float]]] = (),
+    ) -> list[Box]:
+        """The model's boxes on the frame ``image`` (rendered smaller than ``camera``), in ``camera``'s pixels;
+        with the ROI model, looked at again around the ``expected`` items (kind and box, ``camera``'s pixels)."""
         assert image is not None, "the site renders a frame for a YOLO detector"
         scale = camera.width / image.shape[1]
-        return [
-            Box(b.class_name, b.confidence, tuple(float(v) * scale for v in b.box_px))  # type: ignore[arg-type]
-            for b in self.detector.detect(image)
-        ]
+
+        def in_camera(boxes: Sequence[Box]) -> list[Box]:
+            return [Box(b.class_name, b.confidence, tuple(float(v) * scale for v in b.box_px)) for b in boxes]  # type: ignore[misc]
+
+        found = self.detector.detect(image)
+        self.frame_boxes = in_camera(found)
+        if self.roi is not None and expected:
+            height, width = image.shape[:2]
+            frame_classes = tuple(c for c in self.detector.names.values() if c not in self.roi_classes)
+            looks = []
+            for model, classes, context, least in (
+                (self.roi, self.roi_classes, CONTEXT, LEAST_CONTEXT),
+                (self.detector, frame_classes, FRAME_MODEL_CONTEXT, FRAME_MODEL_CONTEXT),
+            ):
+                regions = []
+                for box in ([c / scale for c in box] for kind, box in expected if kind in classes):
+                    fitting = fitting_context(box, width, height, context, least)
+                    if fitting is not None:  # a square cut to the frame would cut the item
+                        regions.append(region_around(box, width, height, fitting))
+                looks += look_in_regions(model.detect_batch, image, regions, model.image_size_px, classes)
+            found = merged_with_looks(found, looks)
+        return in_camera(found)
 
 
 def trained_task_detectors(tasks: Sequence[str] = ("wall_defects",), registry: Registry | None = None):
@@ -273,7 +330,7 @@ class SimulatedInspectionSite:
         self.seq = 0
         self.started_at = started_at or datetime.now(UTC)
         self.evidence_camera = scout_camera(EVIDENCE_SCALE * camera.width / scout_camera(1.0).width)
-        self.looks: list[tuple[FrameWindow, list[ComponentView]]] = []  # every window taken, with its truth
+        self.looks: list[tuple[FrameWindow, list[ComponentView], list[DetectedFrame]]] = []  # see take_window
         self.T_building_map = np.eye(4)  # the navigation map lies on the storey's floor
         self.T_building_map[2, 3] = world.storey.elevation_m
 
@@ -296,6 +353,12 @@ class SimulatedInspectionSite:
         outcome = self.gateway.run_goal(pose, self.scout.advance)
         return None if outcome.status is GoalStatus.reached else (outcome.reason or str(outcome.status))
 
+    def _expected(self, items: Sequence[Component], T_building_camera: np.ndarray) -> list:
+        detector = self.detector
+        if not isinstance(detector, YoloDetector) or detector.roi is None:
+            return []
+        return boxes_to_look_at(items, self.camera, T_building_camera)
+
     def _room_at(self, pose: Pose2D) -> bool:
         """Whether the Scout's centre may stand at ``pose`` on the map (its half width clear of the walls), as
         the gateway's route planner asks of a goal: a placed Scout never stands in a wall."""
@@ -304,15 +367,19 @@ class SimulatedInspectionSite:
             return False
         return bool(self._clearance_m[tuple(cell)] >= self.gateway.config.route_radius_m)
 
-    def take_window(self, count: int) -> FrameWindow:
-        """A window of ``count`` frames from where the Scout stands, its camera at the present pan and tilt."""
+    def take_window(self, count: int, look_at: Sequence[Component] = ()) -> FrameWindow:
+        """A window of ``count`` frames from where the Scout stands, its camera at the present pan and tilt;
+        the installation detector looks again where the BIM expects each of ``look_at`` from the pose the
+        Scout believes it has (:func:`~app.inspection.second_look.boxes_to_look_at`). Kept in ``looks`` with
+        what the camera truly saw and the frames as the frame model alone boxed them (plain YOLO)."""
         T_base_camera = self.scout.ptz.T_base_camera(self.scout.pan_rad, self.scout.tilt_rad)
         T_true = self.T_building_map @ self.scout.T_building_camera()
         T_believed = self.T_building_map @ T_from_pose(self.gateway.pose) @ T_base_camera
         views = project_components(self.world, self.camera, T_true, visible_boxes=True)
+        expected = self._expected(look_at, T_believed)
         T_building_lidar = self.T_building_map @ self.scout.T_building_base() @ T_base_lidar(self.scout.lidar)
         fan = self.surface_lidar.fan(T_building_lidar)
-        frames, ranges, readings = [], [], []
+        frames, plain, ranges, readings = [], [], [], []
         detectors = {INSTALLATION: self.detector, **self.task_detectors}
         task_frames: dict[str, list[DetectedFrame]] = {task: [] for task in self.task_detectors}
         for _ in range(count):
@@ -321,8 +388,15 @@ class SimulatedInspectionSite:
                 seed = int(self.rng.integers(2**31))
                 image = render_view(self.world, self.frame_camera, T_true, imaging=FRAME_IMAGING, seed=seed)
             for task, detector in detectors.items():
-                boxes = detector.boxes(views, image, self.camera, self.rng)
-                (frames if task == INSTALLATION else task_frames[task]).append(DetectedFrame(self.seq, boxes))
+                if task != INSTALLATION:
+                    task_frames[task].append(
+                        DetectedFrame(self.seq, detector.boxes(views, image, self.camera, self.rng))
+                    )
+                    continue
+                boxes = detector.boxes(views, image, self.camera, self.rng, expected)
+                frames.append(DetectedFrame(self.seq, boxes))
+                own = detector.frame_boxes if isinstance(detector, YoloDetector) else boxes
+                plain.append(DetectedFrame(self.seq, own))
             readings.append(self.surface_lidar.noisy(fan, self.rng))
             ranges.append(frontal_range_m(readings[-1], self.surface_lidar.angles_rad))
             self.seq += 1
@@ -345,7 +419,7 @@ class SimulatedInspectionSite:
             readings,
             task_frames,
         )
-        self.looks.append((window, views))
+        self.looks.append((window, views, plain))
         return window
 
 
@@ -478,12 +552,12 @@ def inspect_mission(
                     pipeline.coverages.append(v.coverage)
             rejected += len(outcome.false_detections)
             if len(site.looks) > looks:
-                window, views = site.looks[looks]
-                middle = window.frames[len(window.frames) // 2]
+                _, views, plain = site.looks[looks]
+                middle = plain[len(plain) // 2]
                 _tally_frame(yolo, middle.boxes, views, set(goal.items), float(camera.width * camera.height))
         if "wall_defects" in task_detectors:
             seen = {
-                v.guid for _, views in site.looks for v in views if v.kind == "wall_crack" and v.visible_share >= 0.5
+                v.guid for _, views, _ in site.looks for v in views if v.kind == "wall_crack" and v.visible_share >= 0.5
             }
             shown = [k for k in truth.cracks if k.name in seen]
             on_storey = len(truth.cracks) if leg_of.region == 0 else 0  # a storey's cracks count once

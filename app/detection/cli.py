@@ -59,11 +59,16 @@ def _tasks(args: argparse.Namespace) -> int:
     if args.json:
         emit_json({"tasks": tasks})
         return 0
-    for t in tasks:
-        card = t["card"]
-        weights = "weights present" if t["weights_present"] else "no weights" if t["checkpoint"] is None else "MISSING"
+
+    def model_line(m: dict) -> str:
+        card = m["card"]
+        weights = "weights present" if m["weights_present"] else "no weights" if m["checkpoint"] is None else "MISSING"
         numbers = f", mAP50 {card['mAP50']}, mAP50-95 {card['mAP50_95']}" if card else ""
-        print(f"{t['task']}: {t['model']} ({t['architecture']}, {weights}{numbers}): {', '.join(t['classes'])}")
+        return f"{m['model']} ({m['architecture']}, {weights}{numbers}): {', '.join(m['classes'])}"
+
+    for t in tasks:
+        roi = f"; looks again with {model_line(t['roi_model'])}" if t["roi_model"] else ""
+        print(f"{t['task']}: {model_line(t)}{roi}")
     return 0
 
 

@@ -9,7 +9,7 @@ is not thread-safe: keep one per thread (or process).
 from __future__ import annotations
 
 import os
-from collections.abc import Collection
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -70,11 +70,17 @@ class Detector:
 
     def detect(self, image: bytes | np.ndarray) -> list[Box]:
         """Every object found in ``image`` at or above the confidence threshold, most confident first."""
-        bgr = decode_image(image, gray=False)
-        (result,) = self.model.predict(
-            bgr, imgsz=self.image_size_px, conf=self.min_confidence, classes=self.class_ids, device="cpu", verbose=False
-        )
-        boxes = result.boxes
+        return self.detect_batch([decode_image(image, gray=False)])[0]
+
+    def detect_batch(self, frames: Sequence[np.ndarray]) -> list[list[Box]]:
+        """Each decoded (BGR) frame's objects, as :meth:`detect` finds them, in one call of Ultralytics."""
+        results = self.model.predict(
+            list(frames), imgsz=self.image_size_px, conf=self.min_confidence, classes=self.class_ids, device="cpu",
+            verbose=False,
+        )  # fmt: skip
+        return [self._boxes(result.boxes) for result in results]
+
+    def _boxes(self, boxes: Any) -> list[Box]:
         found = [
             Box(self.names[int(c)], round(float(p), 4), tuple(round(float(v), 1) for v in xyxy))  # type: ignore[arg-type]
             for xyxy, p, c in zip(boxes.xyxy.tolist(), boxes.conf.tolist(), boxes.cls.tolist(), strict=True)

@@ -62,30 +62,40 @@ class TaskModel:
 
 @dataclass(frozen=True)
 class Task:
-    """An inspection task: the model it runs, the model classes it reports and its confidence threshold."""
+    """An inspection task: the model it runs, the model classes it reports and its confidence threshold;
+    ``roi_model``: the model that looks again at the regions where the BIM expects a small item of its classes
+    (``app.detection.roi``), None when the task has none."""
 
     name: str
     model: TaskModel
     classes: tuple[str, ...]
     min_confidence: float
+    roi_model: TaskModel | None = None
 
     @property
     def has_weights(self) -> bool:
         return self.model.checkpoint is not None
 
     def to_json(self) -> dict[str, Any]:
-        model = self.model
+        roi = self.roi_model
         return {
             "task": self.name,
-            "model": model.name,
+            **_model_json(self.model),
             "classes": list(self.classes),
             "min_confidence": self.min_confidence,
-            "architecture": model.architecture,
-            "image_size_px": model.image_size_px,
-            "checkpoint": str(model.checkpoint) if model.checkpoint else None,
-            "weights_present": bool(model.checkpoint and model.checkpoint.is_file()),
-            "card": model.card.to_json() if model.card else None,
+            "roi_model": None if roi is None else {**_model_json(roi), "classes": list(roi.classes)},
         }
+
+
+def _model_json(model: TaskModel) -> dict[str, Any]:
+    return {
+        "model": model.name,
+        "architecture": model.architecture,
+        "image_size_px": model.image_size_px,
+        "checkpoint": str(model.checkpoint) if model.checkpoint else None,
+        "weights_present": bool(model.checkpoint and model.checkpoint.is_file()),
+        "card": model.card.to_json() if model.card else None,
+    }
 
 
 @dataclass(frozen=True)
@@ -165,6 +175,13 @@ def _task(name: str, source: Any, models: dict[str, TaskModel | None], problems:
     threshold = _field(source, "min_confidence", (int, float), loc, problems)
     if threshold is not None and not 0 < threshold < 1:
         problems.append(InputProblem("must be between 0 and 1", (*loc, "min_confidence")))
+    roi_name = _field(source, "roi_model", (str, type(None)), loc, problems)
+    roi_model = models.get(roi_name or "")
+    if roi_name is not None and roi_name not in models:
+        problems.append(InputProblem(f"no model {roi_name!r} in models", (*loc, "roi_model")))
+    elif roi_model is not None and model is not None and set(roi_model.classes) - set(model.classes):
+        wrong = ", ".join(sorted(set(roi_model.classes) - set(model.classes)))
+        problems.append(InputProblem(f"classes not of {model.name}: {wrong}", (*loc, "roi_model")))
     if model is None:
         return None
     classes = model.classes
@@ -173,7 +190,7 @@ def _task(name: str, source: Any, models: dict[str, TaskModel | None], problems:
         unknown = sorted(set(classes) - set(model.classes))
         if unknown:
             problems.append(InputProblem(f"not classes of {model.name}: {', '.join(unknown)}", (*loc, "classes")))
-    return Task(name, model, classes, float(threshold or 0.0))
+    return Task(name, model, classes, float(threshold or 0.0), roi_model)
 
 
 def parse_registry(source: Any, folder: Path, path: Path) -> Registry:

@@ -227,7 +227,10 @@ class InspectionSite(Protocol):
         """Drive to ``pose`` (building frame); None once reached, else navigation's reason."""
         ...
 
-    def take_window(self, count: int) -> FrameWindow: ...
+    def take_window(self, count: int, look_at: Sequence[Component] = ()) -> FrameWindow:
+        """``count`` frames from where the robot stands, the detector looking closer where the BIM expects a
+        small one of ``look_at`` (the goal's items: :mod:`app.inspection.second_look`)."""
+        ...
 
 
 CloserGoals = Callable[[Sequence[Component]], Sequence[Goal]]
@@ -369,7 +372,7 @@ def _look(
     neighbours: Sequence[Component],
     occluders: Occluders | None,
 ) -> tuple[FrameWindow, GoalInspection]:
-    window = site.take_window(frames)
+    window = site.take_window(frames, look_at=items)
     inspection = inspect_goal(
         window.frames,
         window.frontal_ranges_m,

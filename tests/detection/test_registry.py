@@ -131,6 +131,24 @@ def test_problems_name_the_task_and_the_field(tmp_path: Path) -> None:
         load_registry(tmp_path / "none.yaml")
 
 
+def test_a_task_s_roi_model_is_one_of_the_registry_s_with_classes_of_the_task_s_model(tmp_path: Path) -> None:
+    shipped = load_registry().task("installation")
+    assert shipped.roi_model is not None and shipped.roi_model.image_size_px == 224
+    assert set(shipped.roi_model.classes) == {"switch", "outlet", "board"} <= set(shipped.model.classes)
+    assert load_registry().task("ppe").roi_model is None
+    models = {"doors": model_entry("d.pt", ["door", "switch"]), "lights": model_entry("l.pt", ["switch", "lamp"])}
+    tasks = {
+        "installation": {"model": "doors", "min_confidence": 0.25, "roi_model": "lights"},
+        "materials": {"model": "doors", "min_confidence": 0.25, "roi_model": "nowhere"},
+    }
+    with pytest.raises(InputError) as refused:
+        load_registry(registry_file(tmp_path, models, tasks))
+    assert {".".join(map(str, p.loc)): p.msg for p in refused.value.problems} == {
+        "tasks.installation.roi_model": "classes not of doors: lamp",
+        "tasks.materials.roi_model": "no model 'nowhere' in models",
+    }
+
+
 def test_each_unusable_checkpoint_is_refused_and_the_other_tasks_still_load(
     tmp_path: Path, own_checkpoint: Path
 ) -> None:
@@ -224,7 +242,10 @@ def test_the_tasks_command_says_which_tasks_have_weights(capsys: pytest.CaptureF
     assert set(lines) == set(TASKS)
     assert "weights present, mAP50 0.531, mAP50-95 0.26" in lines["ppe"]
     assert "weights present, mAP50 0.59, mAP50-95 0.465" in lines["installation"]
-    assert lines["installation"].endswith("door, window, switch, outlet, board")
+    frame, roi = lines["installation"].split("; looks again with ")
+    assert frame.endswith("door, window, switch, outlet, board")
+    assert roi.startswith("installation-roi-yolov3-tinyu (yolov3-tinyu, weights present, mAP50 0.992")
+    assert roi.endswith("switch, outlet, board")
     assert "no weights" in lines["materials"]
 
 

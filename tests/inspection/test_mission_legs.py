@@ -97,7 +97,7 @@ class Sites:
         site.drive_to = lambda pose: self.driven.append(tuple(pose)) or drive_to(pose)
         if len(self.made) - 1 == self.die_on_leg:
 
-            def die(count):
+            def die(count, look_at=()):
                 raise SystemExit("the runner died")
 
             site.take_window = die

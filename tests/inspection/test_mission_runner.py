@@ -113,11 +113,11 @@ async def test_a_restarted_runner_resumes_at_the_first_goal_not_done(app, client
         site = placed_site(*args)
         take_window, windows = site.take_window, []
 
-        def take(count):
+        def take(count, look_at=()):
             windows.append(count)
             if len(windows) == 3:
                 raise SystemExit("the runner died")
-            return take_window(count)
+            return take_window(count, look_at)
 
         site.take_window = take
         return site
@@ -157,8 +157,8 @@ class _SiteWithTaskModels(SimulatedInspectionSite):
     """The placed site, whose wall-defect and PPE models see a crack and a worker without a helmet in every
     frame (the simulated site draws neither: the boxes stand for those models' output)."""
 
-    def take_window(self, count):
-        window = super().take_window(count)
+    def take_window(self, count, look_at=()):
+        window = super().take_window(count, look_at)
         crack = [Box("crack", 0.8, (600.0, 500.0, 700.0, 512.0))]
         worker = [Box("no_helmet", 0.9, (300.0, 200.0, 360.0, 260.0)), Box("wear", 0.85, (280.0, 262.0, 380.0, 420.0))]
         seen = {"wall_defects": crack, "ppe": worker}

@@ -5,6 +5,7 @@ lidar's frontal range D, ray-cast against the grid."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -90,7 +91,7 @@ class WallInspectionSite:
         self.pose = Pose2D(*pose)
         return None
 
-    def take_window(self, count: int) -> FrameWindow:
+    def take_window(self, count: int, look_at: Sequence[Component] = ()) -> FrameWindow:
         kind = component_kind(self.item.ifc_class)
         boxes = [box_px(self.item, self.pose, self.rng, 1.5, self.tilt_rad) for _ in range(count)]
         frames = [DetectedFrame(k, [Box(kind, 0.9, b)]) for k, b in enumerate(boxes)]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -15,12 +16,14 @@ from app.cli import main
 from app.core.problems import InputError
 from app.detection.detector import Box
 from app.detection.registry import REGISTRY_PATH, parse_registry
+from app.inspection.bim_filter import expected_view
 from app.inspection.findings import Finding
 from app.inspection.mission import visit_goal
 from app.robots.scout.drive import Pose2D
 from sim.bim_world import ComponentView, SiteTruth, bim_world, site_truth
 from sim.inspection_data import SAMPLE_FLAT, scout_camera
 from sim.inspection_mission import (
+    DETECTOR_CLASSES,
     SimulatedDetector,
     SimulatedInspectionSite,
     YoloDetector,
@@ -52,6 +55,9 @@ class _Recording:
         h, w = image.shape[:2]
         return [Box(self.class_name, 0.8, (w / 4, h / 4, w / 2, h / 2))]
 
+    def detect_batch(self, images: list[np.ndarray]) -> list[list[Box]]:
+        return [self.detect(image) for image in images]
+
 
 def test_a_window_runs_each_yolo_model_on_the_same_rendered_frames_at_half_resolution():
     world = bim_world(wall_with_door(), "Ground", SiteTruth({"door": True, "switch": True}))
@@ -70,6 +76,40 @@ def test_a_window_runs_each_yolo_model_on_the_same_rendered_frames_at_half_resol
     assert [f.boxes[0].box_px for f in window.frames] == [pytest.approx((320.0, 240.0, 640.0, 480.0))] * 2
     assert [len(f.boxes) for f in window.task_frames["wall_defects"]] == [1, 1]
     assert window.task_frames["wall_defects"][0].boxes[0].class_name == "wall_crack"
+
+
+class _RecordingRoi(_Recording):
+    """A stand-in ROI model: one switch in the middle of each crop it is given."""
+
+    names: ClassVar[dict[int, str]] = {0: "switch", 1: "outlet", 2: "board"}
+    image_size_px = 224
+
+    def detect(self, image: np.ndarray) -> list[Box]:
+        self.images.append(image)
+        return [Box(self.class_name, 0.9, (100.0, 100.0, 124.0, 124.0))]
+
+
+def test_the_roi_model_looks_again_where_the_bim_expects_a_small_switch_and_its_box_comes_back_there():
+    building = wall_with_door()
+    world = bim_world(building, "Ground", SiteTruth({"door": True, "switch": True}))
+    frames, roi = _Recording("door"), _RecordingRoi("switch")
+    frames.image_size_px, frames.names = 416, dict(enumerate(DETECTOR_CLASSES))  # type: ignore[attr-defined]
+    camera = scout_camera(1.0)
+    site = SimulatedInspectionSite(
+        world, Pose2D(3.1, 1.5, math.pi / 2), camera, YoloDetector(frames, "yolo:doors", roi),  # type: ignore[arg-type]
+        navigation="placed",
+    )  # fmt: skip
+    door, switch_item = building.components
+    expected = expected_view(switch_item, camera, site.take_window(1).T_building_camera).box_px
+    assert expected is not None and expected[3] - expected[1] < 197  # under 64 px of the model's 416
+    assert roi.images == []  # nothing to look at again without the goal's items
+    window = site.take_window(2, look_at=[door, switch_item])
+    assert [c.shape for c in roi.images] == [(224, 224, 3)] * 2  # the switch's region in each frame, not the door's
+    for frame in window.frames:
+        (found,) = [b for b in frame.boxes if b.class_name == "switch"]
+        centre = ((found.box_px[0] + found.box_px[2]) / 2, (found.box_px[1] + found.box_px[3]) / 2)
+        assert centre == pytest.approx(((expected[0] + expected[2]) / 2, (expected[1] + expected[3]) / 2), abs=2.0)
+        assert [b.class_name for b in frame.boxes] == ["door", "switch"]  # the frame model's door is kept
 
 
 def test_the_frontal_range_is_the_wall_beside_an_open_doorway():
