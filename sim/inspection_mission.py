@@ -49,15 +49,7 @@ from app.detection.cli import ultralytics_output_on_stderr
 from app.detection.detector import Box, Detector
 from app.detection.onnx_detector import OnnxDetector
 from app.detection.registry import Registry, Task, load_registry, load_task_detector
-from app.detection.roi import (
-    CONTEXT,
-    FRAME_MODEL_CONTEXT,
-    LEAST_CONTEXT,
-    fitting_context,
-    look_in_regions,
-    merged_with_looks,
-    region_around,
-)
+from app.detection.roi import look_again
 from app.geometry.transforms import inv
 from app.inspection.findings import Finding
 from app.inspection.localise import T_base_lidar
@@ -185,11 +177,6 @@ class YoloDetector:
         suffix = f" + roi:{roi_model.name}" if roi is not None and roi_model is not None else ""
         return cls(detector, f"yolo:{the_task.model.name}{suffix}{' (onnx)' if onnx else ''}", roi)
 
-    @property
-    def roi_classes(self) -> tuple[str, ...]:
-        """The classes the ROI model looks for (none without one)."""
-        return () if self.roi is None else tuple(self.roi.names[i] for i in sorted(self.roi.names))
-
     def boxes(
         self,
         views: Sequence[ComponentView],
@@ -209,20 +196,8 @@ class YoloDetector:
         found = self.detector.detect(image)
         self.frame_boxes = in_camera(found)
         if self.roi is not None and expected:
-            height, width = image.shape[:2]
-            frame_classes = tuple(c for c in self.detector.names.values() if c not in self.roi_classes)
-            looks = []
-            for model, classes, context, least in (
-                (self.roi, self.roi_classes, CONTEXT, LEAST_CONTEXT),
-                (self.detector, frame_classes, FRAME_MODEL_CONTEXT, FRAME_MODEL_CONTEXT),
-            ):
-                regions = []
-                for box in ([c / scale for c in box] for kind, box in expected if kind in classes):
-                    fitting = fitting_context(box, width, height, context, least)
-                    if fitting is not None:  # a square cut to the frame would cut the item
-                        regions.append(region_around(box, width, height, fitting))
-                looks += look_in_regions(model.detect_batch, image, regions, model.image_size_px, classes)
-            found = merged_with_looks(found, looks)
+            in_image = [(kind, [c / scale for c in box]) for kind, box in expected]
+            found = look_again(image, found, in_image, self.detector, self.roi)
         return in_camera(found)
 
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import cv2
 import numpy as np
@@ -34,6 +35,7 @@ model's input, as from a goal right before it (at 2.5, duplex's upper casements 
 MIN_SIDE_PX = 32.0
 """The least side of a region in the frame's pixels (an item a few pixels tall still gets some context)."""
 SAME_OBJECT_IOU = 0.5  # two regions' boxes of one class overlapping this much are one object
+EDGE_SHARE = 0.01  # a box within this share of a region's side from its edge is cut by it
 
 
 @dataclass(frozen=True)
@@ -44,8 +46,14 @@ class Region:
     v0: int
     side: int
 
-    def contains(self, u: float, v: float) -> bool:
-        return self.u0 <= u < self.u0 + self.side and self.v0 <= v < self.v0 + self.side
+    def holds(self, box_px: Sequence[float]) -> bool:
+        """Whether ``box_px`` (the frame's pixels) lies inside the region, clear of its edges by ``EDGE_SHARE``
+        of its side: a box the crop's edge cuts is of something the crop shows only in part."""
+        margin = EDGE_SHARE * self.side
+        low_u, low_v = self.u0 + margin, self.v0 + margin
+        high_u, high_v = self.u0 + self.side - margin, self.v0 + self.side - margin
+        u0, v0, u1, v1 = box_px
+        return u0 >= low_u and v0 >= low_v and u1 <= high_u and v1 <= high_v
 
     def crop(self, image: np.ndarray, size_px: int) -> np.ndarray:
         """The region of ``image`` resized to ``size_px`` square (what the ROI model sees)."""
@@ -108,29 +116,26 @@ class Look:
 def look_in_regions(
     detect_batch: BatchDetect, image: np.ndarray, regions: Sequence[Region], size_px: int, classes: Sequence[str]
 ) -> list[Look]:
-    """``detect_batch`` on each region's crop of ``image`` at ``size_px``, its boxes of ``classes`` mapped back."""
+    """``detect_batch`` on each region's crop of ``image`` at ``size_px``, its boxes of ``classes`` that the crop
+    shows whole (:meth:`Region.holds`: a neighbour the crop cuts is the frame's to box) mapped back."""
     if not regions:
         return []
     found = detect_batch([r.crop(image, size_px) for r in regions])
     wanted = tuple(classes)
-    return [
-        Look(
-            r,
-            wanted,
-            [Box(b.class_name, b.confidence, r.to_frame(b.box_px, size_px)) for b in boxes if b.class_name in wanted],
-        )
-        for r, boxes in zip(regions, found, strict=True)
-    ]
+    looks = []
+    for r, boxes in zip(regions, found, strict=True):
+        mapped = [Box(b.class_name, b.confidence, r.to_frame(b.box_px, size_px)) for b in boxes]
+        looks.append(Look(r, wanted, [b for b in mapped if b.class_name in wanted and r.holds(b.box_px)]))
+    return looks
 
 
 def merged_with_looks(frame_boxes: Sequence[Box], looks: Sequence[Look]) -> list[Box]:
-    """The frame's boxes with the regions' looks in: a frame box of a class a look was for, its centre in that
-    look's region, gives way to the look's boxes; boxes of one class from overlapping regions that overlap by
-    ``SAME_OBJECT_IOU`` are one object, the most confident kept."""
+    """The frame's boxes with the regions' looks in: a frame box of a class a look was for, wholly in that look's
+    region, gives way to the look's boxes (a larger object the region cuts keeps the frame's box); boxes of one
+    class from overlapping regions that overlap by ``SAME_OBJECT_IOU`` are one object, the most confident kept."""
 
     def looked_at(b: Box) -> bool:
-        u, v = (b.box_px[0] + b.box_px[2]) / 2, (b.box_px[1] + b.box_px[3]) / 2
-        return any(b.class_name in look.classes and look.region.contains(u, v) for look in looks)
+        return any(b.class_name in look.classes and look.region.holds(b.box_px) for look in looks)
 
     kept = [b for b in frame_boxes if not looked_at(b)]
     looked: list[Box] = []
@@ -139,3 +144,41 @@ def merged_with_looks(frame_boxes: Sequence[Box], looks: Sequence[Look]) -> list
         if not same or iou_matrix([box.box_px], same).max() < SAME_OBJECT_IOU:
             looked.append(box)
     return kept + looked
+
+
+class LookingDetector(Protocol):
+    """What a second look needs of a detector (``Detector``, ``OnnxDetector``): its classes, input and batches."""
+
+    names: dict[int, str]
+    image_size_px: int
+
+    def detect_batch(self, frames: Sequence[np.ndarray]) -> list[list[Box]]: ...
+
+
+def look_again(
+    image: np.ndarray,
+    frame_boxes: Sequence[Box],
+    expected: Sequence[tuple[str, Sequence[float]]],
+    frame_model: LookingDetector,
+    roi_model: LookingDetector,
+) -> list[Box]:
+    """The frame's boxes (``frame_boxes``, from ``frame_model`` on ``image``) after the second look at each
+    ``expected`` item (its kind and box, ``image``'s pixels): the ROI model's classes on a square ``CONTEXT``
+    times the item (down to ``LEAST_CONTEXT`` where the frame is too small), the frame model's other classes
+    on one ``FRAME_MODEL_CONTEXT`` times it, an item whose square cannot fit the frame whole left to the frame's
+    look (:func:`merged_with_looks`)."""
+    height, width = image.shape[:2]
+    roi_classes = tuple(roi_model.names[i] for i in sorted(roi_model.names))
+    frame_classes = tuple(c for c in frame_model.names.values() if c not in roi_classes)
+    looks: list[Look] = []
+    for model, classes, context, least in (
+        (roi_model, roi_classes, CONTEXT, LEAST_CONTEXT),
+        (frame_model, frame_classes, FRAME_MODEL_CONTEXT, FRAME_MODEL_CONTEXT),
+    ):
+        regions = []
+        for box in (box for kind, box in expected if kind in classes):
+            fitting = fitting_context(box, width, height, context, least)
+            if fitting is not None:
+                regions.append(region_around(box, width, height, fitting))
+        looks += look_in_regions(model.detect_batch, image, regions, model.image_size_px, classes)
+    return merged_with_looks(frame_boxes, looks)
