@@ -44,8 +44,8 @@ models:
       machine: 2 CPU cores, no GPU (beside the PPE fine-tuning for its first 0.6 h)
       mAP50: 0.59
       mAP50_95: 0.465
-  # The installation task's second look (app/detection/roi.py): crops around where the BIM expects a switch,
-  # outlet or board, resized to 224 px. models/train-installation-roi.sh: from the installation model's weights
+  # The installation task's second look (app/detection/roi.py): crops around where the BIM expects each switch,
+  # outlet or board of a goal, resized to 224 px. models/train-installation-roi.sh: from the installation model's weights
   # (its head made anew for three classes), 11 epochs at 224 px in 0.86 h. Per class on its 389 val crops
   # (AP50 / AP50-95): switch 0.987 / 0.851, outlet 0.994 / 0.811, board 0.995 / 0.829.
   installation-roi-yolov3-tinyu:

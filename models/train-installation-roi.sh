@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Trains the installation task's ROI model (registry: installation-roi-yolov3-tinyu): the second look at the
-# regions where the BIM expects a switch, outlet or board too small for the frame's model (app/detection/roi.py).
+# regions where the BIM expects a switch, outlet or board (app/detection/roi.py), which the frame's model does not
+# find (AP50 0: 6 to 26 px tall in its 416 px input).
 # Its data: crops of synthetic views of the sample flat (the only shipped building with switches and outlets) as a
 # mission crops them, a square 2.5 to 6 times the item's expected box around it, shifted up to 15 % of its side,
 # resized to 224 px (sim/roi_data.py), installed items labelled, bare boxes and thermostats not; VIEWS views for

@@ -63,7 +63,7 @@ class TaskModel:
 @dataclass(frozen=True)
 class Task:
     """An inspection task: the model it runs, the model classes it reports and its confidence threshold;
-    ``roi_model``: the model that looks again at the regions where the BIM expects a small item of its classes
+    ``roi_model``: the model that looks again at the regions where the BIM expects an item of its classes
     (``app.detection.roi``), None when the task has none."""
 
     name: str

@@ -1,4 +1,4 @@
-"""Regions of interest: a second, closer look of the detector where the BIM says a small component is.
+"""Regions of interest: a second, closer look of the detector where the BIM says each component is.
 
 From a goal point's usual distance a switch or an outlet is 10 to 40 px tall in a 640 x 480 frame, 6 to 26 px
 once the model shrinks the frame to its 416 px input: the installation model does not find them (AP50 0). The

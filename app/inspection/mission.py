@@ -228,8 +228,8 @@ class InspectionSite(Protocol):
         ...
 
     def take_window(self, count: int, look_at: Sequence[Component] = ()) -> FrameWindow:
-        """``count`` frames from where the robot stands, the detector looking closer where the BIM expects a
-        small one of ``look_at`` (the goal's items: :mod:`app.inspection.second_look`)."""
+        """``count`` frames from where the robot stands, the detector looking again where the BIM expects each
+        of ``look_at`` (the goal's items: :mod:`app.inspection.second_look`)."""
         ...
 
 
