@@ -21,13 +21,14 @@ switch) is taken for a switch with ``lookalike_rate`` (a wall crack for nothing)
 :class:`YoloDetector` is the real one: the registry's installation model (``models/registry.yaml``, through
 ``app.detection.registry`` as the detect worker loads it) on each frame of the window rendered by
 ``render_view`` (at half the camera's resolution, with its own sensor noise), so that Table III is measured
-with YOLO on what the camera sees; ``detector`` in the result names the model.
+with YOLO on what the camera sees, and with the task's ROI model its second look where the BIM expects each of
+the goal's items (``app.detection.roi.look_again``); ``detector`` in the result names the models.
 
 :func:`inspect_mission` runs the mission (``app.inspection.mission``) and measures it against the site's
 truth: each item's status, the localisation error, and the paper's Table III numbers for the detector's
-frames alone (``yolo_only``, the middle frame of each goal's window: the issue's output contract names the
-column after the paper's plain YOLOv3 whichever detector runs, and ``detector`` says which one it was)
-against the pipeline.
+frames alone (``yolo_only``, the middle frame of each goal's window, the frame model's own boxes before any
+second look: the issue's output contract names the column after the paper's plain YOLOv3 whichever detector
+runs, and ``detector`` says which one it was) against the pipeline.
 """
 
 from __future__ import annotations
