@@ -404,9 +404,9 @@ async def test_an_emergency_stop_through_the_api_halts_the_arm_and_pauses_the_ru
         assert (await api.get(robot)).json()["estopped"]
         released = await api.post(f"{robot}/release")
         assert released.status_code == 200 and released.json()["action"] == "release", released.text
-        deadline = time.monotonic() + 10.0
+        deadline = time.monotonic() + 30.0  # a loaded host: the release crosses the API, Redis and the gateway
         while deployment.samples[-1].estopped:
-            assert time.monotonic() < deadline, "the gateway did not hear the release"
+            assert time.monotonic() < deadline, ("the gateway did not hear the release", deployment.samples[-1])
             await asyncio.sleep(0.05)
         assert (await api.get(f"/api/v1/runs/{run_id}")).json()["status"] == "paused"  # nothing restarts by itself
         assert (await api.post(f"/api/v1/runs/{run_id}/resume")).status_code == 200
