@@ -51,6 +51,7 @@ from app.detection.detector import Box, Detector
 from app.detection.onnx_detector import OnnxDetector
 from app.detection.registry import Registry, Task, load_registry, load_task_detector
 from app.detection.roi import look_again
+from app.detection.tta import FUSED_CLASSES, own_and_fused
 from app.geometry.transforms import inv
 from app.inspection.findings import Finding
 from app.inspection.localise import T_base_lidar
@@ -142,6 +143,13 @@ class SimulatedDetector:
         look again at ``expected`` boxes: it boxes small items as large ones)."""
         return self.detect(views, camera, rng)
 
+    def plain_and_looked(
+        self, views: Sequence[ComponentView], image: np.ndarray | None, camera: Camera, rng, expected: Sequence = ()
+    ) -> tuple[list[Box], list[Box]]:
+        """One frame's boxes twice: it takes no second look, so plain YOLO's column is its own boxes."""
+        boxes = self.boxes(views, image, camera, rng, expected)
+        return boxes, boxes
+
 
 class YoloDetector:
     """A trained task model (``app.detection.registry.load_task_detector``: the detect worker's ONNX Runtime on
@@ -151,20 +159,25 @@ class YoloDetector:
     noise; the boxes are scaled back to the camera's pixels. ``kind`` names the model. With the task's ROI
     model (``roi``), the regions where the BIM expects the goal's items (``expected``) are looked at again
     (``app.detection.roi``): switches, outlets and boards by the ROI model, doors and windows by the frame's
-    model on a tighter crop, each where its region fits the frame whole."""
+    model on a tighter crop, each where its region fits the frame whole. With ``augment`` the pipeline's doors
+    and windows are the frame model's boxes fused with their twins on the mirrored and shrunk frame
+    (``app.detection.tta``); plain YOLO's are the single pass either way."""
 
     needs_image = True
 
     def __init__(
-        self, detector: Detector | OnnxDetector, kind: str, roi: Detector | OnnxDetector | None = None
+        self,
+        detector: Detector | OnnxDetector,
+        kind: str,
+        roi: Detector | OnnxDetector | None = None,
+        augment: bool = False,
     ) -> None:
-        self.detector, self.kind, self.roi = detector, kind, roi
-        self.frame_boxes: list[Box] = []  # the frame model's own boxes of the last frame (plain YOLO)
+        self.detector, self.kind, self.roi, self.augment = detector, kind, roi, augment
 
     @classmethod
     def of_task(cls, task: str = "installation", registry: Registry | None = None) -> YoloDetector:
         """The registry's model of ``task`` (refused with the registry's error when it has no weights), with
-        its ROI model when the task names one with weights."""
+        its ROI model when the task names one with weights, augmented when it boxes doors or windows."""
         registry = registry or load_registry()
         onnx = onnx_available()
         the_task = registry.task(task)
@@ -176,30 +189,40 @@ class YoloDetector:
                 roi_task = Task(the_task.name, roi_model, roi_model.classes, the_task.min_confidence)
                 roi = load_task_detector(roi_task, onnx=onnx)
         suffix = f" + roi:{roi_model.name}" if roi is not None and roi_model is not None else ""
-        return cls(detector, f"yolo:{the_task.model.name}{suffix}{' (onnx)' if onnx else ''}", roi)
+        augment = bool(set(FUSED_CLASSES) & set(the_task.model.classes))  # a doors and windows model
+        return cls(detector, f"yolo:{the_task.model.name}{suffix}{' (onnx)' if onnx else ''}", roi, augment)
 
     def boxes(
+        self, views: Sequence[ComponentView], image: np.ndarray | None, camera: Camera, rng, expected: Sequence = ()
+    ) -> list[Box]:
+        """The model's boxes on the frame ``image``, looked at again around the ``expected`` items."""
+        return self.plain_and_looked(views, image, camera, rng, expected)[1]
+
+    def plain_and_looked(
         self,
         views: Sequence[ComponentView],
         image: np.ndarray | None,
         camera: Camera,
         rng,
         expected: Sequence[tuple[str, Sequence[float]]] = (),
-    ) -> list[Box]:
-        """The model's boxes on the frame ``image`` (rendered smaller than ``camera``), in ``camera``'s pixels;
-        with the ROI model, looked at again around the ``expected`` items (kind and box, ``camera``'s pixels)."""
+    ) -> tuple[list[Box], list[Box]]:
+        """The model's boxes on the frame ``image`` (rendered smaller than ``camera``), in ``camera``'s pixels:
+        the frame model's own (plain YOLO) and, with the ROI model, those after the second look around the
+        ``expected`` items (kind and box, ``camera``'s pixels)."""
         assert image is not None, "the site renders a frame for a YOLO detector"
         scale = camera.width / image.shape[1]
 
         def in_camera(boxes: Sequence[Box]) -> list[Box]:
             return [Box(b.class_name, b.confidence, tuple(float(v) * scale for v in b.box_px)) for b in boxes]  # type: ignore[misc]
 
-        found = self.detector.detect(image)
-        self.frame_boxes = in_camera(found)
+        if self.augment:
+            own, looked = own_and_fused(self.detector.detect_batch, image)
+        else:
+            own = looked = self.detector.detect(image)
         if self.roi is not None and expected:
             in_image = [(kind, [c / scale for c in box]) for kind, box in expected]
-            found = look_again(image, found, in_image, self.detector, self.roi)
-        return in_camera(found)
+            looked = look_again(image, looked, in_image, self.detector, self.roi)
+        return in_camera(own), in_camera(looked)
 
 
 def trained_task_detectors(tasks: Sequence[str] = ("wall_defects",), registry: Registry | None = None):
@@ -369,9 +392,8 @@ class SimulatedInspectionSite:
                         DetectedFrame(self.seq, detector.boxes(views, image, self.camera, self.rng))
                     )
                     continue
-                boxes = detector.boxes(views, image, self.camera, self.rng, expected)
+                own, boxes = detector.plain_and_looked(views, image, self.camera, self.rng, expected)
                 frames.append(DetectedFrame(self.seq, boxes))
-                own = detector.frame_boxes if isinstance(detector, YoloDetector) else boxes
                 plain.append(DetectedFrame(self.seq, own))
             readings.append(self.surface_lidar.noisy(fan, self.rng))
             ranges.append(frontal_range_m(readings[-1], self.surface_lidar.angles_rad))

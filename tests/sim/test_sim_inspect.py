@@ -44,6 +44,11 @@ def test_yolo_without_trained_weights_is_refused_with_the_registrys_error(tmp_pa
     assert "installation" in str(refused.value.problems)
 
 
+def test_the_installation_model_is_augmented_and_the_wall_defects_model_is_not():
+    assert YoloDetector.of_task("installation").augment  # it boxes doors and windows (app.detection.tta)
+    assert not YoloDetector.of_task("wall_defects").augment  # cracks only: a single pass
+
+
 class _Recording:
     """A stand-in model: one box in the middle of whatever it is given, and what that was."""
 
@@ -76,6 +81,23 @@ def test_a_window_runs_each_yolo_model_on_the_same_rendered_frames_at_half_resol
     assert [f.boxes[0].box_px for f in window.frames] == [pytest.approx((320.0, 240.0, 640.0, 480.0))] * 2
     assert [len(f.boxes) for f in window.task_frames["wall_defects"]] == [1, 1]
     assert window.task_frames["wall_defects"][0].boxes[0].class_name == "wall_crack"
+
+
+def test_augmented_the_pipelines_door_is_fused_with_its_twins_and_plain_yolo_keeps_the_single_pass():
+    world = bim_world(wall_with_door(), "Ground", SiteTruth({"door": True, "switch": True}))
+    doors = _Recording("door")  # its box at (w/4, h/4, w/2, h/2) of whatever it is given
+    site = SimulatedInspectionSite(
+        world, Pose2D(2.45, 1.5, math.pi / 2), scout_camera(1.0), YoloDetector(doors, "yolo:doors", augment=True),  # type: ignore[arg-type]
+        navigation="placed",
+    )  # fmt: skip
+    window = site.take_window(2)
+    assert len(doors.images) == 8  # each frame, mirrored, shrunk, shrunk and mirrored
+    assert doors.images[1] == pytest.approx(doors.images[0][:, ::-1])
+    (_, _, plain) = site.looks[-1]
+    assert [f.boxes[0].box_px for f in plain] == [pytest.approx((320.0, 240.0, 640.0, 480.0))] * 2
+    # The mirrored frame's box maps back right of the frame's (no twin); the shrunk frame's, 0.8 times the
+    # frame in its middle, maps back to (240, 180, 640, 480): the twin, averaged in at equal confidence.
+    assert [f.boxes[0].box_px for f in window.frames] == [pytest.approx((280.0, 210.0, 640.0, 480.0))] * 2
 
 
 class _RecordingRoi(_Recording):
