@@ -21,8 +21,9 @@ switch) is taken for a switch with ``lookalike_rate`` (a wall crack for nothing)
 :class:`YoloDetector` is the real one: the registry's installation model (``models/registry.yaml``, through
 ``app.detection.registry`` as the detect worker loads it) on each frame of the window rendered by
 ``render_view`` (at half the camera's resolution, with its own sensor noise), so that Table III is measured
-with YOLO on what the camera sees, and with the task's ROI model its second look where the BIM expects each of
-the goal's items (``app.detection.roi.look_again``); ``detector`` in the result names the models.
+with YOLO on what the camera sees, its large doors and windows boxed again on the mirrored and shrunk frame
+(``app.detection.tta``), and with the task's ROI model its second look where the BIM expects each of the goal's
+items (``app.detection.roi.look_again``); ``detector`` in the result names the models.
 
 :func:`inspect_mission` runs the mission (``app.inspection.mission``) and measures it against the site's
 truth: each item's status, the localisation error, and the paper's Table III numbers for the detector's
@@ -207,8 +208,9 @@ class YoloDetector:
         expected: Sequence[tuple[str, Sequence[float]]] = (),
     ) -> tuple[list[Box], list[Box]]:
         """The model's boxes on the frame ``image`` (rendered smaller than ``camera``), in ``camera``'s pixels:
-        the frame model's own (plain YOLO) and, with the ROI model, those after the second look around the
-        ``expected`` items (kind and box, ``camera``'s pixels)."""
+        the frame model's own single pass (plain YOLO) and the pipeline's: with ``augment`` its doors and windows
+        fused with their twins (``app.detection.tta.own_and_fused``), then with the ROI model looked at again
+        around the ``expected`` items (kind and box, ``camera``'s pixels)."""
         assert image is not None, "the site renders a frame for a YOLO detector"
         scale = camera.width / image.shape[1]
 

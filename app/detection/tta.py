@@ -43,6 +43,7 @@ class Augmented:
     offset: tuple[int, int]
 
     def to_frame(self, box_px: Sequence[float]) -> tuple[float, float, float, float]:
+        """A box in this frame's pixels as a box in the original's."""
         u0, v0, u1, v1 = (float(c) for c in box_px)
         if self.mirror:
             u0, u1 = self.width - u1, self.width - u0
