@@ -4,8 +4,9 @@ A command is stored ``queued``. The API process that holds the robot's stream se
 robot next connects) and marks it ``sent`` with a conditional UPDATE, so that of two senders (two API
 processes, or two streams of one robot) only one does; the robot's ``command_ack`` marks it ``acked``. A
 command sent but not acknowledged is sent again when the stream opens again (at least once: the robot acts
-on each id once). Past ``expires_at`` a command that was not acknowledged is ``expired`` and never sent
-(a goal an hour old is a danger, not a wish). A stop voids every command of the robot given before it, and
+on each id once), unless it was sent after that stream opened (down another stream still open then). Past
+``expires_at`` a command that was not acknowledged is ``expired`` and never sent (a goal an hour old is a
+danger, not a wish). A stop voids every command of the robot given before it, and
 goes first among the ones waiting.
 """
 
@@ -66,16 +67,19 @@ async def expire_overdue(session: AsyncSession, robot_id: int, now: datetime) ->
     )
 
 
-async def waiting(session: AsyncSession, robot_id: int) -> list[RobotCommand]:
-    """The robot's commands to send when its stream opens: unacknowledged and still valid, stops first,
-    then in the order given. Overdue ones are marked expired on the way (committed)."""
+async def waiting(session: AsyncSession, robot_id: int, opened_at: datetime | None = None) -> list[RobotCommand]:
+    """The robot's commands to send when its stream opens (at ``opened_at``): unacknowledged and still valid,
+    stops first, then in the order given. A command ``sent`` at or after ``opened_at`` went down another of the
+    robot's streams that was open then (a stale connection on another API process), not one that dropped
+    before this one: it is not sent again here. Overdue ones are marked expired on the way (committed)."""
     now = utcnow()
     await expire_overdue(session, robot_id, now)
     await session.commit()
     rows = await session.scalars(
         select(RobotCommand).where(RobotCommand.robot_id == robot_id, RobotCommand.status.in_(_UNACKED))
     )
-    return sorted(rows, key=lambda c: (c.body["command"] != "stop", c.id))
+    dropped = [c for c in rows if opened_at is None or c.sent_at is None or c.sent_at < opened_at]
+    return sorted(dropped, key=lambda c: (c.body["command"] != "stop", c.id))
 
 
 async def recent(session: AsyncSession, robot_id: int, limit: int) -> list[RobotCommand]:

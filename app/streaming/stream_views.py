@@ -99,6 +99,7 @@ class RobotSession:
     mission_checked_at: float = 0.0
     persisted_at: float = 0.0
     telemetry: dict[str, Any] = field(default_factory=dict)
+    opened_at: datetime = field(default_factory=utcnow)  # before the welcome: what was sent earlier is resent
 
     async def send(self, message: dict[str, Any]) -> None:
         async with self.send_lock:
@@ -324,7 +325,7 @@ async def _forward(stream: RobotSession) -> None:
         try:
             async with ctx.broker.subscribe(robot_topic(ctx.settings.key_prefix, stream.robot.id)) as messages:
                 async with ctx.sessionmaker() as session:
-                    waiting = await commands.waiting(session, stream.robot.id)
+                    waiting = await commands.waiting(session, stream.robot.id, stream.opened_at)
                 for command in waiting:
                     message = protocol.command(command.id, command.body)
                     await _send_command(stream, message, command.status, command.sent_at)

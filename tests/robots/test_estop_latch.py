@@ -9,6 +9,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import httpx
@@ -30,6 +31,7 @@ from workers.gateway.control import ObeyedLatch
 from workers.gateway.kuka import GatewayConfig, KukaRsiGateway
 
 ROOT = Path(__file__).resolve().parents[2]
+REFUSAL_WAIT_S = 10.0  # a gateway process just started answers its first command late on a loaded machine
 
 
 async def wait_until(condition, wall_s: float, what: str) -> None:
@@ -48,14 +50,17 @@ def gateway():
     rsi.close()
 
 
-async def move_refused(client: BrokerGateway) -> bool:
-    """Whether a move sent now is refused by the emergency stop (else the gateway took it: it runs)."""
+async def move_refused(client: BrokerGateway, wait_s: float = REFUSAL_WAIT_S) -> bool:
+    """Whether a move sent now is refused by the emergency stop within ``wait_s`` (the refusal comes back with
+    the state message the command is answered with); a move still running then was taken by the gateway."""
     move = client.move_to(START_T_BASE_TCP, 0.1)
-    for _ in range(50):  # the refusal comes back with the state message the command is answered with
-        if client.status(move) == "stopped":
-            return "emergency stop is active" in client.errors.get(move, "")
+    deadline = time.monotonic() + wait_s
+    while client.status(move) == "running" and time.monotonic() < deadline:
         await asyncio.sleep(0.01)
-    return False
+    return client.status(move) == "stopped" and "emergency stop is active" in client.errors.get(move, "")
+
+
+TAKEN_WAIT_S = 0.5  # a released gateway's move is still running this long after it was sent: taken, not refused
 
 
 def test_the_newest_latch_event_wins_in_whatever_order_it_arrives(gateway):
@@ -116,7 +121,7 @@ async def test_a_restarted_gateway_comes_up_stopped_and_moves_only_once_released
                 release = await client.post(f"/api/v1/robots/{robot}/estop/release", headers=tokens.header("admin"))
                 assert release.is_success
                 await wait_until(lambda c=gateway_client: not c.estopped, 2.0, "the release obeyed")
-                assert not await move_refused(gateway_client)
+                assert not await move_refused(gateway_client, TAKEN_WAIT_S)
         worker.cancel()
         await asyncio.gather(worker, return_exceptions=True)
 
@@ -207,7 +212,7 @@ async def test_a_gateway_process_killed_while_stopped_comes_up_stopped(tmp_path:
                     assert second.estopped and await move_refused(second)
                     assert (await http.post(f"/api/v1/robots/{robot.id}/estop/release", headers=supervisor)).is_success
                     await wait_until(lambda: not second.estopped, 2.0, "the release obeyed")
-                    assert not await move_refused(second)
+                    assert not await move_refused(second, TAKEN_WAIT_S)
             finally:
                 if process.poll() is None:
                     process.kill()

@@ -19,10 +19,14 @@ from typing import Any
 import httpx
 import pytest
 
+from app.core.models import utcnow
 from app.core.server_thread import ServerThread
 from app.core.settings import Settings
+from app.robots.models import Robot
+from app.sites.models import Site
+from app.streaming import commands
 from sim.robot_client import RobotClient
-from tests.streaming.stack import CAMERA, Seeded, mode_settings, seed, serve
+from tests.streaming.stack import CAMERA, Seeded, mode_settings, seed, serve, service_context
 from tests.streaming.test_stream_integration import _until
 
 CAMERA_REF = {"name": "scout-2-front"}  # the camera registered for the second seeded robot
@@ -225,3 +229,26 @@ async def test_two_api_servers_deliver_each_command_once(distributed) -> None:
         await stale.close()
     assert robot.record.command_ids[:3] == queued
     assert sorted(robot.record.command_ids[3:] + stale.record.command_ids) == live + markers
+
+
+async def test_a_stream_opening_resends_what_was_sent_before_it_not_what_another_stream_sent_since(settings):
+    """``commands.waiting``: a command sent and not acknowledged before the stream opened went down a stream
+    that dropped, and is sent again; one sent after it opened went down another stream still open (a stale
+    connection on another API process), and is not."""
+    async with service_context(settings) as ctx, ctx.sessionmaker() as session:
+        site = Site(name="site")
+        session.add(site)
+        await session.flush()
+        robot = Robot(site_id=site.id, name="scout", kind="scout")
+        session.add(robot)
+        await session.commit()
+        dropped = await commands.store(session, robot.id, GOAL, 60.0)
+        assert await commands.claim(session, dropped.id, commands.QUEUED, None)
+        opened_at = utcnow()
+        elsewhere = await commands.store(session, robot.id, VELOCITY, 60.0)
+        assert await commands.claim(session, elsewhere.id, commands.QUEUED, None)
+        queued = await commands.store(session, robot.id, GOAL, 60.0)
+        resent = [c.id for c in await commands.waiting(session, robot.id, opened_at)]
+        everything = [c.id for c in await commands.waiting(session, robot.id)]
+    assert resent == [dropped.id, queued.id]
+    assert everything == [dropped.id, elsewhere.id, queued.id]
