@@ -14,6 +14,7 @@ from pathlib import Path
 import httpx
 import pytest
 from alembic import command
+from sqlalchemy.ext.asyncio import AsyncSession
 
 from app.auth.service import create_token
 from app.core.database import alembic_config
@@ -29,6 +30,18 @@ os.environ.setdefault("INSITU_POSE_PROCESSES", "1")
 
 POSTGRES_URL = os.environ.get("INSITU_TEST_POSTGRES_URL", "postgresql+asyncpg://postgres@127.0.0.1:5432/test")
 REDIS_URL = os.environ.get("INSITU_TEST_REDIS_URL", "redis://127.0.0.1:6379/15")
+
+
+async def site_with_robots(session: AsyncSession, *kinds: str, site_name: str = "site") -> tuple[Site, list[Robot]]:
+    """A site with one robot of each of ``kinds`` (named after its kind, numbered when repeated), flushed."""
+    site = Site(name=site_name)
+    session.add(site)
+    await session.flush()
+    names = [kind if kinds.count(kind) == 1 else f"robot-{i}" for i, kind in enumerate(kinds, start=1)]
+    robots = [Robot(site_id=site.id, name=name, kind=kind) for name, kind in zip(names, kinds, strict=True)]
+    session.add_all(robots)
+    await session.flush()
+    return site, robots
 
 
 def require_service(name: str, reachable: bool) -> None:
@@ -92,12 +105,7 @@ async def client(app) -> AsyncIterator[httpx.AsyncClient]:
 async def tokens(app) -> Tokens:
     out = Tokens()
     async with app.state.sessionmaker() as session:
-        site = Site(name="test site")
-        session.add(site)
-        await session.flush()
-        robots = [Robot(site_id=site.id, name=f"robot-{i}", kind="scout") for i in (1, 2)]
-        session.add_all(robots)
-        await session.flush()
+        site, robots = await site_with_robots(session, "scout", "scout", site_name="test site")
         for role in ("admin", "supervisor", "viewer"):
             out[role], _ = await create_token(session, role, name=role)
         out["robot"], _ = await create_token(session, "robot", robot_id=robots[0].id, name="robot")

@@ -23,12 +23,10 @@ from app.core.context import ServiceContext
 from app.core.server_thread import ServerThread
 from app.core.settings import Settings
 from app.main import create_app
-from app.robots.models import Robot
-from app.sites.models import Site
 from app.streaming.frame_bus import create_frame_bus
 from sim.robot_client import RobotClient
 from tests.bim.test_api import DUPLEX, SAMPLE_FLAT
-from tests.conftest import shared_data
+from tests.conftest import shared_data, site_with_robots
 from tests.e2e.conftest import Watched, log_in, usable_ms
 from workers import load_worker
 
@@ -52,12 +50,7 @@ async def _seed(settings: Settings) -> tuple[int, dict[str, str]]:
     ctx = ServiceContext.open(settings, create_frame_bus)
     try:
         async with ctx.sessionmaker() as session:
-            site = Site(name="browser site")
-            session.add(site)
-            await session.flush()
-            scout = Robot(site_id=site.id, name="scout", kind="scout")
-            session.add(scout)
-            await session.flush()
+            site, (scout,) = await site_with_robots(session, "scout", site_name="browser site")
             tokens = {role: (await create_token(session, role, name=role))[0] for role in ("supervisor", "viewer")}
             tokens["robot"], _ = await create_token(session, "robot", robot_id=scout.id, name="scout")
             await session.commit()

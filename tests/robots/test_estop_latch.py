@@ -20,10 +20,8 @@ from app.core.settings import Settings
 from app.main import create_app
 from app.robots.estop_latch import record_event, stored_latch
 from app.robots.gateway_bus import ESTOP, RELEASE, control_message, control_topic
-from app.robots.models import Robot
-from app.sites.models import Site
 from sim.assembly import START_T_BASE_TCP
-from tests.conftest import require_service
+from tests.conftest import require_service, site_with_robots
 from tests.robots.test_gateway_worker import REDIS_URL, free_udp_port, redis_up
 from workers.gateway import worker as gateway_worker
 from workers.gateway.bus import BrokerGateway, apply_control, follow_control
@@ -177,12 +175,7 @@ async def test_a_gateway_process_killed_while_stopped_comes_up_stopped(tmp_path:
     api = create_app(settings)
     async with api.router.lifespan_context(api):
         async with api.state.sessionmaker() as session:
-            site = Site(name="site")
-            session.add(site)
-            await session.flush()
-            robot = Robot(site_id=site.id, name="kuka", kind="kuka")
-            session.add(robot)
-            await session.flush()
+            _, (robot,) = await site_with_robots(session, "kuka")
             secret, _ = await create_token(session, "supervisor", name="site supervisor")
             await session.commit()
         supervisor = {"Authorization": f"Bearer {secret}"}

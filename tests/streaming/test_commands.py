@@ -22,10 +22,9 @@ import pytest
 from app.core.models import utcnow
 from app.core.server_thread import ServerThread
 from app.core.settings import Settings
-from app.robots.models import Robot
-from app.sites.models import Site
 from app.streaming import commands
 from sim.robot_client import RobotClient
+from tests.conftest import site_with_robots
 from tests.streaming.stack import CAMERA, Seeded, mode_settings, seed, serve, service_context
 from tests.streaming.test_stream_integration import _until
 
@@ -236,11 +235,7 @@ async def test_a_stream_opening_resends_what_was_sent_before_it_not_what_another
     that dropped, and is sent again; one sent after it opened went down another stream still open (a stale
     connection on another API process), and is not."""
     async with service_context(settings) as ctx, ctx.sessionmaker() as session:
-        site = Site(name="site")
-        session.add(site)
-        await session.flush()
-        robot = Robot(site_id=site.id, name="scout", kind="scout")
-        session.add(robot)
+        _, (robot,) = await site_with_robots(session, "scout")
         await session.commit()
         dropped = await commands.store(session, robot.id, GOAL, 60.0)
         assert await commands.claim(session, dropped.id, commands.QUEUED, None)
