@@ -1,8 +1,9 @@
 """Robot commands are stored until the robot's stream carries them, acknowledged by the robot, sent again
 after a reconnection until acknowledged, never sent once expired, and sent once by one of several senders.
 
-Every test but the last runs in both modes (embedded: SQLite + in-process broker; distributed: PostgreSQL
-+ Redis); the last runs two API servers on the real PostgreSQL and Redis.
+Every test but the last two runs in both modes (embedded: SQLite + in-process broker; distributed: PostgreSQL
++ Redis); the next to last runs two API servers on the real PostgreSQL and Redis, and the last asks
+``commands.waiting`` directly (SQLite) what a stream opening sends again.
 """
 
 from __future__ import annotations
