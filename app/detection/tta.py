@@ -16,17 +16,17 @@ Plain NumPy and OpenCV, for any detector with ``detect_batch``.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from app.detection.detector import Box
+from app.detection.roi import SAME_OBJECT_IOU, BatchDetect
 from app.inspection.stabilise import iou_matrix
 
 FUSED_CLASSES = ("door", "window")
-SAME_OBJECT_IOU = 0.5  # a box on an augmented frame overlapping the frame's box this much is its twin
 SHRINK = 0.8  # the shrunk frame's scale (Ultralytics' augmented inference uses 0.83 and 0.67)
 CANVAS_GREY = 114  # the letterbox's grey around the shrunk frame
 
@@ -37,7 +37,6 @@ class Augmented:
     and the way back: :meth:`to_frame` maps a box found on it to the original's pixels."""
 
     image: np.ndarray
-    width: int
     mirror: bool
     scale: float
     offset: tuple[int, int]
@@ -46,7 +45,8 @@ class Augmented:
         """A box in this frame's pixels as a box in the original's."""
         u0, v0, u1, v1 = (float(c) for c in box_px)
         if self.mirror:
-            u0, u1 = self.width - u1, self.width - u0
+            width = self.image.shape[1]  # the canvas keeps the original's size
+            u0, u1 = width - u1, width - u0
         (du, dv), s = self.offset, self.scale
         return ((u0 - du) / s, (v0 - dv) / s, (u1 - du) / s, (v1 - dv) / s)
 
@@ -64,7 +64,7 @@ def augmented(image: np.ndarray, mirror: bool, scale: float = 1.0) -> Augmented:
         image = canvas
     if mirror:
         image = np.ascontiguousarray(image[:, ::-1])
-    return Augmented(image, width, mirror, scale, offset)
+    return Augmented(image, mirror, scale, offset)
 
 
 def augmentations(image: np.ndarray) -> list[Augmented]:
@@ -98,9 +98,7 @@ def fused_with_twins(
     return fused
 
 
-def own_and_fused(
-    detect_batch: Callable[[list[np.ndarray]], list[list[Box]]], image: np.ndarray
-) -> tuple[list[Box], list[Box]]:
+def own_and_fused(detect_batch: BatchDetect, image: np.ndarray) -> tuple[list[Box], list[Box]]:
     """The frame's own boxes (one pass, as plain YOLO finds them) and the same with its doors and windows fused
     with their twins on :func:`augmentations` of it, from one batch of four frames."""
     views = augmentations(image)
